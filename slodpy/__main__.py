@@ -1,0 +1,5 @@
+"""``python -m slodpy`` runs the command-line interface."""
+
+from slodpy.cli import main
+
+raise SystemExit(main())

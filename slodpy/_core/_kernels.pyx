@@ -1,0 +1,156 @@
+# cython: language_level=3
+"""Fused per-body kernels of the dynamics engine.
+
+All forces that are affine in velocity, ``a = c - k v`` (uniform gravity,
+linear drag, steady wind through linear drag), are folded by the Python layer
+into one vector ``c`` (d,) and one scalar ``k`` (1/s); any other force
+contributes an explicit acceleration array ``extra`` (n, d) that is held
+constant over the (sub)step. Each kernel makes a single pass over the bodies,
+so a step costs about one read and one write of ``pos`` and ``vel``.
+
+Every body is updated independently of the others, so results do not depend
+on the number of threads.
+"""
+from cython.parallel cimport prange
+from libc.math cimport exp, expm1, sqrt, fabs
+
+
+cdef inline double _phi1(double k, double dt) noexcept nogil:
+    """(1 - exp(-k dt)) / k, with its limit dt at k -> 0."""
+    if fabs(k * dt) < 1e-8:
+        return dt * (1.0 - 0.5 * k * dt)
+    return -expm1(-k * dt) / k
+
+
+def step_euler(double[:, ::1] pos, double[:, ::1] vel, const double[::1] c, double k,
+               const double[:, ::1] extra, bint has_extra, double dt, int nthreads):
+    """Symplectic (semi-implicit) Euler: v += dt a(x, v); x += dt v."""
+    step_euler_like(pos, vel, c, k, extra, has_extra, dt, dt, nthreads)
+
+
+def kick_drift(double[:, ::1] pos, double[:, ::1] vel, const double[::1] c, double k,
+               const double[:, ::1] extra, bint has_extra, double h, double dt,
+               int nthreads):
+    """First half of velocity Verlet: v += h a(x, v); x += dt v."""
+    step_euler_like(pos, vel, c, k, extra, has_extra, h, dt, nthreads)
+
+
+cdef void step_euler_like(double[:, ::1] pos, double[:, ::1] vel, const double[::1] c,
+                          double k, const double[:, ::1] extra, bint has_extra,
+                          double h, double dt, int nthreads) noexcept:
+    cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], i, j
+    cdef double a
+    for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+        for j in range(d):
+            a = c[j] - k * vel[i, j]
+            if has_extra:
+                a = a + extra[i, j]
+            vel[i, j] = vel[i, j] + h * a
+            pos[i, j] = pos[i, j] + dt * vel[i, j]
+
+
+def kick(double[:, ::1] vel, const double[::1] c, double k,
+         const double[:, ::1] extra, bint has_extra, double h, int nthreads):
+    """Second half of velocity Verlet: v += h a(x_new, v)."""
+    cdef Py_ssize_t n = vel.shape[0], d = vel.shape[1], i, j
+    cdef double a
+    for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+        for j in range(d):
+            a = c[j] - k * vel[i, j]
+            if has_extra:
+                a = a + extra[i, j]
+            vel[i, j] = vel[i, j] + h * a
+
+
+def step_verlet_affine(double[:, ::1] pos, double[:, ::1] vel, const double[::1] c,
+                       double k, double dt, int nthreads):
+    """A whole velocity-Verlet step when every force is affine in velocity.
+
+    No force depends on position, so kick-drift-kick fuses into one pass.
+    """
+    cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], i, j
+    cdef double h = 0.5 * dt, v
+    for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+        for j in range(d):
+            v = vel[i, j]
+            v = v + h * (c[j] - k * v)
+            pos[i, j] = pos[i, j] + dt * v
+            vel[i, j] = v + h * (c[j] - k * v)
+
+
+def step_exact(double[:, ::1] pos, double[:, ::1] vel, const double[::1] c, double k,
+               const double[:, ::1] extra, bint has_extra, double dt, int nthreads):
+    """Exact integration of dv/dt = b - k v with b = c + extra held constant.
+
+    v(dt) = v_inf + (v - v_inf) e^{-k dt},  x(dt) = x + v_inf dt + (v - v_inf) phi1,
+    with v_inf = b / k and phi1 = (1 - e^{-k dt}) / k; written in a form that
+    stays finite as k -> 0 (where it becomes the exact constant-acceleration
+    update). Unconditionally stable in dt for any k >= 0.
+    """
+    cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], i, j
+    cdef double ph = _phi1(k, dt)
+    cdef double decay = exp(-k * dt)
+    # x(dt) - x = v phi1 + b (dt - phi1) / k ; (dt - phi1)/k -> dt^2/2 as k -> 0
+    cdef double ps
+    if fabs(k * dt) < 1e-4:
+        ps = dt * dt * (0.5 - k * dt / 6.0 + (k * dt) * (k * dt) / 24.0)
+    else:
+        ps = (dt - ph) / k
+    cdef double b, v
+    for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+        for j in range(d):
+            b = c[j]
+            if has_extra:
+                b = b + extra[i, j]
+            v = vel[i, j]
+            pos[i, j] = pos[i, j] + v * ph + b * ps
+            vel[i, j] = v * decay + b * ph
+
+
+def collide_plane(double[:, ::1] pos, double[:, ::1] vel, const double[::1] normal,
+                  double offset, double restitution, double friction,
+                  unsigned char[::1] hit, int nthreads):
+    """Push bodies with ``dot(pos, normal) < offset`` back onto the plane.
+
+    The normal is unit length. The normal velocity component, if inbound, is
+    reversed and scaled by ``restitution``; the tangential one is reduced by
+    Coulomb friction ``friction * (1 + restitution) * |v_n|`` (never reversed).
+    Marks ``hit[i] = 1`` for every body that was corrected and returns the count.
+    """
+    cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], i, j, it
+    cdef Py_ssize_t count = 0
+    cdef double s, vn, vt2, scale, dv
+    for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+        s = -offset
+        for j in range(d):
+            s = s + pos[i, j] * normal[j]
+        if s >= 0.0:
+            hit[i] = 0
+            continue
+        hit[i] = 1
+        count += 1
+        for it in range(4):
+            # projection can round to just below the surface: repeat, then nudge
+            for j in range(d):
+                pos[i, j] = pos[i, j] - s * normal[j] * (1.0 + 1e-15 * it)
+            s = -offset
+            for j in range(d):
+                s = s + pos[i, j] * normal[j]
+            if s >= 0.0:
+                break
+        vn = 0.0
+        for j in range(d):
+            vn = vn + vel[i, j] * normal[j]
+        if vn < 0.0:
+            vt2 = 0.0
+            for j in range(d):
+                dv = vel[i, j] - vn * normal[j]
+                vt2 = vt2 + dv * dv
+            dv = friction * (1.0 + restitution) * (-vn)
+            if vt2 > 0.0 and dv * dv < vt2:
+                scale = 1.0 - dv / sqrt(vt2)
+            else:
+                scale = 0.0
+            for j in range(d):
+                vel[i, j] = (vel[i, j] - vn * normal[j]) * scale - restitution * vn * normal[j]
+    return count

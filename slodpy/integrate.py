@@ -1,0 +1,125 @@
+"""Integrators and the dynamics engine that steps bodies.
+
+The engine knows nothing of clusters: it steps whatever bodies it is given
+(particles at full detail, cluster centres of mass under SLOD).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from slodpy import _validate as V
+from slodpy._core import _kernels
+
+__all__ = ["Engine", "INTEGRATORS"]
+
+#: Integrator names accepted by :class:`Engine` and :class:`slodpy.Simulation`.
+INTEGRATORS = ("euler", "verlet", "exact")
+
+
+def fold_affine(forces, d: int) -> tuple[np.ndarray, float]:
+    """Sum the affine parts ``c - k v`` of ``forces`` into one ``(c, k)``."""
+    c = np.zeros(d)
+    k = 0.0
+    for f in forces:
+        fc, fk = f.affine(d)
+        c += fc
+        k += fk
+    return c, k
+
+
+class Engine:
+    """Forces + integrator + colliders: advances bodies by one step.
+
+    Parameters
+    ----------
+    forces : sequence of Force
+        Field (and n-body) forces, see :mod:`slodpy.forces`.
+    colliders : sequence of Collider
+        Applied after integration, in order; see :mod:`slodpy.colliders`.
+    integrator : {"verlet", "euler", "exact"}
+        ``"verlet"``: velocity Verlet (kick-drift-kick), second order, exact
+        for constant acceleration. ``"euler"``: symplectic Euler, first order.
+        ``"exact"``: exact integration of the affine part ``c - k v`` with the
+        other forces held constant over the step; stable at any dt for any
+        linear drag.
+    workers : int, optional
+        Threads for the compiled kernels (all available by default).
+    """
+
+    def __init__(self, forces=(), colliders=(), integrator="verlet", workers=None):
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
+        self.forces = list(forces)
+        self.colliders = list(colliders)
+        self.integrator = integrator
+        self.nthreads = V.threads(workers)
+        self._cached = None  # (key, general acceleration at the end of the last step)
+
+    def general_acceleration(self, pos, vel, mass, t):
+        """The summed general (non-affine) acceleration, shape (n, d), or None."""
+        general = [f for f in self.forces if f.has_general]
+        if not general:
+            return None
+        out = np.zeros_like(pos)
+        for f in general:
+            f.accumulate(pos, vel, mass, t, out)
+        return out
+
+    def step(self, pos, vel, mass, t, dt, cache_key=None):
+        """Advance bodies in place by ``dt`` seconds, then apply the colliders.
+
+        Parameters
+        ----------
+        pos, vel : ndarray, shape (n, d), C-contiguous float64
+            Positions (m) and velocities (m/s), modified in place.
+        mass : ndarray, shape (n,)
+            Masses in kg.
+        t : float
+            Simulated time at the start of the step, in seconds.
+        dt : float
+            Step in seconds, > 0.
+        cache_key : hashable, optional
+            Identifies the body set. When the previous step ended with the same
+            key (same bodies, no collider hit), velocity Verlet reuses that
+            step's closing acceleration instead of evaluating the forces again.
+
+        Returns
+        -------
+        hit : ndarray of bool, shape (n,)
+            Bodies that a collider corrected this step.
+        """
+        n, d = pos.shape
+        hit = np.zeros(n, dtype=bool)
+        if n == 0:
+            return hit
+        c, k = fold_affine(self.forces, d)
+        nt = self.nthreads
+        cached, self._cached = self._cached, None
+        if cached is not None and cache_key is not None and cached[0] == cache_key \
+                and cached[1].shape == pos.shape:
+            extra = cached[1]
+        else:
+            extra = self.general_acceleration(pos, vel, mass, t)
+        has = extra is not None
+        ex = extra if has else _EMPTY[d]
+        if self.integrator == "euler":
+            _kernels.step_euler(pos, vel, c, k, ex, has, dt, nt)
+        elif self.integrator == "exact":
+            _kernels.step_exact(pos, vel, c, k, ex, has, dt, nt)
+        elif not has:
+            _kernels.step_verlet_affine(pos, vel, c, k, dt, nt)
+        else:
+            h = 0.5 * dt
+            _kernels.kick_drift(pos, vel, c, k, ex, True, h, dt, nt)
+            extra = self.general_acceleration(pos, vel, mass, t + dt)
+            _kernels.kick(vel, c, k, extra, True, h, nt)
+            self._cached = (cache_key, extra)
+        for col in self.colliders:
+            hit |= col.collide(pos, vel)
+        if self._cached is not None and hit.any():
+            self._cached = None
+        return hit
+
+
+_EMPTY = {2: np.zeros((1, 2)), 3: np.zeros((1, 3))}

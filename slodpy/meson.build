@@ -1,0 +1,27 @@
+py.install_sources(
+  [
+    '__init__.py',
+    '__main__.py',
+    '_validate.py',
+    'cli.py',
+    'colliders.py',
+    'emitters.py',
+    'forces.py',
+    'integrate.py',
+    'log.py',
+    'nbody.py',
+    'particles.py',
+    'scenes.py',
+    'simulation.py',
+  ],
+  subdir: 'slodpy',
+)
+
+py.install_sources(
+  [
+    'slod/__init__.py',
+  ],
+  subdir: 'slodpy/slod',
+)
+
+subdir('_core')

@@ -1,0 +1,245 @@
+"""Particle storage: a structure of arrays with amortised growth and stable ids."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from slodpy import _validate as V
+
+__all__ = ["ParticleSet"]
+
+
+class ParticleSet:
+    """Alive particles as a structure of arrays.
+
+    Parameters
+    ----------
+    pos : array_like, shape (n, d)
+        Positions in metres, d = 2 or 3. Integer, float32 and read-only input
+        is accepted and copied to float64.
+    vel : array_like, shape (n, d), optional
+        Velocities in m/s (zeros by default).
+    mass : float or array_like, shape (n,), optional
+        Masses in kg, strictly positive (1 by default).
+    lifetime : float or array_like, shape (n,), optional
+        Seconds each particle lives; ``inf`` (default) means forever.
+    capacity : int, optional
+        Rows to reserve up front; storage grows by doubling beyond it.
+
+    Attributes
+    ----------
+    pos, vel : ndarray, shape (n, d)
+        Live, writable views of the first ``n`` rows (C-contiguous float64).
+    mass, age, lifetime : ndarray, shape (n,)
+        Mass in kg, age and lifetime in seconds.
+    ids : ndarray of int64, shape (n,)
+        Stable identifiers: assigned in emission order, never reused.
+
+    Notes
+    -----
+    Killing particles compacts the arrays while keeping the survivors in
+    their order, so ``ids`` stays increasing; :meth:`kill` returns the old
+    indices of the survivors so that indices held elsewhere (the cluster
+    index) can be remapped in one vectorised step.
+    """
+
+    def __init__(self, pos, vel=None, mass=1.0, *, lifetime=np.inf, capacity=None):
+        pos = V.as_points(pos, "pos", copy=True)
+        n, d = pos.shape
+        vel = np.zeros_like(pos) if vel is None else V.as_points(vel, "vel", d=d, n=n)
+        mass = V.as_masses(mass, "mass", n)
+        lifetime = self._lifetimes(lifetime, n)
+        cap = max(n, 16) if capacity is None else max(V.integer(capacity, "capacity", minimum=0), n)
+        self._d = d
+        self._alloc(cap)
+        self._n = n
+        self._pos[:n] = pos
+        self._vel[:n] = vel
+        self._mass[:n] = mass
+        self._age[:n] = 0.0
+        self._life[:n] = lifetime
+        self._ids[:n] = np.arange(n, dtype=np.int64)
+        self._next_id = n
+
+    @classmethod
+    def empty(cls, d: int = 3, capacity: int = 1024) -> ParticleSet:
+        """Return an empty set of dimension ``d`` (2 or 3) with room for ``capacity`` rows."""
+        d = V.integer(d, "d")
+        if d not in (2, 3):
+            raise ValueError(f"d must be 2 or 3, got {d}")
+        return cls(np.zeros((0, d)), capacity=capacity)
+
+    # -- storage -----------------------------------------------------------
+    def _alloc(self, cap: int) -> None:
+        d = self._d
+        self._pos = np.zeros((cap, d))
+        self._vel = np.zeros((cap, d))
+        self._mass = np.ones(cap)
+        self._age = np.zeros(cap)
+        self._life = np.full(cap, np.inf)
+        self._ids = np.zeros(cap, dtype=np.int64)
+
+    def _reserve(self, need: int) -> None:
+        cap = self._pos.shape[0]
+        if need <= cap:
+            return
+        new_cap = max(need, 2 * cap, 16)
+        n = self._n
+        old = (self._pos, self._vel, self._mass, self._age, self._life, self._ids)
+        self._alloc(new_cap)
+        for dst, src in zip(
+            (self._pos, self._vel, self._mass, self._age, self._life, self._ids), old, strict=True
+        ):
+            dst[:n] = src[:n]
+
+    @staticmethod
+    def _lifetimes(lifetime, n):
+        life = np.asarray(lifetime, dtype=np.float64)
+        if life.ndim == 0:
+            life = np.full(n, float(life))
+        if life.shape != (n,):
+            raise ValueError(f"lifetime must be a scalar or have shape ({n},), got {life.shape}")
+        if np.isnan(life).any() or (life <= 0).any():
+            raise ValueError("lifetime must be > 0 (inf for immortal particles)")
+        return life
+
+    # -- views -------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        """Number of alive particles."""
+        return self._n
+
+    def __len__(self) -> int:
+        return self._n
+
+    @property
+    def d(self) -> int:
+        """Spatial dimension (2 or 3)."""
+        return self._d
+
+    @property
+    def capacity(self) -> int:
+        """Rows currently allocated."""
+        return self._pos.shape[0]
+
+    @property
+    def pos(self) -> np.ndarray:
+        return self._pos[: self._n]
+
+    @property
+    def vel(self) -> np.ndarray:
+        return self._vel[: self._n]
+
+    @property
+    def mass(self) -> np.ndarray:
+        return self._mass[: self._n]
+
+    @property
+    def age(self) -> np.ndarray:
+        return self._age[: self._n]
+
+    @property
+    def lifetime(self) -> np.ndarray:
+        return self._life[: self._n]
+
+    @property
+    def ids(self) -> np.ndarray:
+        return self._ids[: self._n]
+
+    @property
+    def next_id(self) -> int:
+        """The id the next emitted particle will get."""
+        return self._next_id
+
+    # -- changes -----------------------------------------------------------
+    def emit(self, pos, vel=None, mass=1.0, lifetime=np.inf) -> slice:
+        """Append particles; return the slice of their new rows.
+
+        Parameters
+        ----------
+        pos : array_like, shape (m, d)
+            Positions in metres.
+        vel : array_like, shape (m, d), optional
+            Velocities in m/s (zeros by default).
+        mass : float or array_like, shape (m,)
+            Masses in kg, > 0.
+        lifetime : float or array_like, shape (m,)
+            Lifetimes in seconds, > 0 (inf for immortal).
+        """
+        pos = V.as_points(pos, "pos", d=self._d)
+        m = pos.shape[0]
+        vel = np.zeros_like(pos) if vel is None else V.as_points(vel, "vel", d=self._d, n=m)
+        mass = V.as_masses(mass, "mass", m)
+        life = self._lifetimes(lifetime, m)
+        n = self._n
+        self._reserve(n + m)
+        self._pos[n : n + m] = pos
+        self._vel[n : n + m] = vel
+        self._mass[n : n + m] = mass
+        self._age[n : n + m] = 0.0
+        self._life[n : n + m] = life
+        self._ids[n : n + m] = np.arange(self._next_id, self._next_id + m, dtype=np.int64)
+        self._next_id += m
+        self._n = n + m
+        return slice(n, n + m)
+
+    def kill(self, dead) -> np.ndarray:
+        """Remove particles; return the old row indices of the survivors, in order.
+
+        Parameters
+        ----------
+        dead : array_like of bool, shape (n,), or of int
+            A mask of the rows to remove, or their indices.
+        """
+        n = self._n
+        dead = np.asarray(dead)
+        if dead.dtype == bool:
+            if dead.shape != (n,):
+                raise ValueError(f"dead mask must have shape ({n},), got {dead.shape}")
+            mask = dead
+        else:
+            if dead.size and (dead.min() < 0 or dead.max() >= n):
+                raise ValueError("dead indices out of range")
+            mask = np.zeros(n, dtype=bool)
+            mask[dead.astype(np.intp)] = True
+        keep = np.flatnonzero(~mask)
+        m = keep.size
+        if m == n:
+            return keep
+        for arr in (self._pos, self._vel, self._mass, self._age, self._life, self._ids):
+            arr[:m] = arr[:n][keep]
+        self._n = m
+        return keep
+
+    def expired(self) -> np.ndarray:
+        """Boolean mask of particles whose age reached their lifetime."""
+        return self.age >= self.lifetime
+
+    def copy(self) -> ParticleSet:
+        """Return an independent copy (same ids, ages and capacity)."""
+        other = ParticleSet.__new__(ParticleSet)
+        other._d = self._d
+        other._n = self._n
+        other._next_id = self._next_id
+        other._pos = self._pos.copy()
+        other._vel = self._vel.copy()
+        other._mass = self._mass.copy()
+        other._age = self._age.copy()
+        other._life = self._life.copy()
+        other._ids = self._ids.copy()
+        return other
+
+    def total_mass(self) -> float:
+        """Total mass in kg."""
+        return float(self.mass.sum())
+
+    def momentum(self) -> np.ndarray:
+        """Total momentum in kg m/s, shape (d,)."""
+        return self.mass @ self.vel
+
+    def center_of_mass(self) -> np.ndarray:
+        """Mass-weighted mean position in metres, shape (d,)."""
+        return (self.mass @ self.pos) / self.mass.sum()
+
+    def __repr__(self) -> str:
+        return f"ParticleSet(n={self._n}, d={self._d}, capacity={self.capacity})"
