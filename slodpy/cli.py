@@ -1,1 +1,192 @@
-"""(being written)"""
+"""The ``slodpy`` command: run scenes, the demo, and report the build."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+
+__all__ = ["main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line and exit with code 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _positive_int(name):
+    def conv(text):
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+        if v < 1:
+            raise argparse.ArgumentTypeError(f"{name} must be >= 1, got {v}")
+        return v
+    return conv
+
+
+def _nonneg_int(name):
+    def conv(text):
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+        if v < 0:
+            raise argparse.ArgumentTypeError(f"{name} must be >= 0, got {v}")
+        return v
+    return conv
+
+
+def _positive_float(name):
+    def conv(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not (v > 0) or v == float("inf"):
+            raise argparse.ArgumentTypeError(f"{name} must be a finite number > 0, got {text}")
+        return v
+    return conv
+
+
+def _build_parser():
+    from slodpy import scenes
+
+    parser = _Parser(prog="slodpy", description="Simulation Level of Detail for particle systems.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    run = sub.add_parser("run", help="run a built-in scene")
+    run.add_argument("scene", metavar="SCENE", choices=scenes.names(),
+                     help="one of: " + ", ".join(scenes.names()))
+    run.add_argument("--steps", type=_nonneg_int("--steps"), default=None,
+                     help="steps to take (scene default if omitted)")
+    run.add_argument("--dt", type=_positive_float("--dt"), default=None, help="step in seconds")
+    run.add_argument("--seed", type=_nonneg_int("--seed"), default=0, help="random seed")
+    run.add_argument("--n", type=_positive_int("--n"), default=None, dest="n",
+                     help="particle count (scene-specific meaning: initial or target)")
+    run.add_argument("--log", default=None, metavar="FILE", help="write an HDF5 log here")
+    run.add_argument("--snapshot-every", type=_nonneg_int("--snapshot-every"), default=0,
+                     metavar="K", help="store particle snapshots every K steps in the log")
+    _add_slod_args(run)
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    demo = sub.add_parser("demo", help="run the demonstration and draw its figures")
+    demo.add_argument("--out", default="slodpy-demo", metavar="DIR", help="output folder")
+    demo.add_argument("--steps", type=_positive_int("--steps"), default=None)
+    demo.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    sub.add_parser("info", help="versions, OpenMP and threads")
+    return parser
+
+
+def _add_slod_args(p):
+    p.add_argument("--slod", action="store_true", help="simulate with SLOD (scene's own regions)")
+    p.add_argument("--max-cluster-size", type=_positive_int("--max-cluster-size"), default=None,
+                   metavar="K")
+    p.add_argument("--max-breadth", type=_positive_float("--max-breadth"), default=None,
+                   metavar="B", help="metres")
+    p.add_argument("--velocity-ratio", type=_positive_float("--velocity-ratio"), default=None)
+    p.add_argument("--relative-angle", type=_positive_float("--relative-angle"), default=None,
+                   help="degrees")
+    p.add_argument("--target-fps", type=_positive_float("--target-fps"), default=None,
+                   metavar="F", help="hold this frame rate by coarsening/refining")
+
+
+def _info() -> int:
+    import h5py
+    import numpy as np
+    import scipy
+
+    import slodpy
+    from slodpy._core import _info
+
+    rows = [
+        ("slodpy", slodpy.__version__),
+        ("python", platform.python_version()),
+        ("platform", platform.platform()),
+        ("numpy", np.__version__),
+        ("scipy", scipy.__version__),
+        ("h5py", f"{h5py.__version__} (HDF5 {h5py.version.hdf5_version})"),
+        ("openmp", (f"yes (_OPENMP {_info.openmp_version()})" if _info.openmp_enabled()
+                    else "no (compiled without OpenMP: kernels run on one thread)")),
+        ("threads", str(_info.max_threads())),
+        ("installed at", os.path.dirname(slodpy.__file__)),
+    ]
+    width = max(len(k) for k, _ in rows)
+    for k, v in rows:
+        print(f"{k:<{width}}  {v}")
+    return 0
+
+
+def _run(args) -> int:
+    from slodpy import scenes
+    from slodpy.log import Recorder
+
+    overrides = {"seed": args.seed}
+    if args.dt is not None:
+        overrides["dt"] = args.dt
+    if args.n is not None:
+        overrides["n"] = args.n
+    sim = scenes.build(args.scene, **overrides)
+    scenes.configure_slod(sim, enabled=args.slod, max_cluster_size=args.max_cluster_size,
+                          max_breadth=args.max_breadth, velocity_ratio=args.velocity_ratio,
+                          relative_angle=args.relative_angle, target_fps=args.target_fps)
+    steps = sim.meta["steps"] if args.steps is None else args.steps
+    rec = None
+    if args.log:
+        rec = Recorder(args.log, scene=args.scene, params=sim.meta, seed=args.seed,
+                       snapshot_every=args.snapshot_every)
+        sim.add_hook(rec)
+    try:
+        stats = sim.run(steps, progress=not args.no_progress and None)
+    finally:
+        if rec is not None:
+            rec.close()
+    _summary(args.scene, sim, stats, args.log)
+    return 0
+
+
+def _summary(name, sim, stats, log):
+    import numpy as np
+
+    wall = np.array([s["wall_time"] for s in stats]) if stats else np.zeros(1)
+    ent = stats[-1]["n_entities"] if stats else 0
+    mode = "SLOD" if sim.slod is not None else "full detail"
+    fps = 1.0 / np.median(wall) if np.median(wall) > 0 else float("inf")
+    print(f"{name} ({mode}): {sim.step_count} steps, t = {sim.t:.3f} s simulated, "
+          f"{sim.particles.n} particles, {ent} bodies stepped, "
+          f"median {1e3 * np.median(wall):.2f} ms/step ({fps:.0f} fps)")
+    if log:
+        print(f"log written to {log}")
+
+
+def _demo(args) -> int:
+    from slodpy import demo
+
+    return demo.run_demo(args.out, steps=args.steps, progress=not args.no_progress and None)
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``slodpy`` command; returns the exit code."""
+    parser = _build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "info":
+            return _info()
+        if args.command == "run":
+            return _run(args)
+        if args.command == "demo":
+            return _demo(args)
+    except (ValueError, OSError) as exc:
+        print(f"slodpy {args.command}: error: {exc}".splitlines()[0], file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("slodpy: interrupted", file=sys.stderr)
+        return 130
+    parser.error(f"unknown command {args.command!r}")
+    return 2

@@ -30,14 +30,20 @@ class ParticleSet:
     ----------
     pos, vel : ndarray, shape (n, d)
         Live, writable views of the first ``n`` rows (C-contiguous float64).
-    mass, age, lifetime : ndarray, shape (n,)
-        Mass in kg, age and lifetime in seconds.
+    mass, lifetime : ndarray, shape (n,)
+        Mass in kg; lifetime in seconds.
+    age : ndarray, shape (n,)
+        Seconds since each particle was emitted (a computed copy).
+    time : float
+        The set's clock in seconds (advanced by :meth:`advance`).
     ids : ndarray of int64, shape (n,)
         Stable identifiers: assigned in emission order, never reused.
 
     Notes
     -----
-    Killing particles compacts the arrays while keeping the survivors in
+    Ages are not stored: each particle keeps its birth and death times, and
+    the earliest death time is cached, so a step in which nobody dies costs
+    nothing here (no pass over the particles). Killing particles compacts the arrays while keeping the survivors in
     their order, so ``ids`` stays increasing; :meth:`kill` returns the old
     indices of the survivors so that indices held elsewhere (the cluster
     index) can be remapped in one vectorised step.
@@ -56,10 +62,12 @@ class ParticleSet:
         self._pos[:n] = pos
         self._vel[:n] = vel
         self._mass[:n] = mass
-        self._age[:n] = 0.0
+        self._time = 0.0
+        self._birth[:n] = 0.0
         self._life[:n] = lifetime
         self._ids[:n] = np.arange(n, dtype=np.int64)
         self._next_id = n
+        self._next_death = float(lifetime.min()) if n else np.inf
 
     @classmethod
     def empty(cls, d: int = 3, capacity: int = 1024) -> ParticleSet:
@@ -75,7 +83,7 @@ class ParticleSet:
         self._pos = np.zeros((cap, d))
         self._vel = np.zeros((cap, d))
         self._mass = np.ones(cap)
-        self._age = np.zeros(cap)
+        self._birth = np.zeros(cap)
         self._life = np.full(cap, np.inf)
         self._ids = np.zeros(cap, dtype=np.int64)
 
@@ -85,12 +93,13 @@ class ParticleSet:
             return
         new_cap = max(need, 2 * cap, 16)
         n = self._n
-        old = (self._pos, self._vel, self._mass, self._age, self._life, self._ids)
+        old = self._arrays()
         self._alloc(new_cap)
-        for dst, src in zip(
-            (self._pos, self._vel, self._mass, self._age, self._life, self._ids), old, strict=True
-        ):
+        for dst, src in zip(self._arrays(), old, strict=True):
             dst[:n] = src[:n]
+
+    def _arrays(self):
+        return (self._pos, self._vel, self._mass, self._birth, self._life, self._ids)
 
     @staticmethod
     def _lifetimes(lifetime, n):
@@ -136,7 +145,11 @@ class ParticleSet:
 
     @property
     def age(self) -> np.ndarray:
-        return self._age[: self._n]
+        return self._time - self._birth[: self._n]
+
+    @property
+    def time(self) -> float:
+        return self._time
 
     @property
     def lifetime(self) -> np.ndarray:
@@ -176,8 +189,10 @@ class ParticleSet:
         self._pos[n : n + m] = pos
         self._vel[n : n + m] = vel
         self._mass[n : n + m] = mass
-        self._age[n : n + m] = 0.0
+        self._birth[n : n + m] = self._time
         self._life[n : n + m] = life
+        if m:
+            self._next_death = min(self._next_death, self._time + float(life.min()))
         self._ids[n : n + m] = np.arange(self._next_id, self._next_id + m, dtype=np.int64)
         self._next_id += m
         self._n = n + m
@@ -206,14 +221,25 @@ class ParticleSet:
         m = keep.size
         if m == n:
             return keep
-        for arr in (self._pos, self._vel, self._mass, self._age, self._life, self._ids):
+        for arr in self._arrays():
             arr[:m] = arr[:n][keep]
         self._n = m
+        self._next_death = float((self._birth[:m] + self._life[:m]).min()) if m else np.inf
         return keep
+
+    def advance(self, dt: float) -> None:
+        """Age every particle by ``dt`` seconds."""
+        self._time += float(dt)
+
+    def any_expired(self) -> bool:
+        """True if some particle's age reached its lifetime (O(1) when none did)."""
+        return self._n > 0 and self._time >= self._next_death
 
     def expired(self) -> np.ndarray:
         """Boolean mask of particles whose age reached their lifetime."""
-        return self.age >= self.lifetime
+        if not self.any_expired():
+            return np.zeros(self._n, dtype=bool)
+        return self._time - self._birth[: self._n] >= self._life[: self._n]
 
     def copy(self) -> ParticleSet:
         """Return an independent copy (same ids, ages and capacity)."""
@@ -224,7 +250,9 @@ class ParticleSet:
         other._pos = self._pos.copy()
         other._vel = self._vel.copy()
         other._mass = self._mass.copy()
-        other._age = self._age.copy()
+        other._time = self._time
+        other._next_death = self._next_death
+        other._birth = self._birth.copy()
         other._life = self._life.copy()
         other._ids = self._ids.copy()
         return other

@@ -192,9 +192,9 @@ class Simulation:
             extra = self._slod.step(self.engine, self.t, self.dt)
             n_entities = extra.pop("n_entities")
             n_coll = extra.pop("n_collisions")
-        p.age[:] += self.dt
+        p.advance(self.dt)
         n_killed = 0
-        if p.n:
+        if p.any_expired():
             dead = p.expired()
             n_killed = int(np.count_nonzero(dead))
             if n_killed:

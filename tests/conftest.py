@@ -1,0 +1,31 @@
+"""Shared test set-up.
+
+The tests must exercise the *installed*, compiled package. pytest runs in
+importlib mode (pyproject.toml), which never puts the repository root on
+sys.path; this guard makes the failure explicit if something else does.
+"""
+
+import os
+
+import matplotlib
+import pytest
+
+matplotlib.use("Agg")
+
+import slodpy  # noqa: E402
+from slodpy._core import _info  # noqa: E402,F401  (fails fast if not compiled)
+
+os.environ.setdefault("SLODPY_NO_PROGRESS", "1")
+
+
+@pytest.fixture
+def rng():
+    """A fixed-seed random generator, so every test is deterministic."""
+    import numpy as np
+
+    return np.random.default_rng(12345)
+
+
+def pytest_report_header(config):
+    return f"slodpy {slodpy.__version__} from {os.path.dirname(slodpy.__file__)}, " \
+           f"OpenMP {'on' if _info.openmp_enabled() else 'off'}, {_info.max_threads()} threads"
