@@ -9,6 +9,7 @@ clusters' centres of mass, and every member follows its cluster.
 from slodpy.colliders import Collider, Plane
 from slodpy.forces import Drag, Force, Gravity
 from slodpy.integrate import Engine
+from slodpy.log import Recorder, read_log
 from slodpy.particles import ParticleSet
 from slodpy.simulation import CostModelClock, Simulation
 
@@ -23,6 +24,8 @@ __all__ = [
     "Gravity",
     "ParticleSet",
     "Plane",
+    "Recorder",
     "Simulation",
     "__version__",
+    "read_log",
 ]
