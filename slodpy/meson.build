@@ -5,6 +5,7 @@ py.install_sources(
     '_validate.py',
     'cli.py',
     'colliders.py',
+    'demo.py',
     'emitters.py',
     'forces.py',
     'integrate.py',

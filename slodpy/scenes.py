@@ -1,1 +1,312 @@
-"""(being written)"""
+"""Built-in scenes: fountain, streams, smoke and galaxy.
+
+Each scene is built from the public API only, so the code below doubles as
+a set of examples. :func:`build` returns a :class:`slodpy.Simulation` whose
+``meta`` dict records the scene's name, parameters and default step count.
+Up is the last axis; lengths in metres, times in seconds (the galaxy is in
+N-body units, G = 1).
+"""
+
+from __future__ import annotations
+
+import inspect
+
+import numpy as np
+
+from slodpy import _validate as V
+from slodpy.colliders import Cone, HeightField, Plane
+from slodpy.emitters import ConeEmitter, DiskEmitter, PointEmitter
+from slodpy.forces import Buoyancy, Drag, Gravity, Turbulence, Wind
+from slodpy.particles import ParticleSet
+from slodpy.simulation import Simulation
+
+__all__ = ["build", "names", "fountain", "streams", "smoke", "galaxy", "terrain_heights"]
+
+G_EARTH = 9.81
+
+
+def terrain_heights(nx=65, ny=65, extent=(-8.0, 8.0, -8.0, 8.0), amplitude=0.25, seed=0):
+    """An uneven basin: a shallow bowl plus smooth random bumps, heights in m, shape (ny, nx)."""
+    rng = np.random.default_rng(seed)
+    x = np.linspace(extent[0], extent[1], nx)
+    y = np.linspace(extent[2], extent[3], ny)
+    xx, yy = np.meshgrid(x, y)
+    r2 = xx**2 + yy**2
+    h = 0.004 * r2
+    for _ in range(6):
+        kx, ky = rng.normal(scale=0.8, size=2)
+        h += amplitude / 6 * np.sin(kx * xx + ky * yy + rng.uniform(0, 2 * np.pi))
+    return h - h.min() - 0.3
+
+
+def _ballistic_prefill(emitter, n, g, k, lifetime, ground):
+    """Place ``n`` particles where a steady fountain would have them.
+
+    Ages are uniform in [0, lifetime); each particle follows the exact
+    solution of dv/dt = g - k v from the emitter; those that would be below
+    ``ground(x, y)`` are put on it at rest. Their remaining lifetime is
+    ``lifetime - age``.
+    """
+    rng = np.random.default_rng(emitter.seed + 7919)
+    pos0, vel0, mass, _ = emitter.sample(n)
+    age = rng.uniform(0.0, lifetime, n)
+    v_inf = g / k
+    decay = -np.expm1(-k * age) / k
+    pos = pos0 + v_inf * age[:, None] + (vel0 - v_inf) * decay[:, None]
+    vel = v_inf + (vel0 - v_inf) * np.exp(-k * age)[:, None]
+    floor = ground(pos)
+    landed = pos[:, -1] < floor
+    pos[landed, -1] = floor[landed]
+    vel[landed] = 0.0
+    return pos, vel, mass, lifetime - age
+
+
+def fountain(*, n=20_000, seed=0, dt=1 / 60, lifetime=4.0, speed=7.5, spread=10.0,
+             drag=0.15, restitution=0.3, friction=0.4, prefill=False, terrain=True, d=3):
+    """A water fountain: a jet from a nozzle, gravity, drag, falling onto uneven ground.
+
+    Parameters
+    ----------
+    n : int
+        Particles alive in the steady state (the emission rate is
+        ``n / lifetime`` per second). With ``lifetime=inf`` the count grows
+        without bound, ``n / 4`` per second.
+    seed : int
+        Seeds the emitter (and the terrain).
+    dt : float
+        Step in s.
+    lifetime : float
+        Seconds each drop lives.
+    speed, spread : float
+        Jet speed (m/s) and half-angle of the jet (degrees).
+    drag : float
+        Linear drag rate, 1/s.
+    restitution, friction : float
+        Of the ground.
+    prefill : bool
+        Start in the steady state (``n`` particles already on their way)
+        rather than empty: what benchmarks at a fixed size want.
+    terrain : bool
+        An uneven height field (True) or a flat plane.
+    d : {2, 3}
+        Dimension.
+    """
+    d = V.integer(d, "d")
+    if d not in (2, 3):
+        raise ValueError(f"d must be 2 or 3, got {d}")
+    n = V.integer(n, "n", minimum=0)
+    lifetime = V.positive(lifetime, "lifetime")
+    rate = n / lifetime if np.isfinite(lifetime) else n / 4.0
+    nozzle = np.zeros(d)
+    nozzle[-1] = 0.5
+    emitter = PointEmitter(nozzle, rate=rate, speed=speed, speed_jitter=0.05, spread=spread,
+                           mass=1e-3, lifetime=lifetime, lifetime_jitter=0.1 if np.isfinite(
+                               lifetime) else 0.0, seed=seed)
+    g = np.zeros(d)
+    g[-1] = -G_EARTH
+    extent = (-8.0, 8.0, -8.0, 8.0)[: 2 * (d - 1)]
+    if terrain:
+        h = terrain_heights(seed=seed + 1)
+        ground = HeightField(h if d == 3 else h[h.shape[0] // 2], extent,
+                             restitution=restitution, friction=friction)
+    else:
+        up = np.zeros(d)
+        up[-1] = 1.0
+        ground = Plane(up, -0.3, restitution=restitution, friction=friction)
+    particles = ParticleSet.empty(d=d, capacity=max(16, int(1.2 * n)))
+    if prefill and n:
+        life = lifetime if np.isfinite(lifetime) else 4.0
+        if terrain:
+            def floor(pos):
+                return ground.height(pos[:, :-1])
+        else:
+            def floor(pos):
+                return np.full(len(pos), -0.3)
+        particles.emit(*_ballistic_prefill(emitter, n, g, drag, life, floor))
+        emitter.reset()
+    sim = Simulation(particles, forces=[Gravity(g), Drag(drag)], colliders=[ground],
+                     emitters=[emitter], integrator="verlet", dt=dt)
+    sim.meta = {"scene": "fountain", "steps": 600, "seed": seed, "n": n, "dt": dt,
+                "lifetime": lifetime, "speed": speed, "spread": spread, "drag": drag,
+                "prefill": bool(prefill), "terrain": bool(terrain), "d": d,
+                "nozzle": nozzle.tolist()}
+    return sim
+
+
+def streams(*, n=6_000, seed=0, dt=1 / 120, speed=2.1, lifetime=3.0, restitution=0.6,
+            friction=0.1):
+    """Two particle streams hitting two cones (the paper's close-up).
+
+    Two jets aim at two cones standing on a plane, one on each side. Under
+    SLOD the scene's regions put one cone in a fine region and the other in
+    a coarse one, so the coarse cone shows the unnatural bounces of big
+    clusters and the fine one does not.
+
+    Parameters
+    ----------
+    n : int
+        Particles alive in the steady state (both streams together).
+    seed : int
+    dt, speed, lifetime : float
+        Step (s), jet speed (m/s), particle lifetime (s).
+    restitution, friction : float
+        Of the cones and the floor.
+    """
+    n = V.integer(n, "n", minimum=0)
+    rate = n / lifetime / 2
+    cones = [
+        Cone(apex=(-1.5, 0.0, 1.0), half_angle=35.0, height=1.0, restitution=restitution,
+             friction=friction),
+        Cone(apex=(1.5, 0.0, 1.0), half_angle=35.0, height=1.0, restitution=restitution,
+             friction=friction),
+    ]
+    emitters = []
+    for k, x in enumerate((-1.5, 1.5)):
+        # launched from the left, 1.6 m above the tip: at 2.1 m/s along (3, 0, 1)
+        # the stream falls ~1.25 m sideways onto the cone's tip
+        src = np.array([x - 1.25, 0.0, 2.6])
+        direction = np.array([3.0, 0.0, 1.0])
+        emitters.append(PointEmitter(src, rate=rate, speed=speed, spread=3.0,
+                                     direction=direction, mass=1e-3, lifetime=lifetime,
+                                     seed=seed * 2 + k))
+    floor = Plane((0, 0, 1), 0.0, restitution=restitution * 0.5, friction=0.5)
+    sim = Simulation(ParticleSet.empty(d=3, capacity=max(16, int(1.2 * n))),
+                     forces=[Gravity(), Drag(0.05)], colliders=[*cones, floor],
+                     emitters=emitters, integrator="verlet", dt=dt)
+    sim.meta = {"scene": "streams", "steps": 480, "seed": seed, "n": n, "dt": dt,
+                "speed": speed, "lifetime": lifetime,
+                "cones": [c.apex.tolist() for c in cones]}
+    return sim
+
+
+def smoke(*, n=20_000, seed=0, dt=1 / 30, lifetime=6.0, turbulence=2.0, wind=(0.8, 0.0, 0.0),
+          buoyancy=1.5, prefill=False):
+    """Smoke: a plume from a disk on the ground, buoyancy, wind and curl-noise turbulence.
+
+    Parameters
+    ----------
+    n : int
+        Particles alive in the steady state.
+    seed : int
+        Seeds the emitter, the gusts and the turbulence.
+    dt, lifetime : float
+        Step and particle lifetime in s.
+    turbulence : float
+        Amplitude of the turbulent acceleration, m/s^2.
+    wind : sequence of 3 float
+        Steady wind, m/s.
+    buoyancy : float
+        Upward acceleration at the ground, m/s^2, decaying with a 4 m scale height.
+    prefill : bool
+        Start with ``n`` particles spread up the plume (random ages) instead of empty.
+    """
+    n = V.integer(n, "n", minimum=0)
+    lifetime = V.positive(lifetime, "lifetime")
+    source = DiskEmitter((0.0, 0.0, 0.1), 0.6, rate=n / lifetime, speed=0.6, spread=20.0,
+                         mass=1e-4, lifetime=lifetime, lifetime_jitter=0.2, seed=seed)
+    forces = [
+        Buoyancy(buoyancy, scale_height=4.0),
+        Wind(wind, k=0.4, gust_amplitude=0.5, gust_period=3.0, seed=seed + 1),
+        Turbulence(turbulence, scale=1.5, octaves=3, seed=seed + 2, time_scale=2.0),
+        Drag(0.3),
+    ]
+    particles = ParticleSet.empty(d=3, capacity=max(16, int(1.2 * n)))
+    if prefill and n:
+        rng = np.random.default_rng(seed + 3)
+        pos, vel, mass, life = source.sample(n)
+        age = rng.uniform(0, lifetime, n)
+        rise = 1.2 * age
+        pos = pos + np.column_stack([0.8 * age, np.zeros(n), rise])
+        pos += rng.normal(scale=0.15, size=pos.shape) * (1 + age)[:, None]
+        pos[:, 2] = np.maximum(pos[:, 2], 0.0)
+        particles.emit(pos, vel, mass, np.maximum(life - age, 1e-3))
+        source.reset()
+    floor = Plane((0, 0, 1), 0.0, restitution=0.0, friction=0.5)
+    sim = Simulation(particles, forces=forces, colliders=[floor], emitters=[source],
+                     integrator="exact", dt=dt)
+    sim.meta = {"scene": "smoke", "steps": 300, "seed": seed, "n": n, "dt": dt,
+                "lifetime": lifetime, "turbulence": turbulence, "wind": list(wind),
+                "buoyancy": buoyancy, "prefill": bool(prefill)}
+    return sim
+
+
+_SCENES = {"fountain": fountain, "streams": streams, "smoke": smoke}
+
+
+def galaxy(**kwargs):  # replaced below when slodpy.nbody provides the Plummer sampler
+    raise ValueError("the galaxy scene needs slodpy.nbody")
+
+
+def names() -> list[str]:
+    """Names of the built-in scenes."""
+    return sorted(_SCENES)
+
+
+def build(name: str, **overrides) -> Simulation:
+    """Build a scene by name.
+
+    Parameters
+    ----------
+    name : str
+        One of :func:`names`.
+    **overrides
+        Keyword parameters of the scene function (``n``, ``seed``, ``dt``...).
+
+    Returns
+    -------
+    Simulation
+        With ``sim.meta`` holding the scene name, parameters and default steps.
+    """
+    if name not in _SCENES:
+        raise ValueError(f"unknown scene {name!r}; choose from {', '.join(names())}")
+    fn = _SCENES[name]
+    allowed = set(inspect.signature(fn).parameters)
+    bad = sorted(set(overrides) - allowed)
+    if bad:
+        raise ValueError(f"scene {name!r} has no parameter {bad[0]!r}; "
+                         f"it takes {', '.join(sorted(allowed))}")
+    return fn(**overrides)
+
+
+def configure_slod(sim, *, enabled=False, max_cluster_size=None, max_breadth=None,
+                   velocity_ratio=None, relative_angle=None, target_fps=None):
+    """Switch SLOD (and the frame-rate controller) on a built scene, as the CLI does.
+
+    Parameters
+    ----------
+    sim : Simulation
+        A scene from :func:`build`.
+    enabled : bool
+        Use SLOD. The other arguments need it.
+    max_cluster_size, max_breadth, velocity_ratio, relative_angle : optional
+        Override the scene's SLOD parameters.
+    target_fps : float, optional
+        Hold this frame rate with a :class:`slodpy.slod.FrameRateController`.
+    """
+    given = {k: v for k, v in {"max_cluster_size": max_cluster_size, "max_breadth": max_breadth,
+                               "velocity_ratio": velocity_ratio,
+                               "relative_angle": relative_angle,
+                               "target_fps": target_fps}.items() if v is not None}
+    if not enabled:
+        if given:
+            flag = "--" + next(iter(given)).replace("_", "-")
+            raise ValueError(f"{flag} needs --slod")
+        return sim
+    from slodpy.slod import FrameRateController, RegionSet, SLODParams
+
+    meta = sim.meta
+    make_regions = _SLOD_DEFAULTS.get(meta["scene"])
+    fps = given.pop("target_fps", None)
+    settings = make_regions(meta) if make_regions is not None else RegionSet(SLODParams(4, 0.5))
+    if given:
+        settings = settings.with_background(**given) if isinstance(settings, RegionSet) \
+            else SLODParams(**{**settings.to_dict(), **given})
+    sim.slod = settings
+    if fps is not None:
+        sim.add_hook(FrameRateController(fps))
+    meta["slod"] = True
+    meta["target_fps"] = fps
+    return sim
+
+
+_SLOD_DEFAULTS = {}
