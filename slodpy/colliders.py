@@ -85,7 +85,8 @@ class Plane(Collider):
 
     def _check_dim(self, pos):
         if pos.shape[1] != self.normal.shape[0]:
-            raise ValueError(f"Plane normal is {self.normal.shape[0]}-D but bodies are {pos.shape[1]}-D")
+            raise ValueError(f"Plane normal is {self.normal.shape[0]}-D "
+                             f"but bodies are {pos.shape[1]}-D")
 
     def inside(self, pos):
         pos = np.asarray(pos, dtype=np.float64)

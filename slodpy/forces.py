@@ -19,7 +19,7 @@ import numpy as np
 
 from slodpy import _validate as V
 
-__all__ = ["Force", "Gravity", "Drag"]
+__all__ = ["Force", "Gravity", "Drag", "Wind", "Turbulence", "Vortex", "Attractor", "Buoyancy"]
 
 
 class Force:
@@ -73,12 +73,13 @@ class Force:
         n, d = pos.shape
         vel = V.as_points(vel, "vel", d=d, n=n)
         mass = np.ones(n) if mass is None else V.as_masses(mass, "mass", n)
+        t = V.real(t, "t")
         c, k = self.affine(d)
         out = np.empty((n, d))
         out[:] = c
         out -= k * vel
         if self.has_general:
-            self.accumulate(pos, vel, mass, float(t), out)
+            self.accumulate(pos, vel, mass, t, out)
         return out
 
 
@@ -131,7 +132,8 @@ class Drag(Force):
     def __init__(self, k, *, quadratic: bool = False, air_velocity=None):
         self.k = V.positive(k, "k", allow_zero=True)
         self.quadratic = bool(quadratic)
-        self.air_velocity = None if air_velocity is None else V.as_vector(air_velocity, "air_velocity")
+        self.air_velocity = (None if air_velocity is None
+                             else V.as_vector(air_velocity, "air_velocity"))
         self.has_general = self.quadratic
 
     def _u(self, d):
@@ -154,3 +156,407 @@ class Drag(Force):
 
     def __repr__(self):
         return f"Drag(k={self.k}, quadratic={self.quadratic})"
+
+
+def _check_dim(name: str, vec: np.ndarray, d: int) -> None:
+    if vec.shape[0] != d:
+        raise ValueError(f"{name} has {vec.shape[0]} components but the bodies are {d}-D")
+
+
+def _unit(x, name: str, d: int | None = None) -> np.ndarray:
+    """``x`` as a unit vector; ValueError naming ``name`` if it is zero or not finite."""
+    v = V.as_vector(x, name, d)
+    norm = float(np.linalg.norm(v))
+    if norm == 0.0:
+        raise ValueError(f"{name} must be a non-zero vector")
+    return v / norm
+
+
+def _rows(a: np.ndarray) -> np.ndarray:
+    """Row-wise squared norms of an (n, d) array."""
+    return np.einsum("ij,ij->i", a, a)
+
+
+class Wind(Force):
+    """Wind: linear drag towards a steady wind velocity, plus smooth gusts.
+
+    The body is dragged towards the air velocity ``w + g(t)``::
+
+        a = k (w + g(t) - v)
+
+    The steady part ``k w - k v`` is affine (so the ``"exact"`` integrator is
+    stable for any ``k``); the gusts add ``k g(t)``, uniform in space, so a
+    cluster is pushed exactly as each of its members.
+
+    Parameters
+    ----------
+    velocity : array_like, shape (d,)
+        Steady wind velocity ``w`` in m/s; its length sets the dimension.
+    k : float, default 1.0
+        Drag rate in 1/s (>= 0).
+    gust_amplitude : float, default 0.0
+        RMS magnitude of the gust velocity ``g(t)`` in m/s (>= 0); 0 for
+        steady wind.
+    gust_period : float, default 2.0
+        Typical period of a gust in seconds (> 0): ``g`` is a sum of
+        ``gust_modes`` sinusoids with angular frequencies drawn uniformly in
+        ``[0.5, 1.5] * 2 pi / gust_period``, random directions and phases.
+    gust_modes : int, default 4
+        Number of sinusoids (>= 1).
+    seed : int, default 0
+        Seed of the gust pattern: the same seed gives the same gusts.
+    """
+
+    def __init__(self, velocity, k=1.0, *, gust_amplitude=0.0, gust_period=2.0, gust_modes=4,
+                 seed=0):
+        self.velocity = V.as_vector(velocity, "velocity")
+        self.k = V.positive(k, "k", allow_zero=True)
+        self.gust_amplitude = V.positive(gust_amplitude, "gust_amplitude", allow_zero=True)
+        self.gust_period = V.positive(gust_period, "gust_period")
+        self.gust_modes = V.integer(gust_modes, "gust_modes", minimum=1)
+        self.seed = V.integer(seed, "seed", minimum=0)
+        d = self.velocity.shape[0]
+        rng = np.random.default_rng(self.seed)
+        m = self.gust_modes
+        amp = rng.standard_normal((m, d))
+        # mean square of sum_q A_q sin(.) is sum_q |A_q|^2 / 2: scale it to gust_amplitude^2
+        amp *= self.gust_amplitude / np.sqrt(0.5 * np.sum(amp * amp))
+        self._gust_amp = amp
+        self._gust_omega = 2.0 * np.pi / self.gust_period * rng.uniform(0.5, 1.5, m)
+        self._gust_phase = rng.uniform(0.0, 2.0 * np.pi, m)
+        self.has_general = self.gust_amplitude > 0 and self.k > 0
+
+    def gust(self, t) -> np.ndarray:
+        """The gust part ``g(t)`` of the wind velocity at time ``t`` (s), in m/s, shape (d,)."""
+        t = V.real(t, "t")
+        return np.sin(self._gust_omega * t + self._gust_phase) @ self._gust_amp
+
+    def affine(self, d):
+        _check_dim("Wind velocity", self.velocity, d)
+        return self.k * self.velocity, self.k
+
+    def accumulate(self, pos, vel, mass, t, out):
+        _check_dim("Wind velocity", self.velocity, out.shape[1])
+        out += self.k * self.gust(t)
+
+    def __repr__(self):
+        return (f"Wind(velocity={self.velocity.tolist()}, k={self.k}, "
+                f"gust_amplitude={self.gust_amplitude}, gust_period={self.gust_period})")
+
+
+class Turbulence(Force):
+    """Divergence-free turbulence: the curl of a random multi-octave vector potential.
+
+    The potential is a sum of random plane waves (``modes`` per octave)::
+
+        psi(x, t) = sum_q A_q sin(k_q . x + omega_q t + phi_q)
+
+    and the acceleration is its curl, computed analytically::
+
+        a(x, t) = sum_q (k_q x A_q) cos(k_q . x + omega_q t + phi_q)
+
+    so ``div a = 0`` exactly (each term is a transverse wave, ``k_q . (k_q x A_q) = 0``),
+    whatever the rounding of the cosine. In 2-D ``psi`` is a scalar stream
+    function and ``a = (d psi / dy, -d psi / dx)``. The field depends on
+    position and time only, so it acts on cluster centres of mass unchanged.
+
+    Parameters
+    ----------
+    amplitude : float
+        RMS magnitude of the acceleration in m/s^2 (>= 0), averaged over space.
+    scale : float
+        Wavelength of the largest eddies (the first octave) in m (> 0).
+    octaves : int, default 3
+        Number of octaves (>= 1); octave ``o`` has wavelengths
+        ``scale / lacunarity**o`` and amplitude weight ``gain**o``.
+    seed : int, default 0
+        Seed of the random modes: the same seed gives the same field.
+    time_scale : float or None, default 1.0
+        Correlation time of the first octave in s (> 0): mode frequencies are
+        drawn in ``[0.5, 1.5] * 2 pi / time_scale`` and grow as
+        ``lacunarity**(2 o / 3)`` with the octave (Kolmogorov eddy turnover).
+        None freezes the field.
+    modes : int, default 8
+        Plane waves per octave (>= 1). Cost per body is ``octaves * modes``
+        cosines.
+    lacunarity : float, default 2.0
+        Wavenumber ratio between octaves (> 1).
+    gain : float, default 0.5
+        Amplitude ratio between octaves (> 0).
+    workers : int, optional
+        Threads of the compiled kernel (all by default). The result does not
+        depend on it.
+
+    Notes
+    -----
+    Wave vectors have uniformly random directions and magnitudes drawn
+    log-uniformly within a factor 1.25 of ``2 pi lacunarity**o / scale``. The
+    cosine is evaluated by a polynomial accurate to about 1e-11 (absolute).
+    """
+
+    has_general = True
+
+    def __init__(self, amplitude, scale, octaves=3, *, seed=0, time_scale=1.0, modes=8,
+                 lacunarity=2.0, gain=0.5, workers=None):
+        self.amplitude = V.positive(amplitude, "amplitude", allow_zero=True)
+        self.scale = V.positive(scale, "scale")
+        self.octaves = V.integer(octaves, "octaves", minimum=1)
+        self.seed = V.integer(seed, "seed", minimum=0)
+        self.time_scale = None if time_scale is None else V.positive(time_scale, "time_scale")
+        self.modes = V.integer(modes, "modes", minimum=1)
+        self.lacunarity = V.real(lacunarity, "lacunarity")
+        if self.lacunarity <= 1.0:
+            raise ValueError(f"lacunarity must be > 1, got {self.lacunarity!r}")
+        self.gain = V.positive(gain, "gain")
+        self._nthreads = V.threads(workers)
+        self._tables = {}
+
+    def _modes(self, d: int):
+        """(wavevec (m, d), coef (m, d), potential amplitude (m, c), phase (m,), omega (m,))."""
+        if d not in (2, 3):
+            raise ValueError(f"Turbulence needs 2-D or 3-D bodies, got d = {d}")
+        if d in self._tables:
+            return self._tables[d]
+        rng = np.random.default_rng([self.seed, d])
+        m, n_oct = self.modes, self.octaves
+        octave = np.repeat(np.arange(n_oct), m)
+        mtot = octave.size
+        direction = rng.standard_normal((mtot, d))
+        direction /= np.linalg.norm(direction, axis=1)[:, None]
+        kmag = 2.0 * np.pi / self.scale * self.lacunarity ** octave \
+            * np.exp(rng.uniform(-np.log(1.25), np.log(1.25), mtot))
+        wavevec = direction * kmag[:, None]
+        weight = self.gain ** octave
+        if d == 3:
+            # curl coefficient k x A, perpendicular to k, of length weight
+            b = np.cross(wavevec, rng.standard_normal((mtot, 3)))
+            b *= (weight / np.linalg.norm(b, axis=1))[:, None]
+        else:
+            sign = rng.choice([-1.0, 1.0], mtot)
+            b = np.stack([direction[:, 1], -direction[:, 0]], axis=1) * (sign * weight)[:, None]
+        phase = rng.uniform(0.0, 2.0 * np.pi, mtot)
+        if self.time_scale is None:
+            omega = np.zeros(mtot)
+        else:
+            omega = 2.0 * np.pi / self.time_scale * rng.uniform(0.5, 1.5, mtot) \
+                * rng.choice([-1.0, 1.0], mtot) * self.lacunarity ** (2.0 * octave / 3.0)
+        # mean square of sum_q B_q cos(.) over space is sum_q |B_q|^2 / 2
+        b *= self.amplitude / np.sqrt(0.5 * np.sum(b * b))
+        if d == 3:
+            # A = (B x k) / |k|^2 so that k x A = B (B is perpendicular to k)
+            pot = np.cross(b, wavevec) / (kmag * kmag)[:, None]
+        else:
+            # a = sum psi_q (k_y, -k_x) cos(.): psi_q = B_q . (k_y, -k_x) / |k|^2
+            pot = (b[:, 0] * wavevec[:, 1] - b[:, 1] * wavevec[:, 0]) / (kmag * kmag)
+            pot = pot[:, None]
+        table = (
+            np.ascontiguousarray(wavevec.T), np.ascontiguousarray(b.T), wavevec, pot,
+            phase, omega,
+        )
+        self._tables[d] = table
+        return table
+
+    def _phase(self, table, t):
+        return table[4] + table[5] * t
+
+    def accumulate(self, pos, vel, mass, t, out):
+        from slodpy._core import _fields
+
+        wavevec_t, coef_t, _, _, _, _ = table = self._modes(pos.shape[1])
+        pos = np.ascontiguousarray(pos, dtype=np.float64)
+        theta = self._phase(table, t)
+        if out.flags.c_contiguous and out.dtype == np.float64:
+            _fields.add_cos_modes(pos, wavevec_t, coef_t, theta, out, self._nthreads)
+        else:
+            tmp = np.zeros(pos.shape)
+            _fields.add_cos_modes(pos, wavevec_t, coef_t, theta, tmp, self._nthreads)
+            out += tmp
+
+    def potential(self, pos, t=0.0) -> np.ndarray:
+        """The vector potential ``psi`` whose curl is the acceleration.
+
+        Parameters
+        ----------
+        pos : array_like, shape (n, d)
+            Positions in m.
+        t : float
+            Time in s.
+
+        Returns
+        -------
+        ndarray, shape (n, 3) in 3-D (m^2/s^2), shape (n,) in 2-D (stream function).
+        """
+        from slodpy._core import _fields
+
+        pos = V.as_points(pos, "pos")
+        t = V.real(t, "t")
+        table = self._modes(pos.shape[1])
+        pot = table[3]
+        out = np.empty((pos.shape[0], pot.shape[1]))
+        _fields.sum_sin_modes(pos, table[2], pot, self._phase(table, t), out, self._nthreads)
+        return out if pos.shape[1] == 3 else out[:, 0]
+
+    def __repr__(self):
+        return (f"Turbulence(amplitude={self.amplitude}, scale={self.scale}, "
+                f"octaves={self.octaves}, seed={self.seed})")
+
+
+class Vortex(Force):
+    """A swirl around an axis with a Lamb-Oseen profile, finite on the axis.
+
+    The acceleration is azimuthal (perpendicular to the axis and to the
+    radius), of magnitude::
+
+        a(r) = strength * (core_radius / r) * (1 - exp(-r^2 / core_radius^2))
+
+    which grows linearly near the axis (``strength * r / core_radius``,
+    solid-body like), peaks at ``0.638 strength`` at ``r = 1.12 core_radius``
+    and decays as ``strength * core_radius / r`` outside. Positive strength
+    turns counter-clockwise seen from the tip of ``axis``. The field is
+    divergence-free.
+
+    Parameters
+    ----------
+    center : array_like, shape (d,)
+        A point on the axis, in m; its length sets the dimension.
+    strength : float
+        Acceleration scale in m/s^2 (any sign).
+    core_radius : float, default 1.0
+        Core radius in m (> 0).
+    axis : array_like, shape (3,), optional
+        Direction of the axis in 3-D (normalised; up, the last axis, by
+        default). Must be None in 2-D, where the swirl is in the plane.
+    """
+
+    has_general = True
+
+    def __init__(self, center, strength, core_radius=1.0, axis=None):
+        self.center = V.as_vector(center, "center")
+        self.strength = V.real(strength, "strength")
+        self.core_radius = V.positive(core_radius, "core_radius")
+        d = self.center.shape[0]
+        if d == 2:
+            if axis is not None:
+                raise ValueError("axis must be None for a 2-D vortex (it swirls in the plane)")
+            self.axis = None
+        else:
+            self.axis = np.array([0.0, 0.0, 1.0]) if axis is None else _unit(axis, "axis", 3)
+
+    def accumulate(self, pos, vel, mass, t, out):
+        _check_dim("Vortex center", self.center, pos.shape[1])
+        rel = pos - self.center
+        if self.axis is None:
+            swirl = np.empty_like(rel)
+            swirl[:, 0] = -rel[:, 1]
+            swirl[:, 1] = rel[:, 0]
+        else:
+            rel -= np.outer(rel @ self.axis, self.axis)
+            swirl = np.cross(self.axis, rel)
+        rc2 = self.core_radius * self.core_radius
+        r2 = _rows(rel)
+        # (1 - exp(-r^2/rc^2)) / r^2 -> 1/rc^2 on the axis
+        with np.errstate(divide="ignore", invalid="ignore"):
+            profile = np.where(r2 > 1e-12 * rc2, -np.expm1(-r2 / rc2) / r2, 1.0 / rc2)
+        swirl *= (self.strength * self.core_radius * profile)[:, None]
+        out += swirl
+
+    def __repr__(self):
+        return (f"Vortex(center={self.center.tolist()}, strength={self.strength}, "
+                f"core_radius={self.core_radius})")
+
+
+class Attractor(Force):
+    """A point attractor (or repeller, with negative strength).
+
+    Parameters
+    ----------
+    center : array_like, shape (d,)
+        Position in m; its length sets the dimension.
+    strength : float
+        ``"inverse-square"``: ``G M`` in m^3/s^2, ``a = -strength r / (|r|^2 + softening^2)^(3/2)``.
+        ``"linear"``: spring rate in 1/s^2, ``a = -strength r`` (a harmonic
+        well of angular frequency ``sqrt(strength)``). Negative repels.
+    softening : float, default 0.0
+        Plummer softening length in m (>= 0), inverse-square only. A body
+        exactly at the centre feels no force.
+    falloff : {"inverse-square", "linear"}
+    """
+
+    has_general = True
+    FALLOFFS = ("inverse-square", "linear")
+
+    def __init__(self, center, strength, softening=0.0, falloff="inverse-square"):
+        self.center = V.as_vector(center, "center")
+        self.strength = V.real(strength, "strength")
+        self.softening = V.positive(softening, "softening", allow_zero=True)
+        if falloff not in self.FALLOFFS:
+            raise ValueError(f"falloff must be one of {self.FALLOFFS}, got {falloff!r}")
+        self.falloff = falloff
+
+    def accumulate(self, pos, vel, mass, t, out):
+        _check_dim("Attractor center", self.center, pos.shape[1])
+        rel = pos - self.center
+        if self.falloff == "linear":
+            rel *= -self.strength
+        else:
+            s2 = _rows(rel) + self.softening * self.softening
+            with np.errstate(divide="ignore", invalid="ignore"):
+                f = np.where(s2 > 0, -self.strength / (s2 * np.sqrt(s2)), 0.0)
+            rel *= f[:, None]
+        out += rel
+
+    def potential(self, pos) -> np.ndarray:
+        """Potential energy per unit mass (J/kg) at ``pos`` (n, d), shape (n,).
+
+        ``-strength / sqrt(|r|^2 + softening^2)`` or ``strength |r|^2 / 2``.
+        """
+        pos = V.as_points(pos, "pos", d=self.center.shape[0])
+        r2 = _rows(pos - self.center)
+        if self.falloff == "linear":
+            return 0.5 * self.strength * r2
+        s = np.sqrt(r2 + self.softening * self.softening)
+        with np.errstate(divide="ignore"):
+            return -self.strength / s
+
+    def __repr__(self):
+        return (f"Attractor(center={self.center.tolist()}, strength={self.strength}, "
+                f"softening={self.softening}, falloff={self.falloff!r})")
+
+
+class Buoyancy(Force):
+    """Upward acceleration of hot gas, weakening with height as it cools.
+
+    Along the last axis (up), independent of mass and velocity::
+
+        a_up(z) = strength * exp(-max(z - base, 0) / scale_height)
+
+    Parameters
+    ----------
+    strength : float
+        Acceleration at and below ``base`` in m/s^2 (negative sinks).
+    scale_height : float or None, default None
+        e-folding height in m (> 0); None for a uniform (affine) push.
+    base : float, default 0.0
+        Height in m where the decay starts.
+    """
+
+    def __init__(self, strength, scale_height=None, base=0.0):
+        self.strength = V.real(strength, "strength")
+        self.scale_height = None if scale_height is None else V.positive(scale_height,
+                                                                         "scale_height")
+        self.base = V.real(base, "base")
+        self.has_general = self.scale_height is not None
+
+    def affine(self, d):
+        c = np.zeros(d)
+        if self.scale_height is None:
+            c[-1] = self.strength
+        return c, 0.0
+
+    def accumulate(self, pos, vel, mass, t, out):
+        height = np.maximum(pos[:, -1] - self.base, 0.0)
+        out[:, -1] += self.strength * np.exp(-height / self.scale_height)
+
+    def __repr__(self):
+        return (f"Buoyancy(strength={self.strength}, scale_height={self.scale_height}, "
+                f"base={self.base})")

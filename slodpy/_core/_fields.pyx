@@ -1,0 +1,105 @@
+# cython: language_level=3
+"""Compiled kernels of the field forces (sums of Fourier modes).
+
+Turbulence is the costliest field force per body: it sums ``m`` plane-wave
+modes ``coef[q] * cos(wavevec[q] . x + phase[q])`` at every body. Each body
+is computed independently of the others, in a fixed order of the modes, so
+the result does not depend on the number of threads.
+"""
+from cython.parallel cimport parallel, prange
+from libc.math cimport fabs, sin
+from libc.stdlib cimport free, malloc
+
+
+
+cdef inline double _cos(double x) noexcept nogil:
+    """cos(x) to ~1e-11 absolute, branch-free and without libm (about 3x faster).
+
+    x / 2pi is reduced to y in [-1/2, 1/2]; cos(2 pi y) = sin(2 pi (1/4 - |y|)),
+    whose argument u lies in [-pi/2, pi/2], where the Taylor series of sin up to
+    u^15 is accurate to 6e-12.
+    """
+    cdef double y = x * 0.15915494309189535
+    # round to nearest by the 1.5 * 2^52 trick (exact for |y| < 2^51; vectorises, unlike floor)
+    y = y - ((y + 6755399441055744.0) - 6755399441055744.0)
+    cdef double u = 6.283185307179586 * (0.25 - fabs(y))
+    cdef double u2 = u * u
+    return u * (1.0 + u2 * (-1.6666666666666666e-1 + u2 * (8.333333333333333e-3
+               + u2 * (-1.984126984126984e-4 + u2 * (2.7557319223985893e-6
+               + u2 * (-2.505210838544172e-8 + u2 * (1.6059043836821613e-10
+               + u2 * (-7.647163731819816e-13))))))))
+
+
+def add_cos_modes(const double[:, ::1] pos, const double[:, ::1] wavevec_t,
+                  const double[:, ::1] coef_t, const double[::1] phase,
+                  double[:, ::1] out, int nthreads):
+    """out[i, j] += sum_q coef_t[j, q] * cos(sum_j wavevec_t[j, q] pos[i, j] + phase[q]).
+
+    pos, out: (n, d); wavevec_t, coef_t: (d, m) (modes along the rows, so that
+    the per-mode loops run over contiguous memory and vectorise); phase: (m,).
+    d is 2 or 3.
+    """
+    cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], m = phase.shape[0]
+    cdef Py_ssize_t i, q
+    cdef double x, y, z, ax, ay, az
+    cdef double *buf
+    cdef const double *kx = &wavevec_t[0, 0]
+    cdef const double *ky = &wavevec_t[1, 0]
+    cdef const double *kz = &wavevec_t[d - 1, 0]
+    cdef const double *cx = &coef_t[0, 0]
+    cdef const double *cy = &coef_t[1, 0]
+    cdef const double *cz = &coef_t[d - 1, 0]
+    cdef const double *ph = &phase[0]
+    if n == 0 or m == 0:
+        return
+    with nogil, parallel(num_threads=nthreads):
+        buf = <double *> malloc(m * sizeof(double))
+        if buf != NULL:
+            for i in prange(n, schedule='static'):
+                x = pos[i, 0]
+                y = pos[i, 1]
+                z = pos[i, d - 1] if d == 3 else 0.0
+                if d == 3:
+                    for q in range(m):
+                        buf[q] = kx[q] * x + ky[q] * y + kz[q] * z + ph[q]
+                else:
+                    for q in range(m):
+                        buf[q] = kx[q] * x + ky[q] * y + ph[q]
+                for q in range(m):
+                    buf[q] = _cos(buf[q])
+                ax = 0.0
+                ay = 0.0
+                az = 0.0
+                for q in range(m):
+                    ax = ax + cx[q] * buf[q]
+                    ay = ay + cy[q] * buf[q]
+                out[i, 0] += ax
+                out[i, 1] += ay
+                if d == 3:
+                    for q in range(m):
+                        az = az + cz[q] * buf[q]
+                    out[i, 2] += az
+            free(buf)
+
+
+def sum_sin_modes(const double[:, ::1] pos, const double[:, ::1] wavevec,
+                  const double[:, ::1] amp, const double[::1] phase,
+                  double[:, ::1] out, int nthreads):
+    """out[i] = sum_q amp[q] * sin(wavevec[q] . pos[i] + phase[q]).
+
+    pos: (n, d); wavevec: (m, d); amp: (m, c); phase: (m,); out: (n, c).
+    Used for the vector potential (inspection and tests), not on the step path.
+    """
+    cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], m = wavevec.shape[0]
+    cdef Py_ssize_t nc = amp.shape[1], i, q, j
+    cdef double arg, s
+    for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+        for j in range(nc):
+            out[i, j] = 0.0
+        for q in range(m):
+            arg = phase[q]
+            for j in range(d):
+                arg = arg + wavevec[q, j] * pos[i, j]
+            s = sin(arg)
+            for j in range(nc):
+                out[i, j] += amp[q, j] * s
