@@ -89,6 +89,8 @@ class Engine:
         hit : ndarray of bool, shape (n,)
             Bodies that a collider corrected this step.
         """
+        dt = V.positive(dt, "dt")
+        t = V.real(t, "t")
         n, d = pos.shape
         hit = np.zeros(n, dtype=bool)
         if n == 0:
