@@ -31,6 +31,10 @@ class Force:
 
     #: True when :meth:`accumulate` contributes (the engine skips it otherwise).
     has_general = False
+    #: True when :meth:`accumulate` reads ``vel``. Velocity Verlet then evaluates
+    #: the force again at a predicted end-of-step velocity and never caches it;
+    #: forces of position and time only should set it False (they are cheaper).
+    velocity_dependent = True
 
     def affine(self, d: int) -> tuple[np.ndarray, float]:
         """Return ``(c, k)``: this force's acceleration ``c - k v`` part.
@@ -207,6 +211,8 @@ class Wind(Force):
         Seed of the gust pattern: the same seed gives the same gusts.
     """
 
+    velocity_dependent = False
+
     def __init__(self, velocity, k=1.0, *, gust_amplitude=0.0, gust_period=2.0, gust_modes=4,
                  seed=0):
         self.velocity = V.as_vector(velocity, "velocity")
@@ -295,6 +301,7 @@ class Turbulence(Force):
     """
 
     has_general = True
+    velocity_dependent = False
 
     def __init__(self, amplitude, scale, octaves=3, *, seed=0, time_scale=1.0, modes=8,
                  lacunarity=2.0, gain=0.5, workers=None):
@@ -429,6 +436,7 @@ class Vortex(Force):
     """
 
     has_general = True
+    velocity_dependent = False
 
     def __init__(self, center, strength, core_radius=1.0, axis=None):
         self.center = V.as_vector(center, "center")
@@ -483,6 +491,7 @@ class Attractor(Force):
     """
 
     has_general = True
+    velocity_dependent = False
     FALLOFFS = ("inverse-square", "linear")
 
     def __init__(self, center, strength, softening=0.0, falloff="inverse-square"):
@@ -539,6 +548,8 @@ class Buoyancy(Force):
     base : float, default 0.0
         Height in m where the decay starts.
     """
+
+    velocity_dependent = False
 
     def __init__(self, strength, scale_height=None, base=0.0):
         self.strength = V.real(strength, "strength")

@@ -38,8 +38,8 @@ class Engine:
     colliders : sequence of Collider
         Applied after integration, in order; see :mod:`slodpy.colliders`.
     integrator : {"verlet", "euler", "exact"}
-        ``"verlet"``: velocity Verlet (kick-drift-kick), second order, exact
-        for constant acceleration. ``"euler"``: symplectic Euler, first order.
+        ``"verlet"``: velocity Verlet (kick-drift-kick), second order (also
+        with drag), exact for constant acceleration. ``"euler"``: symplectic Euler, first order.
         ``"exact"``: exact integration of the affine part ``c - k v`` with the
         other forces held constant over the step; stable at any dt for any
         linear drag.
@@ -58,13 +58,7 @@ class Engine:
 
     def general_acceleration(self, pos, vel, mass, t):
         """The summed general (non-affine) acceleration, shape (n, d), or None."""
-        general = [f for f in self.forces if f.has_general]
-        if not general:
-            return None
-        out = np.zeros_like(pos)
-        for f in general:
-            f.accumulate(pos, vel, mass, t, out)
-        return out
+        return _sum_general([f for f in self.forces if f.has_general], pos, vel, mass, t)
 
     def step(self, pos, vel, mass, t, dt, cache_key=None):
         """Advance bodies in place by ``dt`` seconds, then apply the colliders.
@@ -81,13 +75,21 @@ class Engine:
             Step in seconds, > 0.
         cache_key : hashable, optional
             Identifies the body set. When the previous step ended with the same
-            key (same bodies, no collider hit), velocity Verlet reuses that
-            step's closing acceleration instead of evaluating the forces again.
+            key (same bodies, same forces, no collider hit), velocity Verlet
+            reuses that step's closing acceleration of the velocity-independent
+            forces instead of evaluating them again.
 
         Returns
         -------
         hit : ndarray of bool, shape (n,)
             Bodies that a collider corrected this step.
+
+        Notes
+        -----
+        Velocity Verlet closes each step with a kick that is implicit in the
+        linear drag ``k`` (trapezoidal rule), and evaluates velocity-dependent
+        general forces (``Force.velocity_dependent``, e.g. quadratic drag) at a
+        predicted end-of-step velocity, so it stays second order with drag.
         """
         dt = V.positive(dt, "dt")
         t = V.real(t, "t")
@@ -97,12 +99,17 @@ class Engine:
             return hit
         c, k = fold_affine(self.forces, d)
         nt = self.nthreads
+        general = [f for f in self.forces if f.has_general]
+        fixed = [f for f in general if not f.velocity_dependent]
+        moving = [f for f in general if f.velocity_dependent]
+        signature = tuple(id(f) for f in fixed)
         cached, self._cached = self._cached, None
         if cached is not None and cache_key is not None and cached[0] == cache_key \
-                and cached[1].shape == pos.shape:
-            extra = cached[1]
+                and cached[1] == signature and cached[2].shape == pos.shape:
+            fixed_acc = cached[2]
         else:
-            extra = self.general_acceleration(pos, vel, mass, t)
+            fixed_acc = _sum_general(fixed, pos, vel, mass, t)
+        extra = _add(fixed_acc, _sum_general(moving, pos, vel, mass, t))
         has = extra is not None
         ex = extra if has else _EMPTY[d]
         if self.integrator == "euler":
@@ -114,14 +121,42 @@ class Engine:
         else:
             h = 0.5 * dt
             _kernels.kick_drift(pos, vel, c, k, ex, True, h, dt, nt)
-            extra = self.general_acceleration(pos, vel, mass, t + dt)
-            _kernels.kick(vel, c, k, extra, True, h, nt)
-            self._cached = (cache_key, extra)
+            fixed_acc = _sum_general(fixed, pos, vel, mass, t + dt)
+            if moving:
+                # predict v(t + dt) with the half-step velocity, then kick with forces there
+                v_half = vel.copy()
+                pred = _add(fixed_acc, _sum_general(moving, pos, v_half, mass, t + dt))
+                _kernels.kick(vel, c, k, pred, True, h, nt)
+                closing = _add(fixed_acc, _sum_general(moving, pos, vel, mass, t + dt))
+                vel[:] = v_half
+            else:
+                closing = fixed_acc
+            _kernels.kick(vel, c, k, closing, True, h, nt)
+            if fixed_acc is not None:
+                self._cached = (cache_key, signature, fixed_acc)
         for col in self.colliders:
             hit |= col.collide(pos, vel)
         if self._cached is not None and hit.any():
             self._cached = None
         return hit
+
+
+def _sum_general(forces, pos, vel, mass, t):
+    """Sum of ``accumulate`` over ``forces`` into a new (n, d) array, or None if none."""
+    if not forces:
+        return None
+    out = np.zeros_like(pos)
+    for f in forces:
+        f.accumulate(pos, vel, mass, t, out)
+    return out
+
+
+def _add(a, b):
+    if a is None:
+        return b
+    if b is None:
+        return a
+    return a + b
 
 
 _EMPTY = {2: np.zeros((1, 2)), 3: np.zeros((1, 3))}

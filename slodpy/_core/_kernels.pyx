@@ -51,31 +51,40 @@ cdef void step_euler_like(double[:, ::1] pos, double[:, ::1] vel, const double[:
 
 def kick(double[:, ::1] vel, const double[::1] c, double k,
          const double[:, ::1] extra, bint has_extra, double h, int nthreads):
-    """Second half of velocity Verlet: v += h a(x_new, v)."""
+    """Second half of velocity Verlet: v += h a(x_new, v_new), implicit in the drag.
+
+    Solving ``v_new = v + h (c + extra - k v_new)`` for ``v_new`` (the
+    trapezoidal rule for the drag over the whole step) keeps the scheme second
+    order with linear drag, and stable for any ``k dt``; an explicit closing
+    kick ``-k v_half`` would make it first order.
+    """
     cdef Py_ssize_t n = vel.shape[0], d = vel.shape[1], i, j
     cdef double a
+    cdef double inv = 1.0 / (1.0 + h * k)
     for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
         for j in range(d):
-            a = c[j] - k * vel[i, j]
+            a = c[j]
             if has_extra:
                 a = a + extra[i, j]
-            vel[i, j] = vel[i, j] + h * a
+            vel[i, j] = (vel[i, j] + h * a) * inv
 
 
 def step_verlet_affine(double[:, ::1] pos, double[:, ::1] vel, const double[::1] c,
                        double k, double dt, int nthreads):
     """A whole velocity-Verlet step when every force is affine in velocity.
 
-    No force depends on position, so kick-drift-kick fuses into one pass.
+    No force depends on position, so kick-drift-kick fuses into one pass. The
+    closing kick is implicit in the drag (see :func:`kick`).
     """
     cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], i, j
     cdef double h = 0.5 * dt, v
+    cdef double inv = 1.0 / (1.0 + h * k)
     for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
         for j in range(d):
             v = vel[i, j]
             v = v + h * (c[j] - k * v)
             pos[i, j] = pos[i, j] + dt * v
-            vel[i, j] = v + h * (c[j] - k * v)
+            vel[i, j] = (v + h * c[j]) * inv
 
 
 def step_exact(double[:, ::1] pos, double[:, ::1] vel, const double[::1] c, double k,
