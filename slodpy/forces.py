@@ -458,8 +458,13 @@ class Vortex(Force):
             swirl[:, 0] = -rel[:, 1]
             swirl[:, 1] = rel[:, 0]
         else:
-            rel -= np.outer(rel @ self.axis, self.axis)
-            swirl = np.cross(self.axis, rel)
+            ax, ay, az = self.axis
+            rel -= (rel @ self.axis)[:, None] * self.axis
+            x, y, z = rel[:, 0], rel[:, 1], rel[:, 2]
+            swirl = np.empty_like(rel)       # axis x rel, by columns (np.cross is slow)
+            swirl[:, 0] = ay * z - az * y
+            swirl[:, 1] = az * x - ax * z
+            swirl[:, 2] = ax * y - ay * x
         rc2 = self.core_radius * self.core_radius
         r2 = _rows(rel)
         # (1 - exp(-r^2/rc^2)) / r^2 -> 1/rc^2 on the axis

@@ -11,7 +11,6 @@ from libc.math cimport fabs, sin
 from libc.stdlib cimport free, malloc
 
 
-
 cdef inline double _cos(double x) noexcept nogil:
     """cos(x) to ~1e-11 absolute, branch-free and without libm (about 3x faster).
 
@@ -24,10 +23,14 @@ cdef inline double _cos(double x) noexcept nogil:
     y = y - ((y + 6755399441055744.0) - 6755399441055744.0)
     cdef double u = 6.283185307179586 * (0.25 - fabs(y))
     cdef double u2 = u * u
-    return u * (1.0 + u2 * (-1.6666666666666666e-1 + u2 * (8.333333333333333e-3
-               + u2 * (-1.984126984126984e-4 + u2 * (2.7557319223985893e-6
-               + u2 * (-2.505210838544172e-8 + u2 * (1.6059043836821613e-10
-               + u2 * (-7.647163731819816e-13))))))))
+    cdef double p = -7.647163731819816e-13
+    p = p * u2 + 1.6059043836821613e-10
+    p = p * u2 - 2.505210838544172e-8
+    p = p * u2 + 2.7557319223985893e-6
+    p = p * u2 - 1.984126984126984e-4
+    p = p * u2 + 8.333333333333333e-3
+    p = p * u2 - 1.6666666666666666e-1
+    return u * (1.0 + u2 * p)
 
 
 def add_cos_modes(const double[:, ::1] pos, const double[:, ::1] wavevec_t,
