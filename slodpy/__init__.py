@@ -6,9 +6,11 @@ physically based hybrid subdivision, the dynamics engine steps only the
 clusters' centres of mass, and every member follows its cluster.
 """
 
-from slodpy.colliders import Collider, Plane
-from slodpy.forces import Drag, Force, Gravity
-from slodpy.integrate import Engine
+from slodpy import scenes
+from slodpy.colliders import Collider, Cone, HeightField, Plane, Sphere
+from slodpy.emitters import BoxEmitter, ConeEmitter, DiskEmitter, Emitter, PointEmitter
+from slodpy.forces import Attractor, Buoyancy, Drag, Force, Gravity, Turbulence, Vortex, Wind
+from slodpy.integrate import INTEGRATORS, Engine
 from slodpy.log import Recorder, read_log
 from slodpy.particles import ParticleSet
 from slodpy.simulation import CostModelClock, Simulation
@@ -16,16 +18,31 @@ from slodpy.simulation import CostModelClock, Simulation
 __version__ = "0.1.0"
 
 __all__ = [
+    "Attractor",
+    "BoxEmitter",
+    "Buoyancy",
     "Collider",
+    "Cone",
+    "ConeEmitter",
     "CostModelClock",
+    "DiskEmitter",
     "Drag",
+    "Emitter",
     "Engine",
     "Force",
     "Gravity",
+    "HeightField",
+    "INTEGRATORS",
     "ParticleSet",
     "Plane",
+    "PointEmitter",
     "Recorder",
     "Simulation",
+    "Sphere",
+    "Turbulence",
+    "Vortex",
+    "Wind",
     "__version__",
     "read_log",
+    "scenes",
 ]

@@ -124,6 +124,17 @@ def threads(workers) -> int:
     return w
 
 
+#: Bodies per thread below which a cheap memory-bound kernel runs on one thread:
+#: waking a second OpenMP thread costs more than it saves on small systems, and
+#: far more when the other core is busy (the machine is shared).
+CHEAP_KERNEL_GRAIN = 32768
+
+
+def threads_for(n: int, nthreads: int, grain: int = CHEAP_KERNEL_GRAIN) -> int:
+    """Threads worth using for ``n`` independent bodies of ``grain`` bodies per thread at least."""
+    return max(1, min(nthreads, n // max(grain, 1)))
+
+
 def _as_float_array(x, name: str, *, copy: bool) -> np.ndarray:
     try:
         arr = np.array(x, dtype=np.float64, copy=True) if copy else np.asarray(x)

@@ -96,8 +96,9 @@ class Plane(Collider):
     def collide(self, pos, vel):
         self._check_dim(pos)
         hit = np.empty(pos.shape[0], dtype=np.uint8)
+        nt = V.threads_for(len(pos), self._nthreads)
         _kernels.collide_plane(pos, vel, self.normal, self.offset, self.restitution,
-                               self.friction, hit, self._nthreads)
+                               self.friction, hit, nt)
         return hit.view(bool)
 
     def __repr__(self):

@@ -318,6 +318,11 @@ class Turbulence(Force):
         self._nthreads = V.threads(workers)
         self._tables = {}
 
+
+    def _threads(self, pos):
+        # ~100 flops and 24 cosines per body: a second thread pays from a few
+        # thousand bodies on an idle machine, later on a busy one
+        return V.threads_for(len(pos), self._nthreads, 8192)
     def _modes(self, d: int):
         """(wavevec (m, d), coef (m, d), potential amplitude (m, c), phase (m,), omega (m,))."""
         if d not in (2, 3):
@@ -373,10 +378,10 @@ class Turbulence(Force):
         pos = np.ascontiguousarray(pos, dtype=np.float64)
         theta = self._phase(table, t)
         if out.flags.c_contiguous and out.dtype == np.float64:
-            _fields.add_cos_modes(pos, wavevec_t, coef_t, theta, out, self._nthreads)
+            _fields.add_cos_modes(pos, wavevec_t, coef_t, theta, out, self._threads(pos))
         else:
             tmp = np.zeros(pos.shape)
-            _fields.add_cos_modes(pos, wavevec_t, coef_t, theta, tmp, self._nthreads)
+            _fields.add_cos_modes(pos, wavevec_t, coef_t, theta, tmp, self._threads(pos))
             out += tmp
 
     def potential(self, pos, t=0.0) -> np.ndarray:
@@ -400,7 +405,7 @@ class Turbulence(Force):
         table = self._modes(pos.shape[1])
         pot = table[3]
         out = np.empty((pos.shape[0], pot.shape[1]))
-        _fields.sum_sin_modes(pos, table[2], pot, self._phase(table, t), out, self._nthreads)
+        _fields.sum_sin_modes(pos, table[2], pot, self._phase(table, t), out, self._threads(pos))
         return out if pos.shape[1] == 3 else out[:, 0]
 
     def __repr__(self):

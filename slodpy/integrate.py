@@ -98,7 +98,7 @@ class Engine:
         if n == 0:
             return hit
         c, k = fold_affine(self.forces, d)
-        nt = self.nthreads
+        nt = V.threads_for(n, self.nthreads)
         general = [f for f in self.forces if f.has_general]
         fixed = [f for f in general if not f.velocity_dependent]
         moving = [f for f in general if f.velocity_dependent]

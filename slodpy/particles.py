@@ -43,10 +43,11 @@ class ParticleSet:
     -----
     Ages are not stored: each particle keeps its birth and death times, and
     the earliest death time is cached, so a step in which nobody dies costs
-    nothing here (no pass over the particles). Killing particles compacts the arrays while keeping the survivors in
-    their order, so ``ids`` stays increasing; :meth:`kill` returns the old
-    indices of the survivors so that indices held elsewhere (the cluster
-    index) can be remapped in one vectorised step.
+    nothing here (no pass over the particles). Killing particles compacts
+    the arrays while keeping the survivors in their order, so ``ids`` stays
+    increasing; :meth:`kill` returns the old indices of the survivors, so
+    that indices held elsewhere (the cluster index) can be remapped in one
+    vectorised step.
     """
 
     def __init__(self, pos, vel=None, mass=1.0, *, lifetime=np.inf, capacity=None):

@@ -15,7 +15,7 @@ import numpy as np
 
 from slodpy import _validate as V
 from slodpy.colliders import Cone, HeightField, Plane
-from slodpy.emitters import ConeEmitter, DiskEmitter, PointEmitter
+from slodpy.emitters import DiskEmitter, PointEmitter
 from slodpy.forces import Buoyancy, Drag, Gravity, Turbulence, Wind
 from slodpy.particles import ParticleSet
 from slodpy.simulation import Simulation
