@@ -327,6 +327,12 @@ class HeightField(Collider):
         self._n = np.array(shape)
         self._step = (self._hi - self._lo) / (self._n - 1)
         self._stride = (1,) if h.ndim == 1 else (1, shape[0])
+        # the compiled kernel's view of the same grid
+        self._k_lo = np.ascontiguousarray(self._lo, dtype=np.float64)
+        self._k_step = np.ascontiguousarray(self._step, dtype=np.float64)
+        self._k_n = np.ascontiguousarray(self._n, dtype=np.intp)
+        self._k_sy = int(self._stride[-1])
+        self._nthreads = V.threads(None)
 
     def _cells(self, horiz):
         """Per horizontal axis: cell index, fraction in [0, 1], and whether inside the extent."""
@@ -384,11 +390,27 @@ class HeightField(Collider):
         V.check_finite(arr, "horiz")
         return np.ascontiguousarray(arr)
 
+    def _heights_under(self, pos):
+        out = np.empty(pos.shape[0])
+        _kernels.heightfield_height(pos, self._flat, self._k_lo, self._k_step, self._k_n,
+                                    self._k_sy, out, V.threads_for(len(pos), self._nthreads))
+        return out
+
     def inside(self, pos):
         pos = V.as_points(pos, "pos", d=self.d)
-        return pos[:, -1] < self._eval(pos[:, :-1])
+        # the compiled evaluation is the one collide() uses, so the two agree exactly
+        return pos[:, -1] < self._heights_under(pos)
 
     def collide(self, pos, vel):
+        _as_bodies(pos, self.d, "HeightField")
+        hit = np.empty(pos.shape[0], dtype=np.uint8)
+        _kernels.collide_heightfield(pos, vel, self._flat, self._k_lo, self._k_step, self._k_n,
+                                     self._k_sy, self.restitution, self.friction, hit,
+                                     V.threads_for(len(pos), self._nthreads))
+        return hit.view(bool)
+
+    def collide_reference(self, pos, vel):
+        """The NumPy version of :meth:`collide` (vectorised, slower): a test reference."""
         _as_bodies(pos, self.d, "HeightField")
         hit = pos[:, -1] < self._eval(pos[:, :-1])
         idx = np.flatnonzero(hit)

@@ -281,3 +281,27 @@ def test_dimension_mismatch_and_nan(col):
     bad[0, 0] = np.nan
     with pytest.raises(ValueError, match="pos"):
         col.inside(bad)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_compiled_heightfield_matches_numpy_reference(d):
+    """The compiled collide/inside agree with the NumPy reference implementation."""
+    rng = np.random.default_rng(11)
+    if d == 3:
+        hf = HeightField(rng.normal(scale=0.3, size=(9, 13)), (-2.0, 3.0, -1.0, 2.0),
+                         restitution=0.4, friction=0.3)
+    else:
+        hf = HeightField(rng.normal(scale=0.3, size=17), (-2.0, 3.0), restitution=0.4,
+                         friction=0.3)
+    pos = rng.uniform(-3, 4, size=(5000, d))
+    pos[:, -1] = rng.uniform(-1.0, 1.0, 5000)
+    vel = rng.normal(size=(5000, d))
+    np.testing.assert_array_equal(hf._heights_under(pos), hf._eval(pos[:, :-1]))
+    p1, v1, p2, v2 = pos.copy(), vel.copy(), pos.copy(), vel.copy()
+    h1 = hf.collide(p1, v1)
+    h2 = hf.collide_reference(p2, v2)
+    assert h1.any()
+    np.testing.assert_array_equal(h1, h2)
+    np.testing.assert_array_equal(p1, p2)
+    np.testing.assert_allclose(v1, v2, rtol=1e-13, atol=1e-13)
+    assert not hf.inside(p1).any()

@@ -163,3 +163,107 @@ def collide_plane(double[:, ::1] pos, double[:, ::1] vel, const double[::1] norm
             for j in range(d):
                 vel[i, j] = (vel[i, j] - vn * normal[j]) * scale - restitution * vn * normal[j]
     return count
+
+
+cdef inline double _hf_height(const double[::1] h, const double* horiz, Py_ssize_t na,
+                              const double[::1] lo, const double[::1] step,
+                              const Py_ssize_t[::1] nn, Py_ssize_t sy,
+                              double* gx, double* gy) noexcept nogil:
+    """Bilinear height (and gradient) of a grid; the same operations, in the same
+    order, as ``HeightField._eval`` in NumPy, so both give identical doubles."""
+    cdef double u, fx, fy = 0.0, h0, h1, h00, h10, h01, h11, lower, upper
+    cdef Py_ssize_t i, j = 0, k
+    cdef bint inx, iny = 0
+    u = (horiz[0] - lo[0]) / step[0]
+    inx = (u > 0) and (u < nn[0] - 1)
+    if u < 0.0:
+        u = 0.0
+    elif u > nn[0] - 1:
+        u = <double> (nn[0] - 1)
+    i = <Py_ssize_t> u
+    if i > nn[0] - 2:
+        i = nn[0] - 2
+    fx = u - i
+    if na == 1:
+        h0 = h[i]
+        h1 = h[i + 1]
+        gx[0] = ((h1 - h0) / step[0]) * inx
+        return h0 + fx * (h1 - h0)
+    u = (horiz[1] - lo[1]) / step[1]
+    iny = (u > 0) and (u < nn[1] - 1)
+    if u < 0.0:
+        u = 0.0
+    elif u > nn[1] - 1:
+        u = <double> (nn[1] - 1)
+    j = <Py_ssize_t> u
+    if j > nn[1] - 2:
+        j = nn[1] - 2
+    fy = u - j
+    k = i + sy * j
+    h00 = h[k]
+    h10 = h[k + 1]
+    h01 = h[k + sy]
+    h11 = h[k + sy + 1]
+    lower = h00 + fx * (h10 - h00)
+    upper = h01 + fx * (h11 - h01)
+    gx[0] = ((1.0 - fy) * (h10 - h00) + fy * (h11 - h01)) / step[0] * inx
+    gy[0] = (upper - lower) / step[1] * iny
+    return lower + fy * (upper - lower)
+
+
+def heightfield_height(const double[:, ::1] pos, const double[::1] h, const double[::1] lo,
+                       const double[::1] step, const Py_ssize_t[::1] nn, Py_ssize_t sy,
+                       double[::1] out, int nthreads):
+    """Ground height under each body (its last coordinate is ignored), into ``out`` (n,)."""
+    cdef Py_ssize_t n = pos.shape[0], na = pos.shape[1] - 1, i
+    cdef double gx, gy
+    for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+        out[i] = _hf_height(h, &pos[i, 0], na, lo, step, nn, sy, &gx, &gy)
+
+
+def collide_heightfield(double[:, ::1] pos, double[:, ::1] vel, const double[::1] h,
+                        const double[::1] lo, const double[::1] step,
+                        const Py_ssize_t[::1] nn, Py_ssize_t sy, double restitution,
+                        double friction, unsigned char[::1] hit, int nthreads):
+    """Lift bodies below the ground vertically onto it; reflect about the gradient normal.
+
+    The response is the one of ``Collider._respond``: the inbound normal
+    velocity is reversed and scaled by ``restitution``, the tangential one
+    reduced by Coulomb friction. Returns the number of bodies hit.
+    """
+    cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], na = d - 1, i, j
+    cdef Py_ssize_t count = 0
+    cdef double z, gx = 0.0, gy = 0.0, nrm[3], inv, vn, vt2, dv, scale, t
+    for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+        z = _hf_height(h, &pos[i, 0], na, lo, step, nn, sy, &gx, &gy)
+        if not (pos[i, d - 1] < z):
+            hit[i] = 0
+            continue
+        hit[i] = 1
+        count += 1
+        pos[i, d - 1] = z
+        nrm[0] = -gx
+        if na == 2:
+            nrm[1] = -gy
+        nrm[d - 1] = 1.0
+        inv = 0.0
+        for j in range(d):
+            inv = inv + nrm[j] * nrm[j]
+        inv = 1.0 / sqrt(inv)
+        vn = 0.0
+        for j in range(d):
+            nrm[j] = nrm[j] * inv
+            vn = vn + vel[i, j] * nrm[j]
+        if vn < 0.0:
+            vt2 = 0.0
+            for j in range(d):
+                t = vel[i, j] - vn * nrm[j]
+                vt2 = vt2 + t * t
+            dv = friction * (1.0 + restitution) * (-vn)
+            if vt2 > 0.0 and dv * dv < vt2:
+                scale = 1.0 - dv / sqrt(vt2)
+            else:
+                scale = 0.0
+            for j in range(d):
+                vel[i, j] = (vel[i, j] - vn * nrm[j]) * scale - restitution * vn * nrm[j]
+    return count
