@@ -20,6 +20,8 @@ py.install_sources(
 py.install_sources(
   [
     'slod/__init__.py',
+    'slod/controller.py',
+    'slod/regions.py',
   ],
   subdir: 'slodpy/slod',
 )
