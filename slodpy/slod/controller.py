@@ -1,0 +1,507 @@
+"""Hold a target frame rate by coarsening or refining the SLOD parameters.
+
+After each step the controller averages the frame time (``stats["wall_time"]``)
+over the last ``window`` frames. Too slow: coarser settings (a larger maximum
+cluster size, so larger clusters form and fewer bodies are stepped). Too fast:
+finer settings. This is the scheme of O'Brien, Fisher & Lin (2001): the maximum
+cluster size moves first, by 1 (``mode="step"``) or by a step proportional to
+the distance from the goal (``mode="proportional"``); the maximum breadth moves
+only when the size alone cannot reach the goal. ``mode="pi"`` is a step beyond
+the paper: a proportional-integral law on ``log(max_cluster_size)``.
+
+Keeping it from oscillating
+    * a dead band: nothing changes while the mean frame time is within
+      ``hysteresis`` (relative) of the target;
+    * a hold-off: after a change the window is emptied, and the next decision
+      waits for ``holdoff`` transient frames plus a full window measured under
+      the new settings;
+    * no refinement that is predicted to overshoot: before refining, the frame
+      time under the finer setting is predicted as ``mean * K_old / K_new``
+      (``* (B_old / B_new)**d`` for the breadth), which over-estimates it since
+      part of a step's cost does not scale with the body count; if the
+      prediction is above the dead band, a smaller step is tried, then none;
+    * a back-off: a change that reverses the previous one doubles the number
+      of windows the next decision waits for (up to ``max_backoff``).
+
+Order of hooks
+    The controller is a step hook (``sim.add_hook(controller)``). It writes its
+    state into the step's ``stats`` dict (``ctrl_*`` and ``target_frame_time``);
+    register it *before* a :class:`~slodpy.log.Recorder` so that the recorder
+    logs the values in force for that step.
+
+Determinism
+    The controller never reads a clock: it sees only ``stats["wall_time"]``,
+    so under :class:`slodpy.simulation.CostModelClock` it is deterministic.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+import numbers
+
+import numpy as np
+
+from slodpy import _validate as V
+
+__all__ = ["FrameRateController", "response_metrics", "CONTROLLER_MODES"]
+
+CONTROLLER_MODES = ("step", "proportional", "pi")
+
+_BACKGROUND = "background"
+
+
+@dataclasses.dataclass
+class _Knob:
+    """Controller state of one region: current values and bounds."""
+
+    k: int
+    b: float
+    k_lo: int
+    k_hi: int
+    b_lo: float
+    b_hi: float
+    u: float  # PI integrator state, log(max_cluster_size), continuous
+    k_new: int | None = None  # proposal of the current decision
+    b_new: float | None = None
+    u_new: float | None = None
+
+    def clear(self):
+        self.k_new = self.b_new = self.u_new = None
+
+
+class FrameRateController:
+    """A step hook that steers the SLOD parameters toward a target frame rate.
+
+    Parameters
+    ----------
+    target_fps : float
+        Frames (steps) per second of wall time to hold, > 0.
+    window : int, default 10
+        Frames averaged before each decision, >= 1.
+    mode : {"step", "proportional", "pi"}
+        ``"step"``: max cluster size +-1 per decision (the paper's first law).
+        ``"proportional"``: multiply it by ``(mean / target) ** gain`` (at
+        least +-1; the paper's second law). ``"pi"``: PI law on
+        ``log(max_cluster_size)`` with gains ``kp``, ``ki``.
+    bounds : dict, optional
+        Bounds for every controlled region: ``{"max_cluster_size": (lo, hi),
+        "max_breadth": (lo, hi)}`` (metres), either key optional. Defaults:
+        size in ``[1, 1024]``, breadth in ``[B0, 16 B0]`` with ``B0`` the
+        region's breadth when first seen. A region of a RegionSet (not the
+        background) whose size is 1 when first seen is a full-detail region
+        and is held at size 1 unless ``region_bounds`` names it.
+    region_bounds : dict of str to dict, optional
+        Per-region bounds (same form), by region name (``"background"`` for
+        region 0 of a RegionSet).
+    hysteresis : float, default 0.05
+        Half-width of the dead band, relative to the target frame time, in [0, 1).
+    region : None, "all", str or sequence of str
+        Which regions of a RegionSet to steer: ``"all"`` (or None) every
+        region and the background; a name or names otherwise. Ignored for a
+        plain SLODParams.
+    holdoff : int, default 0
+        Frames skipped after a change before measuring (clusters regroup
+        incrementally, so a change takes some frames to show).
+    gain : float, default 1.0
+        Exponent of the proportional law, in (0, 2].
+    kp, ki : float, default 0.1, 0.7
+        Proportional and integral gains of the PI law (per decision).
+    breadth_factor : float, default 1.25
+        Factor applied to the breadth per step-mode decision, > 1.
+    patience : int, default 3
+        Coarsening size changes in a row that gained less than
+        ``hysteresis / 2`` before the breadth is raised as well.
+    max_backoff : int, default 8
+        Largest multiple of ``window`` a decision may wait after reversals.
+
+    Attributes
+    ----------
+    target_frame_time : float
+        ``1 / target_fps`` seconds.
+    n_changes : int
+        Parameter changes applied so far.
+    history : list of dict
+        One entry per change: step, direction (+1 coarser, -1 finer), the
+        mean frame time that caused it and the new (size, breadth) per region.
+    """
+
+    def __init__(self, target_fps, window=10, mode="step", bounds=None, region_bounds=None,
+                 hysteresis=0.05, region="all", holdoff=0, gain=1.0, kp=0.1, ki=0.7,
+                 breadth_factor=1.25, patience=3, max_backoff=8):
+        self.target_fps = V.positive(target_fps, "target_fps")
+        self.target_frame_time = 1.0 / self.target_fps
+        self.window = V.integer(window, "window", minimum=1)
+        if mode not in CONTROLLER_MODES:
+            raise ValueError(f"mode must be one of {CONTROLLER_MODES}, got {mode!r}")
+        self.mode = mode
+        self.hysteresis = V.in_range(hysteresis, "hysteresis", 0.0, 1.0, hi_open=True)
+        self.holdoff = V.integer(holdoff, "holdoff", minimum=0)
+        self.gain = V.in_range(gain, "gain", 0.0, 2.0, lo_open=True)
+        self.kp = V.positive(kp, "kp", allow_zero=True)
+        self.ki = V.positive(ki, "ki")
+        self.breadth_factor = V.real(breadth_factor, "breadth_factor")
+        if not self.breadth_factor > 1.0:
+            raise ValueError(f"breadth_factor must be > 1, got {self.breadth_factor!r}")
+        self.patience = V.integer(patience, "patience", minimum=1)
+        self.max_backoff = V.integer(max_backoff, "max_backoff", minimum=1)
+        self._bounds = _check_bounds(bounds, "bounds")
+        if region_bounds is None:
+            region_bounds = {}
+        if not isinstance(region_bounds, dict):
+            raise TypeError("region_bounds must be a dict of region name to bounds")
+        self._region_bounds = {}
+        for name, bd in region_bounds.items():
+            if not isinstance(name, str):
+                raise TypeError(f"region_bounds keys must be region names, got {name!r}")
+            self._region_bounds[name] = _check_bounds(bd, f"region_bounds[{name!r}]")
+        if region is None or region == "all":
+            self._which = None
+        elif isinstance(region, str):
+            self._which = (region,)
+        else:
+            names = tuple(region)
+            if not names or not all(isinstance(n, str) for n in names):
+                raise TypeError("region must be None, 'all', a region name or names")
+            self._which = names
+        self._frames = collections.deque(maxlen=self.window)
+        self._knobs: dict[str, _Knob] = {}
+        self._since_change = 0
+        self._backoff = 1
+        self._last_dir = 0
+        self._stale = 0
+        self._mean_before = math.nan
+        self._last_change_was_size = False
+        self._err_prev = 0.0
+        self.n_changes = 0
+        self.history: list[dict] = []
+
+    # -- the hook ---------------------------------------------------------------------
+    def __call__(self, sim, stats) -> None:
+        """Record this step's frame time, decide, apply; add ``ctrl_*`` entries to ``stats``."""
+        ft = V.positive(stats["wall_time"], "stats['wall_time']", allow_zero=True)
+        settings = sim.slod
+        if settings is None:
+            raise ValueError("FrameRateController needs a simulation under SLOD (sim.slod is None)")
+        d = _dimension(sim)
+        self._sync(settings)
+        self._since_change += 1
+        if self._since_change > self.holdoff:
+            self._frames.append(ft)
+        changed, saturated = 0, 0
+        needed = self.holdoff + self.window * self._backoff
+        if len(self._frames) == self.window and self._since_change >= needed:
+            mean = float(np.mean(self._frames))
+            wanted, saturated = self._decide(mean, d)
+            if wanted and self._apply(sim, settings):
+                self._note_change(stats.get("step", None), wanted, mean)
+                changed = 1
+            elif wanted and self.mode == "pi":
+                # the integrator moved but the rounded size did not: measure afresh
+                self._frames.clear()
+                self._since_change = 0
+            for kn in self._knobs.values():
+                kn.clear()
+        self._report(stats, changed, saturated)
+
+    # -- state ------------------------------------------------------------------------
+    def _controlled(self, settings):
+        if not hasattr(settings, "params_table"):  # plain SLODParams
+            return {_BACKGROUND: settings}
+        names = [_BACKGROUND, *settings.names] if self._which is None else list(self._which)
+        out = {}
+        for name in names:
+            if name != _BACKGROUND and name not in settings:
+                if self._which is not None:
+                    raise ValueError(f"region {name!r} asked for in region= is not in the "
+                                     f"RegionSet (have {settings.names})")
+                continue
+            out[name] = settings.params_of(name)
+        return out
+
+    def _sync(self, settings):
+        params = self._controlled(settings)
+        for name in list(self._knobs):
+            if name not in params:
+                del self._knobs[name]
+        for name, p in params.items():
+            k, b = int(p.max_cluster_size), float(p.max_breadth)
+            knob = self._knobs.get(name)
+            if knob is None:
+                self._knobs[name] = self._new_knob(name, k, b)
+            elif knob.k != k or knob.b != b:  # changed by someone else: follow it
+                knob.k, knob.b = k, b
+                knob.u = math.log(k)
+
+    def _new_knob(self, name, k, b):
+        bd = dict(self._bounds)
+        if name in self._region_bounds:
+            bd.update(self._region_bounds[name])
+        elif k == 1 and name != _BACKGROUND:
+            bd["max_cluster_size"] = (1, 1)  # a full-detail region is left alone
+        k_lo, k_hi = bd.get("max_cluster_size", (1, 1024))
+        b_lo, b_hi = bd.get("max_breadth", (b, 16.0 * b))
+        return _Knob(k=k, b=b, k_lo=int(k_lo), k_hi=int(k_hi), b_lo=float(b_lo),
+                     b_hi=float(b_hi), u=math.log(k))
+
+    # -- decisions --------------------------------------------------------------------
+    def _decide(self, mean, d):
+        """Set each knob's proposals; return (wanted direction, saturated)."""
+        ratio = mean / self.target_frame_time
+        h = self.hysteresis
+        if abs(ratio - 1.0) > 4.0 * max(h, 0.025):
+            self._backoff = 1  # far off: respond at full speed again
+        if ratio > 1.0 + h:
+            if not self._coarsen(ratio, d):
+                return 0, 1
+            return +1, 0
+        if ratio < 1.0 - h:
+            return (-1, 0) if self._refine(ratio, mean, d) else (0, 0)
+        return 0, 0
+
+    def _size_steps(self, knob, ratio):
+        """Candidate new sizes in the direction of ``ratio``, preferred first."""
+        up = ratio > 1.0
+        if self.mode == "step":
+            target = knob.k + (1 if up else -1)
+        elif self.mode == "proportional":
+            target = int(round(knob.k * ratio ** self.gain))
+            target = max(target, knob.k + 1) if up else min(target, knob.k - 1)
+        else:
+            err = math.log(ratio)
+            u = knob.u + self.ki * err + self.kp * (err - self._err_prev)
+            u = min(max(u, math.log(knob.k_lo)), math.log(knob.k_hi))  # no wind-up
+            knob.u_new = u
+            target = int(round(math.exp(u)))
+        return min(max(target, knob.k_lo), knob.k_hi)
+
+    def _coarsen(self, ratio, d):
+        knobs = list(self._knobs.values())
+        size_ok = [kn for kn in knobs if kn.k < kn.k_hi]
+        use_breadth = not size_ok or self._stale >= self.patience
+        moved = False
+        for kn in size_ok:
+            kn.k_new = self._size_steps(kn, ratio)
+            moved |= kn.k_new != kn.k or self.mode == "pi"
+        if use_breadth:
+            for kn in knobs:
+                if kn.b < kn.b_hi:
+                    kn.b_new = min(kn.b * self._breadth_factor(ratio, d), kn.b_hi)
+                    moved = True
+            self._stale = 0
+        self._last_change_was_size = bool(size_ok) and not use_breadth
+        if self.mode == "pi":
+            self._err_prev = math.log(ratio)
+        return moved
+
+    def _breadth_factor(self, ratio, d):
+        if self.mode == "step":
+            return self.breadth_factor
+        # bodies ~ volume / breadth**d: a breadth factor of ratio**(1/d) matches the error
+        return max(ratio ** (self.gain / d), 1.0 + 0.25 * (self.breadth_factor - 1.0))
+
+    def _refine(self, ratio, mean, d):
+        """Refine the breadth first (it was the last resort), then the size."""
+        upper = self.target_frame_time * (1.0 + self.hysteresis)
+        knobs = list(self._knobs.values())
+        wide = [kn for kn in knobs if kn.b > kn.b_lo]
+        if wide:
+            factor = self._breadth_factor(1.0 / ratio, d)
+            for f in (factor, math.sqrt(factor)):
+                if mean * f ** d <= upper:
+                    for kn in wide:
+                        kn.b_new = max(kn.b / f, kn.b_lo)
+                    self._last_change_was_size = False
+                    return True
+            return False
+        fine = [kn for kn in knobs if kn.k > kn.k_lo]
+        if not fine:
+            return False
+        proposals = {id(kn): self._size_steps(kn, ratio) for kn in fine}
+        for shrink in (False, True):
+            worst = 1.0
+            for kn in fine:
+                k_new = kn.k - 1 if shrink else proposals[id(kn)]
+                worst = max(worst, kn.k / k_new)
+            if mean * worst <= upper:
+                for kn in fine:
+                    kn.k_new = kn.k - 1 if shrink else proposals[id(kn)]
+                    if shrink and kn.u_new is not None:
+                        kn.u_new = math.log(kn.k_new)
+                self._last_change_was_size = True
+                if self.mode == "pi":
+                    self._err_prev = math.log(ratio)
+                return True
+            if self.mode == "step":
+                break  # the step law has no smaller step to try
+        return False
+
+    def _apply(self, sim, settings) -> bool:
+        """Apply the knobs' proposals to ``sim.slod``; return whether anything changed."""
+        changes = {}
+        for name, kn in self._knobs.items():
+            if kn.u_new is not None:
+                kn.u = kn.u_new
+            k_new = kn.k if kn.k_new is None else int(kn.k_new)
+            b_new = kn.b if kn.b_new is None else float(kn.b_new)
+            if k_new != kn.k or b_new != kn.b:
+                kn.k, kn.b = k_new, b_new
+                changes[name] = (kn.k, kn.b)
+        if not changes:
+            return False
+        if not hasattr(settings, "params_table"):
+            k, b = changes[_BACKGROUND]
+            sim.slod = dataclasses.replace(settings, max_cluster_size=k, max_breadth=b)
+            return True
+        for name, (k, b) in changes.items():
+            p = settings.params_of(name)
+            settings.set_params(name, dataclasses.replace(p, max_cluster_size=k, max_breadth=b))
+        sim.slod = settings  # same object, new version: the layer re-checks its limits
+        return True
+
+    def _note_change(self, step, direction, mean):
+        if self._last_dir and direction != self._last_dir:
+            self._backoff = min(2 * self._backoff, self.max_backoff)
+        elif direction == self._last_dir:
+            self._backoff = 1
+        # did the previous coarsening size change help?
+        if direction > 0 and self._last_dir > 0 and self._last_change_was_size:
+            gained = (self._mean_before - mean) / self._mean_before
+            self._stale = self._stale + 1 if gained < 0.5 * self.hysteresis else 0
+        elif direction < 0:
+            self._stale = 0
+        self._mean_before = mean
+        self._last_dir = direction
+        self._frames.clear()
+        self._since_change = 0
+        self.n_changes += 1
+        self.history.append({
+            "step": step, "direction": direction, "mean_frame_time": mean,
+            "settings": {n: (kn.k, kn.b) for n, kn in self._knobs.items()},
+        })
+
+    # -- reporting --------------------------------------------------------------------
+    def _report(self, stats, changed, saturated):
+        first = next(iter(self._knobs.values()))
+        stats["target_frame_time"] = self.target_frame_time
+        stats["ctrl_mean_frame_time"] = float(np.mean(self._frames)) if self._frames else math.nan
+        stats["ctrl_max_cluster_size"] = first.k
+        stats["ctrl_max_breadth"] = first.b
+        stats["ctrl_changed"] = changed
+        stats["ctrl_saturated"] = saturated
+        if len(self._knobs) > 1 or next(iter(self._knobs)) != _BACKGROUND:
+            for name, kn in self._knobs.items():
+                stats[f"ctrl_max_cluster_size.{name}"] = kn.k
+                stats[f"ctrl_max_breadth.{name}"] = kn.b
+
+    @property
+    def settings(self) -> dict[str, tuple[int, float]]:
+        """Current (max_cluster_size, max_breadth) per controlled region name."""
+        return {n: (kn.k, kn.b) for n, kn in self._knobs.items()}
+
+    def __repr__(self):
+        return (f"FrameRateController(target_fps={self.target_fps!r}, window={self.window}, "
+                f"mode={self.mode!r}, hysteresis={self.hysteresis!r})")
+
+
+def _check_bounds(bounds, name):
+    if bounds is None:
+        return {}
+    if not isinstance(bounds, dict):
+        raise TypeError(f"{name} must be a dict with keys 'max_cluster_size', 'max_breadth'")
+    unknown = set(bounds) - {"max_cluster_size", "max_breadth"}
+    if unknown:
+        raise ValueError(f"{name} has unknown keys {sorted(unknown)}; "
+                         "use 'max_cluster_size' and 'max_breadth'")
+    out = {}
+    if "max_cluster_size" in bounds:
+        lo, hi = _pair(bounds["max_cluster_size"], f"{name}['max_cluster_size']")
+        lo = V.integer(lo, f"{name}['max_cluster_size'][0]", minimum=1)
+        hi = V.integer(hi, f"{name}['max_cluster_size'][1]", minimum=1)
+        if lo > hi:
+            raise ValueError(f"{name}['max_cluster_size'] must have lo <= hi, got ({lo}, {hi})")
+        out["max_cluster_size"] = (lo, hi)
+    if "max_breadth" in bounds:
+        lo, hi = _pair(bounds["max_breadth"], f"{name}['max_breadth']")
+        lo = V.positive(lo, f"{name}['max_breadth'][0]")
+        hi = V.positive(hi, f"{name}['max_breadth'][1]")
+        if lo > hi:
+            raise ValueError(f"{name}['max_breadth'] must have lo <= hi, got ({lo}, {hi})")
+        out["max_breadth"] = (lo, hi)
+    return out
+
+
+def _pair(x, name):
+    try:
+        lo, hi = x
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a pair (lo, hi), got {x!r}") from None
+    return lo, hi
+
+
+def _dimension(sim) -> int:
+    particles = getattr(sim, "particles", None)
+    d = getattr(particles, "d", 3)
+    return d if isinstance(d, numbers.Integral) and d in (2, 3) else 3
+
+
+def response_metrics(frame_times, target_frame_time, tol=0.10, window=1):
+    """Settling time, overshoot and spread of a frame-time series against its target.
+
+    Parameters
+    ----------
+    frame_times : array_like, shape (n,)
+        Seconds per frame, in step order.
+    target_frame_time : float
+        Seconds, > 0.
+    tol : float, default 0.10
+        Relative band around the target that counts as settled.
+    window : int, default 1
+        Trailing mean over this many frames applied first (1: raw frames).
+
+    Returns
+    -------
+    dict
+        ``settling_step``: first index from which the (smoothed) frame time
+        stays within ``tol`` of the target to the end (None if it never does);
+        ``overshoot``: after the series first crosses the target, the largest
+        relative excursion past it on the far side from the start (0 if it
+        never crosses); ``median_ratio``, ``p95_ratio``: of frame time over
+        target after settling (whole series if it never settles);
+        ``variance``: of that ratio after settling.
+    """
+    ft = np.asarray(frame_times, dtype=np.float64)
+    if ft.ndim != 1 or ft.size == 0:
+        raise ValueError(f"frame_times must be a non-empty 1-D array, got shape {ft.shape}")
+    V.check_finite(ft, "frame_times")
+    target = V.positive(target_frame_time, "target_frame_time")
+    tol = V.positive(tol, "tol")
+    window = V.integer(window, "window", minimum=1)
+    if window > 1:
+        c = np.cumsum(np.concatenate(([0.0], ft)))
+        lo = np.maximum(np.arange(ft.size) + 1 - window, 0)
+        ft = (c[1:] - c[lo]) / (np.arange(ft.size) + 1 - lo)
+    r = ft / target
+    outside = np.flatnonzero(np.abs(r - 1.0) > tol)
+    if outside.size == 0:
+        settle = 0
+    elif outside[-1] == r.size - 1:
+        settle = None
+    else:
+        settle = int(outside[-1] + 1)
+    start_above = r[0] > 1.0
+    crossed = np.flatnonzero(r <= 1.0) if start_above else np.flatnonzero(r >= 1.0)
+    if crossed.size == 0:
+        overshoot = 0.0
+    else:
+        after = r[crossed[0]:]
+        overshoot = float(1.0 - after.min()) if start_above else float(after.max() - 1.0)
+    tail = r if settle is None else r[settle:]
+    return {
+        "settling_step": settle,
+        "overshoot": max(overshoot, 0.0),
+        "median_ratio": float(np.median(tail)),
+        "p95_ratio": float(np.percentile(tail, 95)),
+        "variance": float(np.var(tail)),
+    }

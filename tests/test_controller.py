@@ -1,0 +1,312 @@
+"""FrameRateController against synthetic plants with a cost-model frame time (no clock)."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from slodpy.slod.controller import FrameRateController, response_metrics
+from slodpy.slod.regions import Box, Region, RegionSet, full_detail
+
+try:
+    from slodpy.slod import SLODParams
+except ImportError:  # the SLOD core (branch `slod`) has not landed: same fields, by keyword
+    @dataclasses.dataclass(frozen=True)
+    class SLODParams:
+        max_cluster_size: int = 8
+        max_breadth: float = 1.0
+        velocity_ratio: float = 2.0
+        relative_angle: float = 30.0
+        mass_ratio: float = 10.0
+        cell_size: float = 1.0
+
+
+class _Particles:
+    d = 3
+
+
+class PlantSim:
+    """A fake simulation: ``sim.slod`` settings and a cost model of each frame.
+
+    frame time = a * entities + b * n + noise, with entities = sum over regions of
+    ceil(n_r / min(K_r, cap(B_r))), cap(B) = breadth_cap * B**3 (clusters cannot hold more
+    than their breadth allows; None: no cap).
+    """
+
+    def __init__(self, slod, n, a, b=0.0, shares=None, breadth_cap=None, noise=0.0, seed=0):
+        self.assignments = 0
+        self.slod = slod
+        self.particles = _Particles()
+        self.n = n  # int or callable(step) -> int
+        self.a, self.b = a, b
+        self.shares = shares or {"background": 1.0}
+        self.breadth_cap = breadth_cap
+        self.noise = noise
+        self.rng = np.random.default_rng(seed)
+        self.step_count = 0
+
+    @property
+    def slod(self):
+        return self._slod
+
+    @slod.setter
+    def slod(self, value):
+        self._slod = value
+        self.assignments += 1
+
+    def params(self):
+        s = self.slod
+        if isinstance(s, RegionSet):
+            return {name: s.params_of(name) for name in self.shares}
+        return {"background": s}
+
+    def entities(self, n):
+        total = 0
+        for name, p in self.params().items():
+            k = p.max_cluster_size
+            if self.breadth_cap is not None:
+                k = min(k, max(1, int(self.breadth_cap * p.max_breadth ** 3)))
+            total += math.ceil(n * self.shares[name] / k)
+        return total
+
+    def step(self, ctrl):
+        self.step_count += 1
+        n = self.n(self.step_count) if callable(self.n) else self.n
+        ft = self.a * self.entities(n) + self.b * n
+        if self.noise:
+            ft *= 1.0 + self.noise * self.rng.standard_normal()
+        stats = {"step": self.step_count, "wall_time": ft, "n_particles": n}
+        ctrl(self, stats)
+        return stats
+
+    def run(self, ctrl, steps):
+        return [self.step(ctrl) for _ in range(steps)]
+
+
+TARGET_FPS = 50.0  # 20 ms
+N = 10_000
+A = 1e-5           # 10 us per body: full detail costs 0.1 s ...
+B = 2e-7           # ... plus 2 ms bookkeeping: 0.102 s, 5.1x the 20 ms budget
+
+
+def frame_times(stats):
+    return np.array([s["wall_time"] for s in stats])
+
+
+# settling bounds (steps) per law: the step law needs one window per size increment
+# (K: 1 -> 6, so 5 windows + the first); the proportional and PI laws a few windows.
+SETTLE_BOUND = {"step": 80, "proportional": 40, "pi": 60}
+
+
+@pytest.mark.parametrize("mode", ["step", "proportional", "pi"])
+def test_five_times_over_budget_settles_within_ten_percent_and_stays(mode):
+    sim = PlantSim(SLODParams(max_cluster_size=1, max_breadth=1.0), N, A, B)
+    ctrl = FrameRateController(TARGET_FPS, window=10, mode=mode,
+                               region_bounds={"background": {"max_cluster_size": (1, 256)}})
+    stats = sim.run(ctrl, 600)
+    ft = frame_times(stats)
+    target = 1.0 / TARGET_FPS
+    assert ft[0] / target > 5.0
+    m = response_metrics(ft, target, tol=0.10)
+    assert m["settling_step"] is not None and m["settling_step"] <= SETTLE_BOUND[mode]
+    assert m["overshoot"] <= 0.10
+    assert abs(m["median_ratio"] - 1.0) <= 0.10 and m["p95_ratio"] <= 1.10
+    # in the steady state the parameters hold still (no oscillation in a steady plant)
+    changes = [h for h in ctrl.history if h["step"] > 200]
+    assert len(changes) == 0
+    assert stats[-1]["ctrl_max_cluster_size"] == sim.slod.max_cluster_size
+    assert stats[-1]["ctrl_max_breadth"] == 1.0  # the size alone reached the goal
+
+
+def test_step_law_changes_size_by_one_per_decision():
+    sim = PlantSim(SLODParams(max_cluster_size=1, max_breadth=1.0), N, A, B)
+    ctrl = FrameRateController(TARGET_FPS, window=10, mode="step",
+                               region_bounds={"background": {"max_cluster_size": (1, 256)}})
+    sim.run(ctrl, 200)
+    sizes = [1] + [h["settings"]["background"][0] for h in ctrl.history]
+    assert np.all(np.abs(np.diff(sizes)) == 1)
+    steps = [h["step"] for h in ctrl.history]
+    assert np.all(np.diff(steps) >= 10)  # a full window under each setting before the next
+
+
+def test_refine_when_too_fast_without_overshooting_the_band():
+    # start much too coarse: 20x under budget; the controller refines but never above band
+    sim = PlantSim(SLODParams(max_cluster_size=200, max_breadth=1.0), N, A, B)
+    ctrl = FrameRateController(TARGET_FPS, window=10, mode="proportional")
+    stats = sim.run(ctrl, 400)
+    ft = frame_times(stats)
+    target = 1.0 / TARGET_FPS
+    assert ft[0] / target < 0.2
+    m = response_metrics(ft, target, tol=0.10)
+    assert m["settling_step"] is not None and m["settling_step"] <= 60
+    assert ft.max() <= target * 1.10  # the refine guard keeps every frame within budget + 10%
+
+
+def test_integer_grid_straddling_target_does_not_oscillate():
+    # a*n/K hits 0.93 target at K=6 and 1.12 target at K=5: the controller must rest at 6
+    a = 0.02 * 5.6 / N
+    sim = PlantSim(SLODParams(max_cluster_size=1, max_breadth=1.0), N, a, 0.0)
+    ctrl = FrameRateController(TARGET_FPS, window=10, mode="step",
+                               region_bounds={"background": {"max_cluster_size": (1, 64)}})
+    sim.run(ctrl, 800)
+    assert sim.slod.max_cluster_size == 6
+    assert all(h["direction"] > 0 for h in ctrl.history)  # never refined back to 5
+
+
+def test_noisy_plant_is_deterministic_and_calm():
+    def run():
+        sim = PlantSim(SLODParams(max_cluster_size=1, max_breadth=1.0), N, A, B,
+                       noise=0.05, seed=7)
+        ctrl = FrameRateController(TARGET_FPS, window=10, mode="step",
+                                   region_bounds={"background": {"max_cluster_size": (1, 64)}})
+        return frame_times(sim.run(ctrl, 800)), ctrl
+
+    ft1, c1 = run()
+    ft2, c2 = run()
+    np.testing.assert_array_equal(ft1, ft2)
+    assert c1.history == c2.history
+    late = [h for h in c1.history if h["step"] > 200]
+    assert len(late) <= 4  # 5% frame noise: a few corrections at most in 600 steps
+    m = response_metrics(ft1, 1.0 / TARGET_FPS, tol=0.10, window=10)
+    assert m["settling_step"] is not None and abs(m["median_ratio"] - 1.0) <= 0.10
+
+
+def test_growing_particle_count_is_tracked():
+    # the fountain: particles are added every step; SLOD keeps the frame time at the target
+    def n_of(step):
+        return 2000 + 20 * step
+
+    sim = PlantSim(SLODParams(max_cluster_size=1, max_breadth=1.0), n_of, A, B)
+    ctrl = FrameRateController(TARGET_FPS, window=10, mode="proportional")
+    stats = sim.run(ctrl, 2000)
+    ft = frame_times(stats)
+    target = 1.0 / TARGET_FPS
+    tail = ft[300:] / target  # past the point where full detail would exceed the budget
+    assert abs(np.median(tail) - 1.0) <= 0.10 and np.percentile(tail, 95) <= 1.25
+    full_detail_cost = A * n_of(2000) + B * n_of(2000)
+    assert full_detail_cost / target > 20  # what it would cost without the controller
+
+
+def test_breadth_moves_only_when_size_is_at_its_bound():
+    sim = PlantSim(SLODParams(max_cluster_size=1, max_breadth=1.0), N, A, B)
+    ctrl = FrameRateController(TARGET_FPS, window=5, mode="step",
+                               bounds={"max_cluster_size": (1, 3),
+                                       "max_breadth": (1.0, 4.0)})
+    sim.run(ctrl, 600)
+    hist = [(h["settings"]["background"]) for h in ctrl.history]
+    first_breadth = next(i for i, (_, b) in enumerate(hist) if b > 1.0)
+    assert all(k == 3 for k, _ in hist[first_breadth:])  # size was already at its bound
+    assert [k for k, _ in hist[:first_breadth]] == [2, 3]
+    # here breadth does not change the plant's cost (no breadth cap): it saturates, honestly
+    assert sim.slod.max_breadth == 4.0
+    assert sim.step(ctrl)["ctrl_saturated"] == 1
+
+
+def test_breadth_raised_when_size_stops_helping():
+    # clusters are capped by breadth (cap = 2 B^3 particles): raising K past 2 does nothing
+    sim = PlantSim(SLODParams(max_cluster_size=1, max_breadth=1.0), N, A, B, breadth_cap=2.0)
+    ctrl = FrameRateController(TARGET_FPS, window=10, mode="step", patience=2)
+    stats = sim.run(ctrl, 1500)
+    hist = ctrl.history
+    first_breadth = next(i for i, h in enumerate(hist) if h["settings"]["background"][1] > 1.0)
+    # the size changes just before it gained nothing (same mean frame time), `patience` times
+    stale = [h["mean_frame_time"] for h in hist[first_breadth - 2:first_breadth + 1]]
+    assert stale[0] == pytest.approx(stale[1]) and stale[1] == pytest.approx(stale[2])
+    assert hist[0]["mean_frame_time"] > 1.5 * hist[1]["mean_frame_time"]  # K 1 -> 2 helped
+    assert all(h["settings"]["background"][1] == 1.0 for h in hist[:first_breadth])
+    # the breadth got the cost under budget; this plant is too granular for +-10%
+    # (cap jumps 3 -> 7 particles per cluster between two breadth steps), so say so
+    ft = frame_times(stats)
+    assert np.all(ft[-300:] <= 1.0 / TARGET_FPS * 1.05)
+    assert len([h for h in hist if h["step"] > 1200]) == 0
+
+
+def test_regions_all_leaves_full_detail_regions_alone_and_respects_bounds():
+    coarse = SLODParams(max_cluster_size=1, max_breadth=1.0)
+    rs = RegionSet(coarse, [
+        Region(Box([0.0, 0.0, 0.0], 1.0), full_detail(coarse), "emitter"),
+        Region(Box([5.0, 0.0, 0.0], 1.0), dataclasses.replace(coarse, max_cluster_size=2), "mid"),
+    ])
+    shares = {"background": 0.6, "emitter": 0.05, "mid": 0.35}
+    sim = PlantSim(rs, N, A, B, shares=shares)
+    ctrl = FrameRateController(TARGET_FPS, window=10, mode="proportional",
+                               region_bounds={"mid": {"max_cluster_size": (1, 4)}})
+    v0 = rs.version
+    stats = sim.run(ctrl, 500)
+    assert sim.slod is rs and rs.version > v0  # changed in place, reassigned
+    assert rs.params_of("emitter").max_cluster_size == 1
+    assert 1 <= rs.params_of("mid").max_cluster_size <= 4
+    assert rs.params_of("background").max_cluster_size > 1
+    last = stats[-1]
+    assert last["ctrl_max_cluster_size.emitter"] == 1
+    assert last["ctrl_max_cluster_size.mid"] == rs.params_of("mid").max_cluster_size
+    m = response_metrics(frame_times(stats), 1.0 / TARGET_FPS, tol=0.10)
+    assert m["settling_step"] is not None
+
+
+def test_single_region_control_touches_only_that_region():
+    p = SLODParams(max_cluster_size=1, max_breadth=1.0)
+    rs = RegionSet(p, [Region(Box([0.0, 0.0, 0.0], 1.0), dataclasses.replace(p), "r")])
+    sim = PlantSim(rs, N, A, B, shares={"background": 0.1, "r": 0.9})
+    ctrl = FrameRateController(TARGET_FPS, region="r",
+                               region_bounds={"r": {"max_cluster_size": (1, 100)}})
+    sim.run(ctrl, 300)
+    assert rs.background.max_cluster_size == 1 and rs["r"].params.max_cluster_size > 1
+    assert set(ctrl.settings) == {"r"}
+
+
+def test_stats_entries_and_no_change_in_band():
+    target = 1.0 / TARGET_FPS
+    sim = PlantSim(SLODParams(max_cluster_size=4, max_breadth=1.0), N, target * 4 / N, 0.0)
+    ctrl = FrameRateController(TARGET_FPS, window=3)
+    stats = sim.run(ctrl, 50)
+    s = stats[-1]
+    assert s["target_frame_time"] == target
+    assert s["ctrl_mean_frame_time"] == pytest.approx(target)
+    assert s["ctrl_max_cluster_size"] == 4 and s["ctrl_changed"] == 0
+    assert ctrl.n_changes == 0 and sim.assignments == 1
+
+
+def test_response_metrics_on_a_hand_built_series():
+    target = 1.0
+    ft = np.array([5.0, 3.0, 1.5, 0.85, 0.95, 1.05, 1.0, 1.0, 0.98])
+    m = response_metrics(ft, target, tol=0.10)
+    assert m["settling_step"] == 4          # 0.85 is the last frame outside +-10%
+    assert m["overshoot"] == pytest.approx(0.15)
+    assert m["median_ratio"] == pytest.approx(1.0)
+    assert response_metrics([2.0, 2.0], 1.0)["settling_step"] is None
+    assert response_metrics([1.0, 1.0], 1.0)["settling_step"] == 0
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"target_fps": 0.0}, {"target_fps": -30.0}, {"target_fps": math.nan},
+    {"target_fps": 30.0, "window": 0}, {"target_fps": 30.0, "mode": "bang-bang"},
+    {"target_fps": 30.0, "hysteresis": 1.0}, {"target_fps": 30.0, "hysteresis": -0.1},
+    {"target_fps": 30.0, "bounds": {"max_cluster_size": (8, 2)}},
+    {"target_fps": 30.0, "bounds": {"max_breadth": (0.0, 2.0)}},
+    {"target_fps": 30.0, "bounds": {"size": (1, 2)}},
+    {"target_fps": 30.0, "breadth_factor": 1.0},
+])
+def test_bad_controller_arguments(kwargs):
+    with pytest.raises(ValueError):
+        FrameRateController(**kwargs)
+
+
+def test_bad_types_and_bad_use():
+    with pytest.raises(TypeError):
+        FrameRateController("30")
+    with pytest.raises(TypeError):
+        FrameRateController(30.0, bounds={"max_cluster_size": 4})
+    ctrl = FrameRateController(30.0)
+    sim = PlantSim(None, N, A)
+    with pytest.raises(ValueError, match="SLOD"):
+        ctrl(sim, {"wall_time": 0.01})
+    sim = PlantSim(SLODParams(), N, A)
+    with pytest.raises(ValueError, match="wall_time"):
+        ctrl(sim, {"wall_time": math.nan})
+    rs = RegionSet(SLODParams())
+    with pytest.raises(ValueError, match="nowhere"):
+        FrameRateController(30.0, region="nowhere")(PlantSim(rs, N, A), {"wall_time": 0.01})
+    with pytest.raises(ValueError):
+        response_metrics([1.0, math.nan], 1.0)
