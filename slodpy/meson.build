@@ -20,6 +20,9 @@ py.install_sources(
 py.install_sources(
   [
     'slod/__init__.py',
+    'slod/index.py',
+    'slod/layer.py',
+    'slod/params.py',
   ],
   subdir: 'slodpy/slod',
 )

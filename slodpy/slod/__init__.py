@@ -1,1 +1,14 @@
-"""(being written)"""
+"""Simulation Level of Detail: clusters of particles stepped as single bodies.
+
+:class:`SLODParams` holds the limits; :class:`ClusterIndex` is the physically
+based hybrid subdivision (sparse uniform grid over mass bins, cells
+subdivided as kd-trees) that keeps every alive particle in exactly one
+cluster; :class:`SLODLayer` is the step that :class:`slodpy.Simulation`
+runs when ``slod=`` is given. See ``docs/slod.md``.
+"""
+
+from slodpy.slod.index import Cell, ClusterIndex
+from slodpy.slod.layer import SLODLayer
+from slodpy.slod.params import SLODParams
+
+__all__ = ["Cell", "ClusterIndex", "SLODLayer", "SLODParams"]

@@ -1,0 +1,1324 @@
+# cython: language_level=3
+"""The physically based hybrid subdivision of SLOD, and cluster merge/split.
+
+A sparse uniform grid (an open-addressing hash table of int64 keys
+``(region, mass bin, ix, iy, iz)``) whose cells are subdivided as kd-trees;
+clusters live in the leaves. Particles are grouped into clusters held as
+linked lists (``head``/``nxt``/``tail``), so a merge or a split touches only
+the members involved. Cluster slots and tree nodes are pools with free lists.
+
+Invariants kept after every public method that changes the structure
+(``add_particles``, ``kill_remap``, ``maintain``; checked from scratch by
+``slodpy.slod.ClusterIndex.check``):
+
+I1  every alive particle ``i < n`` belongs to exactly one alive cluster slot
+    ``labels[i]``; the member list of slot ``s`` holds exactly those particles.
+I2  ``c_mass``, ``c_pos``, ``c_vel`` of a slot are the mass and mass-weighted
+    mean position/velocity of its members (a singleton's are its particle's,
+    bit for bit); ``c_lo``/``c_hi`` are its members' bounding box, exactly.
+I3  ``c_count <= K[region]`` and ``max_j(c_hi - c_lo) <= B[region]``.
+I4  each alive cluster is in exactly one leaf: the leaf of the cell keyed
+    ``(region, mass_bin(c_mass), floor(c_pos / h))`` whose kd box holds ``c_pos``.
+I5  no leaf is empty, and a cell is in the hash table iff its tree holds a cluster.
+
+Everything here trusts its inputs (the Python layer validates).
+"""
+import numpy as np
+
+from cython.parallel cimport prange
+from libc.math cimport floor, log, sqrt, INFINITY
+from libc.stdlib cimport qsort
+
+ctypedef long long i64
+ctypedef unsigned long long u64
+
+cdef enum:
+    KW = 5          # key words: region, mass bin, ix, iy, iz
+    MAXSTACK = 256  # depth of the median-split stack (halving: depth <= 64)
+
+cdef double COORD_CLAMP = 4.0e18
+
+
+cdef inline i64 cell_coord(double x, double h) noexcept nogil:
+    cdef double q = floor(x / h)
+    if q > COORD_CLAMP:
+        q = COORD_CLAMP
+    elif q < -COORD_CLAMP:
+        q = -COORD_CLAMP
+    return <i64>q
+
+
+cdef inline i64 mass_bin(double m, double logq) noexcept nogil:
+    """Log-spaced mass bin ``floor(log(m) / log(q))``; one bin when logq == 0 (q = inf)."""
+    if logq == 0.0:
+        return 0
+    return <i64>floor(log(m) / logq)
+
+
+cdef inline u64 mix64(u64 z) noexcept nogil:
+    z = (z ^ (z >> 30)) * <u64>0xbf58476d1ce4e5b9ULL
+    z = (z ^ (z >> 27)) * <u64>0x94d049bb133111ebULL
+    return z ^ (z >> 31)
+
+
+cdef inline u64 hash_key(const i64* k) noexcept nogil:
+    cdef u64 h = <u64>0x9E3779B97F4A7C15ULL
+    cdef int t
+    for t in range(KW):
+        h = mix64(h ^ (<u64>k[t] + <u64>(t + 1) * <u64>0x9E3779B97F4A7C15ULL))
+    return h
+
+
+cdef int cmp_double(const void* a, const void* b) noexcept nogil:
+    cdef double x = (<const double*>a)[0]
+    cdef double y = (<const double*>b)[0]
+    return (x > y) - (x < y)
+
+
+def _grow(arr, Py_ssize_t cap, fill):
+    """Return ``arr`` enlarged to ``cap`` rows, new rows set to ``fill``."""
+    arr = np.asarray(arr)
+    new = np.empty((cap,) + arr.shape[1:], dtype=arr.dtype)
+    new[...] = fill
+    new[: arr.shape[0]] = arr
+    return new
+
+
+cdef class HybridIndex:
+    """Cluster pool, kd-tree node pool and the sparse grid hash of one index.
+
+    Parameters
+    ----------
+    d : int
+        Spatial dimension (2 or 3).
+    leaf_size : int
+        A kd leaf holding more clusters than this is split at the median.
+    """
+
+    cdef public int d
+    cdef public Py_ssize_t n
+    cdef i64[::1] labels, nxt
+    # clusters (slots)
+    cdef public Py_ssize_t s_used, n_clusters
+    cdef Py_ssize_t s_cap, free_top
+    cdef i64[::1] c_free, c_head, c_tail, c_count, c_leaf, c_prev, c_next, c_region, c_bin
+    cdef i64[::1] c_work
+    cdef i64[:, ::1] c_cell
+    cdef unsigned char[::1] c_alive, c_mark
+    cdef double[::1] c_mass
+    cdef double[:, ::1] c_pos, c_vel, c_lo, c_hi, c_dp, c_dv
+    # kd nodes
+    cdef public Py_ssize_t nd_used, n_nodes
+    cdef Py_ssize_t nd_cap, nd_free_top
+    cdef i64[::1] nd_free, nd_parent, nd_left, nd_right, nd_axis, nd_first, nd_count
+    cdef double[::1] nd_split
+    cdef double[:, ::1] nd_lo, nd_hi
+    cdef i64[:, ::1] nd_key
+    cdef unsigned char[::1] nd_alive
+    # hash table of cells: key -> root node
+    cdef public Py_ssize_t h_cap, h_used, h_tomb
+    cdef i64[:, ::1] h_key
+    cdef i64[::1] h_val
+    cdef signed char[::1] h_state
+    # per-region parameter tables (region 0 = everything)
+    cdef public Py_ssize_t n_regions
+    cdef i64[::1] r_K
+    cdef double[::1] r_B, r_h, r_rest, r_ratio, r_cos, r_logq, r_q
+    cdef public i64 leaf_size
+    # work
+    cdef i64[::1] st_ins, st_split, wbuf
+    cdef double[::1] wval
+    cdef Py_ssize_t n_ins, n_split
+    # particle arrays of the current call
+    cdef const double[:, ::1] P
+    cdef const double[:, ::1] Vv
+    cdef const double[::1] Mm
+    # counters
+    cdef public i64 n_moves, n_merges, n_splits, n_inserts, version
+    cdef public bint record_merges
+    cdef public object merge_log
+
+    def __init__(self, int d, i64 leaf_size=8):
+        self.d = d
+        self.leaf_size = leaf_size
+        self.n = 0
+        self.labels = np.zeros(16, dtype=np.int64)
+        self.nxt = np.full(16, -1, dtype=np.int64)
+        self.s_cap = 0
+        self.s_used = 0
+        self.n_clusters = 0
+        self.free_top = 0
+        self._alloc_clusters(16)
+        self.nd_cap = 0
+        self.nd_used = 0
+        self.n_nodes = 0
+        self.nd_free_top = 0
+        self._alloc_nodes(16)
+        self.h_cap = 16
+        self.h_used = 0
+        self.h_tomb = 0
+        self.h_key = np.zeros((16, KW), dtype=np.int64)
+        self.h_val = np.full(16, -1, dtype=np.int64)
+        self.h_state = np.zeros(16, dtype=np.int8)
+        self.n_regions = 0
+        self.r_K = np.zeros(0, dtype=np.int64)
+        self.r_B = np.zeros(0)
+        self.r_h = np.zeros(0)
+        self.r_rest = np.zeros(0)
+        self.r_ratio = np.zeros(0)
+        self.r_cos = np.zeros(0)
+        self.r_logq = np.zeros(0)
+        self.r_q = np.zeros(0)
+        self.st_ins = np.zeros(16, dtype=np.int64)
+        self.st_split = np.zeros(16, dtype=np.int64)
+        self.wbuf = np.zeros(16, dtype=np.int64)
+        self.wval = np.zeros(16)
+        self.n_ins = 0
+        self.n_split = 0
+        self.n_moves = self.n_merges = self.n_splits = self.n_inserts = 0
+        self.version = 0
+        self.record_merges = False
+        self.merge_log = []
+
+    # ------------------------------------------------------------------ pools
+    cdef int _alloc_clusters(self, Py_ssize_t cap) except -1:
+        cdef Py_ssize_t d = self.d
+        if self.s_cap == 0:
+            self.c_free = np.zeros(cap, dtype=np.int64)
+            self.c_head = np.full(cap, -1, dtype=np.int64)
+            self.c_tail = np.full(cap, -1, dtype=np.int64)
+            self.c_count = np.zeros(cap, dtype=np.int64)
+            self.c_leaf = np.full(cap, -1, dtype=np.int64)
+            self.c_prev = np.full(cap, -1, dtype=np.int64)
+            self.c_next = np.full(cap, -1, dtype=np.int64)
+            self.c_region = np.zeros(cap, dtype=np.int64)
+            self.c_bin = np.zeros(cap, dtype=np.int64)
+            self.c_work = np.zeros(cap, dtype=np.int64)
+            self.c_cell = np.zeros((cap, 3), dtype=np.int64)
+            self.c_alive = np.zeros(cap, dtype=np.uint8)
+            self.c_mark = np.zeros(cap, dtype=np.uint8)
+            self.c_mass = np.zeros(cap)
+            self.c_pos = np.zeros((cap, d))
+            self.c_vel = np.zeros((cap, d))
+            self.c_lo = np.zeros((cap, d))
+            self.c_hi = np.zeros((cap, d))
+            self.c_dp = np.zeros((cap, d))
+            self.c_dv = np.zeros((cap, d))
+        else:
+            self.c_free = _grow(self.c_free, cap, 0)
+            self.c_head = _grow(self.c_head, cap, -1)
+            self.c_tail = _grow(self.c_tail, cap, -1)
+            self.c_count = _grow(self.c_count, cap, 0)
+            self.c_leaf = _grow(self.c_leaf, cap, -1)
+            self.c_prev = _grow(self.c_prev, cap, -1)
+            self.c_next = _grow(self.c_next, cap, -1)
+            self.c_region = _grow(self.c_region, cap, 0)
+            self.c_bin = _grow(self.c_bin, cap, 0)
+            self.c_work = _grow(self.c_work, cap, 0)
+            self.c_cell = _grow(self.c_cell, cap, 0)
+            self.c_alive = _grow(self.c_alive, cap, 0)
+            self.c_mark = _grow(self.c_mark, cap, 0)
+            self.c_mass = _grow(self.c_mass, cap, 0.0)
+            self.c_pos = _grow(self.c_pos, cap, 0.0)
+            self.c_vel = _grow(self.c_vel, cap, 0.0)
+            self.c_lo = _grow(self.c_lo, cap, 0.0)
+            self.c_hi = _grow(self.c_hi, cap, 0.0)
+            self.c_dp = _grow(self.c_dp, cap, 0.0)
+            self.c_dv = _grow(self.c_dv, cap, 0.0)
+        self.s_cap = cap
+        return 0
+
+    cdef int _alloc_nodes(self, Py_ssize_t cap) except -1:
+        cdef Py_ssize_t d = self.d
+        if self.nd_cap == 0:
+            self.nd_free = np.zeros(cap, dtype=np.int64)
+            self.nd_parent = np.full(cap, -1, dtype=np.int64)
+            self.nd_left = np.full(cap, -1, dtype=np.int64)
+            self.nd_right = np.full(cap, -1, dtype=np.int64)
+            self.nd_axis = np.zeros(cap, dtype=np.int64)
+            self.nd_first = np.full(cap, -1, dtype=np.int64)
+            self.nd_count = np.zeros(cap, dtype=np.int64)
+            self.nd_split = np.zeros(cap)
+            self.nd_lo = np.zeros((cap, d))
+            self.nd_hi = np.zeros((cap, d))
+            self.nd_key = np.zeros((cap, KW), dtype=np.int64)
+            self.nd_alive = np.zeros(cap, dtype=np.uint8)
+        else:
+            self.nd_free = _grow(self.nd_free, cap, 0)
+            self.nd_parent = _grow(self.nd_parent, cap, -1)
+            self.nd_left = _grow(self.nd_left, cap, -1)
+            self.nd_right = _grow(self.nd_right, cap, -1)
+            self.nd_axis = _grow(self.nd_axis, cap, 0)
+            self.nd_first = _grow(self.nd_first, cap, -1)
+            self.nd_count = _grow(self.nd_count, cap, 0)
+            self.nd_split = _grow(self.nd_split, cap, 0.0)
+            self.nd_lo = _grow(self.nd_lo, cap, 0.0)
+            self.nd_hi = _grow(self.nd_hi, cap, 0.0)
+            self.nd_key = _grow(self.nd_key, cap, 0)
+            self.nd_alive = _grow(self.nd_alive, cap, 0)
+        self.nd_cap = cap
+        return 0
+
+    cdef int _reserve_particles(self, Py_ssize_t need) except -1:
+        cdef Py_ssize_t cap = self.labels.shape[0]
+        if need > cap:
+            cap = max(need, 2 * cap)
+            self.labels = _grow(self.labels, cap, 0)
+            self.nxt = _grow(self.nxt, cap, -1)
+        return 0
+
+    cdef int _reserve_work(self, Py_ssize_t need) except -1:
+        if need > self.wbuf.shape[0]:
+            self.wbuf = _grow(self.wbuf, max(need, 2 * self.wbuf.shape[0]), 0)
+        if need > self.wval.shape[0]:
+            self.wval = _grow(self.wval, max(need, 2 * self.wval.shape[0]), 0.0)
+        return 0
+
+    cdef i64 new_cluster(self, i64 region) except -1:
+        cdef i64 s
+        if self.free_top > 0:
+            self.free_top -= 1
+            s = self.c_free[self.free_top]
+        else:
+            if self.s_used == self.s_cap:
+                self._alloc_clusters(2 * self.s_cap)
+            s = self.s_used
+            self.s_used += 1
+        self.c_alive[s] = 1
+        self.c_mark[s] = 0
+        self.c_leaf[s] = -1
+        self.c_prev[s] = -1
+        self.c_next[s] = -1
+        self.c_head[s] = -1
+        self.c_tail[s] = -1
+        self.c_count[s] = 0
+        self.c_region[s] = region
+        self.n_clusters += 1
+        return s
+
+    cdef void free_cluster(self, i64 s) noexcept:
+        self.c_alive[s] = 0
+        self.c_count[s] = 0
+        self.c_head[s] = -1
+        self.c_tail[s] = -1
+        self.c_free[self.free_top] = s
+        self.free_top += 1
+        self.n_clusters -= 1
+
+    cdef i64 new_node(self) except -1:
+        cdef i64 x
+        cdef Py_ssize_t j
+        if self.nd_free_top > 0:
+            self.nd_free_top -= 1
+            x = self.nd_free[self.nd_free_top]
+        else:
+            if self.nd_used == self.nd_cap:
+                self._alloc_nodes(2 * self.nd_cap)
+            x = self.nd_used
+            self.nd_used += 1
+        self.nd_alive[x] = 1
+        self.nd_parent[x] = -1
+        self.nd_left[x] = -1
+        self.nd_right[x] = -1
+        self.nd_first[x] = -1
+        self.nd_count[x] = 0
+        for j in range(self.d):
+            self.nd_lo[x, j] = -INFINITY
+            self.nd_hi[x, j] = INFINITY
+        self.n_nodes += 1
+        return x
+
+    cdef void free_node(self, i64 x) noexcept:
+        self.nd_alive[x] = 0
+        self.nd_free[self.nd_free_top] = x
+        self.nd_free_top += 1
+        self.n_nodes -= 1
+
+    cdef int push_ins(self, i64 c) except -1:
+        if self.n_ins == self.st_ins.shape[0]:
+            self.st_ins = _grow(self.st_ins, 2 * self.n_ins + 16, 0)
+        self.st_ins[self.n_ins] = c
+        self.n_ins += 1
+        return 0
+
+    cdef int push_split(self, i64 c) except -1:
+        if self.n_split == self.st_split.shape[0]:
+            self.st_split = _grow(self.st_split, 2 * self.n_split + 16, 0)
+        self.st_split[self.n_split] = c
+        self.n_split += 1
+        return 0
+
+    # ------------------------------------------------------------------ hash
+    cdef Py_ssize_t h_find(self, const i64* key) noexcept:
+        cdef Py_ssize_t mask = self.h_cap - 1
+        cdef Py_ssize_t s = <Py_ssize_t>(hash_key(key) & <u64>mask)
+        cdef int t
+        cdef bint same
+        while True:
+            if self.h_state[s] == 0:
+                return -1
+            if self.h_state[s] == 1:
+                same = True
+                for t in range(KW):
+                    if self.h_key[s, t] != key[t]:
+                        same = False
+                        break
+                if same:
+                    return s
+            s = (s + 1) & mask
+
+    cdef int h_rehash(self, Py_ssize_t cap) except -1:
+        old_key = np.asarray(self.h_key)
+        old_val = np.asarray(self.h_val)
+        old_state = np.asarray(self.h_state)
+        cdef i64[:, ::1] ok = old_key
+        cdef i64[::1] ov = old_val
+        cdef signed char[::1] ost = old_state
+        cdef Py_ssize_t s, t, mask = cap - 1, oc = ost.shape[0]
+        self.h_key = np.zeros((cap, KW), dtype=np.int64)
+        self.h_val = np.full(cap, -1, dtype=np.int64)
+        self.h_state = np.zeros(cap, dtype=np.int8)
+        self.h_cap = cap
+        self.h_tomb = 0
+        for s in range(oc):
+            if ost[s] != 1:
+                continue
+            t = <Py_ssize_t>(hash_key(&ok[s, 0]) & <u64>mask)
+            while self.h_state[t] != 0:
+                t = (t + 1) & mask
+            self.h_key[t, :] = ok[s, :]
+            self.h_val[t] = ov[s]
+            self.h_state[t] = 1
+        return 0
+
+    cdef int h_put(self, const i64* key, i64 val) except -1:
+        """Insert a key known to be absent."""
+        cdef Py_ssize_t cap = self.h_cap, s, mask
+        cdef int t
+        if 2 * (self.h_used + self.h_tomb + 1) > cap:
+            while 4 * (self.h_used + 1) > cap:
+                cap *= 2
+            self.h_rehash(cap)
+        mask = self.h_cap - 1
+        s = <Py_ssize_t>(hash_key(key) & <u64>mask)
+        while self.h_state[s] == 1:
+            s = (s + 1) & mask
+        if self.h_state[s] == 2:
+            self.h_tomb -= 1
+        for t in range(KW):
+            self.h_key[s, t] = key[t]
+        self.h_val[s] = val
+        self.h_state[s] = 1
+        self.h_used += 1
+        return 0
+
+    cdef void h_del(self, const i64* key) noexcept:
+        cdef Py_ssize_t s = self.h_find(key)
+        if s >= 0:
+            self.h_state[s] = 2
+            self.h_val[s] = -1
+            self.h_used -= 1
+            self.h_tomb += 1
+
+    # ------------------------------------------------------------------ tree
+    cdef void copy_box(self, i64 dst, i64 src) noexcept:
+        cdef Py_ssize_t j
+        for j in range(self.d):
+            self.nd_lo[dst, j] = self.nd_lo[src, j]
+            self.nd_hi[dst, j] = self.nd_hi[src, j]
+
+    cdef void refresh_children(self, i64 x) noexcept:
+        """Re-derive the boxes below ``x`` from its box (after ``x`` grew)."""
+        cdef i64 l = self.nd_left[x], r = self.nd_right[x], ax
+        if l == -1:
+            return
+        ax = self.nd_axis[x]
+        self.copy_box(l, x)
+        self.nd_hi[l, ax] = self.nd_split[x]
+        self.copy_box(r, x)
+        self.nd_lo[r, ax] = self.nd_split[x]
+        self.refresh_children(l)
+        self.refresh_children(r)
+
+    cdef i64 descend(self, i64 x, i64 c) noexcept:
+        while self.nd_left[x] != -1:
+            if self.c_pos[c, self.nd_axis[x]] < self.nd_split[x]:
+                x = self.nd_left[x]
+            else:
+                x = self.nd_right[x]
+        return x
+
+    cdef void leaf_link(self, i64 L, i64 c) noexcept:
+        cdef i64 f = self.nd_first[L]
+        self.c_next[c] = f
+        self.c_prev[c] = -1
+        if f != -1:
+            self.c_prev[f] = c
+        self.nd_first[L] = c
+        self.nd_count[L] += 1
+        self.c_leaf[c] = L
+
+    cdef void leaf_remove(self, i64 c) noexcept:
+        """Take cluster ``c`` out of its leaf; prune the leaf (and cell) if left empty."""
+        cdef i64 L = self.c_leaf[c], p = self.c_prev[c], q = self.c_next[c]
+        if p != -1:
+            self.c_next[p] = q
+        else:
+            self.nd_first[L] = q
+        if q != -1:
+            self.c_prev[q] = p
+        self.c_prev[c] = -1
+        self.c_next[c] = -1
+        self.c_leaf[c] = -1
+        self.nd_count[L] -= 1
+        if self.nd_count[L] == 0:
+            self.prune(L)
+
+    cdef void prune(self, i64 L) noexcept:
+        """Remove the empty leaf ``L``: its sibling takes the parent's place."""
+        cdef i64 P = self.nd_parent[L], S, G
+        cdef int t
+        if P == -1:
+            self.h_del(&self.nd_key[L, 0])
+            self.free_node(L)
+            return
+        S = self.nd_left[P] if self.nd_right[P] == L else self.nd_right[P]
+        G = self.nd_parent[P]
+        self.nd_parent[S] = G
+        if G == -1:
+            for t in range(KW):
+                self.nd_key[S, t] = self.nd_key[P, t]
+            self.h_val[self.h_find(&self.nd_key[S, 0])] = S
+        elif self.nd_left[G] == P:
+            self.nd_left[G] = S
+        else:
+            self.nd_right[G] = S
+        self.copy_box(S, P)
+        self.refresh_children(S)
+        self.free_node(L)
+        self.free_node(P)
+
+    cdef int split_leaf(self, i64 L) except -1:
+        """Split a leaf holding more than ``leaf_size`` clusters at the median CoM."""
+        cdef Py_ssize_t m = self.nd_count[L], k, j, best_j = -1
+        cdef i64 c, left, right
+        cdef double lo, hi, spread, best = 0.0, v, v0, x
+        self._reserve_work(m)
+        c = self.nd_first[L]
+        k = 0
+        while c != -1:
+            self.wbuf[k] = c
+            k += 1
+            c = self.c_next[c]
+        for j in range(self.d):
+            lo = INFINITY
+            hi = -INFINITY
+            for k in range(m):
+                x = self.c_pos[self.wbuf[k], j]
+                lo = min(lo, x)
+                hi = max(hi, x)
+            spread = hi - lo
+            if spread > best:
+                best = spread
+                best_j = j
+        if best_j < 0:
+            return 0  # all centres coincide: cannot be separated
+        for k in range(m):
+            self.wval[k] = self.c_pos[self.wbuf[k], best_j]
+        qsort(&self.wval[0], m, sizeof(double), cmp_double)
+        v0 = self.wval[0]
+        v = self.wval[m // 2]
+        if v == v0:
+            for k in range(m):
+                if self.wval[k] > v0:
+                    v = self.wval[k]
+                    break
+        left = self.new_node()
+        right = self.new_node()
+        self.nd_parent[left] = L
+        self.nd_parent[right] = L
+        self.copy_box(left, L)
+        self.copy_box(right, L)
+        self.nd_hi[left, best_j] = v
+        self.nd_lo[right, best_j] = v
+        self.nd_left[L] = left
+        self.nd_right[L] = right
+        self.nd_axis[L] = best_j
+        self.nd_split[L] = v
+        self.nd_first[L] = -1
+        self.nd_count[L] = 0
+        for k in range(m):
+            c = self.wbuf[k]
+            if self.c_pos[c, best_j] < v:
+                self.leaf_link(left, c)
+            else:
+                self.leaf_link(right, c)
+        if self.nd_count[left] > self.leaf_size:
+            self.split_leaf(left)
+        if self.nd_count[right] > self.leaf_size:
+            self.split_leaf(right)
+        return 0
+
+    # ------------------------------------------------------------------ clusters
+    cdef void key_of(self, i64 c, i64* key) noexcept:
+        cdef i64 r = self.c_region[c]
+        cdef Py_ssize_t j
+        key[0] = r
+        key[1] = mass_bin(self.c_mass[c], self.r_logq[r])
+        key[2] = 0
+        key[3] = 0
+        key[4] = 0
+        for j in range(self.d):
+            key[2 + j] = cell_coord(self.c_pos[c, j], self.r_h[r])
+
+    cdef void recompute(self, i64 c) noexcept:
+        """Mass, centre of mass and bounding box of ``c`` from its members."""
+        cdef Py_ssize_t j, d = self.d
+        cdef i64 i = self.c_head[c], cnt = 0
+        cdef double m, x, M = 0.0
+        for j in range(d):
+            self.c_pos[c, j] = 0.0
+            self.c_vel[c, j] = 0.0
+            self.c_lo[c, j] = INFINITY
+            self.c_hi[c, j] = -INFINITY
+        while i != -1:
+            m = self.Mm[i]
+            M += m
+            cnt += 1
+            for j in range(d):
+                x = self.P[i, j]
+                self.c_pos[c, j] += m * x
+                self.c_vel[c, j] += m * self.Vv[i, j]
+                if x < self.c_lo[c, j]:
+                    self.c_lo[c, j] = x
+                if x > self.c_hi[c, j]:
+                    self.c_hi[c, j] = x
+            i = self.nxt[i]
+        self.c_mass[c] = M
+        self.c_count[c] = cnt
+        if cnt == 1:
+            i = self.c_head[c]
+            for j in range(d):
+                self.c_pos[c, j] = self.P[i, j]
+                self.c_vel[c, j] = self.Vv[i, j]
+        else:
+            for j in range(d):
+                self.c_pos[c, j] = self.c_pos[c, j] / M
+                self.c_vel[c, j] = self.c_vel[c, j] / M
+
+    cdef bint violates(self, i64 c) noexcept:
+        cdef i64 r = self.c_region[c]
+        cdef Py_ssize_t j
+        if self.c_count[c] > self.r_K[r]:
+            return True
+        for j in range(self.d):
+            if self.c_hi[c, j] - self.c_lo[c, j] > self.r_B[r]:
+                return True
+        return False
+
+    cdef bint is_mover(self, i64 c) noexcept:
+        cdef i64 r = self.c_region[c], L = self.c_leaf[c]
+        cdef Py_ssize_t j
+        cdef double x
+        if mass_bin(self.c_mass[c], self.r_logq[r]) != self.c_bin[c]:
+            return True
+        for j in range(self.d):
+            x = self.c_pos[c, j]
+            if cell_coord(x, self.r_h[r]) != self.c_cell[c, j]:
+                return True
+            if not (self.nd_lo[L, j] <= x < self.nd_hi[L, j]):
+                return True
+        return False
+
+    cdef bint compatible(self, i64 a, i64 b) noexcept:
+        """May clusters ``a`` and ``b`` merge (same region, limits, mass and velocity)?"""
+        cdef i64 r = self.c_region[a]
+        cdef Py_ssize_t j
+        cdef double lo, hi, ma, mb, dv2 = 0.0, sa2 = 0.0, sb2 = 0.0, dot = 0.0, va, vb
+        cdef double sa, sb
+        if self.c_region[b] != r:
+            return False
+        if self.c_count[a] + self.c_count[b] > self.r_K[r]:
+            return False
+        for j in range(self.d):
+            lo = min(self.c_lo[a, j], self.c_lo[b, j])
+            hi = max(self.c_hi[a, j], self.c_hi[b, j])
+            if hi - lo > self.r_B[r]:
+                return False
+        ma = self.c_mass[a]
+        mb = self.c_mass[b]
+        if max(ma, mb) > self.r_q[r] * min(ma, mb):
+            return False
+        for j in range(self.d):
+            va = self.c_vel[a, j]
+            vb = self.c_vel[b, j]
+            dv2 += (va - vb) * (va - vb)
+            sa2 += va * va
+            sb2 += vb * vb
+            dot += va * vb
+        if dv2 <= self.r_rest[r] * self.r_rest[r]:
+            return True
+        sa = sqrt(sa2)
+        sb = sqrt(sb2)
+        if min(sa, sb) < self.r_ratio[r] * max(sa, sb):
+            return False
+        return dot >= self.r_cos[r] * sa * sb
+
+    cdef i64 merge(self, i64 a, i64 b) except -1:
+        """Merge two clusters (neither in a leaf); return the surviving slot."""
+        cdef i64 keep = a, other = b, i
+        cdef Py_ssize_t j
+        cdef double mk, mo, M
+        if self.c_count[b] > self.c_count[a]:
+            keep = b
+            other = a
+        mk = self.c_mass[keep]
+        mo = self.c_mass[other]
+        if self.record_merges:
+            self.merge_log.append((mk, mo, np.asarray(self.c_vel[keep]).copy(),
+                                   np.asarray(self.c_vel[other]).copy(),
+                                   int(self.c_region[keep])))
+        i = self.c_head[other]
+        while i != -1:
+            self.labels[i] = keep
+            i = self.nxt[i]
+        self.nxt[self.c_tail[keep]] = self.c_head[other]
+        self.c_tail[keep] = self.c_tail[other]
+        M = mk + mo
+        for j in range(self.d):
+            self.c_pos[keep, j] = (mk * self.c_pos[keep, j] + mo * self.c_pos[other, j]) / M
+            self.c_vel[keep, j] = (mk * self.c_vel[keep, j] + mo * self.c_vel[other, j]) / M
+            self.c_lo[keep, j] = min(self.c_lo[keep, j], self.c_lo[other, j])
+            self.c_hi[keep, j] = max(self.c_hi[keep, j], self.c_hi[other, j])
+        self.c_mass[keep] = M
+        self.c_count[keep] += self.c_count[other]
+        self.free_cluster(other)
+        self.n_merges += 1
+        self.version += 1
+        return keep
+
+    cdef int insert(self, i64 c) except -1:
+        """Insert ``c`` (in no leaf) into its leaf, merging with the closest compatible one."""
+        cdef i64 key[KW]
+        cdef i64 root, L, q, best = -1
+        cdef Py_ssize_t hs, j
+        cdef double dv2, bestdv = INFINITY, t
+        self.key_of(c, key)
+        self.c_bin[c] = key[1]
+        for j in range(3):
+            self.c_cell[c, j] = key[2 + j]
+        hs = self.h_find(key)
+        if hs >= 0:
+            root = self.h_val[hs]
+        else:
+            root = self.new_node()
+            for j in range(KW):
+                self.nd_key[root, j] = key[j]
+            self.h_put(key, root)
+        L = self.descend(root, c)
+        self.n_inserts += 1
+        q = self.nd_first[L]
+        while q != -1:
+            if self.compatible(c, q):
+                dv2 = 0.0
+                for j in range(self.d):
+                    t = self.c_vel[c, j] - self.c_vel[q, j]
+                    dv2 += t * t
+                if dv2 < bestdv:
+                    bestdv = dv2
+                    best = q
+            q = self.c_next[q]
+        if best != -1:
+            self.leaf_remove(best)
+            self.push_ins(self.merge(c, best))
+            return 0
+        self.leaf_link(L, c)
+        if self.nd_count[L] > self.leaf_size:
+            self.split_leaf(L)
+        return 0
+
+    cdef void quickselect(self, Py_ssize_t a, Py_ssize_t b, Py_ssize_t k, Py_ssize_t ax) noexcept:
+        """Reorder wbuf[a:b] so that wbuf[k] holds the k-th smallest along ``ax``."""
+        cdef Py_ssize_t lo = a, hi = b - 1, i, j
+        cdef double pivot
+        cdef i64 tmp
+        while lo < hi:
+            pivot = self.P[self.wbuf[(lo + hi) // 2], ax]
+            i = lo
+            j = hi
+            while i <= j:
+                while self.P[self.wbuf[i], ax] < pivot:
+                    i += 1
+                while self.P[self.wbuf[j], ax] > pivot:
+                    j -= 1
+                if i <= j:
+                    tmp = self.wbuf[i]
+                    self.wbuf[i] = self.wbuf[j]
+                    self.wbuf[j] = tmp
+                    i += 1
+                    j -= 1
+            if k <= j:
+                hi = j
+            elif k >= i:
+                lo = i
+            else:
+                break
+
+    cdef int split_cluster(self, i64 c) except -1:
+        """Split ``c`` (in no leaf) at the median of its longest axis until within limits."""
+        cdef i64 r = self.c_region[c], i, s
+        cdef Py_ssize_t cnt = self.c_count[c], k, a, b, t, j, ax, top, mid
+        cdef Py_ssize_t lo_st[MAXSTACK]
+        cdef Py_ssize_t hi_st[MAXSTACK]
+        cdef double lo, hi, ext, bext, x
+        cdef bint first = True
+        cdef i64 parts = 0
+        self._reserve_work(cnt)
+        i = self.c_head[c]
+        k = 0
+        while i != -1:
+            self.wbuf[k] = i
+            k += 1
+            i = self.nxt[i]
+        top = 0
+        lo_st[0] = 0
+        hi_st[0] = cnt
+        top = 1
+        while top > 0:
+            top -= 1
+            a = lo_st[top]
+            b = hi_st[top]
+            bext = -1.0
+            ax = 0
+            for j in range(self.d):
+                lo = INFINITY
+                hi = -INFINITY
+                for t in range(a, b):
+                    x = self.P[self.wbuf[t], j]
+                    lo = min(lo, x)
+                    hi = max(hi, x)
+                ext = hi - lo
+                if ext > bext:
+                    bext = ext
+                    ax = j
+            if (b - a <= self.r_K[r] and bext <= self.r_B[r]) or b - a == 1 \
+                    or top + 2 > MAXSTACK:
+                s = c if first else self.new_cluster(r)
+                first = False
+                self.c_head[s] = self.wbuf[a]
+                for t in range(a, b):
+                    self.labels[self.wbuf[t]] = s
+                    self.nxt[self.wbuf[t]] = self.wbuf[t + 1] if t + 1 < b else -1
+                self.c_tail[s] = self.wbuf[b - 1]
+                self.recompute(s)
+                self.push_ins(s)
+                parts += 1
+                continue
+            mid = (a + b) // 2
+            self.quickselect(a, b, mid, ax)
+            lo_st[top] = mid
+            hi_st[top] = b
+            lo_st[top + 1] = a
+            hi_st[top + 1] = mid
+            top += 2
+        self.n_splits += parts - 1
+        self.version += 1
+        return 0
+
+    # ------------------------------------------------------------------ API
+    def set_region(self, Py_ssize_t r, i64 K, double B, double h, double rest, double ratio,
+                   double cos_angle, double q):
+        """Set the limits of region ``r`` (0 = everything); grow the tables if needed.
+
+        ``q`` is the mass ratio of the mass bins (``inf``: a single bin).
+        """
+        if r >= self.n_regions:
+            self.r_K = _grow(self.r_K, r + 1, 0)
+            self.r_B = _grow(self.r_B, r + 1, 0.0)
+            self.r_h = _grow(self.r_h, r + 1, 1.0)
+            self.r_rest = _grow(self.r_rest, r + 1, 0.0)
+            self.r_ratio = _grow(self.r_ratio, r + 1, 1.0)
+            self.r_cos = _grow(self.r_cos, r + 1, 1.0)
+            self.r_logq = _grow(self.r_logq, r + 1, 0.0)
+            self.r_q = _grow(self.r_q, r + 1, INFINITY)
+            self.n_regions = r + 1
+        self.r_K[r] = K
+        self.r_B[r] = B
+        self.r_h[r] = h
+        self.r_rest[r] = rest
+        self.r_ratio[r] = ratio
+        self.r_cos[r] = cos_angle
+        self.r_q[r] = q
+        self.r_logq[r] = 0.0 if q == INFINITY else log(q)
+
+    cdef void _bind(self, const double[:, ::1] pos, const double[:, ::1] vel,
+                    const double[::1] mass):
+        self.P = pos
+        self.Vv = vel
+        self.Mm = mass
+
+    def add_particles(self, Py_ssize_t start, Py_ssize_t stop, const double[:, ::1] pos,
+                      const double[:, ::1] vel, const double[::1] mass, i64 region=0):
+        """Rows ``start:stop`` (== the current n onwards) become singleton clusters.
+
+        They sit in no leaf until :meth:`maintain` inserts them.
+        """
+        cdef Py_ssize_t i
+        cdef i64 s
+        self._bind(pos, vel, mass)
+        self._reserve_particles(stop)
+        for i in range(start, stop):
+            s = self.new_cluster(region)
+            self.labels[i] = s
+            self.nxt[i] = -1
+            self.c_head[s] = i
+            self.c_tail[s] = i
+            self.recompute(s)
+        self.n = stop
+        if stop > start:
+            self.version += 1
+
+    def reduce(self, const double[:, ::1] pos, const double[:, ::1] vel,
+               const double[::1] mass):
+        """Centre of mass of every cluster: one pass over the particles, fixed order."""
+        with nogil:
+            self._reduce(pos, vel, mass)
+
+    cdef void _reduce(self, const double[:, ::1] pos, const double[:, ::1] vel,
+                      const double[::1] mass) noexcept nogil:
+        cdef Py_ssize_t i, j, s, d = self.d, n = self.n
+        cdef i64 c
+        cdef double m
+        for s in range(self.s_used):
+            self.c_mass[s] = 0.0
+            for j in range(d):
+                self.c_pos[s, j] = 0.0
+                self.c_vel[s, j] = 0.0
+        for i in range(n):
+            c = self.labels[i]
+            m = mass[i]
+            self.c_mass[c] += m
+            for j in range(d):
+                self.c_pos[c, j] += m * pos[i, j]
+                self.c_vel[c, j] += m * vel[i, j]
+        for s in range(self.s_used):
+            if not self.c_alive[s]:
+                continue
+            if self.c_count[s] == 1:
+                i = self.c_head[s]
+                for j in range(d):
+                    self.c_pos[s, j] = pos[i, j]
+                    self.c_vel[s, j] = vel[i, j]
+            else:
+                m = self.c_mass[s]
+                for j in range(d):
+                    self.c_pos[s, j] = self.c_pos[s, j] / m
+                    self.c_vel[s, j] = self.c_vel[s, j] / m
+
+    def scatter(self, const i64[::1] order, const double[:, ::1] new_pos,
+                const double[:, ::1] new_vel, double[:, ::1] pos, double[:, ::1] vel,
+                int nthreads):
+        """Move members by their cluster's change of CoM position and velocity.
+
+        ``new_pos``/``new_vel`` row k is the stepped state of slot ``order[k]``.
+        A singleton's particle is assigned the new state (bit-exact full detail).
+        """
+        cdef Py_ssize_t k, j, d = self.d, n = self.n, i, m = order.shape[0]
+        cdef i64 s
+        cdef double dp
+        cdef i64[::1] lab = self.labels
+        cdef i64[::1] cnt = self.c_count
+        cdef double[:, ::1] cp = self.c_pos, cv = self.c_vel, ddp = self.c_dp, ddv = self.c_dv
+        cdef double[:, ::1] lo = self.c_lo, hi = self.c_hi
+        with nogil:
+            for k in range(m):
+                s = order[k]
+                for j in range(d):
+                    dp = new_pos[k, j] - cp[s, j]
+                    ddp[s, j] = dp
+                    ddv[s, j] = new_vel[k, j] - cv[s, j]
+                    cp[s, j] = new_pos[k, j]
+                    cv[s, j] = new_vel[k, j]
+                    if cnt[s] == 1:
+                        lo[s, j] = new_pos[k, j]
+                        hi[s, j] = new_pos[k, j]
+                    else:
+                        lo[s, j] = lo[s, j] + dp
+                        hi[s, j] = hi[s, j] + dp
+        for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+            s = lab[i]
+            if cnt[s] == 1:
+                for j in range(d):
+                    pos[i, j] = cp[s, j]
+                    vel[i, j] = cv[s, j]
+            else:
+                for j in range(d):
+                    pos[i, j] = pos[i, j] + ddp[s, j]
+                    vel[i, j] = vel[i, j] + ddv[s, j]
+
+    def split_hits(self, const i64[::1] idx, const unsigned char[::1] hit,
+                   const double[:, ::1] pos, const double[:, ::1] vel,
+                   const double[::1] mass):
+        """Split the particles ``idx`` that a collider corrected off their clusters.
+
+        Each becomes a singleton; the rest of its cluster stays together. All
+        affected clusters leave their leaves (:meth:`maintain` reinserts them).
+        """
+        cdef Py_ssize_t t, m = 0, nh = idx.shape[0]
+        cdef i64 i, c, s, r, nx, kh, kt, hh, ht
+        self._bind(pos, vel, mass)
+        self._reserve_work(nh)
+        for t in range(nh):
+            c = self.labels[idx[t]]
+            if not self.c_mark[c]:
+                self.c_mark[c] = 1
+                self.wbuf[m] = c
+                m += 1
+        for t in range(m):
+            c = self.wbuf[t]
+            self.c_mark[c] = 0
+            if self.c_leaf[c] != -1:
+                self.leaf_remove(c)
+            if self.c_count[c] == 1:
+                self.recompute(c)
+                continue
+            r = self.c_region[c]
+            kh = kt = hh = ht = -1
+            i = self.c_head[c]
+            while i != -1:
+                nx = self.nxt[i]
+                self.nxt[i] = -1
+                if hit[i]:
+                    if hh == -1:
+                        hh = i
+                    else:
+                        self.nxt[ht] = i
+                    ht = i
+                else:
+                    if kh == -1:
+                        kh = i
+                    else:
+                        self.nxt[kt] = i
+                    kt = i
+                i = nx
+            if kh == -1:  # every member was hit: c keeps the first one
+                kh = kt = hh
+                hh = self.nxt[hh]
+                self.nxt[kh] = -1
+            self.c_head[c] = kh
+            self.c_tail[c] = kt
+            self.recompute(c)
+            i = hh
+            while i != -1:
+                nx = self.nxt[i]
+                self.nxt[i] = -1
+                s = self.new_cluster(r)
+                self.labels[i] = s
+                self.c_head[s] = i
+                self.c_tail[s] = i
+                self.recompute(s)
+                self.n_splits += 1
+                i = nx
+        if m:
+            self.version += 1
+
+    def kill_remap(self, const i64[::1] keep, const double[:, ::1] pos,
+                   const double[:, ::1] vel, const double[::1] mass):
+        """Drop dead particles: ``keep`` = old rows of the survivors, increasing."""
+        cdef Py_ssize_t j, m = keep.shape[0], s
+        cdef i64 c
+        self._bind(pos, vel, mass)
+        for j in range(m):
+            self.labels[j] = self.labels[keep[j]]
+        for s in range(self.s_used):
+            self.c_work[s] = 0
+        for j in range(m):
+            self.c_work[self.labels[j]] += 1
+        for s in range(self.s_used):
+            if not self.c_alive[s]:
+                continue
+            if self.c_work[s] == 0:
+                if self.c_leaf[s] != -1:
+                    self.leaf_remove(s)
+                self.free_cluster(s)
+                continue
+            self.c_mark[s] = self.c_work[s] != self.c_count[s]
+            self.c_head[s] = -1
+            self.c_tail[s] = -1
+        for j in range(m - 1, -1, -1):
+            c = self.labels[j]
+            self.nxt[j] = self.c_head[c]
+            if self.c_head[c] == -1:
+                self.c_tail[c] = j
+            self.c_head[c] = j
+        for s in range(self.s_used):
+            if self.c_alive[s]:
+                if self.c_mark[s]:
+                    self.recompute(s)
+                    self.c_mark[s] = 0
+        self.n = m
+        self.version += 1
+
+    def evict_all(self):
+        """Take every cluster out of the tree (all get reinserted by :meth:`maintain`)."""
+        cdef Py_ssize_t s
+        for s in range(self.s_used):
+            if self.c_alive[s] and self.c_leaf[s] != -1:
+                self.leaf_remove(s)
+
+    def maintain(self, const double[:, ::1] pos, const double[:, ::1] vel,
+                 const double[::1] mass):
+        """Incremental maintenance: reinsert movers, split oversized clusters, merge, prune.
+
+        Clusters still in their leaf and within limits are not touched beyond a
+        constant-time test each.
+        """
+        cdef Py_ssize_t s
+        self._bind(pos, vel, mass)
+        self.n_ins = 0
+        self.n_split = 0
+        for s in range(self.s_used):
+            if not self.c_alive[s]:
+                continue
+            if self.c_leaf[s] == -1:
+                if self.violates(s):
+                    self.push_split(s)
+                else:
+                    self.push_ins(s)
+            elif self.violates(s):
+                self.leaf_remove(s)
+                self.push_split(s)
+            elif self.is_mover(s):
+                self.leaf_remove(s)
+                self.n_moves += 1
+                self.push_ins(s)
+        while self.n_split > 0:
+            self.n_split -= 1
+            self.split_cluster(self.st_split[self.n_split])
+        while self.n_ins > 0:
+            self.n_ins -= 1
+            self.insert(self.st_ins[self.n_ins])
+        if self.s_used > 2 * self.n_clusters + 64:
+            self.compact()
+
+    cdef int compact(self) except -1:
+        """Renumber alive slots 0..n_clusters-1 keeping their order."""
+        cdef Py_ssize_t s, k = 0, j, i, x
+        cdef i64 t
+        for s in range(self.s_used):
+            if self.c_alive[s]:
+                self.c_work[s] = k
+                k += 1
+            else:
+                self.c_work[s] = -1
+        for i in range(self.n):
+            self.labels[i] = self.c_work[self.labels[i]]
+        for s in range(self.s_used):
+            if not self.c_alive[s]:
+                continue
+            t = self.c_work[s]
+            self.c_head[t] = self.c_head[s]
+            self.c_tail[t] = self.c_tail[s]
+            self.c_count[t] = self.c_count[s]
+            self.c_leaf[t] = self.c_leaf[s]
+            self.c_prev[t] = -1 if self.c_prev[s] == -1 else self.c_work[self.c_prev[s]]
+            self.c_next[t] = -1 if self.c_next[s] == -1 else self.c_work[self.c_next[s]]
+            self.c_region[t] = self.c_region[s]
+            self.c_bin[t] = self.c_bin[s]
+            self.c_mass[t] = self.c_mass[s]
+            for j in range(3):
+                self.c_cell[t, j] = self.c_cell[s, j]
+            for j in range(self.d):
+                self.c_pos[t, j] = self.c_pos[s, j]
+                self.c_vel[t, j] = self.c_vel[s, j]
+                self.c_lo[t, j] = self.c_lo[s, j]
+                self.c_hi[t, j] = self.c_hi[s, j]
+            self.c_alive[t] = 1
+            self.c_mark[t] = 0
+        for s in range(k, self.s_used):
+            self.c_alive[s] = 0
+            self.c_count[s] = 0
+        for x in range(self.nd_used):
+            if self.nd_alive[x] and self.nd_left[x] == -1 and self.nd_first[x] != -1:
+                self.nd_first[x] = self.c_work[self.nd_first[x]]
+        self.s_used = k
+        self.free_top = 0
+        self.version += 1
+        return 0
+
+    # ------------------------------------------------------------------ inspection
+    def order(self):
+        """Alive slots in increasing order (the order clusters are stepped in)."""
+        return np.flatnonzero(np.asarray(self.c_alive[: self.s_used]))
+
+    def arrays(self):
+        """Copies of the slot arrays (first ``s_used`` slots) and the particle labels."""
+        su = self.s_used
+        return dict(
+            alive=np.asarray(self.c_alive[:su]).astype(bool),
+            count=np.asarray(self.c_count[:su]).copy(),
+            mass=np.asarray(self.c_mass[:su]).copy(),
+            pos=np.asarray(self.c_pos[:su]).copy(),
+            vel=np.asarray(self.c_vel[:su]).copy(),
+            lo=np.asarray(self.c_lo[:su]).copy(),
+            hi=np.asarray(self.c_hi[:su]).copy(),
+            region=np.asarray(self.c_region[:su]).copy(),
+            leaf=np.asarray(self.c_leaf[:su]).copy(),
+            head=np.asarray(self.c_head[:su]).copy(),
+            labels=np.asarray(self.labels[: self.n]).copy(),
+        )
+
+    def slot_mass(self):
+        return np.asarray(self.c_mass[: self.s_used])
+
+    def slot_pos(self):
+        return np.asarray(self.c_pos[: self.s_used])
+
+    def slot_vel(self):
+        return np.asarray(self.c_vel[: self.s_used])
+
+    def slot_labels(self):
+        return np.asarray(self.labels[: self.n])
+
+    def members(self, i64 s):
+        """Particle rows of slot ``s`` in list order."""
+        out = []
+        cdef i64 i = self.c_head[s]
+        while i != -1:
+            out.append(i)
+            i = self.nxt[i]
+        return np.array(out, dtype=np.int64)
+
+    def list_owner(self):
+        """Owner slot of each particle found by walking every member list (-1: none).
+
+        Returns ``(owner, error)``; error is a message if a list is corrupt.
+        """
+        owner = np.full(self.n, -1, dtype=np.int64)
+        cdef i64[::1] ow = owner
+        cdef Py_ssize_t s, steps
+        cdef i64 i, last
+        for s in range(self.s_used):
+            if not self.c_alive[s]:
+                continue
+            i = self.c_head[s]
+            steps = 0
+            last = -1
+            while i != -1:
+                if i < 0 or i >= self.n:
+                    return owner, f"slot {s}: member index {i} out of range"
+                if ow[i] != -1:
+                    return owner, f"particle {i} is in the lists of slots {ow[i]} and {s}"
+                ow[i] = s
+                steps += 1
+                last = i
+                if steps > self.c_count[s]:
+                    return owner, f"slot {s}: list longer than its count {self.c_count[s]}"
+                i = self.nxt[i]
+            if steps != self.c_count[s]:
+                return owner, f"slot {s}: list has {steps} members, count says {self.c_count[s]}"
+            if last != self.c_tail[s]:
+                return owner, f"slot {s}: tail {self.c_tail[s]} is not the last member {last}"
+        return owner, ""
+
+    def tree_errors(self):
+        """Check the grid and kd-trees (I4, I5); return '' or the first violation."""
+        cdef Py_ssize_t hs, t, seen_nodes = 0, seen_clusters = 0, j, top
+        cdef i64 root, x, c, prev, cnt, r
+        cdef double v
+        stack = []
+        for hs in range(self.h_cap):
+            if self.h_state[hs] != 1:
+                continue
+            root = self.h_val[hs]
+            if root < 0 or not self.nd_alive[root]:
+                return f"cell {list(self.h_key[hs])} points to a dead node {root}"
+            if self.nd_parent[root] != -1:
+                return f"cell root {root} has a parent"
+            for t in range(KW):
+                if self.nd_key[root, t] != self.h_key[hs, t]:
+                    return f"root {root} key differs from its cell's"
+            if self.h_find(&self.h_key[hs, 0]) != hs:
+                return f"cell {list(self.h_key[hs])} not found by its own key"
+            r = self.h_key[hs, 0]
+            stack = [root]
+            while stack:
+                x = stack.pop()
+                seen_nodes += 1
+                if self.nd_left[x] != -1:
+                    for c in (self.nd_left[x], self.nd_right[x]):
+                        if c < 0 or not self.nd_alive[c] or self.nd_parent[c] != x:
+                            return f"node {x}: bad child {c}"
+                        stack.append(c)
+                    if self.nd_first[x] != -1 or self.nd_count[x] != 0:
+                        return f"internal node {x} holds clusters"
+                    continue
+                if self.nd_count[x] <= 0:
+                    return f"empty leaf {x} kept"
+                c = self.nd_first[x]
+                prev = -1
+                cnt = 0
+                while c != -1:
+                    if not self.c_alive[c]:
+                        return f"leaf {x} lists dead slot {c}"
+                    if self.c_leaf[c] != x or self.c_prev[c] != prev:
+                        return f"slot {c}: leaf/prev links inconsistent"
+                    if self.c_region[c] != r:
+                        return f"slot {c} of region {self.c_region[c]} in a cell of region {r}"
+                    if mass_bin(self.c_mass[c], self.r_logq[r]) != self.h_key[hs, 1]:
+                        return f"slot {c}: mass {self.c_mass[c]} not in the cell's mass bin"
+                    for j in range(self.d):
+                        v = self.c_pos[c, j]
+                        if cell_coord(v, self.r_h[r]) != self.h_key[hs, 2 + j]:
+                            return f"slot {c}: centre of mass outside its grid cell"
+                        if not (self.nd_lo[x, j] <= v < self.nd_hi[x, j]):
+                            return f"slot {c}: centre of mass outside its kd leaf {x}"
+                    cnt += 1
+                    prev = c
+                    c = self.c_next[c]
+                    if cnt > self.n_clusters:
+                        return f"leaf {x}: cluster list cycles"
+                if cnt != self.nd_count[x]:
+                    return f"leaf {x}: count {self.nd_count[x]} but lists {cnt}"
+                seen_clusters += cnt
+        if seen_nodes != self.n_nodes:
+            return f"{self.n_nodes} nodes alive but {seen_nodes} reachable from cells"
+        if seen_clusters != self.n_clusters:
+            return f"{self.n_clusters} clusters alive but {seen_clusters} in leaves"
+        cnt = 0
+        for hs in range(self.h_cap):
+            cnt += self.h_state[hs] == 1
+        if cnt != self.h_used:
+            return f"hash says {self.h_used} cells, holds {cnt}"
+        return ""
+
+    def leaves(self):
+        """Every kd leaf as ``(region, mass_bin, cell (3,), lo (d,), hi (d,), n_clusters)``.
+
+        ``lo``/``hi`` are the leaf's kd bounds (-inf/inf where only the grid
+        cell bounds it).
+        """
+        out = []
+        cdef Py_ssize_t x
+        cdef i64 y
+        for x in range(self.nd_used):
+            if not self.nd_alive[x] or self.nd_left[x] != -1:
+                continue
+            y = x
+            while self.nd_parent[y] != -1:
+                y = self.nd_parent[y]
+            out.append((int(self.nd_key[y, 0]), int(self.nd_key[y, 1]),
+                        np.asarray(self.nd_key[y, 2:]).copy(),
+                        np.asarray(self.nd_lo[x]).copy(), np.asarray(self.nd_hi[x]).copy(),
+                        int(self.nd_count[x])))
+        return out
+
+    def cell_size(self, Py_ssize_t r):
+        return self.r_h[r]
+
+    def pending(self):
+        """Alive clusters in no leaf (0 after :meth:`maintain`)."""
+        cdef Py_ssize_t s, k = 0
+        for s in range(self.s_used):
+            k += self.c_alive[s] and self.c_leaf[s] == -1
+        return k

@@ -1,0 +1,380 @@
+"""ClusterIndex: the Python facade over the compiled hybrid subdivision."""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from slodpy import _validate as V
+from slodpy._core._cluster import HybridIndex
+from slodpy.slod.params import SLODParams
+
+__all__ = ["ClusterIndex", "Cell"]
+
+
+class Cell(NamedTuple):
+    """One kd leaf of the hybrid subdivision, for drawing.
+
+    Attributes
+    ----------
+    region : int
+        Region id (0 = everything).
+    mass_bin : int
+        Mass bin of the clusters in it (the physical top level).
+    lo, hi : ndarray, shape (d,)
+        The leaf's box in metres: its grid cell cut by the kd splits above it.
+    n_clusters : int
+        Clusters held.
+    """
+
+    region: int
+    mass_bin: int
+    lo: np.ndarray
+    hi: np.ndarray
+    n_clusters: int
+
+
+class ClusterIndex:
+    """Clusters of the alive particles in a physically based hybrid subdivision.
+
+    A sparse uniform grid hashed on ``(region, mass bin, cell coordinates)``,
+    whose cells are subdivided as kd-trees; clusters live in the leaves.
+    Every alive particle belongs to exactly one cluster; a singleton is full
+    detail. Build one with :meth:`build`; :class:`SLODLayer` keeps it up to date.
+
+    Parameters
+    ----------
+    params : SLODParams
+        Limits of region 0 (all of space).
+    d : int
+        Spatial dimension, 2 or 3.
+
+    Notes
+    -----
+    Clusters are reported in a fixed order (the order the engine steps them
+    in); ``labels[i]`` is the position in that order of particle ``i``'s
+    cluster. The order changes only when :attr:`version` changes.
+
+    Regions: each cluster carries a region id and its limits are looked up in
+    per-region tables (region ``r`` uses ``region_params[r]``); the region is
+    part of the cell key, so every region has its own grid and trees. Only
+    region 0 exists for now (see :meth:`set_region_params`).
+    """
+
+    def __init__(self, params: SLODParams, d: int):
+        if not isinstance(params, SLODParams):
+            raise TypeError(f"params must be SLODParams, got {type(params).__name__}")
+        d = V.integer(d, "d")
+        if d not in (2, 3):
+            raise ValueError(f"d must be 2 or 3, got {d}")
+        self.d = d
+        self._core = HybridIndex(d, params.leaf_size)
+        self.region_params: list[SLODParams] = []
+        self.set_region_params(0, params)
+        self._order_cache = (-1, None)
+
+    # -- construction ----------------------------------------------------------
+    @classmethod
+    def build(cls, params: SLODParams, pos, vel, mass) -> ClusterIndex:
+        """Cluster particles from scratch: insert each as a singleton, merging as it goes.
+
+        Parameters
+        ----------
+        params : SLODParams
+        pos, vel : array_like, shape (n, d)
+            Positions (m) and velocities (m/s).
+        mass : array_like, shape (n,)
+            Masses (kg), > 0.
+        """
+        pos = V.as_points(pos, "pos")
+        n, d = pos.shape
+        vel = V.as_points(vel, "vel", d=d, n=n)
+        mass = V.as_masses(mass, "mass", n)
+        idx = cls(params, d)
+        idx.add(0, n, pos, vel, mass)
+        return idx
+
+    def set_region_params(self, region: int, params: SLODParams) -> None:
+        """Install the limits of ``region`` in the compiled tables (no re-clustering).
+
+        Use :meth:`configure` to change the limits of a populated index.
+        """
+        region = V.integer(region, "region", minimum=0)
+        if region > len(self.region_params):
+            raise ValueError(f"regions are numbered consecutively; next is {len(self.region_params)}")
+        q = params.mass_ratio
+        self._core.set_region(region, params.max_cluster_size, params.max_breadth,
+                              params.grid_cell, params.rest_speed, params.velocity_ratio,
+                              math.cos(math.radians(params.relative_angle)), q)
+        if region == len(self.region_params):
+            self.region_params.append(params)
+        else:
+            self.region_params[region] = params
+        if region == 0:
+            self._core.leaf_size = params.leaf_size
+
+    @property
+    def params(self) -> SLODParams:
+        """The limits of region 0."""
+        return self.region_params[0]
+
+    # -- changes (all end with the invariants restored) ------------------------
+    def add(self, start, stop, pos, vel, mass) -> None:
+        """Rows ``start:stop`` of the particle arrays are new: cluster them.
+
+        ``start`` must equal the current number of particles. Each new particle
+        is inserted as a singleton and merges into a compatible cluster of its
+        kd leaf if there is one.
+        """
+        if start != self._core.n:
+            raise ValueError(f"new rows must start at {self._core.n}, got {start}")
+        self._core.add_particles(start, stop, pos, vel, mass, 0)
+        self._core.maintain(pos, vel, mass)
+
+    def kill(self, keep, pos, vel, mass) -> None:
+        """Forget dead particles; ``keep`` = old row indices of the survivors, increasing."""
+        keep = np.ascontiguousarray(keep, dtype=np.int64)
+        self._core.kill_remap(keep, pos, vel, mass)
+        self._core.maintain(pos, vel, mass)
+
+    def configure(self, params: SLODParams, pos, vel, mass) -> None:
+        """Change the limits of region 0 while running, through incremental maintenance.
+
+        Tighter limits: the clusters that now break them are split (kd split
+        at the median of the longest axis). Looser limits or a new grid: every
+        cluster is taken out of its leaf and reinserted, merging on insertion
+        (static clusters never leave their cells, so they would never merge
+        otherwise). Nothing is rebuilt: clusters, slots and member lists stay.
+        """
+        if not isinstance(params, SLODParams):
+            raise TypeError(f"settings must be SLODParams, got {type(params).__name__}")
+        old = self.params
+        self.set_region_params(0, params)
+        if (params.grid_cell != old.grid_cell or params.mass_ratio != old.mass_ratio
+                or params.coarser_or_looser(old)):
+            self._core.evict_all()
+        self._core.maintain(pos, vel, mass)
+
+    def reduce(self, pos, vel, mass) -> None:
+        """Recompute every cluster's mass and centre of mass from its members."""
+        self._core.reduce(pos, vel, mass)
+
+    def maintain(self, pos, vel, mass) -> None:
+        """Reinsert clusters that left their leaf, split those over the limits, merge."""
+        self._core.maintain(pos, vel, mass)
+
+    # -- views -------------------------------------------------------------------
+    @property
+    def version(self) -> int:
+        """Changes whenever the set or order of clusters changes."""
+        return self._core.version
+
+    @property
+    def order(self) -> np.ndarray:
+        """Internal slot of each cluster, in cluster order (int64, (n_clusters,))."""
+        v = self._core.version
+        if self._order_cache[0] != v:
+            self._order_cache = (v, self._core.order())
+        return self._order_cache[1]
+
+    @property
+    def n_clusters(self) -> int:
+        """Number of clusters."""
+        return self._core.n_clusters
+
+    @property
+    def n_particles(self) -> int:
+        """Number of particles clustered."""
+        return self._core.n
+
+    @property
+    def labels(self) -> np.ndarray:
+        """Cluster of each particle, int64 (n,), values in ``[0, n_clusters)``."""
+        alive = np.zeros(self._core.s_used, dtype=np.int64)
+        alive[self.order] = np.arange(self.n_clusters)
+        return alive[self._core.slot_labels()]
+
+    def cluster_of(self, i) -> np.ndarray | int:
+        """Cluster index of particle(s) ``i``."""
+        return self.labels[i]
+
+    def members(self, k: int) -> np.ndarray:
+        """Particle rows of cluster ``k`` (int64)."""
+        k = V.integer(k, "k", minimum=0)
+        if k >= self.n_clusters:
+            raise ValueError(f"k must be < n_clusters = {self.n_clusters}, got {k}")
+        return np.sort(self._core.members(int(self.order[k])))
+
+    def _slot(self, name):
+        return self._core.arrays()[name][self.order]
+
+    @property
+    def sizes(self) -> np.ndarray:
+        """Particles per cluster, int64 (n_clusters,)."""
+        return self._slot("count")
+
+    @property
+    def mass(self) -> np.ndarray:
+        """Cluster masses in kg, (n_clusters,)."""
+        return self._slot("mass")
+
+    @property
+    def com_pos(self) -> np.ndarray:
+        """Centres of mass in metres, (n_clusters, d)."""
+        return self._slot("pos")
+
+    @property
+    def com_vel(self) -> np.ndarray:
+        """Centre-of-mass velocities in m/s, (n_clusters, d)."""
+        return self._slot("vel")
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Members' bounding boxes ``(lo, hi)``, each (n_clusters, d), metres."""
+        a = self._core.arrays()
+        o = self.order
+        return a["lo"][o], a["hi"][o]
+
+    @property
+    def extent(self) -> np.ndarray:
+        """Bounding-box extent per axis in metres, (n_clusters, d)."""
+        lo, hi = self.bounds
+        return hi - lo
+
+    @property
+    def breadth(self) -> np.ndarray:
+        """Breadth (largest bounding-box extent) in metres, (n_clusters,)."""
+        e = self.extent
+        return e.max(axis=1) if e.size else np.zeros(0)
+
+    @property
+    def region(self) -> np.ndarray:
+        """Region id of each cluster, int64 (n_clusters,)."""
+        return self._slot("region")
+
+    @property
+    def n_cells(self) -> int:
+        """Grid cells held (only non-empty cells are kept)."""
+        return self._core.h_used
+
+    @property
+    def n_nodes(self) -> int:
+        """kd nodes alive (cell roots included)."""
+        return self._core.n_nodes
+
+    def cells(self) -> list[Cell]:
+        """Every kd leaf as a :class:`Cell` box (grid cell cut by its kd splits)."""
+        out = []
+        for region, mbin, coords, lo, hi, k in self._core.leaves():
+            h = self.region_params[region].grid_cell
+            c = coords[: self.d].astype(np.float64)
+            out.append(Cell(region, mbin, np.maximum(c * h, lo), np.minimum((c + 1) * h, hi), k))
+        return out
+
+    def take_counts(self) -> dict:
+        """Moves, merges, splits and insertions since the last call (then reset)."""
+        c = self._core
+        out = {"n_moves": int(c.n_moves), "n_merges": int(c.n_merges),
+               "n_splits": int(c.n_splits), "n_inserts": int(c.n_inserts)}
+        c.n_moves = c.n_merges = c.n_splits = c.n_inserts = 0
+        return out
+
+    @property
+    def record_merges(self) -> bool:
+        """When true, every merge appends ``(m_keep, m_other, v_keep, v_other, region)``
+        to :attr:`merge_log` (for tests of the velocity-shift bound)."""
+        return self._core.record_merges
+
+    @record_merges.setter
+    def record_merges(self, on):
+        self._core.record_merges = bool(on)
+
+    @property
+    def merge_log(self) -> list:
+        return self._core.merge_log
+
+    # -- verification ------------------------------------------------------------
+    def check(self, pos, vel, mass) -> None:
+        """Recompute everything from scratch and compare; raise AssertionError if wrong.
+
+        Checks: partition of the alive particles (labels and member lists
+        agree, counts), stored masses (1e-12 relative) and centres of mass
+        (1e-10 of the coordinate scale; singletons bit for bit), bounding boxes
+        (exactly), limits (size and breadth of each cluster's region), and the
+        grid/kd-tree structure (every cluster in the leaf of its cell and mass
+        bin whose box holds its centre, no empty leaf or cell kept, hash
+        consistent).
+        """
+        pos = np.asarray(pos, dtype=np.float64)
+        vel = np.asarray(vel, dtype=np.float64)
+        mass = np.asarray(mass, dtype=np.float64)
+        core = self._core
+        n = pos.shape[0]
+
+        def fail(msg):
+            raise AssertionError(f"ClusterIndex.check: {msg}")
+
+        if core.n != n:
+            fail(f"index holds {core.n} particles, arrays have {n}")
+        if core.pending():
+            fail(f"{core.pending()} clusters are in no leaf")
+        a = core.arrays()
+        alive = a["alive"]
+        lab = a["labels"]
+        su = alive.size
+        if int(alive.sum()) != core.n_clusters:
+            fail(f"n_clusters = {core.n_clusters} but {int(alive.sum())} slots alive")
+        if n:
+            if lab.min() < 0 or lab.max() >= su or not alive[lab].all():
+                fail("a particle is labelled with a dead or invalid cluster")
+        owner, err = core.list_owner()
+        if err:
+            fail(err)
+        if not np.array_equal(owner, lab):
+            i = int(np.flatnonzero(owner != lab)[0])
+            fail(f"particle {i} labelled {lab[i]} but listed in {owner[i]}")
+        counts = np.bincount(lab, minlength=su)
+        if np.any(counts[alive] == 0):
+            fail("an alive cluster has no members")
+        if not np.array_equal(counts[alive], a["count"][alive]):
+            fail("stored cluster sizes differ from the member counts")
+        M = np.bincount(lab, weights=mass, minlength=su)
+        if not np.allclose(a["mass"][alive], M[alive], rtol=1e-12, atol=0):
+            fail("stored cluster masses differ from the members' sums")
+        for name, x in (("position", pos), ("velocity", vel)):
+            scale = max(1.0, float(np.abs(x).max())) if n else 1.0
+            s = np.stack([np.bincount(lab, weights=mass * x[:, j], minlength=su)
+                          for j in range(self.d)], axis=1)[alive] / M[alive][:, None]
+            stored = a["pos" if name == "position" else "vel"][alive]
+            err = np.abs(stored - s).max() if s.size else 0.0
+            if err > 1e-10 * scale:
+                fail(f"centre-of-mass {name} off by {err:.3g} (scale {scale:.3g})")
+            single = alive & (a["count"] == 1)
+            if single.any() and not np.array_equal(a["pos" if name == "position" else "vel"][
+                    single], x[a["head"][single]]):
+                fail(f"a singleton's centre-of-mass {name} is not its particle's, bit for bit")
+        lo = np.full((su, self.d), np.inf)
+        hi = np.full((su, self.d), -np.inf)
+        np.minimum.at(lo, lab, pos)
+        np.maximum.at(hi, lab, pos)
+        if not (np.array_equal(lo[alive], a["lo"][alive])
+                and np.array_equal(hi[alive], a["hi"][alive])):
+            fail("stored bounding boxes differ from the members'")
+        reg = a["region"][alive]
+        K = np.array([p.max_cluster_size for p in self.region_params])[reg]
+        B = np.array([p.max_breadth for p in self.region_params])[reg]
+        if np.any(counts[alive] > K):
+            fail(f"a cluster has {int(counts[alive].max())} members, over max_cluster_size")
+        br = (hi[alive] - lo[alive]).max(axis=1) if alive.any() else np.zeros(0)
+        if np.any(br > B):
+            k = int(np.argmax(br - B))
+            fail(f"a cluster is {br[k]!r} across, over max_breadth {B[k]!r}")
+        err = core.tree_errors()
+        if err:
+            fail(err)
+
+    def __repr__(self):
+        return (f"ClusterIndex(n_particles={self.n_particles}, n_clusters={self.n_clusters}, "
+                f"n_cells={self.n_cells}, params={self.params})")

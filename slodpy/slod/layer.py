@@ -1,0 +1,112 @@
+"""SLODLayer: the SLOD step around the dynamics engine."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from slodpy.particles import ParticleSet
+from slodpy.slod.index import ClusterIndex
+from slodpy.slod.params import SLODParams
+
+__all__ = ["SLODLayer"]
+
+
+class SLODLayer:
+    """Steps the clusters of a ParticleSet as bodies and moves their members along.
+
+    Parameters
+    ----------
+    settings : SLODParams
+        The limits in force.
+    particles : ParticleSet
+        The live particle set (the layer follows its emissions and deaths
+        through :meth:`on_emit` and :meth:`on_kill`).
+
+    Attributes
+    ----------
+    index : ClusterIndex
+        The live clusters.
+    """
+
+    def __init__(self, settings, particles):
+        if not isinstance(settings, SLODParams):
+            raise TypeError(f"slod settings must be SLODParams, got {type(settings).__name__}")
+        if not isinstance(particles, ParticleSet):
+            raise TypeError("particles must be a ParticleSet")
+        self.particles = particles
+        p = particles
+        self.index = ClusterIndex(settings, p.d)
+        self.index.add(0, p.n, p.pos, p.vel, p.mass)
+        self.index.take_counts()  # the initial clustering is not a step's work
+
+    @property
+    def settings(self) -> SLODParams:
+        """The SLODParams in force."""
+        return self.index.params
+
+    def configure(self, settings) -> None:
+        """Change the parameters while running (incremental, not a rebuild)."""
+        p = self.particles
+        self.index.configure(settings, p.pos, p.vel, p.mass)
+
+    def on_emit(self, rows: slice) -> None:
+        """Cluster the particles just emitted at ``rows`` of the ParticleSet."""
+        p = self.particles
+        self.index.add(rows.start, rows.stop, p.pos, p.vel, p.mass)
+
+    def on_kill(self, keep) -> None:
+        """Follow ``ParticleSet.kill``: ``keep`` = old rows of the survivors, in order."""
+        p = self.particles
+        self.index.kill(keep, p.pos, p.vel, p.mass)
+
+    def step(self, engine, t, dt) -> dict:
+        """One SLOD step: CoM reduce, engine step of the clusters, scatter, colliders, maintenance.
+
+        Colliders act on the particles, not on the clusters: after the
+        clusters are stepped (without colliders) and their members moved,
+        every collider corrects the particles that ended inside it, and each
+        corrected particle is split off its cluster as a singleton. So no
+        particle ends a step inside a collider, at any detail.
+
+        Returns
+        -------
+        dict
+            ``n_entities`` (clusters stepped), ``n_collisions`` (particles a
+            collider corrected), ``n_clusters`` (after maintenance),
+            ``n_moves``, ``n_merges``, ``n_splits``, ``n_inserts`` (since the
+            previous step returned, so emissions and deaths between steps are
+            counted in the next step), ``max_cluster_size``, ``max_breadth``.
+        """
+        p = self.particles
+        idx = self.index
+        core = idx._core
+        pos, vel, mass = p.pos, p.vel, p.mass
+        core.reduce(pos, vel, mass)
+        order = idx.order
+        key = ("slod", id(core), core.version)
+        com_pos = core.slot_pos()[order]
+        com_vel = core.slot_vel()[order]
+        com_mass = core.slot_mass()[order]
+        colliders = engine.colliders
+        engine.colliders = []
+        try:
+            engine.step(com_pos, com_vel, com_mass, t, dt, cache_key=key)
+        finally:
+            engine.colliders = colliders
+        core.scatter(order, com_pos, com_vel, pos, vel, engine.nthreads)
+        n_coll = 0
+        if colliders:
+            hit = np.zeros(p.n, dtype=bool)
+            for col in colliders:
+                hit |= col.collide(pos, vel)
+            hits = np.flatnonzero(hit)
+            n_coll = int(hits.size)
+            if n_coll:
+                core.split_hits(hits.astype(np.int64), hit.view(np.uint8), pos, vel, mass)
+        core.maintain(pos, vel, mass)
+        stats = {"n_entities": int(order.size), "n_collisions": n_coll,
+                 "n_clusters": idx.n_clusters}
+        stats.update(idx.take_counts())
+        stats["max_cluster_size"] = self.settings.max_cluster_size
+        stats["max_breadth"] = self.settings.max_breadth
+        return stats
