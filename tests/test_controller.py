@@ -302,11 +302,37 @@ def test_bad_types_and_bad_use():
     sim = PlantSim(None, N, A)
     with pytest.raises(ValueError, match="SLOD"):
         ctrl(sim, {"wall_time": 0.01})
-    sim = PlantSim(SLODParams(), N, A)
+    sim = PlantSim(SLODParams(max_cluster_size=8, max_breadth=1.0), N, A)
     with pytest.raises(ValueError, match="wall_time"):
         ctrl(sim, {"wall_time": math.nan})
-    rs = RegionSet(SLODParams())
+    rs = RegionSet(SLODParams(max_cluster_size=8, max_breadth=1.0))
     with pytest.raises(ValueError, match="nowhere"):
         FrameRateController(30.0, region="nowhere")(PlantSim(rs, N, A), {"wall_time": 0.01})
     with pytest.raises(ValueError):
         response_metrics([1.0, math.nan], 1.0)
+
+
+def test_with_the_real_slod_layer_no_limit_cycle_on_a_granular_plant():
+    # real Simulation + SLODLayer + CostModelClock. Cluster sizes are granular here (clusters
+    # of 4 merge pairwise only once K reaches 8: K = 7 costs +29%, K = 8 -25% of the target),
+    # so +-10% is out of reach; the controller must settle on the setting under budget and stay.
+    from slodpy.particles import ParticleSet
+    from slodpy.simulation import CostModelClock, Simulation
+
+    rng = np.random.default_rng(1)
+    n = 3000
+    pos = rng.uniform(0.0, 2.0, (n, 3))
+    vel = np.tile([1.0, 0.0, 0.0], (n, 1)) + 0.01 * rng.standard_normal((n, 3))
+    clock = CostModelClock(a=1e-5, b=2e-7)
+    sim = Simulation(ParticleSet(pos, vel), dt=0.01, clock=clock,
+                     slod=SLODParams(max_cluster_size=1, max_breadth=1.0))
+    full = (1e-5 + 2e-7) * n
+    ctrl = FrameRateController(5.0 / full, window=10, mode="step")
+    sim.add_hook(ctrl)
+    stats = sim.run(300, progress=False)
+    assert stats[0]["wall_time"] == pytest.approx(full)
+    assert [h for h in ctrl.history if h["step"] > 150] == []
+    assert stats[-1]["wall_time"] <= full / 5 * (1 + ctrl.hysteresis)
+    assert stats[-1]["ctrl_max_cluster_size"] == sim.slod.max_cluster_size > 1
+    p = sim.particles
+    sim.clusters.check(p.pos, p.vel, p.mass)  # the core's invariants hold after the changes

@@ -321,3 +321,15 @@ def test_unknown_names_raise_key_error():
         with pytest.raises(KeyError):
             call()
     assert rs.version == 1
+
+
+def test_install_puts_every_id_in_the_cluster_index_tables():
+    from slodpy.slod import ClusterIndex
+
+    rs = RegionSet(P(16, 2.0), [Region(Box([0.0, 0.0, 0.0], 1.0), P(2, 0.5), "a"),
+                                Region(Sphere([3.0, 0.0, 0.0], 1.0), P(4, 1.0), "b")])
+    rs.remove("a")
+    idx = ClusterIndex(rs.background, 3)
+    rs.install(idx)
+    assert idx.region_params == [P(16, 2.0), P(16, 2.0), P(4, 1.0)]
+    assert idx.region_params == rs.params_by_id()

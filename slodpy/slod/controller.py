@@ -20,6 +20,8 @@ Keeping it from oscillating
       (``* (B_old / B_new)**d`` for the breadth), which over-estimates it since
       part of a step's cost does not scale with the body count; if the
       prediction is above the dead band, a smaller step is tried, then none;
+    * a memory: a refinement to a setting already measured too slow (for
+      about as many particles, scaled by the particle count) is not tried;
     * a back-off: a change that reverses the previous one doubles the number
       of windows the next decision waits for (up to ``max_backoff``).
 
@@ -174,6 +176,8 @@ class FrameRateController:
         self._mean_before = math.nan
         self._last_change_was_size = False
         self._err_prev = 0.0
+        self._seen: dict = {}  # settings -> (mean frame time, particles) last measured there
+        self._n_now = None
         self.n_changes = 0
         self.history: list[dict] = []
 
@@ -185,6 +189,7 @@ class FrameRateController:
         if settings is None:
             raise ValueError("FrameRateController needs a simulation under SLOD (sim.slod is None)")
         d = _dimension(sim)
+        self._n_now = stats.get("n_particles")
         self._sync(settings)
         self._since_change += 1
         if self._since_change > self.holdoff:
@@ -250,8 +255,7 @@ class FrameRateController:
         """Set each knob's proposals; return (wanted direction, saturated)."""
         ratio = mean / self.target_frame_time
         h = self.hysteresis
-        if abs(ratio - 1.0) > 4.0 * max(h, 0.025):
-            self._backoff = 1  # far off: respond at full speed again
+        self._seen[self._key()] = (mean, self._n_now)
         if ratio > 1.0 + h:
             if not self._coarsen(ratio, d):
                 return 0, 1
@@ -312,6 +316,10 @@ class FrameRateController:
                 if mean * f ** d <= upper:
                     for kn in wide:
                         kn.b_new = max(kn.b / f, kn.b_lo)
+                    if self._known_too_slow(upper):
+                        for kn in wide:
+                            kn.b_new = None
+                        continue
                     self._last_change_was_size = False
                     return True
             return False
@@ -329,6 +337,12 @@ class FrameRateController:
                     kn.k_new = kn.k - 1 if shrink else proposals[id(kn)]
                     if shrink and kn.u_new is not None:
                         kn.u_new = math.log(kn.k_new)
+                if self._known_too_slow(upper):
+                    for kn in fine:
+                        kn.clear()
+                    if self.mode == "step":
+                        break
+                    continue
                 self._last_change_was_size = True
                 if self.mode == "pi":
                     self._err_prev = math.log(ratio)
@@ -336,6 +350,30 @@ class FrameRateController:
             if self.mode == "step":
                 break  # the step law has no smaller step to try
         return False
+
+    def _key(self, proposed=False):
+        def pick(kn):
+            if not proposed:
+                return (kn.k, kn.b)
+            return (kn.k if kn.k_new is None else int(kn.k_new),
+                    kn.b if kn.b_new is None else float(kn.b_new))
+        return tuple((n, *pick(kn)) for n, kn in self._knobs.items())
+
+    def _known_too_slow(self, upper) -> bool:
+        """Was the proposed setting measured too slow (for about as many particles)?
+
+        Clustering is granular (e.g. pairs of 4-particle clusters merge only
+        once the size limit reaches 8), so the 1/K prediction can be far off;
+        a measurement beats it.
+        """
+        seen = self._seen.get(self._key(proposed=True))
+        if seen is None:
+            return False
+        mean, n_then = seen
+        scale = 1.0
+        if n_then and self._n_now:
+            scale = self._n_now / n_then
+        return mean * scale > upper
 
     def _apply(self, sim, settings) -> bool:
         """Apply the knobs' proposals to ``sim.slod``; return whether anything changed."""

@@ -374,14 +374,19 @@ class Region:
                 f"priority={self._priority})")
 
 
-def _table_fields(params) -> list[str]:
-    """Numeric fields of a params dataclass, in declaration order."""
-    out = []
-    for f in dataclasses.fields(params):
-        v = getattr(params, f.name)
-        if isinstance(v, numbers.Real | np.number) and not isinstance(v, bool):
-            out.append(f.name)
-    return out
+def _table_columns(all_params) -> dict[str, type]:
+    """Numeric fields (None allowed, e.g. an unset ``cell_size``) and their column dtype."""
+    cols: dict[str, type] = {}
+    for f in dataclasses.fields(all_params[0]):
+        values = [getattr(p, f.name, None) for p in all_params]
+        if not all(v is None or (isinstance(v, numbers.Real | np.number)
+                                 and not isinstance(v, bool)) for v in values):
+            continue
+        if all(v is None for v in values):
+            continue
+        ints = all(isinstance(v, numbers.Integral | np.integer) for v in values)
+        cols[f.name] = np.int64 if ints else np.float64
+    return cols
 
 
 class RegionSet:
@@ -594,28 +599,43 @@ class RegionSet:
         Returns
         -------
         dict of str to ndarray, each shape (n_ids,)
-            One array per numeric field of the parameters (``max_cluster_size``
-            as int64, the others float64), indexed by region id; plus
+            One array per numeric field of the parameters (integer fields such
+            as ``max_cluster_size`` as int64, the others float64; an unset
+            optional field such as ``cell_size=None`` is NaN), indexed by
+            region id; plus
             ``"active"`` (bool): False for ids of removed regions, whose rows
             hold the background's parameters (a stale id is then harmless
             until the cluster is reassigned).
         """
-        fields = _table_fields(self._background)
         n = self._next_id
-        table = {}
-        for f in fields:
-            v = getattr(self._background, f)
-            is_int = isinstance(v, numbers.Integral | np.integer)
-            table[f] = np.full(n, v, dtype=np.int64 if is_int else np.float64)
+        rows = [self._background] * n  # removed ids keep the background's limits
         active = np.zeros(n, dtype=bool)
         active[0] = True
         for name, r in self._regions.items():
-            i = self._ids[name]
-            active[i] = True
-            for f in fields:
-                table[f][i] = getattr(r.params, f)
+            rows[self._ids[name]] = r.params
+            active[self._ids[name]] = True
+        table = {}
+        for f, dtype in _table_columns(rows).items():
+            col = [getattr(p, f) for p in rows]
+            table[f] = np.array([np.nan if v is None else v for v in col], dtype=dtype)
         table["active"] = active
         return table
+
+    def params_by_id(self) -> list:
+        """SLODParams per region id (index = id; removed ids get the background's)."""
+        rows = [self._background] * self._next_id
+        for name, r in self._regions.items():
+            rows[self._ids[name]] = r.params
+        return rows
+
+    def install(self, index) -> None:
+        """Install every region id's limits in a ClusterIndex (``set_region_params``).
+
+        Only the tables: moving clusters to the region that now holds their
+        centre of mass is the SLOD layer's job (see docs/regions.md).
+        """
+        for rid, params in enumerate(self.params_by_id()):
+            index.set_region_params(rid, params)
 
     def log_rows(self, step=None) -> dict[str, np.ndarray]:
         """Rows describing every region now, for the log's ``/series``.
