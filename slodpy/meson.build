@@ -21,6 +21,11 @@ py.install_sources(
 py.install_sources(
   [
     'slod/__init__.py',
+    'slod/controller.py',
+    'slod/index.py',
+    'slod/layer.py',
+    'slod/params.py',
+    'slod/regions.py',
   ],
   subdir: 'slodpy/slod',
 )
