@@ -20,7 +20,10 @@ from slodpy.forces import Buoyancy, Drag, Gravity, Turbulence, Wind
 from slodpy.particles import ParticleSet
 from slodpy.simulation import Simulation
 
-__all__ = ["build", "names", "fountain", "streams", "smoke", "galaxy", "terrain_heights"]
+__all__ = [
+    "build", "configure_slod", "fountain", "galaxy", "names", "scene_regions", "smoke",
+    "streams", "terrain_heights",
+]
 
 G_EARTH = 9.81
 
@@ -292,15 +295,15 @@ def configure_slod(sim, *, enabled=False, max_cluster_size=None, max_breadth=Non
             flag = "--" + next(iter(given)).replace("_", "-")
             raise ValueError(f"{flag} needs --slod")
         return sim
-    from slodpy.slod import FrameRateController, RegionSet, SLODParams
+    import dataclasses
+
+    from slodpy.slod import BACKGROUND, FrameRateController
 
     meta = sim.meta
-    make_regions = _SLOD_DEFAULTS.get(meta["scene"])
     fps = given.pop("target_fps", None)
-    settings = make_regions(meta) if make_regions is not None else RegionSet(SLODParams(4, 0.5))
+    settings = _SLOD_DEFAULTS[meta["scene"]](meta)
     if given:
-        settings = settings.with_background(**given) if isinstance(settings, RegionSet) \
-            else SLODParams(**{**settings.to_dict(), **given})
+        settings.set_params(BACKGROUND, dataclasses.replace(settings.background, **given))
     sim.slod = settings
     if fps is not None:
         sim.add_hook(FrameRateController(fps))
@@ -309,4 +312,65 @@ def configure_slod(sim, *, enabled=False, max_cluster_size=None, max_breadth=Non
     return sim
 
 
-_SLOD_DEFAULTS = {}
+def scene_regions(name: str, meta: dict | None = None):
+    """The regions of interest a scene uses under SLOD, as a RegionSet.
+
+    Parameters
+    ----------
+    name : str
+        A scene name.
+    meta : dict, optional
+        ``sim.meta`` of the built scene (its defaults when omitted).
+    """
+    if name not in _SLOD_DEFAULTS:
+        raise ValueError(f"unknown scene {name!r}; choose from {', '.join(names())}")
+    if meta is None:
+        meta = build(name, n=0).meta
+    return _SLOD_DEFAULTS[name](meta)
+
+
+def _fountain_regions(meta):
+    from slodpy.slod import Box, Region, RegionSet, SLODParams, Sphere
+
+    d = meta["d"]
+    nozzle = np.asarray(meta["nozzle"])
+    # background: drops in flight and at rest, grouped coarsely
+    rs = RegionSet(SLODParams(8, 0.5, velocity_ratio=0.7, relative_angle=20.0))
+    # the emitter problem: new drops must spread before they are clustered
+    rs.add(Region(Sphere(nozzle, 0.8), SLODParams(1, 0.5), "nozzle", priority=1))
+    # where the jet lands on the uneven ground: fine, so splashes stay natural
+    splash_c = np.zeros(d)
+    splash_half = np.full(d, 1.6)
+    splash_half[-1] = 0.5
+    rs.add(Region(Box(splash_c, splash_half), SLODParams(2, 0.15, velocity_ratio=0.8,
+                                                         relative_angle=15.0), "splash"))
+    return rs
+
+
+def _streams_regions(meta):
+    from slodpy.slod import Region, RegionSet, SLODParams, Sphere
+
+    left, right = (np.asarray(c) for c in meta["cones"])
+    rs = RegionSet(SLODParams(6, 0.25, velocity_ratio=0.7, relative_angle=20.0))
+    # one cone at full detail: natural bounces
+    rs.add(Region(Sphere(left - [0, 0, 0.4], 1.0), SLODParams(1, 0.25), "fine cone"))
+    # the other coarse: big clusters bounce as one body, the paper's artefact
+    rs.add(Region(Sphere(right - [0, 0, 0.4], 1.0), SLODParams(32, 0.6, velocity_ratio=0.3,
+                                                               relative_angle=60.0),
+                  "coarse cone"))
+    return rs
+
+
+def _smoke_regions(meta):
+    from slodpy.slod import Box, Region, RegionSet, SLODParams
+
+    rs = RegionSet(SLODParams(16, 0.4, velocity_ratio=0.5, relative_angle=35.0))
+    rs.add(Region(Box((0.0, 0.0, 0.4), (1.0, 1.0, 0.5)), SLODParams(1, 0.4), "source"))
+    return rs
+
+
+_SLOD_DEFAULTS = {
+    "fountain": _fountain_regions,
+    "streams": _streams_regions,
+    "smoke": _smoke_regions,
+}
