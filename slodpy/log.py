@@ -263,7 +263,11 @@ class Log:
             stats = {k: ds[()] for k, ds in f["stats"].items()} if "stats" in f else {}
             n = min((len(v) for v in stats.values()), default=0)
             self.stats = {k: v[:n] for k, v in stats.items()}
-            self.series = {k: ds[()] for k, ds in f["series"].items()} if "series" in f else {}
+            # names with "/" ("region/<name>") are stored in subgroups: walk them all
+            self.series = {}
+            if "series" in f:
+                f["series"].visititems(lambda k, obj: self.series.__setitem__(k, obj[()])
+                                       if isinstance(obj, h5py.Dataset) else None)
             snaps = []
             if "snapshots" in f:
                 for key in sorted(f["snapshots"]):
