@@ -189,3 +189,29 @@ def test_draw_all(logs, tmp_path):
     (tmp_path / "junk.h5").write_bytes(b"junk")
     with pytest.raises(ValueError, match="junk.h5"):
         F.draw_all([tmp_path / "junk.h5"], tmp_path / "figs")
+
+
+def test_paper_figure_scripts(logs, tmp_path):
+    import pathlib
+    import runpy
+
+    here = pathlib.Path(__file__).resolve().parent.parent / "paper_figures"
+    rows = [{"s": 1, "speedup": 3.0, "pos_rms": 0.1}, {"s": 2, "speedup": 6.0, "pos_rms": 0.3}]
+    SweepResult(rows, ["s"], {}, {"scene": "unit"}).save(tmp_path / "sw.h5")
+    (tmp_path / "nb.json").write_text(json.dumps([{"theta": 0.5, "p99": 1e-3},
+                                                  {"theta": 0.7, "p99": 3e-3}]))
+    full, slod = str(logs["full"]), str(logs["slod"])
+    calls = {
+        "frame_rate": [f"full detail={full}", f"SLOD={slod}"],
+        "frame_time_vs_particles": [full, slod],
+        "clusters_and_params": [slod],
+        "region_snapshot": [slod, "--index", "0"],
+        "maintenance_sequence": [slod, "--steps", "6", "12"],
+        "pareto": [str(tmp_path / "sw.h5")],
+        "nbody_accuracy": [str(tmp_path / "nb.json")],
+    }
+    for name, argv in calls.items():
+        out = tmp_path / name
+        runpy.run_path(str(here / f"{name}.py"))["main"]([*argv, "--out", str(out)])
+        assert imread(str(out) + ".png").shape[0] > 100, name
+        assert (tmp_path / f"{name}.pdf").stat().st_size > 1000, name
