@@ -424,7 +424,7 @@ def _first_step_indices(path):
 def _region_rows(lg, step):
     """``{name: row}`` of every region series at the given step (rows tolerate NaN padding)."""
     regions = {}
-    names = [k for k in lg.series if k.startswith("region")]
+    names = [k for k in lg.series if k.startswith(("region/", "region."))]
     if not names:
         return regions
     first = _first_step_indices(lg.path) if hasattr(lg, "path") else {}
@@ -439,12 +439,34 @@ def _region_rows(lg, step):
             continue
         row = k - first.get(name, 0) if k is not None else len(arr) - 1
         row = min(max(row, 0), len(arr) - 1)
-        regions[name.split("/", 1)[-1]] = arr[row]
+        regions[name[len("region."):]] = arr[row]
     return regions
 
 
+#: Columns of a region row as written by ``RegionSet.log_rows`` (slodpy.slod.regions).
+REGION_LOG_COLUMNS = ("step", "region_id", "priority", "kind", "d", "c0", "c1", "c2",
+                      "e0", "e1", "e2", "max_cluster_size", "max_breadth")
+
+
 def _parse_region(row, d):
-    """(kind, centre, half-extents or radius, max size, max breadth) from a region row."""
+    """(kind, centre, half-extents or radius, max size, max breadth) from a region row.
+
+    Two layouts are read. ``RegionSet.log_rows``: 13 columns as
+    :data:`REGION_LOG_COLUMNS`, kind 1 box, 2 sphere, 0 background (no shape:
+    None). Otherwise ``[kind (0 box, 1 sphere), centre (d), half-extents (d)
+    or radius, max cluster size, max breadth]``. Returns None for rows that
+    describe no shape or are too short.
+    """
+    row = np.asarray(row, dtype=np.float64)
+    if len(row) == len(REGION_LOG_COLUMNS):
+        c = dict(zip(REGION_LOG_COLUMNS, row, strict=True))
+        if not np.isfinite(c["kind"]) or int(c["kind"]) not in (1, 2):
+            return None
+        dd = int(c["d"]) if np.isfinite(c["d"]) and int(c["d"]) in (2, 3) else d
+        centre = row[5:5 + dd]
+        shape = row[8:8 + dd] if int(c["kind"]) == 1 else row[8:9]
+        return (0 if int(c["kind"]) == 1 else 1, centre, shape, c["max_cluster_size"],
+                c["max_breadth"])
     row = row[np.isfinite(row)] if np.isnan(row).any() else row
     if len(row) < 1 + d + 1:
         return None
@@ -585,6 +607,9 @@ def _max_size_at(lg, step):
             if len(hit) and np.isfinite(v[hit[0]]):
                 return v[hit[0]]
     rows = _region_rows(lg, step)
+    bg = rows.get("background")
+    if bg is not None and len(bg) == len(REGION_LOG_COLUMNS) and np.isfinite(bg[11]):
+        return bg[11]  # the background region's limit holds for most of space
     for row in rows.values():
         p = _parse_region(row, 3) or _parse_region(row, 2)
         if p is not None and np.isfinite(p[3]):

@@ -17,8 +17,11 @@ from slodpy.log import Recorder, read_log
 from slodpy.sweep import SweepResult, ballistic_scene
 
 N, STEPS, EVERY = 120, 24, 6
-BOX = [0.0, 0.0, 0.0, 3.0, 1.0, 1.0, 2.0, 4.0, 0.5]      # box at 0, half-extents (1, 1, 2)
-BALL = [1.0, 1.0, 0.0, 2.0, 0.75, 2.0, 0.25]             # sphere at (1, 0, 2), radius 0.75
+# RegionSet.log_rows layout: step, id, priority, kind (1 box), d, centre, extents, size, breadth
+BOX = [np.nan, 1, 0, 1, 3, 0.0, 0.0, 3.0, 1.0, 1.0, 2.0, 4.0, 0.5]  # half-extents (1, 1, 2)
+BACKGROUND = [np.nan, 0, 0, 0, 3, 0, 0, 0, 0, 0, 0, 16.0, 2.0]    # no shape: not drawn
+# the short layout: kind (1 sphere), centre, radius, size, breadth
+BALL = [1.0, 1.0, 0.0, 2.0, 0.75, 2.0, 0.25]
 
 
 class _FakeSLOD:
@@ -32,7 +35,7 @@ class _FakeSLOD:
         self.step_count, self.t = 0, 0.0
 
     def log_series(self):
-        return {"region/near": BOX, "region/ball": BALL}
+        return {"region.near": BOX, "region.background": BACKGROUND, "region/ball": BALL}
 
     def step(self, k):
         self.step_count, self.t = k, k / 60
@@ -80,7 +83,7 @@ def _check_image(paths_or_stem, width, height):
 def test_log_schema_round_trip_with_region_series(logs):
     lg = read_log(logs["slod"])
     assert lg.n_steps == STEPS and len(lg.snapshots) == STEPS // EVERY
-    np.testing.assert_array_equal(lg.series["region/near"], np.tile(BOX, (STEPS, 1)))
+    np.testing.assert_array_equal(lg.series["region.near"], np.tile(BOX, (STEPS, 1)))
     np.testing.assert_array_equal(lg.series["region/ball"], np.tile(BALL, (STEPS, 1)))
     np.testing.assert_array_equal(lg.snapshots[0]["labels"], np.arange(N) // 4)
     assert lg.stats["ctrl_max_cluster_size"][-1] == 2.0

@@ -134,8 +134,14 @@ def test_slod_settings_sweep(tmp_path):
     slod = pytest.importorskip("slodpy.slod")
     if not hasattr(slod, "SLODParams"):
         pytest.skip("slodpy.slod.SLODParams is not merged yet (slod branch)")
-    res = sweep(ballistic_scene, [{}], steps=12, n=200, executor=SerialExecutor(),
-                snapshot_every=4, progress=False, workdir=tmp_path)
-    row = res.rows[0]
-    assert row["entity_ratio"] >= 1.0
-    assert np.isfinite(row["pos_rms"]) and row["matched_fraction"] == 1.0
+    grid = {"max_cluster_size": [1, 8], "max_breadth": [0.5]}
+    res = sweep(ballistic_scene, grid, steps=12, n=200, executor=SerialExecutor(),
+                snapshot_every=4, progress=False, workdir=tmp_path, clock=slodpy.CostModelClock)
+    one, eight = res.rows
+    # max_cluster_size 1 is full detail bit for bit (the SLOD core's promise)
+    for key in ("pos_rms", "pos_max", "density_l1", "com_max", "energy_drift"):
+        assert one[key] == 0.0, key
+    assert one["entity_ratio"] == pytest.approx(1.0)
+    assert eight["entity_ratio"] > 1.0 and eight["speedup"] > 1.0  # fewer bodies stepped
+    assert eight["matched_fraction"] == 1.0 and eight["pos_rms"] > 0
+    assert eight["n_merges"] > 0
