@@ -274,7 +274,12 @@ def _extent(extent, d):
     return ext[0], ext[1]
 
 
-def density_distance(ref, run, *, bins=32, extent=None, weights="count"):
+def _auto_bins(n, d):
+    """About 10 particles per cell on average, 4 to 64 cells per axis."""
+    return int(np.clip(np.floor((max(n, 1) / 10.0) ** (1.0 / d)), 4, 64))
+
+
+def density_distance(ref, run, *, bins=None, extent=None, weights="count"):
     """Normalised L1 distance between the binned particle densities.
 
     Both snapshots are histogrammed on the same regular grid of ``bins`` cells
@@ -287,8 +292,10 @@ def density_distance(ref, run, *, bins=32, extent=None, weights="count"):
     ----------
     ref, run : Log, path, mapping or list of mappings
         See the module docstring.
-    bins : int, default 32
-        Cells per axis (>= 1).
+    bins : int, optional
+        Cells per axis (>= 1). By default chosen per snapshot so that cells
+        hold about 10 particles on average (4 to 64 per axis): finer grids
+        measure mostly the sampling noise of a finite particle count.
     extent : array_like, shape (2, d), optional
         ``(lo, hi)`` corners of the grid in m; by default, per snapshot, the
         bounding box of both snapshots' particles. Particles outside a given
@@ -303,7 +310,8 @@ def density_distance(ref, run, *, bins=32, extent=None, weights="count"):
         last one), and per-snapshot arrays ``steps``, ``time`` (s),
         ``per_snapshot``.
     """
-    bins = V.integer(bins, "bins", minimum=1)
+    if bins is not None:
+        bins = V.integer(bins, "bins", minimum=1)
     if weights not in ("count", "mass"):
         raise ValueError(f"weights must be 'count' or 'mass', got {weights!r}")
     pairs = paired_snapshots(ref, run)
@@ -316,7 +324,8 @@ def density_distance(ref, run, *, bins=32, extent=None, weights="count"):
         ext = _extent(extent, d)
         wa = _mass(a, len(pa), "ref") if weights == "mass" else None
         wb = _mass(b, len(pb), "run") if weights == "mass" else None
-        out[j] = _density_l1(pa, pb, wa, wb, bins, ext)
+        nb = _auto_bins(max(len(pa), len(pb)), d) if bins is None else bins
+        out[j] = _density_l1(pa, pb, wa, wb, nb, ext)
     return {
         "mean": float(out.mean()),
         "final": float(out[-1]),
@@ -755,7 +764,7 @@ def _default_g(log):
     return g if np.all(np.isfinite(arr)) and arr.ndim <= 1 else None
 
 
-def compare(ref, run, *, g="auto", bins=32, landing="ground", ground=0.0, tol=0.05, skip=0):
+def compare(ref, run, *, g="auto", bins=None, landing="ground", ground=0.0, tol=0.05, skip=0):
     """All scalar error metrics of ``run`` against ``ref``, in one flat dict.
 
     Parameters
@@ -767,8 +776,8 @@ def compare(ref, run, *, g="auto", bins=32, landing="ground", ground=0.0, tol=0.
     g : "auto", None, float or array_like
         Gravity for the potential energy; ``"auto"`` reads ``g`` (or
         ``gravity``) from the reference's ``params`` attribute, if present.
-    bins : int
-        See :func:`density_distance`.
+    bins : int, optional
+        See :func:`density_distance` (automatic by default).
     landing, ground, tol
         ``select``, ``ground`` and ``tol`` of :func:`landing_distance`.
     skip : int

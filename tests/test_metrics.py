@@ -246,3 +246,11 @@ def test_bad_input_is_named(rng):
         M.speedup({"x": np.ones(2)}, {"wall_time": np.ones(2)})
     with pytest.raises(FileNotFoundError):
         M.compare("/nonexistent/ref.h5", a)
+
+
+def test_default_density_grid_does_not_measure_sampling_noise(rng):
+    # two independent samples of the same distribution: close in density, not 2 apart
+    a = _snap(rng.normal(size=(2000, 3)))
+    b = _snap(rng.normal(size=(2000, 3)), ids=np.arange(2000) + 5000)
+    assert M.density_distance(a, b)["mean"] < 0.5
+    assert M.density_distance(a, b, bins=64)["mean"] > 1.5  # a grid too fine for n
