@@ -764,8 +764,8 @@ def pareto(result, error="pos_rms", *, annotate=True, ax=None, out=None):
 
 
 # -- n-body accuracy ----------------------------------------------------------------
-_ERR_KEYS = ("p99", "err_p99", "rel_err_p99", "error_p99", "p99_rel_err", "rel_error_p99",
-             "error", "rel_error", "median", "err_median", "rms")
+_ERR_KEYS = ("p99_err", "p99", "err_p99", "rel_err_p99", "error_p99", "p99_rel_err",
+             "rel_error_p99", "error", "rel_error", "median_err", "median", "err_median", "rms")
 _TIME_KEYS = ("time", "seconds", "time_s", "wall_time", "t", "median_time", "mean",
               "seconds_per_call")
 _N_KEYS = ("N", "n", "n_particles", "n_bodies")
@@ -808,10 +808,9 @@ def _pick(rec, keys):
 
 
 def _group(rec):
-    for k in _GROUP_KEYS:
-        if isinstance(rec.get(k), str):
-            return rec[k]
-    return rec.get("_group", "slodpy")
+    name = next((rec[k] for k in _GROUP_KEYS if isinstance(rec.get(k), str)),
+                rec.get("_group", "slodpy"))
+    return name + " quadrupole" if rec.get("quadrupole") is True else name
 
 
 @_styled
@@ -823,6 +822,7 @@ def nbody_accuracy(sources, *, out=None, size=(7.2, 3.4)):
     sources : path, dict, or list of them
         JSON written by ``benchmarks/nbody_scaling.py`` and
         ``paper_figures/nbody_error_vs_theta.py`` (or their decoded dicts).
+        The error panel shows each series at its largest N.
         Records are found anywhere in the document: dicts holding ``theta``
         and an error (``p99``, ``err_p99``, ``rel_err_p99``, ``error``,
         ``median``...) go left; dicts holding ``N`` (or ``n``) and a time
@@ -859,9 +859,11 @@ def nbody_accuracy(sources, *, out=None, size=(7.2, 3.4)):
                     continue
                 if isinstance(r.get("theta"), int | float):
                     k, e = _pick(r, _ERR_KEYS)
+                    nk, n = _pick(r, _N_KEYS)
                     if k is not None:
                         err_key_used = err_key_used or k
-                        err_series.setdefault(_group(r), []).append((float(r["theta"]), e))
+                        err_series.setdefault(_group(r), []).append(
+                            (float(r["theta"]), e, np.nan if n is None else n))
                 nk, n = _pick(r, _N_KEYS)
                 tk, t = _pick(r, _TIME_KEYS)
                 if nk is not None and tk is not None:
@@ -873,6 +875,15 @@ def nbody_accuracy(sources, *, out=None, size=(7.2, 3.4)):
     if not err_series and not time_series:
         raise ValueError("no n-body records found: expected dicts with 'theta' and an error, "
                          "or 'N' and a time")
+    # error against theta at one N per series (the largest), so lines do not zig-zag over N
+    for label, pts in err_series.items():
+        ns = np.array([p[2] for p in pts])
+        if np.isfinite(ns).any():
+            top = np.nanmax(ns)
+            pts = [p for p in pts if p[2] == top]
+            err_series[label] = [(p[0], p[1]) for p in pts]
+        else:
+            err_series[label] = [(p[0], p[1]) for p in pts]
     fig, axes = _figure(size, ncols=2)
     a0, a1 = axes[0]
     colours = iter((PALETTE["fixed"], PALETTE["full"], PALETTE["controlled"]) + EXTRA_COLOURS * 4)

@@ -170,6 +170,17 @@ def test_nbody_accuracy_reads_tolerant_json(tmp_path):
     left, right = fig.axes[:2]
     np.testing.assert_allclose(left.lines[0].get_ydata(), [1e-3 * t**2 for t in (0.3, .5, .7, 1)])
     assert sorted(ln.get_label() for ln in right.lines) == ["pytreegrav", "slodpy"]
+    # the layout of benchmarks/nbody_scaling.py (nbody branch): flat runs with code and quadrupole
+    runs = [{"n": n, "code": c, "theta": th, "quadrupole": q, "time_s": 1e-6 * n * th,
+             "median_err": 1e-4 * th, "p99_err": 1e-3 * th * (2 if n == 1000 else 1)}
+            for n in (1000, 10000) for c, q in (("slodpy", False), ("slodpy", True),
+                                                ("pytreegrav", False)) for th in (0.5, 0.7)]
+    fig = F.nbody_accuracy({"runs": runs, "threads": 2})
+    left = fig.axes[0]
+    assert sorted(ln.get_label() for ln in left.lines) == ["pytreegrav", "slodpy",
+                                                          "slodpy quadrupole"]
+    assert "p99_err" in left.get_ylabel()
+    np.testing.assert_allclose(left.lines[0].get_ydata(), [5e-4, 7e-4])  # at the largest N
     (tmp_path / "empty.json").write_text("{}")
     with pytest.raises(ValueError, match="no n-body records"):
         F.nbody_accuracy(tmp_path / "empty.json")
