@@ -6,7 +6,7 @@ physically based hybrid subdivision, the dynamics engine steps only the
 clusters' centres of mass, and every member follows its cluster.
 """
 
-from slodpy import scenes
+from slodpy import figures, metrics, scenes, slod
 from slodpy.colliders import Collider, Cone, HeightField, Plane, Sphere
 from slodpy.emitters import BoxEmitter, ConeEmitter, DiskEmitter, Emitter, PointEmitter
 from slodpy.forces import Attractor, Buoyancy, Drag, Force, Gravity, Turbulence, Vortex, Wind
@@ -14,6 +14,8 @@ from slodpy.integrate import INTEGRATORS, Engine
 from slodpy.log import Recorder, read_log
 from slodpy.particles import ParticleSet
 from slodpy.simulation import CostModelClock, Simulation
+from slodpy.slod import FrameRateController, Region, RegionSet, SLODParams
+from slodpy.sweep import sweep
 
 __version__ = "0.1.0"
 
@@ -30,6 +32,7 @@ __all__ = [
     "Emitter",
     "Engine",
     "Force",
+    "FrameRateController",
     "Gravity",
     "HeightField",
     "INTEGRATORS",
@@ -37,12 +40,19 @@ __all__ = [
     "Plane",
     "PointEmitter",
     "Recorder",
+    "Region",
+    "RegionSet",
+    "SLODParams",
     "Simulation",
     "Sphere",
     "Turbulence",
     "Vortex",
     "Wind",
     "__version__",
+    "figures",
+    "metrics",
     "read_log",
     "scenes",
+    "slod",
+    "sweep",
 ]

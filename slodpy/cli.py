@@ -80,6 +80,11 @@ def _build_parser():
     demo.add_argument("--steps", type=_positive_int("--steps"), default=None)
     demo.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+    figs = sub.add_parser("figures", help="draw every figure a set of logs supports")
+    figs.add_argument("logs", nargs="+", metavar="LOG",
+                      help="HDF5 run logs, sweep tables (.h5) or n-body benchmark JSON")
+    figs.add_argument("--out", default="figures", metavar="DIR", help="output folder")
+
     sub.add_parser("info", help="versions, OpenMP and threads")
     return parser
 
@@ -165,6 +170,16 @@ def _summary(name, sim, stats, log):
         print(f"log written to {log}")
 
 
+def _figures(args) -> int:
+    from slodpy import figures
+
+    paths = figures.draw_all(args.logs, args.out)
+    for p in paths:
+        print(p)
+    print(f"{len(paths)} files written to {args.out}")
+    return 0
+
+
 def _demo(args) -> int:
     from slodpy import demo
 
@@ -182,6 +197,8 @@ def main(argv=None) -> int:
             return _run(args)
         if args.command == "demo":
             return _demo(args)
+        if args.command == "figures":
+            return _figures(args)
     except (ValueError, OSError) as exc:
         print(f"slodpy {args.command}: error: {exc}".splitlines()[0], file=sys.stderr)
         return 2

@@ -176,6 +176,10 @@ class Recorder:
         clusters = getattr(sim, "clusters", None)
         if clusters is not None and hasattr(clusters, "labels"):
             g.create_dataset("labels", data=np.asarray(clusters.labels), **kw)
+            cells = getattr(clusters, "cell_boxes", None)
+            if cells is not None:
+                boxes = np.asarray(cells(), dtype=np.float64)
+                g.create_dataset("cells", data=boxes, **(kw if boxes.size else {}))
 
     def set_attr(self, name: str, value) -> None:
         """Store an extra root attribute (JSON-encoded if not a plain scalar or string)."""

@@ -162,6 +162,13 @@ class Simulation:
         """The live ClusterIndex under SLOD (None at full detail)."""
         return None if self._slod is None else self._slod.index
 
+    def log_series(self) -> dict:
+        """Per-step arrays for the log besides the scalar stats (region shapes under SLOD)."""
+        if self._slod is None:
+            return {}
+        rows = getattr(self._slod, "log_series", None)
+        return {} if rows is None else rows(self.step_count)
+
     def add_hook(self, hook) -> None:
         """Call ``hook(sim, stats)`` after every step (a Recorder, a controller...)."""
         if not callable(hook):
