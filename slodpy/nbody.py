@@ -1,1 +1,524 @@
-"""(being written)"""
+"""Newtonian self-gravity of bodies: direct summation and Barnes-Hut.
+
+The force law is Newton's, softened after Plummer,
+
+.. math::
+
+    \\mathbf a_i = G \\sum_{j \\ne i} m_j \\frac{\\mathbf x_j - \\mathbf x_i}
+                 {(|\\mathbf x_j - \\mathbf x_i|^2 + \\epsilon_{ij}^2)^{3/2}},
+    \\qquad
+    \\phi_i = -G \\sum_{j \\ne i} \\frac{m_j}
+                 {(|\\mathbf x_j - \\mathbf x_i|^2 + \\epsilon_{ij}^2)^{1/2}},
+
+with the pair softening :math:`\\epsilon_{ij} = \\max(\\epsilon_i, \\epsilon_j)`
+(symmetric, so direct summation conserves momentum). In 2-D the same
+inverse-square law acts in the plane (the bodies are points of a plane in
+3-D space, not a 2-D logarithmic potential).
+
+Units are whatever ``G`` says: with SI masses (kg) and positions (m) and
+``G = 6.674e-11`` the accelerations are in m/s^2 and potentials in J/kg; the
+default ``G = 1`` gives N-body units.
+
+Two methods:
+
+* ``"direct"``: every pair, O(N^2), exact to rounding; compiled, threaded,
+  cache-blocked.
+* ``"barnes-hut"``: an octree (a quadtree in 2-D) in Morton order, built in
+  O(N log N), walked once per group of nearby targets, O(N log N).
+
+Opening criterion (Barnes-Hut)
+------------------------------
+Targets are taken in Morton order, in groups of up to 32. A tree node with
+centre of mass ``c``, tight bounding box of side ``l`` (largest extent) and
+offset ``delta`` between ``c`` and the box centre is used as a multipole
+(monopole, plus quadrupole with ``quadrupole=True``) for the whole group when
+
+    ``r_min > l / theta + delta``,
+
+``r_min`` being the distance from ``c`` to the group's bounding box; a node
+whose box meets the group's box (in particular any node containing a target)
+is always opened, and an opened leaf contributes its bodies exactly.
+
+Accuracy
+--------
+Relative acceleration error ``|a_BH - a_direct| / |a_direct|`` on a Plummer
+sphere of N = 10^5 equal masses (see ``paper_figures/nbody_error_vs_theta.py``
+for the figure and ``benchmarks/nbody_scaling.py`` for timings):
+
+=====  =================  ===============  =================  ===============
+theta  median, monopole   p99, monopole    median, quadrupole p99, quadrupole
+=====  =================  ===============  =================  ===============
+0.3    6.3e-5             3.6e-4           4.0e-6             2.8e-5
+0.5    3.5e-4             1.9e-3           5.4e-5             3.9e-4
+0.7    1.0e-3             5.2e-3           2.5e-4             1.7e-3
+1.0    2.9e-3             1.4e-2           1.1e-3             6.6e-3
+=====  =================  ===============  =================  ===============
+
+Both statistics fall monotonically as theta falls, and the quadrupole
+beats the monopole at every theta.
+"""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+
+from slodpy import _validate as V
+from slodpy._core import _nbody
+from slodpy.forces import Force
+
+__all__ = [
+    "accelerations",
+    "potential",
+    "NBodyGravity",
+    "plummer_sphere",
+    "plummer_potential",
+    "total_energy",
+    "METHODS",
+    "AUTO_DIRECT_MAX",
+]
+
+#: Names accepted by the ``method`` argument.
+METHODS = ("auto", "direct", "barnes-hut")
+
+#: ``method="auto"`` sums directly up to this many bodies (times targets over
+#: bodies, for a subset of targets), and uses Barnes-Hut above. Measured on
+#: 2 threads: at theta = 0.7 the two cost the same near N = 3000.
+AUTO_DIRECT_MAX = 3000
+
+_LEAF_SIZE = 8      # bodies per tree leaf (unless they share one Morton key)
+_GROUP_SIZE = 32    # targets sharing one tree walk
+
+
+# ---------------------------------------------------------------------------
+# argument handling
+# ---------------------------------------------------------------------------
+
+def _prepare(pos, mass, method, theta, softening, G, quadrupole, targets, workers):
+    pos = V.as_points(pos, "pos")
+    n, d = pos.shape
+    mass = V.as_masses(mass, "mass", n)
+    if not isinstance(method, str) or method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    theta = V.positive(theta, "theta")
+    G = V.positive(G, "G", allow_zero=True)
+    if not isinstance(quadrupole, bool | np.bool_):
+        raise TypeError(f"quadrupole must be a bool, got {type(quadrupole).__name__}")
+    eps2, eps_scalar = _softening2(softening, n)
+    nthreads = V.threads(workers)
+
+    # the bodies, as structure of arrays in 3-D (z = 0 for a 2-D system)
+    cols = [np.ascontiguousarray(pos[:, k]) for k in range(d)]
+    if d == 2:
+        cols.append(np.zeros(n))
+    src = (cols[0], cols[1], cols[2], mass, eps2)
+
+    # the targets: bodies (by index) or free points (zero softening of their own)
+    if targets is None:
+        tidx = None
+        tpos = None
+    else:
+        tarr = np.asarray(targets)
+        if tarr.dtype == bool or not np.issubdtype(tarr.dtype, np.number):
+            raise TypeError("targets must be an integer index array or an (m, d) array "
+                            f"of positions, got dtype {tarr.dtype}")
+        if np.issubdtype(tarr.dtype, np.integer):
+            if tarr.ndim != 1:
+                raise ValueError(f"targets as indices must be 1-D, got shape {tarr.shape}")
+            tidx = tarr.astype(np.int64)
+            if tidx.size and (tidx.min() < -n or tidx.max() >= n):
+                raise ValueError(f"targets indices must be in [0, {n}), got {tidx.min()}"
+                                 f"..{tidx.max()}")
+            tidx = np.where(tidx < 0, tidx + n, tidx)
+            tpos = None
+        else:
+            tpos = V.as_points(targets, "targets", d=d)
+            tidx = None
+    return dict(n=n, d=d, src=src, theta=theta, G=G, quad=bool(quadrupole),
+                method=method, nthreads=nthreads, tidx=tidx, tpos=tpos,
+                eps_scalar=eps_scalar)
+
+
+def _softening2(softening, n):
+    """Squared softening per body, and whether it was given as one scalar."""
+    if np.ndim(softening) == 0:
+        eps = V.positive(softening, "softening", allow_zero=True)
+        return np.full(n, eps * eps), True
+    eps = V._as_float_array(softening, "softening", copy=False)
+    if eps.ndim != 1 or eps.shape[0] != n:
+        raise ValueError(f"softening must be a scalar or have shape ({n},), got shape {eps.shape}")
+    V.check_finite(eps, "softening")
+    if n and eps.min() < 0:
+        raise ValueError(f"softening must be >= 0, got {eps.min()!r}")
+    return np.ascontiguousarray(eps * eps), False
+
+
+def _targets_soa(p):
+    """Target coordinates, squared softenings and own body index (-1 for a free point)."""
+    x, y, z, _, e2 = p["src"]
+    if p["tidx"] is not None:
+        i = p["tidx"]
+        return x[i], y[i], z[i], e2[i], i.copy()
+    if p["tpos"] is not None:
+        t = p["tpos"]
+        m = t.shape[0]
+        tz = np.ascontiguousarray(t[:, 2]) if p["d"] == 3 else np.zeros(m)
+        return (np.ascontiguousarray(t[:, 0]), np.ascontiguousarray(t[:, 1]), tz,
+                np.zeros(m), np.full(m, -1, dtype=np.int64))
+    return x, y, z, e2, np.arange(p["n"], dtype=np.int64)
+
+
+def _choose(p, m):
+    if p["method"] != "auto":
+        return p["method"]
+    n = p["n"]
+    # direct costs n*m pairs; the tree about (n + m) * log-ish: compare on the body count
+    return "direct" if n <= AUTO_DIRECT_MAX or m * n <= AUTO_DIRECT_MAX ** 2 else "barnes-hut"
+
+
+def _evaluate(p, want_pot):
+    tx, ty, tz, te2, tself = _targets_soa(p)
+    m = tx.shape[0]
+    method = _choose(p, m)
+    G = p["G"]
+    if m == 0:
+        out = np.zeros((0,) if want_pot else (0, 3))
+    elif method == "direct":
+        x, y, z, mass, e2 = p["src"]
+        out = _nbody.direct(x, y, z, mass, e2, np.ascontiguousarray(tx),
+                            np.ascontiguousarray(ty), np.ascontiguousarray(tz),
+                            np.ascontiguousarray(te2), np.ascontiguousarray(tself),
+                            want_pot, G, p["nthreads"])
+    else:
+        out = _barnes_hut(p, tx, ty, tz, te2, tself, want_pot)
+    return out if want_pot else np.ascontiguousarray(out[:, :p["d"]])
+
+
+def _box(x, y, z):
+    """Origin and scale of the Morton grid over the bodies (a cube, 2^21 cells a side)."""
+    lo = np.array([x.min(), y.min(), z.min()])
+    hi = np.array([x.max(), y.max(), z.max()])
+    size = float(np.max(hi - lo))
+    if not size > 0:
+        size = 1.0  # all bodies at one point: any box will do
+    # scale so that the top coordinate maps inside the grid
+    scale = (2.0 ** 21) / (size * (1.0 + 1e-12))
+    if not np.isfinite(scale) or scale == 0:
+        scale = np.finfo(float).tiny
+    return lo, scale
+
+
+def _build_tree(p):
+    x, y, z, mass, e2 = p["src"]
+    lo, scale = _box(x, y, z)
+    keys = _nbody.morton_keys(x, y, z, lo[0], lo[1], lo[2], scale, p["nthreads"])
+    order = np.argsort(keys, kind="stable")
+    tree = _nbody.Tree(x[order], y[order], z[order], mass[order], e2[order],
+                       keys[order], _LEAF_SIZE)
+    return tree, order, lo, scale
+
+
+def _barnes_hut(p, tx, ty, tz, te2, tself, want_pot):
+    tree, order, lo, scale = _build_tree(p)
+    n = p["n"]
+    if p["tidx"] is None and p["tpos"] is None:
+        # every body is a target: the tree's own Morton order groups them
+        tsorted = np.arange(n, dtype=np.int64)
+        res = _nbody.tree_eval(tree, tree.x, tree.y, tree.z, tree.e2, tsorted, p["theta"],
+                               p["quad"], want_pot, _GROUP_SIZE, p["G"], p["nthreads"])
+        out = np.empty_like(res)
+        out[order] = res
+        return out
+    # a subset, or free points: sort them into Morton order of the same grid
+    tkeys = _nbody.morton_keys(np.ascontiguousarray(tx), np.ascontiguousarray(ty),
+                               np.ascontiguousarray(tz), lo[0], lo[1], lo[2], scale,
+                               p["nthreads"])
+    torder = np.argsort(tkeys, kind="stable")
+    rank = np.empty(n, dtype=np.int64)
+    rank[order] = np.arange(n, dtype=np.int64)
+    own = tself[torder]
+    own = np.where(own >= 0, rank[np.maximum(own, 0)], -1)
+    res = _nbody.tree_eval(tree, np.ascontiguousarray(tx[torder]),
+                           np.ascontiguousarray(ty[torder]), np.ascontiguousarray(tz[torder]),
+                           np.ascontiguousarray(te2[torder]), np.ascontiguousarray(own),
+                           p["theta"], p["quad"], want_pot, _GROUP_SIZE, p["G"], p["nthreads"])
+    out = np.empty_like(res)
+    out[torder] = res
+    return out
+
+
+# ---------------------------------------------------------------------------
+# public functions
+# ---------------------------------------------------------------------------
+
+_COMMON_DOC = """
+    Parameters
+    ----------
+    pos : array_like, shape (n, d)
+        Body positions, d = 2 or 3 (length unit of ``G``). Read-only arrays
+        are accepted; nothing is modified.
+    mass : array_like, shape (n,), or float
+        Body masses, strictly positive (a scalar is given to every body).
+    method : {"auto", "direct", "barnes-hut"}, default "auto"
+        ``"auto"`` sums directly for small systems (see
+        :data:`AUTO_DIRECT_MAX`) and uses Barnes-Hut above.
+    theta : float, default 0.7
+        Barnes-Hut opening parameter, > 0; smaller is more accurate and
+        slower (see the accuracy table of :mod:`slodpy.nbody`). Ignored by
+        ``"direct"``.
+    softening : float or array_like of shape (n,), default 0.0
+        Plummer softening length(s), >= 0, in length units. A pair uses
+        ``max(eps_i, eps_j)``. Targets given as free positions have no
+        softening of their own (they feel ``eps_j``).
+    G : float, default 1.0
+        Gravitational constant, >= 0.
+    quadrupole : bool, default False
+        Barnes-Hut cells add their quadrupole moments (more accurate at the
+        same theta, about 1.3x the cost per cell).
+    targets : None, int array of shape (m,), or float array of shape (m, d)
+        Where to evaluate: all bodies (default), the bodies with these
+        indices (their own term is excluded), or free points in space
+        (every body counts; a body exactly at the point without softening
+        contributes nothing).
+    workers : int, optional
+        Threads (all available by default). Results do not depend on it.
+"""
+
+
+def accelerations(pos, mass, *, method="auto", theta=0.7, softening=0.0, G=1.0,
+                  quadrupole=False, targets=None, workers=None) -> np.ndarray:
+    p = _prepare(pos, mass, method, theta, softening, G, quadrupole, targets, workers)
+    return _evaluate(p, want_pot=False)
+
+
+def potential(pos, mass, *, method="auto", theta=0.7, softening=0.0, G=1.0,
+              quadrupole=False, targets=None, workers=None) -> np.ndarray:
+    p = _prepare(pos, mass, method, theta, softening, G, quadrupole, targets, workers)
+    return _evaluate(p, want_pot=True)
+
+
+accelerations.__doc__ = """Gravitational acceleration of each target, from all bodies.
+
+    Self-interaction is excluded; a pair at zero softened distance
+    (coincident bodies without softening) contributes nothing, so the
+    result is always finite.
+    """ + _COMMON_DOC + """
+    Returns
+    -------
+    acc : ndarray, shape (m, d)
+        Accelerations (length / time^2 in the units of ``G``); m = number of
+        targets (n by default).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from slodpy.nbody import accelerations
+    >>> accelerations([[0.0, 0.0], [1.0, 0.0]], [1.0, 2.0])
+    array([[ 2.,  0.],
+           [-1.,  0.]])
+    """
+
+potential.__doc__ = """Gravitational potential at each target, from all bodies.
+
+    Self-interaction is excluded (also its softened self-term).
+    """ + _COMMON_DOC + """
+    Returns
+    -------
+    phi : ndarray, shape (m,)
+        Potentials (energy per unit mass in the units of ``G``).
+    """
+
+
+def total_energy(pos, vel, mass, G=1.0, softening=0.0) -> float:
+    """Total (kinetic + potential) energy of a self-gravitating system, by direct summation.
+
+    Parameters
+    ----------
+    pos, vel : array_like, shape (n, d)
+        Positions and velocities.
+    mass : array_like, shape (n,), or float
+        Masses, > 0.
+    G : float, default 1.0
+        Gravitational constant.
+    softening : float or array_like of shape (n,), default 0.0
+        Plummer softening, as in :func:`accelerations`.
+
+    Returns
+    -------
+    energy : float
+        ``sum m v^2 / 2 + sum m phi / 2`` (each pair counted once).
+    """
+    pos = V.as_points(pos, "pos")
+    n, d = pos.shape
+    vel = V.as_points(vel, "vel", d=d, n=n)
+    mass = V.as_masses(mass, "mass", n)
+    kin = 0.5 * float(np.sum(mass * np.einsum("ij,ij->i", vel, vel)))
+    if n < 2:
+        return kin
+    phi = potential(pos, mass, method="direct", softening=softening, G=G)
+    return kin + 0.5 * float(np.dot(mass, phi))
+
+
+def plummer_potential(r, M=1.0, a=1.0, G=1.0):
+    """Analytic potential of a Plummer sphere, ``-G M / sqrt(r^2 + a^2)``.
+
+    Parameters
+    ----------
+    r : array_like
+        Distance(s) from the centre, >= 0.
+    M : float, default 1.0
+        Total mass, > 0.
+    a : float, default 1.0
+        Plummer scale radius, > 0.
+    G : float, default 1.0
+        Gravitational constant.
+
+    Returns
+    -------
+    phi : ndarray or float
+        Potential(s), same shape as ``r``.
+    """
+    M = V.positive(M, "M")
+    a = V.positive(a, "a")
+    G = V.positive(G, "G", allow_zero=True)
+    r = np.asarray(r, dtype=np.float64)
+    V.check_finite(r, "r")
+    return -G * M / np.sqrt(r * r + a * a)
+
+
+def plummer_sphere(n, *, mass=1.0, a=1.0, G=1.0, seed=None, d=3):
+    """Sample a Plummer sphere in virial equilibrium (Aarseth, Henon & Wielen 1974).
+
+    Radii come from the inverse of the cumulative mass ``M(r)/M = r^3 /
+    (r^2 + a^2)^{3/2}`` (the outer 0.1 % of the mass is cut, as AHW do, to
+    avoid stray bodies at huge radii), directions are isotropic, and speeds
+    are drawn from the isotropic distribution function ``f(E) ~ (-E)^{7/2}``
+    by von Neumann rejection, so the system is in equilibrium.
+
+    Parameters
+    ----------
+    n : int
+        Number of bodies, >= 0.
+    mass : float, default 1.0
+        Total mass, > 0; each body has ``mass / n``.
+    a : float, default 1.0
+        Plummer scale radius, > 0 (half-mass radius ~ 1.305 a).
+    G : float, default 1.0
+        Gravitational constant, > 0 (sets the velocity scale).
+    seed : int or numpy.random.Generator, optional
+        Random seed, for reproducible samples.
+    d : {3, 2}, default 3
+        ``d = 2`` returns the projection of the 3-D sphere onto the x-y plane
+        (positions and velocities); it is *not* in equilibrium under the
+        in-plane force.
+
+    Returns
+    -------
+    pos : ndarray, shape (n, d)
+        Positions, centred on the centre of mass.
+    vel : ndarray, shape (n, d)
+        Velocities, with zero total momentum.
+    mass : ndarray, shape (n,)
+        Masses ``mass / n``.
+    """
+    n = V.integer(n, "n", minimum=0)
+    M = V.positive(mass, "mass")
+    a = V.positive(a, "a")
+    G = V.positive(G, "G")
+    d = V.integer(d, "d")
+    if d not in (2, 3):
+        raise ValueError(f"d must be 2 or 3, got {d}")
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    # radii: invert M(<r) = M x with x uniform in (0, 0.999]
+    x = rng.uniform(0.0, 0.999, n)
+    x = np.maximum(x, 1e-12)
+    r = a / np.sqrt(x ** (-2.0 / 3.0) - 1.0)
+    pos = r[:, None] * _isotropic(rng, n)
+    # speeds: q = v / v_esc with density q^2 (1 - q^2)^{7/2} on [0, 1], by rejection
+    q = np.empty(n)
+    todo = np.arange(n)
+    while todo.size:
+        q1 = rng.uniform(0.0, 1.0, todo.size)
+        q2 = rng.uniform(0.0, 0.1, todo.size)
+        ok = q2 < q1 * q1 * (1.0 - q1 * q1) ** 3.5
+        q[todo[ok]] = q1[ok]
+        todo = todo[~ok]
+    v_esc = np.sqrt(2.0 * G * M) * (r * r + a * a) ** -0.25
+    vel = (q * v_esc)[:, None] * _isotropic(rng, n)
+    m = np.full(n, M / n) if n else np.zeros(0)
+    if n:
+        pos -= pos.mean(axis=0)
+        vel -= vel.mean(axis=0)
+    return np.ascontiguousarray(pos[:, :d]), np.ascontiguousarray(vel[:, :d]), m
+
+
+def _isotropic(rng, n):
+    """n unit vectors uniform on the sphere."""
+    cos_t = rng.uniform(-1.0, 1.0, n)
+    phi = rng.uniform(0.0, 2.0 * np.pi, n)
+    sin_t = np.sqrt(1.0 - cos_t * cos_t)
+    return np.column_stack([sin_t * np.cos(phi), sin_t * np.sin(phi), cos_t])
+
+
+# ---------------------------------------------------------------------------
+# the force
+# ---------------------------------------------------------------------------
+
+class NBodyGravity(Force):
+    """Mutual Newtonian gravity of the bodies, as a force of :class:`slodpy.Simulation`.
+
+    Adds ``accelerations(pos, mass, ...)`` to the engine's acceleration: the
+    acceleration per unit mass of each body, from all the others. Under SLOD
+    the bodies are cluster centres of mass carrying the cluster masses, which
+    is exactly the monopole of each cluster, so the same force works unchanged.
+
+    Parameters
+    ----------
+    G : float, default 1.0
+        Gravitational constant (6.674e-11 m^3 kg^-1 s^-2 in SI), >= 0.
+    softening : float, default 0.0
+        Plummer softening length in length units, >= 0 (a scalar, since the
+        body set changes as particles are emitted or clustered).
+    theta : float, default 0.7
+        Barnes-Hut opening parameter, > 0.
+    method : {"auto", "direct", "barnes-hut"}, default "auto"
+        See :func:`accelerations`.
+    quadrupole : bool, default False
+        Quadrupole moments in the Barnes-Hut cells.
+    workers : int, optional
+        Threads (all by default).
+    """
+
+    has_general = True
+
+    def __init__(self, G=1.0, softening=0.0, theta=0.7, method="auto", quadrupole=False,
+                 workers=None):
+        self.G = V.positive(G, "G", allow_zero=True)
+        if not isinstance(softening, numbers.Real) or isinstance(softening, bool):
+            raise TypeError("softening must be a real number (one length for every body)")
+        self.softening = V.positive(softening, "softening", allow_zero=True)
+        self.theta = V.positive(theta, "theta")
+        if not isinstance(method, str) or method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        self.method = method
+        if not isinstance(quadrupole, bool | np.bool_):
+            raise TypeError(f"quadrupole must be a bool, got {type(quadrupole).__name__}")
+        self.quadrupole = bool(quadrupole)
+        self.workers = None if workers is None else V.threads(workers)
+
+    def accumulate(self, pos, vel, mass, t, out):
+        """Add the gravitational acceleration of every body to ``out`` (n, d), in place."""
+        if pos.shape[0] < 2:
+            return
+        out += accelerations(pos, mass, method=self.method, theta=self.theta,
+                             softening=self.softening, G=self.G, quadrupole=self.quadrupole,
+                             workers=self.workers)
+
+    def energy(self, pos, vel, mass) -> float:
+        """Total kinetic + potential energy of the bodies (direct summation)."""
+        return total_energy(pos, vel, mass, G=self.G, softening=self.softening)
+
+    def __repr__(self):
+        return (f"NBodyGravity(G={self.G}, softening={self.softening}, theta={self.theta}, "
+                f"method={self.method!r}, quadrupole={self.quadrupole})")

@@ -1,6 +1,6 @@
 py.install_sources(['__init__.py'], subdir: 'slodpy/_core')
 
-foreach ext : ['_info', '_kernels']
+foreach ext : ['_info', '_kernels', '_nbody']
   py.extension_module(
     ext,
     ext + '.pyx',
