@@ -39,7 +39,7 @@ Tree invariants (flat arrays in depth-first preorder, as scikit-learn's trees):
 from cython.parallel cimport prange, parallel
 from libc.stdint cimport int64_t, uint64_t
 from libc.stdlib cimport malloc, realloc, free
-from libc.math cimport sqrt, fabs
+from libc.math cimport sqrt
 
 import numpy as np
 
@@ -382,7 +382,6 @@ cdef void _direct_tile(const double *sx, const double *sy, const double *sz,
     """
     cdef double lanes[TILE * 3 * LANES]
     cdef int64_t t, b0, nb, k
-    cdef int w = 1 if want_pot else 3
     cdef double *L
     for k in range(TILE * 3 * LANES):
         lanes[k] = 0.0
@@ -922,6 +921,7 @@ def tree_eval(Tree tree, const double[::1] tx, const double[::1] ty, const doubl
     cdef double inv_theta = 1.0 / theta
     cdef Work *w
     cdef int err = 0
+    cdef int64_t npp = 0, ncell = 0
     ngroups = (m + group_size - 1) // group_size
     with nogil:
         slod_get_simd()
@@ -943,12 +943,20 @@ def tree_eval(Tree tree, const double[::1] tx, const double[::1] ty, const doubl
                                 inv_theta, quad, want_pot, G, &out[0])
                     if w.err:
                         err |= 1
+                    npp += w.pn * (g1 - g0)
+                    ncell += w.cn * (g1 - g0)
             if w != NULL:
                 _free_work(w)
                 free(w)
     if err:
         raise MemoryError("out of memory building Barnes-Hut interaction lists")
+    global last_interactions
+    last_interactions = (npp, ncell)
     return out_arr
+
+
+#: (body-body, body-cell) interactions of the last :func:`tree_eval` call, summed over targets
+last_interactions = (0, 0)
 
 
 cdef void memset_work(Work *w) noexcept nogil:

@@ -1,0 +1,477 @@
+"""N-body gravity: direct summation and Barnes-Hut against independent references.
+
+References: pair sums built on ``scipy.spatial.distance`` (exact to rounding),
+the analytic Plummer potential, conservation of momentum and energy.
+"""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.distance import cdist
+
+from slodpy import ParticleSet, Simulation
+from slodpy._core import _nbody
+from slodpy.nbody import (
+    AUTO_DIRECT_MAX,
+    NBodyGravity,
+    accelerations,
+    plummer_potential,
+    plummer_sphere,
+    potential,
+    total_energy,
+)
+
+THETAS = (0.3, 0.5, 0.7, 1.0)
+
+
+# ---------------------------------------------------------------------------
+# independent references
+# ---------------------------------------------------------------------------
+
+def ref_fields(pos, mass, eps=0.0, G=1.0, targets=None):
+    """Accelerations and potentials by explicit pair sums over a scipy distance matrix.
+
+    Pair softening max(eps_i, eps_j); the self pair is removed by index.
+    """
+    pos = np.asarray(pos, float)
+    n = len(pos)
+    eps = np.broadcast_to(np.asarray(eps, float), (n,))
+    tgt = np.arange(n) if targets is None else np.asarray(targets)
+    tp = pos[tgt]
+    r2 = cdist(tp, pos, "sqeuclidean") + np.maximum.outer(eps[tgt], eps) ** 2
+    self_pair = tgt[:, None] == np.arange(n)[None, :]
+    with np.errstate(divide="ignore"):
+        inv = np.where(self_pair | (r2 == 0), 0.0, 1.0 / np.sqrt(r2))
+    w = mass[None, :] * inv ** 3
+    acc = np.stack([(w * (pos[None, :, k] - tp[:, None, k])).sum(1)
+                    for k in range(pos.shape[1])], axis=1)
+    phi = -(mass[None, :] * inv).sum(1)
+    return G * acc, G * phi
+
+
+def rel_err(a, ref):
+    return np.linalg.norm(a - ref, axis=1) / np.linalg.norm(ref, axis=1)
+
+
+def uniform_cube(n, seed, d=3):
+    rng = np.random.default_rng(seed)
+    return rng.uniform(-1.0, 1.0, (n, d)), np.full(n, 1.0 / n)
+
+
+@pytest.fixture
+def portable_and_simd(request):
+    """Run a test with the AVX-512 kernels (where the CPU has them) and the portable ones."""
+    before = _nbody.simd_kernels()
+    yield
+    _nbody.use_simd(before)
+
+
+# ---------------------------------------------------------------------------
+# direct summation
+# ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("simd", [True, False])
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("soft", ["none", "scalar", "per-body"])
+def test_direct_matches_scipy_reference(simd, d, soft, portable_and_simd):
+    _nbody.use_simd(simd)
+    rng = np.random.default_rng(7 + d)
+    n = 600
+    pos = rng.normal(size=(n, d))
+    mass = rng.uniform(0.5, 2.0, n)
+    eps = {"none": 0.0, "scalar": 0.05, "per-body": rng.uniform(0.0, 0.1, n)}[soft]
+    acc_ref, phi_ref = ref_fields(pos, mass, eps, G=2.5)
+    acc = accelerations(pos, mass, method="direct", softening=eps, G=2.5)
+    phi = potential(pos, mass, method="direct", softening=eps, G=2.5)
+    assert acc.shape == (n, d) and phi.shape == (n,)
+    assert rel_err(acc, acc_ref).max() < 1e-12
+    assert np.max(np.abs(phi - phi_ref) / np.abs(phi_ref)) < 1e-12
+
+
+def test_simd_and_portable_kernels_agree(portable_and_simd):
+    pos, _, mass = plummer_sphere(3000, seed=1)
+    out = {}
+    for simd in (True, False):
+        _nbody.use_simd(simd)
+        out[simd] = (accelerations(pos, mass, method="barnes-hut", quadrupole=True),
+                     potential(pos, mass, method="barnes-hut", quadrupole=True))
+    assert rel_err(out[True][0], out[False][0]).max() < 1e-12
+    assert np.max(np.abs(out[True][1] / out[False][1] - 1)) < 1e-12
+
+
+def test_direct_conserves_momentum():
+    pos, _, mass = plummer_sphere(2000, seed=3)
+    mass = mass * np.random.default_rng(0).uniform(0.5, 1.5, len(mass))
+    acc = accelerations(pos, mass, method="direct", softening=0.01)
+    total = (mass[:, None] * acc).sum(0)
+    scale = (mass[:, None] * np.abs(acc)).sum(0)
+    assert np.all(np.abs(total) < 1e-13 * scale)
+
+
+def test_auto_is_direct_for_small_systems():
+    pos, _, mass = plummer_sphere(AUTO_DIRECT_MAX // 2, seed=4)
+    assert np.array_equal(accelerations(pos, mass), accelerations(pos, mass, method="direct"))
+
+
+# ---------------------------------------------------------------------------
+# Barnes-Hut against direct
+# ---------------------------------------------------------------------------
+
+def _error_table(pos, mass):
+    exact = accelerations(pos, mass, method="direct")
+    table = {}
+    for quad in (False, True):
+        for theta in THETAS:
+            a = accelerations(pos, mass, method="barnes-hut", theta=theta, quadrupole=quad)
+            e = rel_err(a, exact)
+            table[quad, theta] = (np.median(e), np.percentile(e, 99))
+    return table
+
+
+@pytest.mark.parametrize("system", ["plummer", "cube"])
+def test_barnes_hut_error_shrinks_with_theta_and_quadrupole_helps(system):
+    if system == "plummer":
+        pos, _, mass = plummer_sphere(8000, seed=11)
+    else:
+        pos, mass = uniform_cube(8000, seed=12)
+    table = _error_table(pos, mass)
+    for quad in (False, True):
+        med = [table[quad, t][0] for t in THETAS]
+        p99 = [table[quad, t][1] for t in THETAS]
+        assert all(np.diff(med) > 0), (quad, med)
+        assert all(np.diff(p99) > 0), (quad, p99)
+    for theta in THETAS:
+        assert table[True, theta][0] < table[False, theta][0]
+        assert table[True, theta][1] < table[False, theta][1]
+    # loose absolute bounds (N = 8000; the docstring table is for N = 1e5)
+    assert table[False, 0.7][1] < 2e-2
+    assert table[False, 0.3][1] < 4e-3
+
+
+def test_barnes_hut_potential_close_to_direct():
+    pos, _, mass = plummer_sphere(6000, seed=5)
+    exact = potential(pos, mass, method="direct", softening=0.01)
+    for quad in (False, True):
+        phi = potential(pos, mass, method="barnes-hut", theta=0.5, quadrupole=quad,
+                        softening=0.01)
+        assert np.max(np.abs(phi / exact - 1)) < 1e-3
+
+
+def test_barnes_hut_tiny_theta_converges_to_direct():
+    pos, mass = uniform_cube(3000, seed=6)
+    exact = accelerations(pos, mass, method="direct")
+    a = accelerations(pos, mass, method="barnes-hut", theta=0.05, quadrupole=True)
+    assert rel_err(a, exact).max() < 1e-6
+
+
+def test_barnes_hut_softening_per_body():
+    rng = np.random.default_rng(8)
+    pos, _, mass = plummer_sphere(4000, seed=8)
+    eps = rng.uniform(0.0, 0.05, len(mass))
+    exact, phi_ref = ref_fields(pos, mass, eps)
+    a = accelerations(pos, mass, method="barnes-hut", theta=0.4, quadrupole=True, softening=eps)
+    phi = potential(pos, mass, method="barnes-hut", theta=0.4, quadrupole=True, softening=eps)
+    assert np.percentile(rel_err(a, exact), 99) < 2e-3
+    assert np.max(np.abs(phi / phi_ref - 1)) < 1e-3
+
+
+# ---------------------------------------------------------------------------
+# the Plummer model
+# ---------------------------------------------------------------------------
+
+def test_potential_matches_analytic_plummer():
+    pos, _, mass = plummer_sphere(20000, mass=2.0, a=0.5, G=1.0, seed=21)
+    rng = np.random.default_rng(2)
+    r = np.linspace(0.05, 3.0, 40)
+    u = rng.normal(size=(40, 3))
+    pts = r[:, None] * u / np.linalg.norm(u, axis=1)[:, None]
+    exact = plummer_potential(r, M=2.0, a=0.5, G=3.0)
+    for method in ("direct", "barnes-hut"):
+        phi = potential(pos, mass, method=method, targets=pts, G=3.0, theta=0.5)
+        # sampling noise of 2e4 bodies: ~0.5 %
+        assert np.max(np.abs(phi / exact - 1)) < 0.02, method
+
+
+def test_plummer_sphere_is_in_virial_equilibrium():
+    pos, vel, mass = plummer_sphere(20000, mass=3.0, a=2.0, G=0.5, seed=22)
+    assert pos.shape == (20000, 3) and vel.shape == (20000, 3)
+    assert np.isclose(mass.sum(), 3.0)
+    kin = 0.5 * np.sum(mass * (vel ** 2).sum(1))
+    pot = 0.5 * np.dot(mass, potential(pos, mass, G=0.5, theta=0.5, quadrupole=True))
+    # analytic Plummer potential energy: -3 pi G M^2 / (32 a)
+    assert abs(pot / (-3 * np.pi * 0.5 * 9.0 / 64.0) - 1) < 0.03
+    assert abs(2 * kin / -pot - 1) < 0.03
+    # centred and at rest
+    assert np.allclose(mass @ pos, 0, atol=1e-12) and np.allclose(mass @ vel, 0, atol=1e-12)
+
+
+def test_plummer_sphere_is_reproducible_and_2d():
+    a = plummer_sphere(100, seed=5)
+    b = plummer_sphere(100, seed=5)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    p2, v2, m2 = plummer_sphere(100, seed=5, d=2)
+    assert p2.shape == (100, 2) and v2.shape == (100, 2)
+
+
+def test_leapfrog_conserves_energy_over_1000_steps():
+    """Velocity Verlet on a 256-body Plummer sphere, eps = 0.05, dt = 0.005 (t = 5,
+    about 2 crossing times): the stated bound is |dE / E| < 1e-4 at every step."""
+    pos, vel, mass = plummer_sphere(256, seed=31)
+    eps = 0.05
+    grav = NBodyGravity(G=1.0, softening=eps, method="direct")
+    sim = Simulation(ParticleSet(pos, vel, mass), forces=[grav], integrator="verlet", dt=0.005)
+    e0 = total_energy(pos, vel, mass, softening=eps)
+    p0 = mass @ vel
+    worst = 0.0
+    for k in range(1000):
+        sim.step()
+        if k % 50 == 49:
+            p = sim.particles
+            worst = max(worst, abs(total_energy(p.pos, p.vel, p.mass, softening=eps) / e0 - 1))
+    assert worst < 1e-4
+    p = sim.particles
+    # momentum: direct summation is antisymmetric pair by pair
+    assert np.allclose(p.mass @ p.vel, p0, atol=1e-13)
+
+
+def test_nbody_gravity_force_matches_function():
+    pos, vel, mass = plummer_sphere(500, seed=9)
+    f = NBodyGravity(G=2.0, softening=0.02, theta=0.5, method="barnes-hut")
+    a = f.acceleration(pos, vel, mass)
+    assert np.array_equal(a, accelerations(pos, mass, G=2.0, softening=0.02, theta=0.5,
+                                           method="barnes-hut"))
+    # a cluster's centre of mass with the cluster's mass pulls a far body as the cluster does
+    rng = np.random.default_rng(0)
+    cluster = rng.normal(scale=0.01, size=(50, 3))
+    cm = np.full(50, 0.02)
+    far = np.array([[10.0, 0.0, 0.0]])
+    full = accelerations(np.vstack([cluster, far]), np.r_[cm, 1.0], method="direct")[-1]
+    com = (cm @ cluster) / cm.sum()
+    one = accelerations(np.vstack([com, far]), np.r_[cm.sum(), 1.0], method="direct")[-1]
+    assert np.allclose(full, one, rtol=1e-5)
+    assert "NBodyGravity" in repr(f)
+
+
+# ---------------------------------------------------------------------------
+# determinism and guard rails
+# ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("method", ["direct", "barnes-hut"])
+@pytest.mark.parametrize("quad", [False, True])
+def test_results_do_not_depend_on_thread_count(method, quad):
+    pos, _, mass = plummer_sphere(5000, seed=13)
+    kw = dict(method=method, quadrupole=quad, softening=0.01)
+    assert np.array_equal(accelerations(pos, mass, workers=1, **kw),
+                          accelerations(pos, mass, workers=2, **kw))
+    assert np.array_equal(potential(pos, mass, workers=1, **kw),
+                          potential(pos, mass, workers=2, **kw))
+
+
+@pytest.mark.parametrize("method", ["auto", "direct", "barnes-hut"])
+@pytest.mark.parametrize("d", [2, 3])
+def test_zero_and_one_body(method, d):
+    assert accelerations(np.zeros((0, d)), np.zeros(0), method=method).shape == (0, d)
+    assert potential(np.zeros((0, d)), np.zeros(0), method=method).shape == (0,)
+    a = accelerations(np.ones((1, d)), [2.0], method=method, softening=0.1)
+    assert np.array_equal(a, np.zeros((1, d)))
+    assert np.array_equal(potential(np.ones((1, d)), [2.0], method=method), np.zeros(1))
+
+
+@pytest.mark.parametrize("eps", [0.0, 0.1])
+def test_coincident_bodies_give_a_finite_tree_and_forces(eps):
+    rng = np.random.default_rng(14)
+    pos = np.vstack([np.zeros((3000, 3)) + 0.25, rng.normal(size=(500, 3))])
+    mass = np.ones(len(pos))
+    exact_a, exact_phi = ref_fields(pos, mass, eps)
+    a = accelerations(pos, mass, method="barnes-hut", softening=eps, theta=0.5)
+    phi = potential(pos, mass, method="barnes-hut", softening=eps, theta=0.5)
+    assert np.isfinite(a).all() and np.isfinite(phi).all()
+    assert rel_err(a, exact_a).max() < 0.05
+    assert np.max(np.abs(phi / exact_phi - 1)) < 0.01
+    assert np.allclose(accelerations(pos, mass, method="direct", softening=eps), exact_a,
+                       rtol=1e-10, atol=1e-10 * np.abs(exact_a).max())
+    # the tree stays bounded: the 3000 coincident bodies share one leaf bucket
+    from slodpy.nbody import _build_tree, _prepare
+    tree = _build_tree(_prepare(pos, mass, "barnes-hut", 0.7, eps, 1.0, False, None, 1))[0]
+    assert tree.depth <= 21
+    assert (tree.end - tree.start)[tree.leaf.astype(bool)].max() >= 3000
+
+
+def test_tree_invariants():
+    from slodpy.nbody import _LEAF_SIZE, _build_tree, _prepare
+    pos, _, mass = plummer_sphere(5000, seed=15)
+    tree = _build_tree(_prepare(pos, mass, "barnes-hut", 0.7, 0.0, 1.0, False, None, 1))[0]
+    start, end, nxt, leaf = tree.start, tree.end, tree.next, tree.leaf.astype(bool)
+    assert start[0] == 0 and end[0] == 5000 and nxt[0] == tree.n_nodes
+    assert np.all(end[leaf] - start[leaf] <= _LEAF_SIZE)
+    # leaves tile the bodies in order
+    assert np.array_equal(np.sort(start[leaf]), start[leaf])
+    assert np.array_equal(start[leaf][1:], end[leaf][:-1])
+    assert np.isclose(tree.mass[0], mass.sum())
+    xyz = np.column_stack([tree.x, tree.y, tree.z])
+    for k in np.random.default_rng(0).choice(tree.n_nodes, 50, replace=False):
+        sub = slice(start[k], end[k])
+        w = tree.m[sub]
+        assert np.allclose(tree.com[k], w @ xyz[sub] / w.sum())
+        assert np.allclose(tree.lo[k], xyz[sub].min(0)) and np.allclose(tree.hi[k], xyz[sub].max(0))
+        u = xyz[sub] - tree.com[k]
+        q = 3 * np.einsum("i,ij,ik->jk", w, u, u) - np.eye(3) * np.einsum("i,ij,ij", w, u, u)
+        assert np.allclose(tree.quad[:, k], q[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]],
+                           atol=1e-12 * w.sum())
+        if not leaf[k]:  # children tile the parent
+            kids = [k + 1]
+            while nxt[kids[-1]] < nxt[k]:
+                kids.append(nxt[kids[-1]])
+            assert len(kids) >= 2
+            assert start[kids[0]] == start[k] and end[kids[-1]] == end[k]
+
+
+def test_huge_coordinate_range():
+    rng = np.random.default_rng(16)
+    near = rng.normal(scale=1e-6, size=(300, 3))
+    far = 1e9 + rng.normal(scale=1e3, size=(300, 3))
+    pos = np.vstack([near, far])
+    mass = rng.uniform(1.0, 2.0, 600)
+    exact, _ = ref_fields(pos, mass)
+    a = accelerations(pos, mass, method="barnes-hut", theta=0.5)
+    assert np.isfinite(a).all()
+    assert np.percentile(rel_err(a, exact), 99) < 1e-2
+    assert rel_err(accelerations(pos, mass, method="direct"), exact).max() < 1e-12
+
+
+@pytest.mark.parametrize("method", ["direct", "barnes-hut"])
+def test_read_only_inputs(method):
+    pos, _, mass = plummer_sphere(3000, seed=17)
+    eps = np.full(3000, 0.01)
+    expected = accelerations(pos, mass, method=method, softening=eps)
+    for arr in (pos, mass, eps):
+        arr.setflags(write=False)
+    assert np.array_equal(accelerations(pos, mass, method=method, softening=eps), expected)
+    potential(pos, mass, method=method, softening=eps)
+
+
+@pytest.mark.parametrize("method", ["direct", "barnes-hut"])
+def test_two_dimensional_is_the_planar_three_dimensional_law(method):
+    pos2, _, mass = plummer_sphere(3000, seed=18, d=2)
+    pos3 = np.column_stack([pos2, np.zeros(3000)])
+    a2 = accelerations(pos2, mass, method=method, quadrupole=True, theta=0.5)
+    a3 = accelerations(pos3, mass, method=method, quadrupole=True, theta=0.5)
+    assert a2.shape == (3000, 2)
+    assert np.array_equal(a3[:, 2], np.zeros(3000))
+    assert np.allclose(a2, a3[:, :2], rtol=1e-12, atol=0)
+    exact, _ = ref_fields(pos2, mass)
+    assert np.percentile(rel_err(a2, exact), 99) < 1e-2
+
+
+@pytest.mark.parametrize("method", ["direct", "barnes-hut"])
+def test_targets_indices_and_points(method):
+    pos, _, mass = plummer_sphere(4000, seed=19)
+    idx = np.array([5, 17, 3999, 0, 17])
+    exact_a, exact_phi = ref_fields(pos, mass, 0.02, targets=idx)
+    kw = dict(method=method, softening=0.02, theta=0.3, quadrupole=True)
+    a = accelerations(pos, mass, targets=idx, **kw)
+    phi = potential(pos, mass, targets=idx, **kw)
+    assert a.shape == (5, 3) and phi.shape == (5,)
+    assert rel_err(a, exact_a).max() < 1e-3
+    assert np.max(np.abs(phi / exact_phi - 1)) < 1e-4
+    if method == "direct":
+        full = accelerations(pos, mass, method="direct", softening=0.02)
+        assert np.array_equal(a, full[idx])
+    # free points: nothing is excluded, and a point has no softening of its own
+    pts = np.array([[0.1, 0.2, 0.3], [5.0, 0.0, 0.0]])
+    pa = accelerations(pos, mass, targets=pts, **kw)
+    aug = np.vstack([pos, pts])
+    ref, _ = ref_fields(aug, np.r_[mass, 1e-300, 1e-300], np.r_[np.full(4000, 0.02), 0, 0],
+                        targets=[4000, 4001])
+    assert rel_err(pa, ref).max() < 1e-3
+
+
+# ---------------------------------------------------------------------------
+# bad input
+# ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("fn", [accelerations, potential])
+def test_bad_input_names_the_argument(fn):
+    pos = np.random.default_rng(0).normal(size=(10, 3))
+    m = np.ones(10)
+    bad_pos = pos.copy()
+    bad_pos[3, 1] = np.nan
+    cases = [
+        (dict(pos=bad_pos, mass=m), "pos"),
+        (dict(pos=np.where(pos > 1, np.inf, pos), mass=m), "pos"),
+        (dict(pos=pos, mass=np.r_[m[:9], 0.0]), "mass"),
+        (dict(pos=pos, mass=-m), "mass"),
+        (dict(pos=pos, mass=np.r_[m[:9], np.nan]), "mass"),
+        (dict(pos=pos, mass=m[:9]), "mass"),
+        (dict(pos=pos[:, :1], mass=m), "pos"),
+        (dict(pos=pos, mass=m, theta=0.0), "theta"),
+        (dict(pos=pos, mass=m, theta=-1.0), "theta"),
+        (dict(pos=pos, mass=m, theta=np.inf), "theta"),
+        (dict(pos=pos, mass=m, softening=-0.1), "softening"),
+        (dict(pos=pos, mass=m, softening=np.ones(9)), "softening"),
+        (dict(pos=pos, mass=m, softening=np.r_[np.ones(9), np.nan]), "softening"),
+        (dict(pos=pos, mass=m, G=np.nan), "G"),
+        (dict(pos=pos, mass=m, method="fmm"), "method"),
+        (dict(pos=pos, mass=m, targets=np.ones((3, 2))), "targets"),
+        (dict(pos=pos, mass=m, targets=np.array([0, 10])), "targets"),
+        (dict(pos=pos, mass=m, targets=np.array([[0.0, np.nan, 0.0]])), "targets"),
+        (dict(pos=pos, mass=m, workers=0), "workers"),
+    ]
+    for kwargs, name in cases:
+        p, mm = kwargs.pop("pos"), kwargs.pop("mass")
+        with pytest.raises(ValueError, match=name):
+            fn(p, mm, **kwargs)
+    with pytest.raises(TypeError, match="quadrupole"):
+        fn(pos, m, quadrupole="yes")
+
+
+def test_bad_force_parameters():
+    with pytest.raises(ValueError, match="theta"):
+        NBodyGravity(theta=0)
+    with pytest.raises(ValueError, match="softening"):
+        NBodyGravity(softening=-1)
+    with pytest.raises(ValueError, match="method"):
+        NBodyGravity(method="tree")
+    with pytest.raises(ValueError, match="n"):
+        plummer_sphere(-1)
+    with pytest.raises(ValueError, match="d"):
+        plummer_sphere(10, d=4)
+
+
+# ---------------------------------------------------------------------------
+# properties
+# ---------------------------------------------------------------------------
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(2, 40), seed=st.integers(0, 2 ** 31), d=st.sampled_from([2, 3]),
+       scale=st.floats(1e-3, 1e3), shift=st.floats(-1e3, 1e3))
+def test_direct_symmetries(n, seed, d, scale, shift):
+    """Newton's third law, translation invariance and a(s x) = a(x) / s^2."""
+    rng = np.random.default_rng(seed)
+    pos = rng.normal(size=(n, d))
+    mass = rng.uniform(0.1, 1.0, n)
+    a = accelerations(pos, mass, method="direct")
+    tot = mass @ a
+    assert np.all(np.abs(tot) <= 1e-12 * (mass @ np.abs(a)) + 1e-300)
+    moved = accelerations(pos + shift, mass, method="direct")
+    assert np.allclose(moved, a, rtol=1e-6, atol=1e-6 * np.abs(a).max())
+    scaled = accelerations(scale * pos, mass, method="direct")
+    assert np.allclose(scaled * scale ** 2, a, rtol=1e-10, atol=1e-12 * np.abs(a).max())
+
+
+@settings(max_examples=20, deadline=None)
+@given(n=st.integers(1, 300), seed=st.integers(0, 2 ** 31), d=st.sampled_from([2, 3]),
+       theta=st.floats(0.1, 1.5), quad=st.booleans(), dup=st.integers(0, 50))
+def test_barnes_hut_is_finite_and_bounded(n, seed, d, theta, quad, dup):
+    """Any system (also with repeated points) gives finite fields, near direct for small theta."""
+    rng = np.random.default_rng(seed)
+    pos = rng.standard_cauchy(size=(n, d))
+    if dup:
+        pos = np.vstack([pos, np.repeat(pos[:1], dup, axis=0)])
+    mass = rng.uniform(0.1, 1.0, len(pos))
+    a = accelerations(pos, mass, method="barnes-hut", theta=theta, quadrupole=quad)
+    phi = potential(pos, mass, method="barnes-hut", theta=theta, quadrupole=quad)
+    assert np.isfinite(a).all() and np.isfinite(phi).all()
+    exact_phi = potential(pos, mass, method="direct")
+    assert np.all(np.abs(phi - exact_phi) <= 0.5 * theta * np.abs(exact_phi))
