@@ -84,8 +84,8 @@ METHODS = ("auto", "direct", "barnes-hut")
 
 #: ``method="auto"`` sums directly up to this many bodies (times targets over
 #: bodies, for a subset of targets), and uses Barnes-Hut above. Measured on
-#: 2 threads: at theta = 0.7 the two cost the same near N = 3000.
-AUTO_DIRECT_MAX = 3000
+#: 2 threads: at theta = 0.7 the two cost the same near N = 2500.
+AUTO_DIRECT_MAX = 2500
 
 _LEAF_SIZE = 8      # bodies per tree leaf (unless they share one Morton key)
 _GROUP_SIZE = 32    # targets sharing one tree walk

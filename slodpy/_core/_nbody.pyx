@@ -109,9 +109,10 @@ cdef extern from *:
             if (r2 > 0.0 && idx[j] != skip) lanes[k] -= m[j] / sqrt(r2);
         }
     }
-    /* quadrupole part only (the monopole of a cell is a pp term) */
+    /* cells: monopole + quadrupole in one pass */
     static void cq_acc_c(const double *x, const double *y, const double *z,
-                         const double *e2, const double *q, int64_t n, int64_t qs,
+                         const double *m, const double *e2, const double *q,
+                         int64_t n, int64_t qs,
                          double xi, double yi, double zi, double e2i, double *lanes) {
         for (int64_t j = 0; j < n; j++) {
             int k = (int)(j & (SLOD_L - 1));
@@ -127,7 +128,7 @@ cdef extern from *:
                 double inv = 1.0 / sqrt(r2);
                 double i2 = inv * inv;
                 double r5 = i2 * i2 * inv;
-                double f = 2.5 * A * r5 * i2;
+                double f = m[j] * inv * i2 + 2.5 * A * r5 * i2;
                 lanes[k] += f * dx - qx * r5;
                 lanes[SLOD_L + k] += f * dy - qy * r5;
                 lanes[2 * SLOD_L + k] += f * dz - qz * r5;
@@ -225,7 +226,8 @@ cdef extern from *:
     }
     __attribute__((target("avx512f")))
     static void cq_acc_v(const double *x, const double *y, const double *z,
-                         const double *e2, const double *q, int64_t n, int64_t qs,
+                         const double *m, const double *e2, const double *q,
+                         int64_t n, int64_t qs,
                          double xi, double yi, double zi, double e2i, double *lanes) {
         __m512d ax = _mm512_loadu_pd(lanes), ay = _mm512_loadu_pd(lanes + 8),
                 az = _mm512_loadu_pd(lanes + 16);
@@ -256,6 +258,9 @@ cdef extern from *:
             __m512d r5 = _mm512_mul_pd(_mm512_mul_pd(i2, i2), inv);
             r5 = _mm512_maskz_mov_pd(ok, r5);
             __m512d f = _mm512_mul_pd(_mm512_mul_pd(c25, A), _mm512_mul_pd(r5, i2));
+            /* the monopole m / r^3 joins the radial factor */
+            __m512d w = _mm512_mul_pd(_mm512_maskz_loadu_pd(tail, m + j), _mm512_mul_pd(i2, inv));
+            f = _mm512_add_pd(_mm512_maskz_mov_pd(ok, w), f);
             ax = _mm512_add_pd(ax, _mm512_fmsub_pd(f, dx, _mm512_mul_pd(qx, r5)));
             ay = _mm512_add_pd(ay, _mm512_fmsub_pd(f, dy, _mm512_mul_pd(qy, r5)));
             az = _mm512_add_pd(az, _mm512_fmsub_pd(f, dz, _mm512_mul_pd(qz, r5)));
@@ -286,12 +291,15 @@ cdef extern from *:
         pp_pot_c(x, y, z, m, e2, idx, skip, n, xi, yi, zi, e2i, lanes);
     }
     static void slod_cq_acc(const double *x, const double *y, const double *z,
-                            const double *e2, const double *q, int64_t n, int64_t qs,
+                            const double *m, const double *e2, const double *q,
+                            int64_t n, int64_t qs,
                             double xi, double yi, double zi, double e2i, double *lanes) {
     #if SLOD_X86
-        if (slod_simd == 1) { cq_acc_v(x, y, z, e2, q, n, qs, xi, yi, zi, e2i, lanes); return; }
+        if (slod_simd == 1) {
+            cq_acc_v(x, y, z, m, e2, q, n, qs, xi, yi, zi, e2i, lanes); return;
+        }
     #endif
-        cq_acc_c(x, y, z, e2, q, n, qs, xi, yi, zi, e2i, lanes);
+        cq_acc_c(x, y, z, m, e2, q, n, qs, xi, yi, zi, e2i, lanes);
     }
     static void slod_cq_pot(const double *x, const double *y, const double *z,
                             const double *e2, const double *q, int64_t n, int64_t qs,
@@ -325,9 +333,9 @@ cdef extern from *:
     void slod_pp_pot(const double *x, const double *y, const double *z, const double *m,
                      const double *e2, const int64_t *idx, int64_t skip, int64_t n,
                      double xi, double yi, double zi, double e2i, double *lanes) noexcept nogil
-    void slod_cq_acc(const double *x, const double *y, const double *z, const double *e2,
-                     const double *q, int64_t n, int64_t qs, double xi, double yi, double zi,
-                     double e2i, double *lanes) noexcept nogil
+    void slod_cq_acc(const double *x, const double *y, const double *z, const double *m,
+                     const double *e2, const double *q, int64_t n, int64_t qs,
+                     double xi, double yi, double zi, double e2i, double *lanes) noexcept nogil
     void slod_cq_pot(const double *x, const double *y, const double *z, const double *e2,
                      const double *q, int64_t n, int64_t qs, double xi, double yi, double zi,
                      double e2i, double *lanes) noexcept nogil
@@ -344,6 +352,7 @@ cdef enum:
     TILE = 32
     BLOCK = 2048
     MAXLEVEL = 21
+    WN = 12
 
 
 def simd_kernels():
@@ -779,15 +788,20 @@ cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
                       const double *te2, const int64_t *tself,
                       int64_t nn, const int64_t *nstart, const int64_t *nend,
                       const int64_t *nnext, const unsigned char *nleaf,
-                      const double *ncom, const double *nlo, const double *nhi,
-                      const double *nsize, const double *ndelta, const double *nmass,
-                      const double *ne2, const double *nquad,
+                      const double *wn, const double *nquad,
                       const double *sx, const double *sy, const double *sz,
                       const double *sm, const double *se2,
-                      double inv_theta, bint quad, bint want_pot, double G,
+                      bint check_overlap, bint quad, bint want_pot, double G,
                       double *out) noexcept nogil:
-    """Targets [g0, g1) share one walk: build their interaction lists, then sum."""
-    cdef double glo0, glo1, glo2, ghi0, ghi1, ghi2, gx, gy, gz, r2, crit
+    """Targets [g0, g1) share one walk: build their interaction lists, then sum.
+
+    ``wn`` holds one record of WN doubles per node: centre of mass (3), the
+    squared opening radius ``(size / theta + delta)^2``, box lo (3), box hi
+    (3), mass, largest squared softening.
+    """
+    cdef double glo0, glo1, glo2, ghi0, ghi1, ghi2, gx, gy, gz, r2
+    cdef const double *nd
+    cdef bint accept
     cdef int64_t t, k, i, a, b, cnt, c
     cdef double lanes[3 * LANES]
     cdef double *cq
@@ -809,29 +823,29 @@ cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
     w.cn = 0
     k = 0
     while k < nn:
-        # a node whose box meets the group's box contains (or touches) a
-        # target: always opened. Otherwise accepted when the distance from its
-        # centre of mass to the group's box exceeds size/theta + delta.
-        if (nlo[3 * k] <= ghi0 and nhi[3 * k] >= glo0 and nlo[3 * k + 1] <= ghi1
-                and nhi[3 * k + 1] >= glo1 and nlo[3 * k + 2] <= ghi2
-                and nhi[3 * k + 2] >= glo2):
-            crit = -1.0
-        else:
-            gx = _gap(ncom[3 * k], glo0, ghi0)
-            gy = _gap(ncom[3 * k + 1], glo1, ghi1)
-            gz = _gap(ncom[3 * k + 2], glo2, ghi2)
-            r2 = gx * gx + gy * gy + gz * gz
-            crit = nsize[k] * inv_theta + ndelta[k]
-            crit = r2 - crit * crit
-        if crit > 0.0:
+        # accepted when the distance from the node's centre of mass to the
+        # group's box exceeds size/theta + delta; a node whose box meets the
+        # group's box (one containing a target) is always opened. For
+        # theta <= 2/sqrt(3) acceptance already implies the boxes are apart
+        # (every point of the box is within sqrt(3)/2 size + delta of the com).
+        nd = wn + WN * k
+        gx = _gap(nd[0], glo0, ghi0)
+        gy = _gap(nd[1], glo1, ghi1)
+        gz = _gap(nd[2], glo2, ghi2)
+        r2 = gx * gx + gy * gy + gz * gz
+        accept = r2 > nd[3]
+        if accept and check_overlap:
+            accept = not (nd[4] <= ghi0 and nd[7] >= glo0 and nd[5] <= ghi1
+                          and nd[8] >= glo1 and nd[6] <= ghi2 and nd[9] >= glo2)
+        if accept:
             if _grow_c(w, w.cn + 1):
                 return
             c = w.cn
-            w.cx[c] = ncom[3 * k]
-            w.cy[c] = ncom[3 * k + 1]
-            w.cz[c] = ncom[3 * k + 2]
-            w.cm[c] = nmass[k]
-            w.ce[c] = ne2[k]
+            w.cx[c] = nd[0]
+            w.cy[c] = nd[1]
+            w.cz[c] = nd[2]
+            w.cm[c] = nd[10]
+            w.ce[c] = nd[11]
             if quad:
                 for j in range(6):
                     w.cq[j * w.ccap + c] = nquad[j * nn + k]
@@ -870,10 +884,11 @@ cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
         else:
             slod_pp_acc(w.px, w.py, w.pz, w.pm, w.pe, w.pn,
                         tx[t], ty[t], tz[t], te2[t], lanes)
-            slod_pp_acc(w.cx, w.cy, w.cz, w.cm, w.ce, w.cn,
-                        tx[t], ty[t], tz[t], te2[t], lanes)
             if quad:
-                slod_cq_acc(w.cx, w.cy, w.cz, w.ce, cq, w.cn, w.ccap,
+                slod_cq_acc(w.cx, w.cy, w.cz, w.cm, w.ce, cq, w.cn, w.ccap,
+                            tx[t], ty[t], tz[t], te2[t], lanes)
+            else:
+                slod_pp_acc(w.cx, w.cy, w.cz, w.cm, w.ce, w.cn,
                             tx[t], ty[t], tz[t], te2[t], lanes)
             out[3 * t] = G * slod_lanesum(lanes)
             out[3 * t + 1] = G * slod_lanesum(lanes + LANES)
@@ -912,13 +927,14 @@ def tree_eval(Tree tree, const double[::1] tx, const double[::1] ty, const doubl
     cdef double[::1] out = out_arr.reshape(-1)
     cdef const int64_t[::1] nstart = tree.start, nend = tree.end, nnext = tree.next
     cdef const unsigned char[::1] nleaf = tree.leaf
-    cdef const double[:, ::1] ncom = tree.com, nlo = tree.lo, nhi = tree.hi
-    cdef const double[::1] nsize = tree.size, ndelta = tree.delta, nmass = tree.mass
-    cdef const double[::1] ne2 = tree.e2max
     cdef const double[:, ::1] nquad = tree.quad
+    rcrit = tree.size / theta + tree.delta
+    wn_arr = np.column_stack([tree.com, rcrit * rcrit, tree.lo, tree.hi, tree.mass,
+                              tree.e2max])
+    cdef const double[:, ::1] wn = wn_arr
+    cdef bint check_overlap = theta > 1.1547
     cdef const double[::1] sx = tree.x, sy = tree.y, sz = tree.z, sm = tree.m, se2 = tree.e2
     cdef int64_t nn = tree.n_nodes
-    cdef double inv_theta = 1.0 / theta
     cdef Work *w
     cdef int err = 0
     cdef int64_t npp = 0, ncell = 0
@@ -937,10 +953,9 @@ def tree_eval(Tree tree, const double[::1] tx, const double[::1] ty, const doubl
                     g1 = min(g0 + group_size, m)
                     _walk_group(w, g0, g1, &tx[0], &ty[0], &tz[0], &te2[0], &tself[0],
                                 nn, &nstart[0], &nend[0], &nnext[0], &nleaf[0],
-                                &ncom[0, 0], &nlo[0, 0], &nhi[0, 0], &nsize[0],
-                                &ndelta[0], &nmass[0], &ne2[0], &nquad[0, 0],
+                                &wn[0, 0], &nquad[0, 0],
                                 &sx[0], &sy[0], &sz[0], &sm[0], &se2[0],
-                                inv_theta, quad, want_pot, G, &out[0])
+                                check_overlap, quad, want_pot, G, &out[0])
                     if w.err:
                         err |= 1
                     npp += w.pn * (g1 - g0)
