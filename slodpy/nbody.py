@@ -42,20 +42,26 @@ is always opened, and an opened leaf contributes its bodies exactly.
 Accuracy
 --------
 Relative acceleration error ``|a_BH - a_direct| / |a_direct|`` on a Plummer
-sphere of N = 10^5 equal masses (see ``paper_figures/nbody_error_vs_theta.py``
-for the figure and ``benchmarks/nbody_scaling.py`` for timings):
+sphere of N = 10^5 equal masses, over 5000 random bodies (made by
+``python paper_figures/nbody_error_vs_theta.py``, which also draws the
+figure; a uniform cube is a little worse at theta >= 0.7):
 
-=====  =================  ===============  =================  ===============
-theta  median, monopole   p99, monopole    median, quadrupole p99, quadrupole
-=====  =================  ===============  =================  ===============
-0.3    6.3e-5             3.6e-4           4.0e-6             2.8e-5
-0.5    3.5e-4             1.9e-3           5.4e-5             3.9e-4
-0.7    1.0e-3             5.2e-3           2.5e-4             1.7e-3
-1.0    2.9e-3             1.4e-2           1.1e-3             6.6e-3
-=====  =================  ===============  =================  ===============
+=====  ================  =============  ==================  ===============
+theta  median, monopole  p99, monopole  median, quadrupole  p99, quadrupole
+=====  ================  =============  ==================  ===============
+0.2    4.6e-5            3.0e-4         4.5e-6              2.6e-5
+0.3    1.1e-4            7.8e-4         2.0e-5              1.0e-4
+0.5    3.3e-4            2.5e-3         9.4e-5              5.2e-4
+0.7    8.3e-4            6.1e-3         3.6e-4              1.8e-3
+1.0    2.0e-3            1.2e-2         1.1e-3              6.6e-3
+=====  ================  =============  ==================  ===============
 
-Both statistics fall monotonically as theta falls, and the quadrupole
-beats the monopole at every theta.
+Errors shrink as theta shrinks, and the quadrupole beats the monopole at
+every theta; per unit of time, though, the monopole at a smaller theta is
+usually the faster way to a given accuracy (``docs/nbody.md``). For
+reference, pytreegrav at its default theta = 0.7 has p99 = 6.0e-3 at this N.
+The kernels evaluate ``1/sqrt`` to ~1e-16 relative, so theta -> 0 converges
+to direct summation.
 """
 
 from __future__ import annotations
@@ -275,7 +281,7 @@ _COMMON_DOC = """
         Gravitational constant, >= 0.
     quadrupole : bool, default False
         Barnes-Hut cells add their quadrupole moments (more accurate at the
-        same theta, about 1.3x the cost per cell).
+        same theta, about twice the cost per accepted cell).
     targets : None, int array of shape (m,), or float array of shape (m, d)
         Where to evaluate: all bodies (default), the bodies with these
         indices (their own term is excluded), or free points in space

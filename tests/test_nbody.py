@@ -216,7 +216,8 @@ def test_plummer_sphere_is_reproducible_and_2d():
 
 def test_leapfrog_conserves_energy_over_1000_steps():
     """Velocity Verlet on a 256-body Plummer sphere, eps = 0.05, dt = 0.005 (t = 5,
-    about 2 crossing times): the stated bound is |dE / E| < 1e-4 at every step."""
+    about 2 crossing times): the stated bound is |dE / E| < 3e-5, checked every 10 steps
+    (measured: 6e-6)."""
     pos, vel, mass = plummer_sphere(256, seed=31)
     eps = 0.05
     grav = NBodyGravity(G=1.0, softening=eps, method="direct")
@@ -226,10 +227,10 @@ def test_leapfrog_conserves_energy_over_1000_steps():
     worst = 0.0
     for k in range(1000):
         sim.step()
-        if k % 50 == 49:
+        if k % 10 == 9:
             p = sim.particles
             worst = max(worst, abs(total_energy(p.pos, p.vel, p.mass, softening=eps) / e0 - 1))
-    assert worst < 1e-4
+    assert worst < 3e-5
     p = sim.particles
     # momentum: direct summation is antisymmetric pair by pair
     assert np.allclose(p.mass @ p.vel, p0, atol=1e-13)

@@ -1,0 +1,289 @@
+"""slodpy against pytreegrav: time against N, and error against time.
+
+Both codes run side by side in one process on the same Plummer spheres, on
+the same number of threads, and every timing is the best of ``--repeats``
+rounds (the rounds interleave the codes, so they share the machine's noise).
+The error is the relative acceleration error ``|a - a_exact| / |a_exact|``
+over 2000 random bodies, against exact direct summation (slodpy's, which the
+tests check against scipy to 1e-12).
+
+slodpy runs at its own theta: the fastest of a grid (monopole and quadrupole)
+whose p99 error is no worse than pytreegrav's at its default theta = 0.7.
+
+Usage::
+
+    python benchmarks/nbody_scaling.py                 # N = 1e4, 1e5, 1e6
+    python benchmarks/nbody_scaling.py --sizes 1e4 1e5 --repeats 5
+    python benchmarks/nbody_scaling.py --plot-only     # redraw from the JSON
+
+Writes ``benchmarks/results/nbody.json`` and ``docs/img/nbody_scaling.png``
+and prints a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from functools import partial
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+JSON_PATH = ROOT / "benchmarks" / "results" / "nbody.json"
+PNG_PATH = ROOT / "docs" / "img" / "nbody_scaling.png"
+
+#: slodpy's theta grid (monopole, quadrupole) and pytreegrav's (its default first)
+SLOD_GRID = [(t, False) for t in (0.5, 0.6, 0.7, 0.8, 0.9, 1.0)] + \
+            [(t, True) for t in (0.7, 0.8, 0.9, 1.0, 1.1)]
+PTG_THETAS = (0.7, 0.5, 0.9)
+DIRECT_MAX_N = 100_000      # direct summation only up to here (pytreegrav: ~20 s at 1e5)
+N_CHECK = 2000              # bodies the error is measured on
+
+FIRST_CALL_SNIPPET = r"""
+import time, sys
+t0 = time.perf_counter()
+import numpy as np
+{imports}
+t1 = time.perf_counter()
+rng = np.random.default_rng(0)
+pos = rng.normal(size=({n}, 3)); m = np.full({n}, 1.0 / {n}); h = np.zeros({n})
+t2 = time.perf_counter(); {call}; t3 = time.perf_counter()
+t4 = time.perf_counter(); {call}; t5 = time.perf_counter()
+print(t1 - t0, t3 - t2, t5 - t4)
+"""
+
+FIRST_CALL_CODES = {
+    "slodpy": ("import slodpy.nbody as nb",
+               "nb.accelerations(pos, m, method='barnes-hut', workers={threads})"),
+    "pytreegrav": ("import pytreegrav",
+                   "pytreegrav.Accel(pos, m, h, theta=0.7, parallel=True, method='tree')"),
+}
+
+
+def thread_env(threads: int) -> dict:
+    env = dict(os.environ)
+    for var in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS"):
+        env[var] = str(threads)
+    return env
+
+
+def first_call(code: str, threads: int, n: int = 10_000) -> dict:
+    """Import time, first and second call of ``code`` in a fresh Python process (seconds)."""
+    imports, call = FIRST_CALL_CODES[code]
+    src = FIRST_CALL_SNIPPET.format(imports=imports, call=call.format(threads=threads), n=n)
+    out = subprocess.run([sys.executable, "-c", src], capture_output=True, text=True,
+                         env=thread_env(threads), check=True, cwd="/")
+    imp, first, second = (float(v) for v in out.stdout.split())
+    return {"n": n, "import_s": imp, "first_call_s": first, "second_call_s": second,
+            "overhead_s": imp + first - second}
+
+
+def measure(sizes, threads, repeats, seed=2024):
+    import numpy as np
+    import pytreegrav
+
+    import slodpy.nbody as nb
+
+    def rel_p(a, exact, idx):
+        e = np.linalg.norm(a[idx] - exact, axis=1) / np.linalg.norm(exact, axis=1)
+        return float(np.median(e)), float(np.percentile(e, 99))
+
+    # pytreegrav compiles on its first call: do that before any timing
+    warm = np.random.default_rng(0).normal(size=(5000, 3))
+    pytreegrav.Accel(warm, np.ones(5000), np.zeros(5000), theta=0.7, parallel=True,
+                     method="tree")
+    pytreegrav.Accel(warm, np.ones(5000), np.zeros(5000), parallel=True, method="bruteforce")
+
+    runs = []
+    for n in sizes:
+        pos, _, mass = nb.plummer_sphere(n, seed=seed)
+        h = np.zeros(n)
+        idx = np.sort(np.random.default_rng(1).choice(n, min(n, N_CHECK), replace=False))
+        exact = nb.accelerations(pos, mass, method="direct", targets=idx, workers=threads)
+        jobs = {}
+        for th in PTG_THETAS:
+            jobs["pytreegrav", th, False] = partial(pytreegrav.Accel, pos, mass, h, theta=th,
+                                                    parallel=True, method="tree")
+        for th, q in SLOD_GRID:
+            jobs["slodpy", th, q] = partial(nb.accelerations, pos, mass, method="barnes-hut",
+                                            theta=th, quadrupole=q, workers=threads)
+        if n <= DIRECT_MAX_N:
+            jobs["pytreegrav-brute", None, False] = partial(
+                pytreegrav.Accel, pos, mass, h, parallel=True, method="bruteforce")
+            jobs["slodpy-direct", None, False] = partial(
+                nb.accelerations, pos, mass, method="direct", workers=threads)
+        best = dict.fromkeys(jobs, np.inf)
+        errs = {}
+        # heavy direct sums once only at the largest direct size
+        for r in range(repeats):
+            for key, fn in jobs.items():
+                if key[0].endswith(("brute", "direct")) and n >= DIRECT_MAX_N and r > 0:
+                    continue
+                time.sleep(0.2)  # let the other code's idle worker threads stop spinning
+                t0 = time.perf_counter()
+                a = fn()
+                dt = time.perf_counter() - t0
+                best[key] = min(best[key], dt)
+                if key not in errs:
+                    errs[key] = rel_p(a, exact, idx)
+                print(f"  N={n:>8d} {key[0]:>17s} theta={key[1]} quad={key[2]}: "
+                      f"{dt:.4f} s  median {errs[key][0]:.2e}  p99 {errs[key][1]:.2e}",
+                      flush=True)
+        for key in jobs:
+            runs.append({"n": n, "code": key[0], "theta": key[1], "quadrupole": key[2],
+                         "time_s": best[key], "median_err": errs[key][0],
+                         "p99_err": errs[key][1]})
+    return runs
+
+
+def summarize(runs, sizes):
+    """Per N: pytreegrav at 0.7, slodpy's matched configuration, and the direct sums."""
+    import numpy as np
+
+    rows = []
+    for n in sizes:
+        at = [r for r in runs if r["n"] == n]
+        ptg = next(r for r in at if r["code"] == "pytreegrav" and r["theta"] == 0.7)
+        ok = [r for r in at if r["code"] == "slodpy" and r["p99_err"] <= ptg["p99_err"]]
+        slod = min(ok, key=lambda r: r["time_s"]) if ok else None
+        brute = next((r for r in at if r["code"] == "pytreegrav-brute"), None)
+        direct = next((r for r in at if r["code"] == "slodpy-direct"), None)
+        rows.append({"n": n, "pytreegrav": ptg, "slodpy": slod, "pytreegrav_brute": brute,
+                     "slodpy_direct": direct,
+                     "tree_ratio": slod["time_s"] / ptg["time_s"] if slod else None,
+                     "direct_ratio": (direct["time_s"] / brute["time_s"]
+                                      if brute and direct else None)})
+    slopes = {}
+    for name, pick in (("slodpy barnes-hut (matched theta)", lambda r: r["slodpy"]),
+                       ("pytreegrav tree (theta 0.7)", lambda r: r["pytreegrav"]),
+                       ("slodpy direct", lambda r: r["slodpy_direct"]),
+                       ("pytreegrav brute force", lambda r: r["pytreegrav_brute"])):
+        pts = [(r["n"], pick(r)["time_s"]) for r in rows if pick(r)]
+        if len(pts) >= 2:
+            x, y = np.log10(np.array(pts, dtype=float)).T
+            slopes[name] = float(np.polyfit(x, y, 1)[0])
+    return rows, slopes
+
+
+def markdown(result) -> str:
+    rows, slopes, fc = result["summary"], result["slopes"], result["first_call"]
+    out = [f"Plummer sphere, G = 1, no softening, {result['threads']} threads, best of "
+           f"{result['repeats']}; error = relative acceleration error on {N_CHECK} bodies "
+           "against exact direct summation.", "",
+           "| N | pytreegrav tree θ=0.7: time (p99) | slodpy Barnes-Hut: θ, time (p99) | "
+           "ratio | pytreegrav brute | slodpy direct | ratio |",
+           "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        p, s = r["pytreegrav"], r["slodpy"]
+        sl = (f"{s['theta']}{' quad' if s['quadrupole'] else ''}, {s['time_s']:.3f} s "
+              f"({s['p99_err']:.1e})") if s else "none matched"
+        ratio = f"{r['tree_ratio']:.2f}x" if r["tree_ratio"] else "-"
+        b, d = r["pytreegrav_brute"], r["slodpy_direct"]
+        bt = f"{b['time_s']:.3f} s" if b else "-"
+        dt = f"{d['time_s']:.3f} s" if d else "-"
+        dr = f"{r['direct_ratio']:.2f}x" if r["direct_ratio"] else "-"
+        out.append(f"| {r['n']:.0e} | {p['time_s']:.3f} s ({p['p99_err']:.1e}) | {sl} | "
+                   f"{ratio} | {bt} | {dt} | {dr} |")
+    out += ["", "Slope of log time against log N:", ""]
+    out += [f"- {k}: {v:.2f}" for k, v in slopes.items()]
+    out += ["", f"First call in a fresh process (N = {fc['slodpy']['n']}, seconds):", "",
+            "| code | import | first call | second call | overhead (import + first - second) |",
+            "| --- | --- | --- | --- | --- |"]
+    for code, f in fc.items():
+        out.append(f"| {code} | {f['import_s']:.2f} | {f['first_call_s']:.2f} | "
+                   f"{f['second_call_s']:.3f} | {f['overhead_s']:.2f} |")
+    return "\n".join(out)
+
+
+def plot(result, path=PNG_PATH):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs, rows = result["runs"], result["summary"]
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.3))
+    series = (("slodpy Barnes-Hut (matched θ)", "slodpy", "C0", "o-"),
+              ("pytreegrav tree (θ = 0.7)", "pytreegrav", "C1", "s-"),
+              ("slodpy direct", "slodpy_direct", "C0", "o--"),
+              ("pytreegrav brute force", "pytreegrav_brute", "C1", "s--"))
+    for label, key, color, style in series:
+        pts = [(r["n"], r[key]["time_s"]) for r in rows if r[key]]
+        if pts:
+            x, y = zip(*pts, strict=True)
+            slope = result["slopes"].get(_slope_name(key))
+            lab = label + (f", slope {slope:.2f}" if slope is not None else "")
+            ax1.loglog(x, y, style, color=color, label=lab)
+    ax1.set_xlabel("N (bodies)")
+    ax1.set_ylabel(f"time per evaluation (s), {result['threads']} threads")
+    ax1.set_title("Time against N, Plummer sphere")
+    ax1.grid(True, which="both", alpha=0.3)
+    ax1.legend(fontsize=8)
+    nmax = max(r["n"] for r in runs)
+    for code, quad, color, style, label in (
+            ("slodpy", False, "C0", "o-", "slodpy monopole"),
+            ("slodpy", True, "C2", "^-", "slodpy quadrupole"),
+            ("pytreegrav", False, "C1", "s-", "pytreegrav")):
+        pts = sorted((r["time_s"], r["p99_err"], r["theta"]) for r in runs
+                     if r["n"] == nmax and r["code"] == code and r["quadrupole"] == quad)
+        if pts:
+            t, e, th = zip(*pts, strict=True)
+            ax2.loglog(t, e, style, color=color, label=label)
+            for ti, ei, thi in pts:
+                ax2.annotate(f"{thi:g}", (ti, ei), fontsize=7, xytext=(3, 3),
+                             textcoords="offset points")
+    ax2.set_xlabel("time per evaluation (s)")
+    ax2.set_ylabel("p99 relative force error")
+    ax2.set_title(f"Error against time, N = {nmax:.0e} (labels: θ)")
+    ax2.grid(True, which="both", alpha=0.3)
+    ax2.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _slope_name(key):
+    return {"slodpy": "slodpy barnes-hut (matched theta)",
+            "pytreegrav": "pytreegrav tree (theta 0.7)",
+            "slodpy_direct": "slodpy direct",
+            "pytreegrav_brute": "pytreegrav brute force"}[key]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=float, nargs="+", default=[1e4, 1e5, 1e6])
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--json", type=Path, default=JSON_PATH)
+    ap.add_argument("--png", type=Path, default=PNG_PATH)
+    ap.add_argument("--plot-only", action="store_true", help="redraw from the JSON")
+    args = ap.parse_args(argv)
+    if args.plot_only:
+        result = json.loads(args.json.read_text())
+    else:
+        os.environ.update({k: v for k, v in thread_env(args.threads).items()
+                           if k in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS")})
+        sizes = [int(s) for s in args.sizes]
+        fc = {code: first_call(code, args.threads) for code in FIRST_CALL_CODES}
+        print("first call:", fc, flush=True)
+        runs = measure(sizes, args.threads, args.repeats)
+        summary, slopes = summarize(runs, sizes)
+        result = {"threads": args.threads, "repeats": args.repeats, "sizes": sizes,
+                  "machine": {"cpu": platform.processor() or platform.machine(),
+                              "cores": os.cpu_count(), "python": platform.python_version()},
+                  "command": "python benchmarks/nbody_scaling.py " + " ".join(
+                      argv if argv is not None else sys.argv[1:]),
+                  "first_call": fc, "runs": runs, "summary": summary, "slopes": slopes}
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result, indent=1))
+    plot(result, args.png)
+    print(markdown(result))
+
+
+if __name__ == "__main__":
+    main()
