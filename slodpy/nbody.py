@@ -198,6 +198,10 @@ def _evaluate(p, want_pot):
                             want_pot, G, p["nthreads"])
     else:
         out = _barnes_hut(p, tx, ty, tz, te2, tself, want_pot)
+    if not np.isfinite(out).all():
+        # only reachable by bodies ~1e-100 apart (relative to G m) without softening
+        raise ValueError("pos has bodies so close that the unsoftened field overflows "
+                         "double precision; pass softening > 0")
     return out if want_pot else np.ascontiguousarray(out[:, :p["d"]])
 
 

@@ -427,6 +427,15 @@ def test_bad_input_names_the_argument(fn):
         fn(pos, m, quadrupole="yes")
 
 
+@pytest.mark.parametrize("method", ["direct", "barnes-hut"])
+def test_overflowing_field_is_an_error_not_a_nan(method):
+    pos = np.array([[0.0, 0.0, 0.0], [1e-160, 0.0, 0.0], [1.0, 1.0, 1.0]])
+    with pytest.raises(ValueError, match="softening"):
+        accelerations(pos, np.ones(3), method=method)
+    a = accelerations(pos, np.ones(3), method=method, softening=1e-3)
+    assert np.isfinite(a).all()
+
+
 def test_bad_force_parameters():
     with pytest.raises(ValueError, match="theta"):
         NBodyGravity(theta=0)
