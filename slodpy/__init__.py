@@ -6,12 +6,13 @@ physically based hybrid subdivision, the dynamics engine steps only the
 clusters' centres of mass, and every member follows its cluster.
 """
 
-from slodpy import figures, metrics, scenes, slod
+from slodpy import figures, metrics, nbody, scenes, slod
 from slodpy.colliders import Collider, Cone, HeightField, Plane, Sphere
 from slodpy.emitters import BoxEmitter, ConeEmitter, DiskEmitter, Emitter, PointEmitter
 from slodpy.forces import Attractor, Buoyancy, Drag, Force, Gravity, Turbulence, Vortex, Wind
 from slodpy.integrate import INTEGRATORS, Engine
 from slodpy.log import Recorder, read_log
+from slodpy.nbody import NBodyGravity
 from slodpy.particles import ParticleSet
 from slodpy.simulation import CostModelClock, Simulation
 from slodpy.slod import FrameRateController, Region, RegionSet, SLODParams
@@ -36,6 +37,7 @@ __all__ = [
     "Gravity",
     "HeightField",
     "INTEGRATORS",
+    "NBodyGravity",
     "ParticleSet",
     "Plane",
     "PointEmitter",
@@ -51,6 +53,7 @@ __all__ = [
     "__version__",
     "figures",
     "metrics",
+    "nbody",
     "read_log",
     "scenes",
     "slod",

@@ -233,11 +233,49 @@ def smoke(*, n=20_000, seed=0, dt=1 / 30, lifetime=6.0, turbulence=2.0, wind=(0.
     return sim
 
 
-_SCENES = {"fountain": fountain, "streams": streams, "smoke": smoke}
+def galaxy(*, n=20_000, seed=0, dt=0.01, collide=True, theta=0.7, softening=0.05,
+           method="auto"):
+    """A galaxy: one Plummer sphere in equilibrium, or two colliding ones (N-body units).
+
+    Parameters
+    ----------
+    n : int
+        Stars in all.
+    seed : int
+    dt : float
+        Step in N-body time units (G = M = a = 1: the crossing time is about 2).
+    collide : bool
+        Two spheres of ``n / 2`` stars, 6 apart with impact parameter 1,
+        approaching at 0.3 (well below the escape speed); else one sphere.
+    theta, softening, method :
+        Of :class:`slodpy.NBodyGravity` (Barnes-Hut opening angle, Plummer
+        softening length, ``"auto"`` / ``"direct"`` / ``"barnes-hut"``).
+    """
+    from slodpy.nbody import NBodyGravity, plummer_sphere
+
+    n = V.integer(n, "n", minimum=0)
+    if collide:
+        p1, v1, m1 = plummer_sphere(n // 2, mass=0.5, a=1.0, seed=seed)
+        p2, v2, m2 = plummer_sphere(n - n // 2, mass=0.5, a=1.0, seed=seed + 1)
+        off = np.array([3.0, 0.5, 0.0])
+        dv = np.array([0.15, 0.0, 0.0])
+        pos = np.vstack([p1 - off, p2 + off])
+        vel = np.vstack([v1 + dv, v2 - dv])
+        mass = np.concatenate([m1, m2])
+    else:
+        pos, vel, mass = plummer_sphere(n, mass=1.0, a=1.0, seed=seed)
+    particles = ParticleSet(pos, vel, mass) if n else ParticleSet.empty(3)
+    sim = Simulation(particles,
+                     forces=[NBodyGravity(G=1.0, softening=softening, theta=theta,
+                                          method=method)],
+                     integrator="verlet", dt=dt)
+    sim.meta = {"scene": "galaxy", "steps": 200, "seed": seed, "n": n, "dt": dt,
+                "collide": bool(collide), "theta": theta, "softening": softening,
+                "method": method}
+    return sim
 
 
-def galaxy(**kwargs):  # replaced below when slodpy.nbody provides the Plummer sampler
-    raise ValueError("the galaxy scene needs slodpy.nbody")
+_SCENES = {"fountain": fountain, "galaxy": galaxy, "smoke": smoke, "streams": streams}
 
 
 def names() -> list[str]:
@@ -369,8 +407,17 @@ def _smoke_regions(meta):
     return rs
 
 
+def _galaxy_regions(meta):
+    from slodpy.slod import RegionSet, SLODParams
+
+    # about 100 stars per cluster; velocity tests loose (stars in one cell
+    # share the cluster's orbit), no mass bins (all stars weigh the same)
+    return RegionSet(SLODParams(128, 0.25, velocity_ratio=0.2, relative_angle=90.0))
+
+
 _SLOD_DEFAULTS = {
     "fountain": _fountain_regions,
+    "galaxy": _galaxy_regions,
     "streams": _streams_regions,
     "smoke": _smoke_regions,
 }
