@@ -85,6 +85,11 @@ def _build_parser():
                       help="HDF5 run logs, sweep tables (.h5) or n-body benchmark JSON")
     figs.add_argument("--out", default="figures", metavar="DIR", help="output folder")
 
+    rep = sub.add_parser("reproduce", help="run every scene, draw every figure, write report.md")
+    rep.add_argument("--out", default="slodpy-reproduce", metavar="DIR", help="output folder")
+    rep.add_argument("--quick", action="store_true", help="small sizes (for CI)")
+    rep.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     sub.add_parser("info", help="versions, OpenMP and threads")
     return parser
 
@@ -199,6 +204,12 @@ def main(argv=None) -> int:
             return _demo(args)
         if args.command == "figures":
             return _figures(args)
+        if args.command == "reproduce":
+            from slodpy.reproduce import reproduce
+
+            reproduce(args.out, quick=args.quick, progress=False if args.no_progress else None)
+            print(f"report, logs and figures in {args.out}/ (see {args.out}/report.md)")
+            return 0
     except (ValueError, OSError) as exc:
         print(f"slodpy {args.command}: error: {exc}".splitlines()[0], file=sys.stderr)
         return 2

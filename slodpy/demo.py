@@ -77,8 +77,8 @@ def run_demo(out="slodpy-demo", *, steps=None, n=20_000, progress=None) -> int:
         f"{slod_stats[-1]['n_entities']} |",
         "",
         f"Speed-up {full_ft / slod_ft:.2f}x; position error against full detail "
-        f"(matched by particle id, last snapshot): RMS {cmp['position_rms']:.3g} m, "
-        f"max {cmp['position_max']:.3g} m.",
+        f"(matched by particle id, last snapshot): RMS {cmp['pos_rms']:.3g} m, "
+        f"max {cmp['pos_max']:.3g} m.",
         "",
     ]
     for p in paths:

@@ -14,6 +14,7 @@ py.install_sources(
     'metrics.py',
     'nbody.py',
     'particles.py',
+    'reproduce.py',
     'scenes.py',
     'simulation.py',
     'sweep.py',

@@ -1,0 +1,285 @@
+"""``slodpy reproduce``: run every scene the paper's figures need, then draw and report.
+
+Everything is measured on the machine it runs on: logs first, then figures
+drawn from those logs only, then a ``report.md`` that embeds the figures with
+the numbers read back from the logs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+
+import numpy as np
+
+__all__ = ["reproduce", "SIZES"]
+
+#: Problem sizes of the default and of the ``--quick`` (CI) runs.
+SIZES = {
+    "default": {"fountain_rate": 6_000, "fountain_steps": 420, "streams_n": 6_000,
+                "streams_steps": 360, "smoke_n": 40_000, "smoke_steps": 150,
+                "galaxy_n": 50_000, "galaxy_steps": 12, "maint_n": 3_000,
+                "sweep_n": 20_000, "sweep_steps": 120, "nbody_n": 20_000,
+                "nbody_scaling": (1_000, 10_000, 100_000)},
+    "quick": {"fountain_rate": 600, "fountain_steps": 90, "streams_n": 1_500,
+              "streams_steps": 90, "smoke_n": 3_000, "smoke_steps": 40,
+              "galaxy_n": 4_000, "galaxy_steps": 4, "maint_n": 600,
+              "sweep_n": 2_000, "sweep_steps": 40, "nbody_n": 2_000,
+              "nbody_scaling": (500, 2_000, 8_000)},
+}
+
+
+def _record(sim, path, label, steps, snapshot_every, progress, _desc):
+    from slodpy.log import Recorder
+
+    with Recorder(path, scene=sim.meta["scene"], params={**sim.meta, "label": label},
+                  seed=sim.meta.get("seed"), snapshot_every=snapshot_every) as rec:
+        sim.add_hook(rec)
+        stats = sim.run(steps, progress=progress)
+    return stats
+
+
+def _ft(stats, skip=0):
+    w = np.array([s["wall_time"] for s in stats[skip:]])
+    return float(np.median(w)), float(np.percentile(w, 95))
+
+
+def _fountain(out, sz, progress, notes):
+    """Growing fountain: full detail, fixed SLOD, SLOD + controller."""
+    from slodpy import scenes
+
+    steps = sz["fountain_steps"]
+    kw = {"n": 4 * sz["fountain_rate"], "lifetime": np.inf, "seed": 0}
+    paths = {}
+    full = scenes.build("fountain", **kw)
+    paths["full"] = os.path.join(out, "fountain_full.h5")
+    st_full = _record(full, paths["full"], "full detail", steps, max(steps // 6, 1), progress,
+                      "fountain full")
+    fixed = scenes.configure_slod(scenes.build("fountain", **kw), enabled=True)
+    paths["fixed"] = os.path.join(out, "fountain_slod.h5")
+    st_fixed = _record(fixed, paths["fixed"], "SLOD fixed", steps, max(steps // 6, 1), progress,
+                       "fountain SLOD")
+    # the budget: what full detail cost a third of the way through (it keeps slowing down)
+    w_full = np.array([s["wall_time"] for s in st_full])
+    third = max(len(w_full) // 3, 1)
+    target_ft = float(np.median(w_full[max(third - 10, 0): third + 10]))
+    ctrl = scenes.configure_slod(scenes.build("fountain", **kw), enabled=True,
+                                 target_fps=1.0 / target_ft)
+    paths["ctrl"] = os.path.join(out, "fountain_controller.h5")
+    st_ctrl = _record(ctrl, paths["ctrl"], "SLOD + controller", steps, max(steps // 6, 1),
+                      progress, "fountain controller")
+    w_ctrl = np.array([s["wall_time"] for s in st_ctrl])
+    late = w_ctrl[third:]
+    notes["fountain"] = {
+        "steps": steps, "final_particles": st_full[-1]["n_particles"],
+        "full_last_ms": 1e3 * float(np.median(w_full[-20:])),
+        "fixed_last_ms": 1e3 * float(np.median([s["wall_time"] for s in st_fixed[-20:]])),
+        "ctrl_target_ms": 1e3 * target_ft,
+        "ctrl_median_ratio": float(np.median(late) / target_ft),
+        "ctrl_p95_ratio": float(np.percentile(late, 95) / target_ft),
+        "ctrl_last_entities": st_ctrl[-1]["n_entities"],
+    }
+    return list(paths.values())
+
+
+def _streams(out, sz, progress, notes):
+    from slodpy import scenes
+
+    steps = sz["streams_steps"]
+    sim = scenes.configure_slod(scenes.build("streams", n=sz["streams_n"], seed=0),
+                                enabled=True)
+    path = os.path.join(out, "streams_slod.h5")
+    st = _record(sim, path, "SLOD fixed", steps, max(steps // 3, 1), progress, "streams")
+    notes["streams"] = {"steps": steps, "particles": st[-1]["n_particles"],
+                        "entities": st[-1]["n_entities"]}
+    return [path]
+
+
+def _smoke(out, sz, progress, notes):
+    """Smoke at full detail, and with the controller at 1/5 of full detail's frame time."""
+    from slodpy import scenes
+
+    steps = sz["smoke_steps"]
+    kw = {"n": sz["smoke_n"], "seed": 0, "prefill": True}
+    full = scenes.build("smoke", **kw)
+    p_full = os.path.join(out, "smoke_full.h5")
+    st_full = _record(full, p_full, "full detail", steps, max(steps // 3, 1), progress,
+                      "smoke full")
+    ft_full, _ = _ft(st_full, skip=3)
+    target = ft_full / 5.0
+    ctrl = scenes.configure_slod(scenes.build("smoke", **kw), enabled=True,
+                                 target_fps=1.0 / target)
+    p_ctrl = os.path.join(out, "smoke_controller.h5")
+    st_ctrl = _record(ctrl, p_ctrl, "SLOD + controller", steps, max(steps // 3, 1), progress,
+                      "smoke controller")
+    w = np.array([s["wall_time"] for s in st_ctrl[steps // 3:]])
+    notes["smoke"] = {"steps": steps, "full_ms": 1e3 * ft_full, "target_ms": 1e3 * target,
+                      "ctrl_median_ratio": float(np.median(w) / target),
+                      "ctrl_p95_ratio": float(np.percentile(w, 95) / target),
+                      "ctrl_entities": st_ctrl[-1]["n_entities"],
+                      "particles": st_ctrl[-1]["n_particles"]}
+    return [p_full, p_ctrl]
+
+
+def _galaxy(out, sz, progress, notes):
+    from slodpy import scenes
+
+    steps = sz["galaxy_steps"]
+    kw = {"n": sz["galaxy_n"], "seed": 0}
+    p_full = os.path.join(out, "galaxy_full.h5")
+    st_full = _record(scenes.build("galaxy", **kw), p_full, "full detail", steps, steps,
+                      progress, "galaxy full")
+    p_slod = os.path.join(out, "galaxy_slod.h5")
+    sim = scenes.configure_slod(scenes.build("galaxy", **kw), enabled=True)
+    st_slod = _record(sim, p_slod, "SLOD fixed", steps, steps, progress, "galaxy SLOD")
+    notes["galaxy"] = {"steps": steps, "n": kw["n"], "full_ms": 1e3 * _ft(st_full, 1)[0],
+                       "slod_ms": 1e3 * _ft(st_slod, 1)[0],
+                       "clusters": st_slod[-1]["n_entities"]}
+    return [p_full, p_slod]
+
+
+def _maintenance(out, sz, progress, notes):
+    """Max cluster size 4, switched to 2 mid-run: snapshots every step around the switch."""
+    import slodpy
+    from slodpy.log import Recorder
+
+    rng = np.random.default_rng(5)
+    n = sz["maint_n"]
+    pos = rng.uniform(0, 2, size=(n, 2))
+    vel = np.tile([0.6, 0.1], (n, 1)) + rng.normal(scale=0.02, size=(n, 2))
+    params = slodpy.SLODParams(4, 0.25, velocity_ratio=0.5, relative_angle=30.0)
+    sim = slodpy.Simulation(slodpy.ParticleSet(pos, vel), dt=0.02, slod=params)
+    sim.meta = {"scene": "maintenance", "seed": 5, "n": n}
+    path = os.path.join(out, "maintenance.h5")
+    with Recorder(path, scene="maintenance", params={"label": "SLOD 4 -> 2"}, seed=5,
+                  snapshot_every=1) as rec:
+        sim.add_hook(rec)
+        sim.run(4, progress=False)
+        sim.slod = dataclasses.replace(params, max_cluster_size=2)
+        stats = sim.run(4, progress=False)
+    notes["maintenance"] = {"splits": int(sum(s.get("n_splits", 0) for s in stats)),
+                            "clusters_after": stats[-1]["n_entities"]}
+    return [path]
+
+
+def _sweep(out, sz, progress, notes):
+    from slodpy.sweep import SerialExecutor, sweep
+
+    grid = {"max_cluster_size": [2, 4, 8, 16, 32], "max_breadth": [0.5]}
+    res = sweep("smoke", grid, steps=sz["sweep_steps"], n=sz["sweep_n"], seed=0,
+                executor=SerialExecutor(), out=os.path.join(out, "sweep_smoke.h5"),
+                progress=progress)
+    notes["sweep"] = res.to_markdown()
+    return [os.path.join(out, "sweep_smoke.h5")]
+
+
+def _nbody(out, sz, progress, notes):
+    from slodpy import nbody
+
+    n = sz["nbody_n"]
+    pos, _, mass = nbody.plummer_sphere(n, seed=1)
+    exact = nbody.accelerations(pos, mass, method="direct")
+    norm = np.linalg.norm(exact, axis=1)
+    err = []
+    for quad in (False, True):
+        for theta in (0.3, 0.5, 0.7, 1.0):
+            acc = nbody.accelerations(pos, mass, method="barnes-hut", theta=theta,
+                                      quadrupole=quad)
+            rel = np.linalg.norm(acc - exact, axis=1) / norm
+            err.append({"code": "slodpy", "N": n, "theta": theta, "quadrupole": quad,
+                        "median": float(np.median(rel)), "p99": float(np.percentile(rel, 99))})
+    scaling = []
+    for m in sz["nbody_scaling"]:
+        p, _, w = nbody.plummer_sphere(m, seed=2)
+        for method in ("barnes-hut", "direct"):
+            if method == "direct" and m > 20_000:
+                continue
+            t0 = time.perf_counter()
+            nbody.accelerations(p, w, method=method, theta=0.7)
+            scaling.append({"code": f"slodpy {method}", "N": m,
+                            "time_s": time.perf_counter() - t0})
+    path = os.path.join(out, "nbody_accuracy.json")
+    with open(path, "w") as fh:
+        json.dump({"error_vs_theta": err, "scaling": scaling}, fh, indent=1)
+    notes["nbody"] = {"err": err, "scaling": scaling}
+    return [path]
+
+
+def reproduce(out="slodpy-reproduce", *, quick=False, progress=None) -> dict:
+    """Run every scene, write the logs, draw all figures and write ``report.md``.
+
+    Parameters
+    ----------
+    out : str
+        Output folder (created): logs, ``figures/``, ``report.md``.
+    quick : bool
+        Small sizes (about a minute on 2 cores) for CI.
+    progress : bool, optional
+        A progress bar over the stages (and each run's own).
+
+    Returns
+    -------
+    dict
+        The numbers the report quotes, by stage.
+    """
+    from tqdm.auto import tqdm
+
+    from slodpy import figures
+
+    if os.environ.get("SLODPY_NO_PROGRESS"):
+        progress = False
+    sz = SIZES["quick" if quick else "default"]
+    os.makedirs(out, exist_ok=True)
+    notes: dict = {}
+    stages = [("fountain", _fountain), ("streams", _streams), ("smoke", _smoke),
+              ("galaxy", _galaxy), ("maintenance", _maintenance), ("sweep", _sweep),
+              ("n-body", _nbody)]
+    files = []
+    t0 = time.perf_counter()
+    inner = False  # one bar over the stages; the runs inside stay quiet
+    with tqdm(stages, desc="reproduce", unit="stage", disable=progress is False) as bar:
+        for name, fn in bar:
+            bar.set_postfix_str(name)
+            files += fn(out, sz, inner, notes)
+    paths = figures.draw_all(files, os.path.join(out, "figures"))
+    notes["elapsed_s"] = time.perf_counter() - t0
+    _write_report(out, notes, paths, quick)
+    return notes
+
+
+def _write_report(out, notes, paths, quick):
+    f = notes.get("fountain", {})
+    s = notes.get("smoke", {})
+    g = notes.get("galaxy", {})
+    lines = [
+        "# slodpy reproduce", "",
+        f"{'Quick' if quick else 'Default'} sizes; everything below was measured by this run "
+        f"({notes['elapsed_s']:.0f} s in all), on this machine.", "",
+        "## Frame rate of the growing fountain", "",
+        f"{f.get('steps')} steps; the fountain grows to {f.get('final_particles')} drops.", "",
+        "| run | frame time at the end (ms) |", "| --- | --- |",
+        f"| full detail | {f.get('full_last_ms', float('nan')):.2f} |",
+        f"| SLOD, fixed regions | {f.get('fixed_last_ms', float('nan')):.2f} |",
+        f"| SLOD + controller, target {f.get('ctrl_target_ms', float('nan')):.2f} ms | "
+        f"median {f.get('ctrl_median_ratio', float('nan')):.2f}x target, p95 "
+        f"{f.get('ctrl_p95_ratio', float('nan')):.2f}x |", "",
+        "## Smoke at a budget of 1/5 of full detail", "",
+        f"Full detail {s.get('full_ms', float('nan')):.2f} ms per step; target "
+        f"{s.get('target_ms', float('nan')):.2f} ms; the controller's median frame time is "
+        f"{s.get('ctrl_median_ratio', float('nan')):.2f}x the target, p95 "
+        f"{s.get('ctrl_p95_ratio', float('nan')):.2f}x, with {s.get('ctrl_entities')} bodies "
+        f"for {s.get('particles')} particles.", "",
+        "## Galaxy", "",
+        f"{g.get('n')} stars: full detail {g.get('full_ms', float('nan')):.1f} ms per step, "
+        f"SLOD {g.get('slod_ms', float('nan')):.1f} ms with {g.get('clusters')} clusters.", "",
+        "## Speed against error (smoke, sweep of max cluster size)", "",
+        notes.get("sweep", ""), "",
+        "## Figures", "",
+    ]
+    for p in paths:
+        if p.endswith(".png"):
+            lines += [f"![{os.path.basename(p)}]({os.path.relpath(p, out)})", ""]
+    with open(os.path.join(out, "report.md"), "w") as fh:
+        fh.write("\n".join(lines))
