@@ -204,6 +204,7 @@ class Simulation:
                     self._slod.on_kill(keep)
         if self._slod is not None:
             self._version += 1  # clusters may have regrouped: a new body set
+            extra["n_clusters"] = self._slod.index.n_clusters  # after this step's deaths
         self.t += self.dt
         self.step_count += 1
         account = getattr(self.clock, "account", None)

@@ -429,16 +429,16 @@ cdef class HybridIndex:
 
     cdef void refresh_children(self, i64 x) noexcept:
         """Re-derive the boxes below ``x`` from its box (after ``x`` grew)."""
-        cdef i64 l = self.nd_left[x], r = self.nd_right[x], ax
-        if l == -1:
+        cdef i64 lc = self.nd_left[x], rc = self.nd_right[x], ax
+        if lc == -1:
             return
         ax = self.nd_axis[x]
-        self.copy_box(l, x)
-        self.nd_hi[l, ax] = self.nd_split[x]
-        self.copy_box(r, x)
-        self.nd_lo[r, ax] = self.nd_split[x]
-        self.refresh_children(l)
-        self.refresh_children(r)
+        self.copy_box(lc, x)
+        self.nd_hi[lc, ax] = self.nd_split[x]
+        self.copy_box(rc, x)
+        self.nd_lo[rc, ax] = self.nd_split[x]
+        self.refresh_children(lc)
+        self.refresh_children(rc)
 
     cdef i64 descend(self, i64 x, i64 c) noexcept:
         while self.nd_left[x] != -1:
@@ -1223,7 +1223,7 @@ cdef class HybridIndex:
 
     def tree_errors(self):
         """Check the grid and kd-trees (I4, I5); return '' or the first violation."""
-        cdef Py_ssize_t hs, t, seen_nodes = 0, seen_clusters = 0, j, top
+        cdef Py_ssize_t hs, t, seen_nodes = 0, seen_clusters = 0, j
         cdef i64 root, x, c, prev, cnt, r
         cdef double v
         stack = []

@@ -103,7 +103,8 @@ class ClusterIndex:
         """
         region = V.integer(region, "region", minimum=0)
         if region > len(self.region_params):
-            raise ValueError(f"regions are numbered consecutively; next is {len(self.region_params)}")
+            raise ValueError(
+                f"regions are numbered consecutively; next is {len(self.region_params)}")
         q = params.mass_ratio
         self._core.set_region(region, params.max_cluster_size, params.max_breadth,
                               params.grid_cell, params.rest_speed, params.velocity_ratio,

@@ -1,0 +1,217 @@
+"""ClusterIndex: parameters, invariants under random operation sequences, brute-force check."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import slodpy
+from slodpy.slod import ClusterIndex, SLODLayer, SLODParams
+
+
+# -- parameters -------------------------------------------------------------------
+@pytest.mark.parametrize("kw, match", [
+    (dict(max_cluster_size=0, max_breadth=1.0), "max_cluster_size"),
+    (dict(max_cluster_size=-3, max_breadth=1.0), "max_cluster_size"),
+    (dict(max_cluster_size=4, max_breadth=0.0), "max_breadth"),
+    (dict(max_cluster_size=4, max_breadth=-1.0), "max_breadth"),
+    (dict(max_cluster_size=4, max_breadth=np.nan), "max_breadth"),
+    (dict(max_cluster_size=4, max_breadth=1.0, velocity_ratio=0.0), "velocity_ratio"),
+    (dict(max_cluster_size=4, max_breadth=1.0, velocity_ratio=1.5), "velocity_ratio"),
+    (dict(max_cluster_size=4, max_breadth=1.0, relative_angle=-1.0), "relative_angle"),
+    (dict(max_cluster_size=4, max_breadth=1.0, relative_angle=181.0), "relative_angle"),
+    (dict(max_cluster_size=4, max_breadth=1.0, mass_ratio=1.0), "mass_ratio"),
+    (dict(max_cluster_size=4, max_breadth=1.0, rest_speed=-1.0), "rest_speed"),
+    (dict(max_cluster_size=4, max_breadth=1.0, cell_size=0.0), "cell_size"),
+    (dict(max_cluster_size=4, max_breadth=1.0, leaf_size=0), "leaf_size"),
+])
+def test_bad_params_raise_value_error(kw, match):
+    with pytest.raises(ValueError, match=match):
+        SLODParams(**kw)
+
+
+def test_param_types_and_edges():
+    with pytest.raises(TypeError, match="max_cluster_size"):
+        SLODParams(2.5, 1.0)
+    with pytest.raises(TypeError, match="mass_ratio"):
+        SLODParams(2, 1.0, mass_ratio="4")
+    p = SLODParams(3, 0.5, velocity_ratio=1.0, relative_angle=180.0, mass_ratio=np.inf)
+    assert p.grid_cell == 0.5 and p.max_cluster_size == 3
+    assert SLODParams(3, 0.5, cell_size=2.0).grid_cell == 2.0
+    # angle 180, ratio r: |va - vb| <= (1 + r) s_max
+    assert p.speed_factor == pytest.approx(2.0)
+    q = SLODParams(3, 0.5, velocity_ratio=0.5, relative_angle=0.0)
+    assert q.speed_factor == pytest.approx(0.5)
+    assert q.shift_bound(2.0) == pytest.approx(4 / 5 * 1.0)
+    with pytest.raises(AttributeError):
+        p.max_breadth = 2.0  # frozen
+
+
+def test_speed_factor_is_the_true_maximum(rng):
+    # sample velocity pairs passing the ratio and angle tests; |va-vb|/smax never exceeds g
+    for r, ang in [(0.3, 20.0), (0.8, 60.0), (0.5, 120.0), (1.0, 5.0)]:
+        p = SLODParams(2, 1.0, velocity_ratio=r, relative_angle=ang)
+        phi = np.radians(rng.uniform(0, ang, 20000))
+        rho = rng.uniform(r, 1.0, 20000)
+        dv = np.sqrt(1 + rho**2 - 2 * rho * np.cos(phi))
+        assert dv.max() <= p.speed_factor * (1 + 1e-12)
+        assert dv.max() >= 0.97 * p.speed_factor  # and it is nearly reached
+
+
+# -- building and the brute-force check --------------------------------------------
+def _cloud(rng, n, d, groups=3):
+    pos = rng.uniform(-1.0, 1.0, (n, d))
+    g = rng.integers(0, groups, n)
+    base = rng.normal(0.0, 2.0, (groups, d))
+    vel = base[g] + rng.normal(0.0, 0.05, (n, d))
+    mass = rng.uniform(0.5, 2.0, n)
+    return pos, vel, mass
+
+
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("size, breadth", [(1, 0.2), (4, 0.3), (32, 0.8)])
+def test_build_respects_limits_and_check_passes(rng, d, size, breadth):
+    pos, vel, mass = _cloud(rng, 1500, d)
+    params = SLODParams(size, breadth, relative_angle=45.0, mass_ratio=3.0)
+    idx = ClusterIndex.build(params, pos, vel, mass)
+    idx.check(pos, vel, mass)
+    assert idx.sizes.sum() == 1500
+    assert idx.sizes.max() <= size and idx.breadth.max() <= breadth
+    lab = idx.labels
+    np.testing.assert_allclose(idx.mass, np.bincount(lab, weights=mass), rtol=1e-12)
+    if size == 1:
+        assert idx.n_clusters == 1500
+    else:
+        assert idx.n_clusters < 1500  # compatible neighbours did merge
+    # every cluster's CoM lies in its leaf's box
+    boxes = idx.cells()
+    assert sum(c.n_clusters for c in boxes) == idx.n_clusters
+    for c in boxes:
+        assert np.all(c.hi - c.lo <= params.grid_cell * (1 + 1e-12))
+
+
+def test_merges_respect_every_secondary_limit(rng):
+    pos, vel, mass = _cloud(rng, 3000, 3, groups=6)
+    params = SLODParams(16, 0.5, velocity_ratio=0.6, relative_angle=25.0, mass_ratio=2.5,
+                        rest_speed=0.0)
+    idx = ClusterIndex(params, 3)
+    idx.record_merges = True
+    idx.add(0, 3000, pos, vel, mass)
+    idx.check(pos, vel, mass)
+    assert len(idx.merge_log) > 100
+    for mk, mo, vk, vo, region in idx.merge_log:
+        assert region == 0
+        assert max(mk, mo) <= 2.5 * min(mk, mo)
+        sa, sb = np.linalg.norm(vk), np.linalg.norm(vo)
+        assert min(sa, sb) >= 0.6 * max(sa, sb)
+        cos = vk @ vo / (sa * sb)
+        assert cos >= math.cos(math.radians(25.0)) - 1e-12
+        shift = max(mk, mo) / (mk + mo) * np.linalg.norm(vk - vo)
+        assert shift <= params.shift_bound(max(sa, sb)) * (1 + 1e-12)
+
+
+def test_check_catches_corruption(rng):
+    pos, vel, mass = _cloud(rng, 400, 3)
+    idx = ClusterIndex.build(SLODParams(8, 0.5, relative_angle=60), pos, vel, mass)
+    idx.check(pos, vel, mass)
+    big = int(np.argmax(idx.sizes))
+    i = int(idx.members(big)[0])
+    moved = pos.copy()
+    moved[i] += 1e-3
+    with pytest.raises(AssertionError, match="centre-of-mass position|bounding"):
+        idx.check(moved, vel, mass)
+    heavier = mass.copy()
+    heavier[i] *= 2
+    with pytest.raises(AssertionError, match="mass"):
+        idx.check(pos, vel, heavier)
+    with pytest.raises(AssertionError, match="particles"):
+        idx.check(pos[:-1], vel[:-1], mass[:-1])
+    single = int(np.flatnonzero(idx.sizes == 1)[0])
+    j = int(idx.members(single)[0])
+    nudged = vel.copy()
+    nudged[j] = np.nextafter(nudged[j], np.inf)
+    with pytest.raises(AssertionError, match="singleton"):
+        idx.check(pos, nudged, mass)
+
+
+def test_static_clusters_never_move_and_coincident_points(rng):
+    # all particles at one point, at rest: separable by nothing, must still cluster fine
+    pos = np.zeros((200, 3))
+    vel = np.zeros((200, 3))
+    idx = ClusterIndex.build(SLODParams(7, 1.0, leaf_size=2), pos, vel, 1.0)
+    idx.check(pos, vel, np.ones(200))
+    assert idx.sizes.max() <= 7
+
+
+# -- random operation sequences -------------------------------------------------------
+_op = st.one_of(
+    st.tuples(st.just("emit"), st.integers(0, 40)),
+    st.tuples(st.just("kill"), st.floats(0.0, 0.6)),
+    st.tuples(st.just("step"), st.sampled_from(["none", "gravity", "drag", "plane"])),
+    st.tuples(st.just("params"), st.integers(1, 12), st.sampled_from([0.15, 0.3, 0.6]),
+              st.sampled_from([10.0, 45.0, 180.0]), st.sampled_from([2.0, 4.0, np.inf])),
+)
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(ops=st.lists(_op, min_size=1, max_size=14), seed=st.integers(0, 2**16),
+       d=st.sampled_from([2, 3]))
+def test_random_sequences_keep_every_invariant(ops, seed, d):
+    rng = np.random.default_rng(seed)
+    groups = rng.normal(0.0, 1.0, (3, d))
+
+    def batch(m):
+        pos = rng.uniform(-0.5, 0.5, (m, d))
+        vel = groups[rng.integers(0, 3, m)] + rng.normal(0, 0.02, (m, d))
+        return pos, vel, rng.uniform(0.5, 1.5, m)
+
+    p = slodpy.ParticleSet(*batch(int(rng.integers(0, 60))))
+    params = SLODParams(4, 0.3, relative_angle=30.0)
+    layer = SLODLayer(params, p)
+    layer.index.record_merges = True
+    layer.index.check(p.pos, p.vel, p.mass)
+    up = np.zeros(d)
+    up[-1] = 1.0
+    engines = {
+        "none": slodpy.Engine(),
+        "gravity": slodpy.Engine([slodpy.Gravity(-9.81 * up)]),
+        "drag": slodpy.Engine([slodpy.Drag(0.7, quadratic=True)], integrator="verlet"),
+        "plane": slodpy.Engine([slodpy.Gravity(-9.81 * up)],
+                               [slodpy.Plane(normal=up, offset=-0.2, restitution=0.3)]),
+    }
+    t = 0.0
+    for op in ops:
+        if op[0] == "emit":
+            rows = p.emit(*batch(op[1]))
+            layer.on_emit(rows)
+        elif op[0] == "kill":
+            if p.n:
+                keep = p.kill(rng.uniform(size=p.n) < op[1])
+                layer.on_kill(keep)
+        elif op[0] == "step":
+            m0, q0 = p.total_mass(), p.momentum()
+            s = layer.step(engines[op[1]], t, 0.05)
+            t += 0.05
+            assert s["n_clusters"] == layer.index.n_clusters
+            if op[1] == "none" and p.n:
+                assert p.total_mass() == pytest.approx(m0, rel=1e-12)
+                scale = max(1.0, float(np.abs(p.mass[:, None] * p.vel).sum()))
+                assert np.abs(p.momentum() - q0).max() <= 1e-12 * scale
+            if op[1] == "plane" and p.n:
+                assert not engines["plane"].colliders[0].inside(p.pos).any()
+        else:
+            _, k, b, ang, q = op
+            new = SLODParams(k, b, relative_angle=ang, mass_ratio=q)
+            layer.configure(new)
+            assert layer.settings is new
+        idx = layer.index
+        idx.check(p.pos, p.vel, p.mass)
+        prm = layer.settings  # the parameters in force during this operation
+        for mk, mo, vk, vo, _ in idx.merge_log:
+            smax = max(np.linalg.norm(vk), np.linalg.norm(vo))
+            assert max(mk, mo) <= prm.mass_ratio * min(mk, mo)
+            shift = max(mk, mo) / (mk + mo) * np.linalg.norm(vk - vo)
+            assert shift <= prm.shift_bound(smax) * (1 + 1e-12) + 1e-15
+        idx.merge_log.clear()
