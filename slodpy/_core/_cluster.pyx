@@ -106,7 +106,7 @@ cdef class HybridIndex:
     cdef i64[:, ::1] c_cell
     cdef unsigned char[::1] c_alive, c_mark
     cdef double[::1] c_mass
-    cdef double[:, ::1] c_pos, c_vel, c_lo, c_hi, c_dp, c_dv
+    cdef double[:, ::1] c_pos, c_vel, c_lo, c_hi, c_dp, c_dv, c_acc
     # kd nodes
     cdef public Py_ssize_t nd_used, n_nodes
     cdef Py_ssize_t nd_cap, nd_free_top
@@ -204,6 +204,7 @@ cdef class HybridIndex:
             self.c_hi = np.zeros((cap, d))
             self.c_dp = np.zeros((cap, d))
             self.c_dv = np.zeros((cap, d))
+            self.c_acc = np.zeros((cap, 2 * d + 1))
         else:
             self.c_free = _grow(self.c_free, cap, 0)
             self.c_head = _grow(self.c_head, cap, -1)
@@ -225,6 +226,7 @@ cdef class HybridIndex:
             self.c_hi = _grow(self.c_hi, cap, 0.0)
             self.c_dp = _grow(self.c_dp, cap, 0.0)
             self.c_dv = _grow(self.c_dv, cap, 0.0)
+            self.c_acc = _grow(self.c_acc, cap, 0.0)
         self.s_cap = cap
         return 0
 
@@ -886,34 +888,36 @@ cdef class HybridIndex:
 
     cdef void _reduce(self, const double[:, ::1] pos, const double[:, ::1] vel,
                       const double[::1] mass) noexcept nogil:
-        cdef Py_ssize_t i, j, s, d = self.d, n = self.n
+        # one interleaved accumulator row per slot: a member touches one cache line
+        cdef Py_ssize_t i, j, s, d = self.d, n = self.n, w = 2 * d + 1
         cdef i64 c
         cdef double m
+        cdef double[:, ::1] acc = self.c_acc
         for s in range(self.s_used):
-            self.c_mass[s] = 0.0
-            for j in range(d):
-                self.c_pos[s, j] = 0.0
-                self.c_vel[s, j] = 0.0
+            for j in range(w):
+                acc[s, j] = 0.0
         for i in range(n):
             c = self.labels[i]
             m = mass[i]
-            self.c_mass[c] += m
+            acc[c, 0] += m
             for j in range(d):
-                self.c_pos[c, j] += m * pos[i, j]
-                self.c_vel[c, j] += m * vel[i, j]
+                acc[c, 1 + j] += m * pos[i, j]
+                acc[c, 1 + d + j] += m * vel[i, j]
         for s in range(self.s_used):
             if not self.c_alive[s]:
                 continue
             if self.c_count[s] == 1:
                 i = self.c_head[s]
+                self.c_mass[s] = mass[i]
                 for j in range(d):
                     self.c_pos[s, j] = pos[i, j]
                     self.c_vel[s, j] = vel[i, j]
             else:
-                m = self.c_mass[s]
+                m = acc[s, 0]
+                self.c_mass[s] = m
                 for j in range(d):
-                    self.c_pos[s, j] = self.c_pos[s, j] / m
-                    self.c_vel[s, j] = self.c_vel[s, j] / m
+                    self.c_pos[s, j] = acc[s, 1 + j] / m
+                    self.c_vel[s, j] = acc[s, 1 + d + j] / m
 
     def scatter(self, const i64[::1] order, const double[:, ::1] new_pos,
                 const double[:, ::1] new_vel, double[:, ::1] pos, double[:, ::1] vel,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from slodpy.particles import ParticleSet
@@ -9,6 +11,8 @@ from slodpy.slod.index import ClusterIndex
 from slodpy.slod.params import SLODParams
 
 __all__ = ["SLODLayer"]
+
+_PARALLEL_MIN = 50_000
 
 
 class SLODLayer:
@@ -26,6 +30,10 @@ class SLODLayer:
     ----------
     index : ClusterIndex
         The live clusters.
+    timings : dict
+        Seconds the last :meth:`step` spent in each phase: ``reduce``,
+        ``engine``, ``scatter``, ``colliders``, ``maintain`` (for benchmarks;
+        ``reduce + scatter + maintain`` is the SLOD bookkeeping).
     """
 
     def __init__(self, settings, particles):
@@ -38,6 +46,7 @@ class SLODLayer:
         self.index = ClusterIndex(settings, p.d)
         self.index.add(0, p.n, p.pos, p.vel, p.mass)
         self.index.take_counts()  # the initial clustering is not a step's work
+        self.timings: dict = {}
 
     @property
     def settings(self) -> SLODParams:
@@ -81,19 +90,26 @@ class SLODLayer:
         idx = self.index
         core = idx._core
         pos, vel, mass = p.pos, p.vel, p.mass
+        clock = time.perf_counter
+        t0 = clock()
         core.reduce(pos, vel, mass)
         order = idx.order
         key = ("slod", id(core), core.version)
         com_pos = core.slot_pos()[order]
         com_vel = core.slot_vel()[order]
         com_mass = core.slot_mass()[order]
+        t1 = clock()
         colliders = engine.colliders
         engine.colliders = []
         try:
             engine.step(com_pos, com_vel, com_mass, t, dt, cache_key=key)
         finally:
             engine.colliders = colliders
-        core.scatter(order, com_pos, com_vel, pos, vel, engine.nthreads)
+        t2 = clock()
+        # threads only pay off on big sets (the result does not depend on the count)
+        nthreads = engine.nthreads if p.n >= _PARALLEL_MIN else 1
+        core.scatter(order, com_pos, com_vel, pos, vel, nthreads)
+        t3 = clock()
         n_coll = 0
         if colliders:
             hit = np.zeros(p.n, dtype=bool)
@@ -103,7 +119,11 @@ class SLODLayer:
             n_coll = int(hits.size)
             if n_coll:
                 core.split_hits(hits.astype(np.int64), hit.view(np.uint8), pos, vel, mass)
+        t4 = clock()
         core.maintain(pos, vel, mass)
+        t5 = clock()
+        self.timings = {"reduce": t1 - t0, "engine": t2 - t1, "scatter": t3 - t2,
+                        "colliders": t4 - t3, "maintain": t5 - t4}
         stats = {"n_entities": int(order.size), "n_collisions": n_coll,
                  "n_clusters": idx.n_clusters}
         stats.update(idx.take_counts())
