@@ -40,11 +40,19 @@ cdef double COORD_CLAMP = 4.0e18
 
 
 cdef inline i64 cell_coord(double x, double h) noexcept nogil:
+    """Grid cell of ``x``: the ``q`` with ``q * h <= x < (q + 1) * h`` as computed in floats.
+
+    The products are what the home boxes store, so the two tests always agree.
+    """
     cdef double q = floor(x / h)
     if q > COORD_CLAMP:
-        q = COORD_CLAMP
+        return <i64>COORD_CLAMP
     elif q < -COORD_CLAMP:
-        q = -COORD_CLAMP
+        return <i64>(-COORD_CLAMP)
+    if x < q * h:
+        q -= 1.0
+    elif x >= (q + 1.0) * h:
+        q += 1.0
     return <i64>q
 
 
@@ -104,9 +112,9 @@ cdef class HybridIndex:
     cdef i64[::1] c_free, c_head, c_tail, c_count, c_leaf, c_prev, c_next, c_region, c_bin
     cdef i64[::1] c_work
     cdef i64[:, ::1] c_cell
-    cdef unsigned char[::1] c_alive, c_mark
+    cdef unsigned char[::1] c_alive, c_mark, c_flag
     cdef double[::1] c_mass
-    cdef double[:, ::1] c_pos, c_vel, c_lo, c_hi, c_dp, c_dv, c_acc
+    cdef double[:, ::1] c_pos, c_vel, c_lo, c_hi, c_acc, c_sc, c_blo, c_bhi
     # kd nodes
     cdef public Py_ssize_t nd_used, n_nodes
     cdef Py_ssize_t nd_cap, nd_free_top
@@ -126,9 +134,10 @@ cdef class HybridIndex:
     cdef double[::1] r_B, r_h, r_rest, r_ratio, r_cos, r_logq, r_q
     cdef public i64 leaf_size
     # work
-    cdef i64[::1] st_ins, st_split, wbuf
+    cdef i64[::1] st_ins, st_pend, st_mov, wbuf
     cdef double[::1] wval
-    cdef Py_ssize_t n_ins, n_split
+    cdef Py_ssize_t n_ins, n_pend, n_mov
+    cdef bint mov_overflow
     # particle arrays of the current call
     cdef const double[:, ::1] P
     cdef const double[:, ::1] Vv
@@ -170,11 +179,13 @@ cdef class HybridIndex:
         self.r_logq = np.zeros(0)
         self.r_q = np.zeros(0)
         self.st_ins = np.zeros(16, dtype=np.int64)
-        self.st_split = np.zeros(16, dtype=np.int64)
+        self.st_pend = np.zeros(16, dtype=np.int64)
         self.wbuf = np.zeros(16, dtype=np.int64)
         self.wval = np.zeros(16)
         self.n_ins = 0
-        self.n_split = 0
+        self.n_pend = 0
+        self.n_mov = 0
+        self.mov_overflow = False
         self.n_moves = self.n_merges = self.n_splits = self.n_inserts = 0
         self.version = 0
         self.record_merges = False
@@ -202,9 +213,12 @@ cdef class HybridIndex:
             self.c_vel = np.zeros((cap, d))
             self.c_lo = np.zeros((cap, d))
             self.c_hi = np.zeros((cap, d))
-            self.c_dp = np.zeros((cap, d))
-            self.c_dv = np.zeros((cap, d))
+            self.c_flag = np.zeros(cap, dtype=np.uint8)
             self.c_acc = np.zeros((cap, 2 * d + 1))
+            self.c_sc = np.zeros((cap, 2 * d + 1))
+            self.c_blo = np.zeros((cap, d))
+            self.c_bhi = np.zeros((cap, d))
+            self.st_mov = np.zeros(cap, dtype=np.int64)
         else:
             self.c_free = _grow(self.c_free, cap, 0)
             self.c_head = _grow(self.c_head, cap, -1)
@@ -224,9 +238,12 @@ cdef class HybridIndex:
             self.c_vel = _grow(self.c_vel, cap, 0.0)
             self.c_lo = _grow(self.c_lo, cap, 0.0)
             self.c_hi = _grow(self.c_hi, cap, 0.0)
-            self.c_dp = _grow(self.c_dp, cap, 0.0)
-            self.c_dv = _grow(self.c_dv, cap, 0.0)
+            self.c_flag = _grow(self.c_flag, cap, 0)
             self.c_acc = _grow(self.c_acc, cap, 0.0)
+            self.c_sc = _grow(self.c_sc, cap, 0.0)
+            self.c_blo = _grow(self.c_blo, cap, 0.0)
+            self.c_bhi = _grow(self.c_bhi, cap, 0.0)
+            self.st_mov = _grow(self.st_mov, cap, 0)
         self.s_cap = cap
         return 0
 
@@ -288,6 +305,7 @@ cdef class HybridIndex:
             self.s_used += 1
         self.c_alive[s] = 1
         self.c_mark[s] = 0
+        self.c_flag[s] = 0
         self.c_leaf[s] = -1
         self.c_prev[s] = -1
         self.c_next[s] = -1
@@ -300,6 +318,7 @@ cdef class HybridIndex:
 
     cdef void free_cluster(self, i64 s) noexcept:
         self.c_alive[s] = 0
+        self.c_flag[s] = 0
         self.c_count[s] = 0
         self.c_head[s] = -1
         self.c_tail[s] = -1
@@ -343,11 +362,15 @@ cdef class HybridIndex:
         self.n_ins += 1
         return 0
 
-    cdef int push_split(self, i64 c) except -1:
-        if self.n_split == self.st_split.shape[0]:
-            self.st_split = _grow(self.st_split, 2 * self.n_split + 16, 0)
-        self.st_split[self.n_split] = c
-        self.n_split += 1
+    cdef int push_pend(self, i64 c) except -1:
+        """Queue ``c`` (in no leaf) for :meth:`maintain`: split if over the limits, insert."""
+        if self.c_flag[c] & 1:
+            return 0
+        self.c_flag[c] |= 1
+        if self.n_pend == self.st_pend.shape[0]:
+            self.st_pend = _grow(self.st_pend, 2 * self.n_pend + 16, 0)
+        self.st_pend[self.n_pend] = c
+        self.n_pend += 1
         return 0
 
     # ------------------------------------------------------------------ hash
@@ -459,6 +482,29 @@ cdef class HybridIndex:
         self.nd_first[L] = c
         self.nd_count[L] += 1
         self.c_leaf[c] = L
+        self.set_home(c)
+
+    cdef void set_home(self, i64 c) noexcept:
+        """Home box of ``c``: its kd leaf's box cut by its grid cell's."""
+        cdef i64 L = self.c_leaf[c]
+        cdef double h = self.r_h[self.c_region[c]], q
+        cdef Py_ssize_t j
+        for j in range(self.d):
+            q = <double>self.c_cell[c, j]
+            self.c_blo[c, j] = max(q * h, self.nd_lo[L, j])
+            self.c_bhi[c, j] = min((q + 1.0) * h, self.nd_hi[L, j])
+
+    cdef void rehome(self, i64 x) noexcept:
+        """Refresh the home boxes of every cluster below node ``x``."""
+        cdef i64 c
+        if self.nd_left[x] != -1:
+            self.rehome(self.nd_left[x])
+            self.rehome(self.nd_right[x])
+            return
+        c = self.nd_first[x]
+        while c != -1:
+            self.set_home(c)
+            c = self.c_next[c]
 
     cdef void leaf_remove(self, i64 c) noexcept:
         """Take cluster ``c`` out of its leaf; prune the leaf (and cell) if left empty."""
@@ -497,6 +543,7 @@ cdef class HybridIndex:
             self.nd_right[G] = S
         self.copy_box(S, P)
         self.refresh_children(S)
+        self.rehome(S)
         self.free_node(L)
         self.free_node(P)
 
@@ -608,7 +655,7 @@ cdef class HybridIndex:
                 self.c_pos[c, j] = self.c_pos[c, j] / M
                 self.c_vel[c, j] = self.c_vel[c, j] / M
 
-    cdef bint violates(self, i64 c) noexcept:
+    cdef bint violates(self, i64 c) noexcept nogil:
         cdef i64 r = self.c_region[c]
         cdef Py_ssize_t j
         if self.c_count[c] > self.r_K[r]:
@@ -618,17 +665,13 @@ cdef class HybridIndex:
                 return True
         return False
 
-    cdef bint is_mover(self, i64 c) noexcept:
-        cdef i64 r = self.c_region[c], L = self.c_leaf[c]
+    cdef bint is_mover(self, i64 c) noexcept nogil:
+        """Has the CoM of ``c`` left its home box (kd leaf within its grid cell)?"""
         cdef Py_ssize_t j
         cdef double x
-        if mass_bin(self.c_mass[c], self.r_logq[r]) != self.c_bin[c]:
-            return True
         for j in range(self.d):
             x = self.c_pos[c, j]
-            if cell_coord(x, self.r_h[r]) != self.c_cell[c, j]:
-                return True
-            if not (self.nd_lo[L, j] <= x < self.nd_hi[L, j]):
+            if not (self.c_blo[c, j] <= x < self.c_bhi[c, j]):
                 return True
         return False
 
@@ -876,6 +919,7 @@ cdef class HybridIndex:
             self.c_head[s] = i
             self.c_tail[s] = i
             self.recompute(s)
+            self.push_pend(s)
         self.n = stop
         if stop > start:
             self.version += 1
@@ -908,13 +952,11 @@ cdef class HybridIndex:
                 continue
             if self.c_count[s] == 1:
                 i = self.c_head[s]
-                self.c_mass[s] = mass[i]
                 for j in range(d):
                     self.c_pos[s, j] = pos[i, j]
                     self.c_vel[s, j] = vel[i, j]
             else:
-                m = acc[s, 0]
-                self.c_mass[s] = m
+                m = acc[s, 0]  # the mass itself changes only with the membership
                 for j in range(d):
                     self.c_pos[s, j] = acc[s, 1 + j] / m
                     self.c_vel[s, j] = acc[s, 1 + d + j] / m
@@ -926,39 +968,56 @@ cdef class HybridIndex:
 
         ``new_pos``/``new_vel`` row k is the stepped state of slot ``order[k]``.
         A singleton's particle is assigned the new state (bit-exact full detail).
+        Clusters whose CoM left its home box, or whose breadth grew past the
+        limit by rounding, are queued for :meth:`maintain`, so that maintenance
+        never scans the clusters that stayed.
         """
         cdef Py_ssize_t k, j, d = self.d, n = self.n, i, m = order.shape[0]
         cdef i64 s
-        cdef double dp
+        cdef double dp, x
         cdef i64[::1] lab = self.labels
-        cdef i64[::1] cnt = self.c_count
-        cdef double[:, ::1] cp = self.c_pos, cv = self.c_vel, ddp = self.c_dp, ddv = self.c_dv
-        cdef double[:, ::1] lo = self.c_lo, hi = self.c_hi
+        cdef double[:, ::1] sc = self.c_sc
         with nogil:
             for k in range(m):
                 s = order[k]
-                for j in range(d):
-                    dp = new_pos[k, j] - cp[s, j]
-                    ddp[s, j] = dp
-                    ddv[s, j] = new_vel[k, j] - cv[s, j]
-                    cp[s, j] = new_pos[k, j]
-                    cv[s, j] = new_vel[k, j]
-                    if cnt[s] == 1:
-                        lo[s, j] = new_pos[k, j]
-                        hi[s, j] = new_pos[k, j]
+                if self.c_count[s] == 1:
+                    sc[s, 0] = 1.0
+                    for j in range(d):
+                        x = new_pos[k, j]
+                        sc[s, 1 + j] = x
+                        sc[s, 1 + d + j] = new_vel[k, j]
+                        self.c_pos[s, j] = x
+                        self.c_vel[s, j] = new_vel[k, j]
+                        self.c_lo[s, j] = x
+                        self.c_hi[s, j] = x
+                else:
+                    sc[s, 0] = 0.0
+                    for j in range(d):
+                        dp = new_pos[k, j] - self.c_pos[s, j]
+                        sc[s, 1 + j] = dp
+                        sc[s, 1 + d + j] = new_vel[k, j] - self.c_vel[s, j]
+                        self.c_pos[s, j] = new_pos[k, j]
+                        self.c_vel[s, j] = new_vel[k, j]
+                        self.c_lo[s, j] = self.c_lo[s, j] + dp
+                        self.c_hi[s, j] = self.c_hi[s, j] + dp
+                if self.c_leaf[s] != -1 and not (self.c_flag[s] & 2) \
+                        and (self.is_mover(s) or self.violates(s)):
+                    if self.n_mov < self.st_mov.shape[0]:
+                        self.c_flag[s] |= 2
+                        self.st_mov[self.n_mov] = s
+                        self.n_mov += 1
                     else:
-                        lo[s, j] = lo[s, j] + dp
-                        hi[s, j] = hi[s, j] + dp
+                        self.mov_overflow = True
         for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
             s = lab[i]
-            if cnt[s] == 1:
+            if sc[s, 0] != 0.0:
                 for j in range(d):
-                    pos[i, j] = cp[s, j]
-                    vel[i, j] = cv[s, j]
+                    pos[i, j] = sc[s, 1 + j]
+                    vel[i, j] = sc[s, 1 + d + j]
             else:
                 for j in range(d):
-                    pos[i, j] = pos[i, j] + ddp[s, j]
-                    vel[i, j] = vel[i, j] + ddv[s, j]
+                    pos[i, j] = pos[i, j] + sc[s, 1 + j]
+                    vel[i, j] = vel[i, j] + sc[s, 1 + d + j]
 
     def split_hits(self, const i64[::1] idx, const unsigned char[::1] hit,
                    const double[:, ::1] pos, const double[:, ::1] vel,
@@ -983,6 +1042,7 @@ cdef class HybridIndex:
             self.c_mark[c] = 0
             if self.c_leaf[c] != -1:
                 self.leaf_remove(c)
+            self.push_pend(c)
             if self.c_count[c] == 1:
                 self.recompute(c)
                 continue
@@ -1021,6 +1081,7 @@ cdef class HybridIndex:
                 self.c_head[s] = i
                 self.c_tail[s] = i
                 self.recompute(s)
+                self.push_pend(s)
                 self.n_splits += 1
                 i = nx
         if m:
@@ -1060,6 +1121,9 @@ cdef class HybridIndex:
                 if self.c_mark[s]:
                     self.recompute(s)
                     self.c_mark[s] = 0
+                    if self.c_leaf[s] != -1:
+                        self.leaf_remove(s)
+                    self.push_pend(s)
         self.n = m
         self.version += 1
 
@@ -1067,38 +1131,60 @@ cdef class HybridIndex:
         """Take every cluster out of the tree (all get reinserted by :meth:`maintain`)."""
         cdef Py_ssize_t s
         for s in range(self.s_used):
-            if self.c_alive[s] and self.c_leaf[s] != -1:
+            if self.c_alive[s]:
+                if self.c_leaf[s] != -1:
+                    self.leaf_remove(s)
+                self.push_pend(s)
+
+    def queue_violators(self):
+        """Queue the clusters over their region's limits (after the limits were tightened)."""
+        cdef Py_ssize_t s
+        for s in range(self.s_used):
+            if self.c_alive[s] and self.c_leaf[s] != -1 and self.violates(s):
                 self.leaf_remove(s)
+                self.push_pend(s)
 
     def maintain(self, const double[:, ::1] pos, const double[:, ::1] vel,
                  const double[::1] mass):
         """Incremental maintenance: reinsert movers, split oversized clusters, merge, prune.
 
-        Clusters still in their leaf and within limits are not touched beyond a
-        constant-time test each.
+        Works only on the clusters queued since the last call (movers found by
+        :meth:`scatter`, new, changed or evicted clusters), so its cost follows
+        the movers, not the number of clusters or particles.
         """
-        cdef Py_ssize_t s
+        cdef Py_ssize_t s, k
+        cdef i64 c
         self._bind(pos, vel, mass)
+        if self.mov_overflow:  # more queued than slots (scatter without maintain): scan
+            self.n_mov = 0
+            self.mov_overflow = False
+            for s in range(self.s_used):
+                self.c_flag[s] &= ~2
+                if self.c_alive[s] and self.c_leaf[s] != -1 and (
+                        self.is_mover(s) or self.violates(s)):
+                    self.n_moves += self.is_mover(s)
+                    self.leaf_remove(s)
+                    self.push_pend(s)
+        for k in range(self.n_mov):
+            c = self.st_mov[k]
+            self.c_flag[c] &= ~2
+            if self.c_alive[c] and self.c_leaf[c] != -1 and (
+                    self.is_mover(c) or self.violates(c)):
+                self.n_moves += self.is_mover(c)
+                self.leaf_remove(c)
+                self.push_pend(c)
+        self.n_mov = 0
         self.n_ins = 0
-        self.n_split = 0
-        for s in range(self.s_used):
-            if not self.c_alive[s]:
+        for k in range(self.n_pend):
+            c = self.st_pend[k]
+            self.c_flag[c] &= ~1
+            if not self.c_alive[c] or self.c_leaf[c] != -1:
                 continue
-            if self.c_leaf[s] == -1:
-                if self.violates(s):
-                    self.push_split(s)
-                else:
-                    self.push_ins(s)
-            elif self.violates(s):
-                self.leaf_remove(s)
-                self.push_split(s)
-            elif self.is_mover(s):
-                self.leaf_remove(s)
-                self.n_moves += 1
-                self.push_ins(s)
-        while self.n_split > 0:
-            self.n_split -= 1
-            self.split_cluster(self.st_split[self.n_split])
+            if self.violates(c):
+                self.split_cluster(c)
+            else:
+                self.push_ins(c)
+        self.n_pend = 0
         while self.n_ins > 0:
             self.n_ins -= 1
             self.insert(self.st_ins[self.n_ins])
@@ -1137,7 +1223,10 @@ cdef class HybridIndex:
                 self.c_vel[t, j] = self.c_vel[s, j]
                 self.c_lo[t, j] = self.c_lo[s, j]
                 self.c_hi[t, j] = self.c_hi[s, j]
+                self.c_blo[t, j] = self.c_blo[s, j]
+                self.c_bhi[t, j] = self.c_bhi[s, j]
             self.c_alive[t] = 1
+            self.c_flag[t] = 0
             self.c_mark[t] = 0
         for s in range(k, self.s_used):
             self.c_alive[s] = 0
@@ -1277,6 +1366,11 @@ cdef class HybridIndex:
                             return f"slot {c}: centre of mass outside its grid cell"
                         if not (self.nd_lo[x, j] <= v < self.nd_hi[x, j]):
                             return f"slot {c}: centre of mass outside its kd leaf {x}"
+                        if self.c_blo[c, j] != max(self.h_key[hs, 2 + j] * self.r_h[r],
+                                                   self.nd_lo[x, j]) \
+                                or self.c_bhi[c, j] != min((self.h_key[hs, 2 + j] + 1.0)
+                                                           * self.r_h[r], self.nd_hi[x, j]):
+                            return f"slot {c}: stale home box"
                     cnt += 1
                     prev = c
                     c = self.c_next[c]

@@ -156,6 +156,8 @@ class ClusterIndex:
         if (params.grid_cell != old.grid_cell or params.mass_ratio != old.mass_ratio
                 or params.coarser_or_looser(old)):
             self._core.evict_all()
+        else:
+            self._core.queue_violators()
         self._core.maintain(pos, vel, mass)
 
     def reduce(self, pos, vel, mass) -> None:

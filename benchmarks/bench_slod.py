@@ -1,0 +1,140 @@
+"""SLOD bookkeeping and incremental maintenance against rebuilds and the memory floor.
+
+Run::
+
+    pytest benchmarks/bench_slod.py --benchmark-json=benchmarks/results/slod_bench.json
+
+The state is a drifting cloud (a smoke-like puff): particles uniform in a
+cube, at about 8 per ``max_breadth^3`` cell, moving with a shared velocity
+plus a little noise, so clusters form and a small fraction of them leave
+their kd leaf each step. Groups compare, at each size:
+
+* ``bookkeeping``: CoM reduce + scatter + maintenance of one step, against
+  ``np.copyto`` of pos and vel (the memory floor);
+* ``regroup``: the incremental maintenance of one step, against the same
+  subdivision rebuilt from scratch and a ``scipy.spatial.cKDTree``
+  friends-of-friends regrouping (``query_pairs`` +
+  ``connected_components``) at linking length ``max_breadth``;
+* ``movers``: maintenance at 1e6 for steps moving more or fewer clusters out
+  of their leaves (the cost follows the movers, not N).
+"""
+
+import numpy as np
+import pytest
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from slodpy.slod import ClusterIndex, SLODParams
+
+SIZES = [100_000, 1_000_000]
+BREADTH = 0.05
+PARAMS = SLODParams(16, BREADTH, velocity_ratio=0.5, relative_angle=30.0)
+DENSITY = 8.0  # particles per BREADTH^3
+
+
+def _cloud(n, seed=0):
+    rng = np.random.default_rng(seed)
+    side = BREADTH * (n / DENSITY) ** (1 / 3)
+    pos = rng.uniform(0.0, side, (n, 3))
+    vel = np.array([1.0, 0.3, 0.5]) + rng.normal(0.0, 0.05, (n, 3))
+    return pos, vel, rng.uniform(0.5, 1.5, n)
+
+
+_CACHE = {}
+
+
+def _index(n):
+    if n not in _CACHE:
+        pos, vel, mass = _cloud(n)
+        _CACHE[n] = (ClusterIndex.build(PARAMS, pos, vel, mass), pos, vel, mass)
+    return _CACHE[n]
+
+
+def _drift(idx, pos, vel, mass, dt):
+    """A stand-in engine step: every cluster drifts with its velocity (no forces)."""
+    core = idx._core
+    core.reduce(pos, vel, mass)
+    order = idx.order
+    cp = core.slot_pos()[order]
+    cv = core.slot_vel()[order]
+    cp += dt * cv
+    core.scatter(order, cp, cv, pos, vel, 2)
+
+
+DT = 0.02 * BREADTH  # CoMs move 2% of a cell per step
+
+
+@pytest.mark.parametrize("n", SIZES, ids=lambda n: f"n={n:.0e}")
+def test_floor_copyto(benchmark, n):
+    benchmark.group = f"bookkeeping n={n:.0e}"
+    _, pos, vel, _ = _index(n)
+    a, b = np.empty_like(pos), np.empty_like(vel)
+    benchmark(lambda: (np.copyto(a, pos), np.copyto(b, vel)))
+
+
+@pytest.mark.parametrize("n", SIZES, ids=lambda n: f"n={n:.0e}")
+def test_bookkeeping_step(benchmark, n):
+    benchmark.group = f"bookkeeping n={n:.0e}"
+    idx, pos, vel, mass = _index(n)
+
+    def one_step():
+        _drift(idx, pos, vel, mass, DT)
+        idx.maintain(pos, vel, mass)
+
+    benchmark.pedantic(one_step, rounds=10, iterations=1, warmup_rounds=1)
+    benchmark.extra_info["n_clusters"] = idx.n_clusters
+    idx.take_counts()
+
+
+@pytest.mark.parametrize("n", SIZES, ids=lambda n: f"n={n:.0e}")
+def test_maintenance(benchmark, n):
+    benchmark.group = f"regroup n={n:.0e}"
+    idx, pos, vel, mass = _index(n)
+    idx.take_counts()
+    benchmark.pedantic(lambda: idx.maintain(pos, vel, mass),
+                       setup=lambda: _drift(idx, pos, vel, mass, DT), rounds=10, iterations=1)
+    c = idx.take_counts()
+    benchmark.extra_info.update(n_clusters=idx.n_clusters,
+                                moved_fraction=c["n_moves"] / 10 / idx.n_clusters)
+    idx.check(pos, vel, mass)
+
+
+@pytest.mark.parametrize("n", SIZES, ids=lambda n: f"n={n:.0e}")
+def test_rebuild_same_subdivision(benchmark, n):
+    benchmark.group = f"regroup n={n:.0e}"
+    _, pos, vel, mass = _index(n)
+    out = benchmark.pedantic(lambda: ClusterIndex.build(PARAMS, pos, vel, mass),
+                             rounds=3, iterations=1)
+    benchmark.extra_info["n_clusters"] = out.n_clusters
+
+
+def fof_groups(pos, linking_length):
+    """Friends-of-friends groups: cKDTree pairs within ``linking_length``, then components."""
+    pairs = cKDTree(pos).query_pairs(linking_length, output_type="ndarray")
+    n = pos.shape[0]
+    graph = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])),
+                       shape=(n, n))
+    return connected_components(graph, directed=False)
+
+
+@pytest.mark.parametrize("n", SIZES, ids=lambda n: f"n={n:.0e}")
+def test_rebuild_fof_ckdtree(benchmark, n):
+    benchmark.group = f"regroup n={n:.0e}"
+    _, pos, _, _ = _index(n)
+    k, _ = benchmark.pedantic(lambda: fof_groups(pos, BREADTH), rounds=2, iterations=1)
+    benchmark.extra_info["n_groups"] = int(k)
+
+
+@pytest.mark.parametrize("speed", [0.005, 0.02, 0.08, 0.3], ids=lambda s: f"drift={s}")
+def test_maintenance_vs_movers(benchmark, speed):
+    n = SIZES[-1]
+    benchmark.group = f"movers n={n:.0e}"
+    idx, pos, vel, mass = _index(n)
+    idx.take_counts()
+    benchmark.pedantic(lambda: idx.maintain(pos, vel, mass),
+                       setup=lambda: _drift(idx, pos, vel, mass, speed * BREADTH),
+                       rounds=6, iterations=1)
+    c = idx.take_counts()
+    benchmark.extra_info.update(n_clusters=idx.n_clusters,
+                                moved_fraction=c["n_moves"] / 6 / idx.n_clusters)
