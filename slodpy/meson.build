@@ -5,6 +5,7 @@ py.install_sources(
     '_validate.py',
     'cli.py',
     'colliders.py',
+    'demo.py',
     'emitters.py',
     'forces.py',
     'integrate.py',
@@ -20,9 +21,11 @@ py.install_sources(
 py.install_sources(
   [
     'slod/__init__.py',
+    'slod/controller.py',
     'slod/index.py',
     'slod/layer.py',
     'slod/params.py',
+    'slod/regions.py',
   ],
   subdir: 'slodpy/slod',
 )
