@@ -106,6 +106,7 @@ cdef class HybridIndex:
     cdef public int d
     cdef public Py_ssize_t n
     cdef i64[::1] labels, nxt
+    cdef unsigned char[::1] single  # 1 if the particle is a singleton cluster
     # clusters (slots)
     cdef public Py_ssize_t s_used, n_clusters
     cdef Py_ssize_t s_cap, free_top
@@ -134,9 +135,9 @@ cdef class HybridIndex:
     cdef double[::1] r_B, r_h, r_rest, r_ratio, r_cos, r_logq, r_q
     cdef public i64 leaf_size
     # work
-    cdef i64[::1] st_ins, st_pend, st_mov, wbuf
+    cdef i64[::1] st_ins, st_pend, st_mov, st_contact, wbuf
     cdef double[::1] wval
-    cdef Py_ssize_t n_ins, n_pend, n_mov
+    cdef Py_ssize_t n_ins, n_pend, n_mov, n_contact
     cdef bint mov_overflow
     # particle arrays of the current call
     cdef const double[:, ::1] P
@@ -153,6 +154,7 @@ cdef class HybridIndex:
         self.n = 0
         self.labels = np.zeros(16, dtype=np.int64)
         self.nxt = np.full(16, -1, dtype=np.int64)
+        self.single = np.zeros(16, dtype=np.uint8)
         self.s_cap = 0
         self.s_used = 0
         self.n_clusters = 0
@@ -180,6 +182,8 @@ cdef class HybridIndex:
         self.r_q = np.zeros(0)
         self.st_ins = np.zeros(16, dtype=np.int64)
         self.st_pend = np.zeros(16, dtype=np.int64)
+        self.st_contact = np.zeros(16, dtype=np.int64)
+        self.n_contact = 0
         self.wbuf = np.zeros(16, dtype=np.int64)
         self.wval = np.zeros(16)
         self.n_ins = 0
@@ -284,6 +288,7 @@ cdef class HybridIndex:
             cap = max(need, 2 * cap)
             self.labels = _grow(self.labels, cap, 0)
             self.nxt = _grow(self.nxt, cap, -1)
+            self.single = _grow(self.single, cap, 0)
         return 0
 
     cdef int _reserve_work(self, Py_ssize_t need) except -1:
@@ -371,6 +376,19 @@ cdef class HybridIndex:
             self.st_pend = _grow(self.st_pend, 2 * self.n_pend + 16, 0)
         self.st_pend[self.n_pend] = c
         self.n_pend += 1
+        return 0
+
+    cdef int mark_contact(self, i64 c) except -1:
+        """``c`` was corrected by a collider this step: it neither seeks nor accepts merges
+        until the end of the next :meth:`maintain` (no split/merge churn for resting particles).
+        """
+        if self.c_flag[c] & 4:
+            return 0
+        self.c_flag[c] |= 4
+        if self.n_contact == self.st_contact.shape[0]:
+            self.st_contact = _grow(self.st_contact, 2 * self.n_contact + 16, 0)
+        self.st_contact[self.n_contact] = c
+        self.n_contact += 1
         return 0
 
     # ------------------------------------------------------------------ hash
@@ -634,6 +652,7 @@ cdef class HybridIndex:
             m = self.Mm[i]
             M += m
             cnt += 1
+            self.single[i] = 0
             for j in range(d):
                 x = self.P[i, j]
                 self.c_pos[c, j] += m * x
@@ -647,6 +666,7 @@ cdef class HybridIndex:
         self.c_count[c] = cnt
         if cnt == 1:
             i = self.c_head[c]
+            self.single[i] = 1
             for j in range(d):
                 self.c_pos[c, j] = self.P[i, j]
                 self.c_vel[c, j] = self.Vv[i, j]
@@ -723,9 +743,12 @@ cdef class HybridIndex:
             self.merge_log.append((mk, mo, np.asarray(self.c_vel[keep]).copy(),
                                    np.asarray(self.c_vel[other]).copy(),
                                    int(self.c_region[keep])))
+        if self.c_count[keep] == 1:
+            self.single[self.c_head[keep]] = 0
         i = self.c_head[other]
         while i != -1:
             self.labels[i] = keep
+            self.single[i] = 0
             i = self.nxt[i]
         self.nxt[self.c_tail[keep]] = self.c_head[other]
         self.c_tail[keep] = self.c_tail[other]
@@ -762,9 +785,9 @@ cdef class HybridIndex:
             self.h_put(key, root)
         L = self.descend(root, c)
         self.n_inserts += 1
-        q = self.nd_first[L]
+        q = -1 if self.c_flag[c] & 4 else self.nd_first[L]
         while q != -1:
-            if self.compatible(c, q):
+            if not (self.c_flag[q] & 4) and self.compatible(c, q):
                 dv2 = 0.0
                 for j in range(self.d):
                     t = self.c_vel[c, j] - self.c_vel[q, j]
@@ -930,6 +953,21 @@ cdef class HybridIndex:
         with nogil:
             self._reduce(pos, vel, mass)
 
+    def reduce_into(self, const double[:, ::1] pos, const double[:, ::1] vel,
+                    const double[::1] mass, const i64[::1] order, double[:, ::1] out_pos,
+                    double[:, ::1] out_vel, double[::1] out_mass):
+        """:meth:`reduce`, then copy the state of slot ``order[k]`` to row k of the outputs."""
+        cdef Py_ssize_t k, j, d = self.d, m = order.shape[0]
+        cdef i64 s
+        with nogil:
+            self._reduce(pos, vel, mass)
+            for k in range(m):
+                s = order[k]
+                out_mass[k] = self.c_mass[s]
+                for j in range(d):
+                    out_pos[k, j] = self.c_pos[s, j]
+                    out_vel[k, j] = self.c_vel[s, j]
+
     cdef void _reduce(self, const double[:, ::1] pos, const double[:, ::1] vel,
                       const double[::1] mass) noexcept nogil:
         # one interleaved accumulator row per slot: a member touches one cache line
@@ -941,6 +979,8 @@ cdef class HybridIndex:
             for j in range(w):
                 acc[s, j] = 0.0
         for i in range(n):
+            if self.single[i]:
+                continue  # a singleton's state is copied from its particle below
             c = self.labels[i]
             m = mass[i]
             acc[c, 0] += m
@@ -977,21 +1017,21 @@ cdef class HybridIndex:
         cdef double dp, x
         cdef i64[::1] lab = self.labels
         cdef double[:, ::1] sc = self.c_sc
+        cdef unsigned char[::1] sgl = self.single
         with nogil:
             for k in range(m):
                 s = order[k]
                 if self.c_count[s] == 1:
-                    sc[s, 0] = 1.0
+                    i = self.c_head[s]
                     for j in range(d):
                         x = new_pos[k, j]
-                        sc[s, 1 + j] = x
-                        sc[s, 1 + d + j] = new_vel[k, j]
+                        pos[i, j] = x
+                        vel[i, j] = new_vel[k, j]
                         self.c_pos[s, j] = x
                         self.c_vel[s, j] = new_vel[k, j]
                         self.c_lo[s, j] = x
                         self.c_hi[s, j] = x
                 else:
-                    sc[s, 0] = 0.0
                     for j in range(d):
                         dp = new_pos[k, j] - self.c_pos[s, j]
                         sc[s, 1 + j] = dp
@@ -1009,15 +1049,12 @@ cdef class HybridIndex:
                     else:
                         self.mov_overflow = True
         for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+            if sgl[i]:
+                continue  # assigned its cluster's new state above
             s = lab[i]
-            if sc[s, 0] != 0.0:
-                for j in range(d):
-                    pos[i, j] = sc[s, 1 + j]
-                    vel[i, j] = sc[s, 1 + d + j]
-            else:
-                for j in range(d):
-                    pos[i, j] = pos[i, j] + sc[s, 1 + j]
-                    vel[i, j] = vel[i, j] + sc[s, 1 + d + j]
+            for j in range(d):
+                pos[i, j] = pos[i, j] + sc[s, 1 + j]
+                vel[i, j] = vel[i, j] + sc[s, 1 + d + j]
 
     def split_hits(self, const i64[::1] idx, const unsigned char[::1] hit,
                    const double[:, ::1] pos, const double[:, ::1] vel,
@@ -1040,12 +1077,19 @@ cdef class HybridIndex:
         for t in range(m):
             c = self.wbuf[t]
             self.c_mark[c] = 0
+            if self.c_count[c] == 1:
+                # a singleton resting on a collider usually stays in its home box
+                self.recompute(c)
+                self.mark_contact(c)
+                if self.c_leaf[c] == -1:
+                    self.push_pend(c)
+                elif self.is_mover(c):
+                    self.leaf_remove(c)
+                    self.push_pend(c)
+                continue
             if self.c_leaf[c] != -1:
                 self.leaf_remove(c)
             self.push_pend(c)
-            if self.c_count[c] == 1:
-                self.recompute(c)
-                continue
             r = self.c_region[c]
             kh = kt = hh = ht = -1
             i = self.c_head[c]
@@ -1069,6 +1113,7 @@ cdef class HybridIndex:
                 kh = kt = hh
                 hh = self.nxt[hh]
                 self.nxt[kh] = -1
+                self.mark_contact(c)
             self.c_head[c] = kh
             self.c_tail[c] = kt
             self.recompute(c)
@@ -1081,6 +1126,7 @@ cdef class HybridIndex:
                 self.c_head[s] = i
                 self.c_tail[s] = i
                 self.recompute(s)
+                self.mark_contact(s)
                 self.push_pend(s)
                 self.n_splits += 1
                 i = nx
@@ -1095,6 +1141,7 @@ cdef class HybridIndex:
         self._bind(pos, vel, mass)
         for j in range(m):
             self.labels[j] = self.labels[keep[j]]
+            self.single[j] = self.single[keep[j]]
         for s in range(self.s_used):
             self.c_work[s] = 0
         for j in range(m):
@@ -1188,6 +1235,9 @@ cdef class HybridIndex:
         while self.n_ins > 0:
             self.n_ins -= 1
             self.insert(self.st_ins[self.n_ins])
+        for k in range(self.n_contact):
+            self.c_flag[self.st_contact[k]] &= ~4
+        self.n_contact = 0
         if self.s_used > 2 * self.n_clusters + 64:
             self.compact()
 
@@ -1272,6 +1322,10 @@ cdef class HybridIndex:
 
     def slot_labels(self):
         return np.asarray(self.labels[: self.n])
+
+    def singles(self):
+        """The per-particle singleton flags (bool copy)."""
+        return np.asarray(self.single[: self.n]).astype(bool)
 
     def members(self, i64 s):
         """Particle rows of slot ``s`` in list order."""

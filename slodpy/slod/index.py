@@ -339,6 +339,8 @@ class ClusterIndex:
             i = int(np.flatnonzero(owner != lab)[0])
             fail(f"particle {i} labelled {lab[i]} but listed in {owner[i]}")
         counts = np.bincount(lab, minlength=su)
+        if n and not np.array_equal(core.singles(), counts[lab] == 1):
+            fail("per-particle singleton flags disagree with the cluster sizes")
         if np.any(counts[alive] == 0):
             fail("an alive cluster has no members")
         if not np.array_equal(counts[alive], a["count"][alive]):

@@ -12,7 +12,7 @@ from slodpy.slod.params import SLODParams
 
 __all__ = ["SLODLayer"]
 
-_PARALLEL_MIN = 50_000
+_PARALLEL_MIN = 500_000
 
 
 class SLODLayer:
@@ -74,8 +74,11 @@ class SLODLayer:
         Colliders act on the particles, not on the clusters: after the
         clusters are stepped (without colliders) and their members moved,
         every collider corrects the particles that ended inside it, and each
-        corrected particle is split off its cluster as a singleton. So no
-        particle ends a step inside a collider, at any detail.
+        corrected particle is split off its cluster as a singleton, which
+        neither seeks nor accepts merges during this step's maintenance (so
+        particles resting on a collider stay full detail instead of merging
+        and splitting every step). So no particle ends a step inside a
+        collider, at any detail.
 
         Returns
         -------
@@ -92,12 +95,12 @@ class SLODLayer:
         pos, vel, mass = p.pos, p.vel, p.mass
         clock = time.perf_counter
         t0 = clock()
-        core.reduce(pos, vel, mass)
         order = idx.order
         key = ("slod", id(core), core.version)
-        com_pos = core.slot_pos()[order]
-        com_vel = core.slot_vel()[order]
-        com_mass = core.slot_mass()[order]
+        com_pos = np.empty((order.size, p.d))
+        com_vel = np.empty((order.size, p.d))
+        com_mass = np.empty(order.size)
+        core.reduce_into(pos, vel, mass, order, com_pos, com_vel, com_mass)
         t1 = clock()
         colliders = engine.colliders
         engine.colliders = []
