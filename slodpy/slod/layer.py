@@ -71,20 +71,20 @@ class SLODLayer:
     def step(self, engine, t, dt) -> dict:
         """One SLOD step: CoM reduce, engine step of the clusters, scatter, colliders, maintenance.
 
-        Colliders act on the particles, not on the clusters: after the
-        clusters are stepped (without colliders) and their members moved,
-        every collider corrects the particles that ended inside it, and each
-        corrected particle is split off its cluster as a singleton, which
-        neither seeks nor accepts merges during this step's maintenance (so
-        particles resting on a collider stay full detail instead of merging
-        and splitting every step). So no particle ends a step inside a
-        collider, at any detail.
+        Colliders act twice. The engine applies them to the clusters as
+        bodies (a cluster's CoM bounces, resting clusters stay at rest on a
+        surface), and after the scatter every collider corrects the
+        particles that still ended inside it; each such particle is split
+        off its cluster as a singleton, which neither seeks nor accepts
+        merges during this step's maintenance. So no particle ends a step
+        inside a collider, at any detail.
 
         Returns
         -------
         dict
-            ``n_entities`` (clusters stepped), ``n_collisions`` (particles a
-            collider corrected), ``n_clusters`` (after maintenance),
+            ``n_entities`` (clusters stepped), ``n_collisions`` (clusters the
+            engine's colliders corrected plus particles corrected after the
+            scatter), ``n_clusters`` (after maintenance),
             ``n_moves``, ``n_merges``, ``n_splits``, ``n_inserts`` (since the
             previous step returned, so emissions and deaths between steps are
             counted in the next step), ``max_cluster_size``, ``max_breadth``.
@@ -102,25 +102,21 @@ class SLODLayer:
         com_mass = np.empty(order.size)
         core.reduce_into(pos, vel, mass, order, com_pos, com_vel, com_mass)
         t1 = clock()
-        colliders = engine.colliders
-        engine.colliders = []
-        try:
-            engine.step(com_pos, com_vel, com_mass, t, dt, cache_key=key)
-        finally:
-            engine.colliders = colliders
+        hit_clusters = engine.step(com_pos, com_vel, com_mass, t, dt, cache_key=key)
         t2 = clock()
         # threads only pay off on big sets (the result does not depend on the count)
         nthreads = engine.nthreads if p.n >= _PARALLEL_MIN else 1
         core.scatter(order, com_pos, com_vel, pos, vel, nthreads)
         t3 = clock()
-        n_coll = 0
-        if colliders:
+        n_coll = int(np.count_nonzero(hit_clusters))
+        if engine.colliders:
+            # members a cluster-level bounce did not keep out: correct and split them off
             hit = np.zeros(p.n, dtype=bool)
-            for col in colliders:
+            for col in engine.colliders:
                 hit |= col.collide(pos, vel)
             hits = np.flatnonzero(hit)
-            n_coll = int(hits.size)
-            if n_coll:
+            if hits.size:
+                n_coll += int(hits.size)
                 core.split_hits(hits.astype(np.int64), hit.view(np.uint8), pos, vel, mass)
         t4 = clock()
         core.maintain(pos, vel, mass)
