@@ -26,6 +26,7 @@ from slodpy.slod import ClusterIndex, SLODLayer, SLODParams
     (dict(max_cluster_size=4, max_breadth=1.0, rest_speed=-1.0), "rest_speed"),
     (dict(max_cluster_size=4, max_breadth=1.0, cell_size=0.0), "cell_size"),
     (dict(max_cluster_size=4, max_breadth=1.0, leaf_size=0), "leaf_size"),
+    (dict(max_cluster_size=4, max_breadth=1.0, com_refresh=0), "com_refresh"),
 ])
 def test_bad_params_raise_value_error(kw, match):
     with pytest.raises(ValueError, match=match):

@@ -77,11 +77,13 @@ def _static_cloud(rng, n=600, d=3, moving=False):
     return slodpy.ParticleSet(pos, vel, rng.uniform(0.5, 2.0, n))
 
 
-def test_no_forces_conserve_mass_momentum_and_uniform_com(rng):
+@pytest.mark.parametrize("refresh", [1, 16])
+def test_no_forces_conserve_mass_momentum_and_uniform_com(rng, refresh):
     p = _static_cloud(rng, moving=True)
     p.vel[:] += rng.normal(0, 0.3, p.vel.shape)
     sim = slodpy.Simulation(p, dt=0.05, slod=SLODParams(4, 0.4, relative_angle=90,
-                                                         velocity_ratio=0.2))
+                                                         velocity_ratio=0.2,
+                                                         com_refresh=refresh))
     m0, q0, c0 = p.total_mass(), p.momentum(), p.center_of_mass()
     scale_q = float((p.mass * np.linalg.norm(p.vel, axis=1)).sum())
     scale_x = float(np.abs(p.pos).max()) + 1.0
@@ -136,6 +138,22 @@ def test_shared_velocity_cloud_moves_as_full_detail(rng):
     a, b = full.particles, sim.particles
     assert np.abs(a.pos - b.pos).max() <= 1e-12 * float(np.abs(a.pos).max())
     assert np.abs(a.vel - b.vel).max() <= 1e-12 * float(np.abs(a.vel).max())
+
+
+def test_com_refresh_changes_only_rounding(rng):
+    # the stored centres are kept exact by construction: refreshing them from the
+    # members every step or every 16 steps gives the same run up to rounding
+    runs = []
+    for refresh in (1, 16):
+        sim = _fountain(SLODParams(8, 0.2, relative_angle=40.0, com_refresh=refresh),
+                        lifetime=2.0)
+        sim.forces.append(slodpy.Drag(0.2, quadratic=True))
+        for _ in range(60):
+            sim.step()
+        runs.append(sim.particles)
+    a, b = runs
+    assert np.array_equal(a.ids, b.ids)
+    assert np.abs(a.pos - b.pos).max() <= 1e-9 * max(1.0, float(np.abs(a.pos).max()))
 
 
 def test_refine_and_coarsen_go_through_maintenance(rng):

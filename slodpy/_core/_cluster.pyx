@@ -83,6 +83,13 @@ cdef int cmp_double(const void* a, const void* b) noexcept nogil:
     return (x > y) - (x < y)
 
 
+def _rows64(Py_ssize_t rows):
+    """Zeroed (rows, 8) float64 scratch whose rows are 64-byte cache lines."""
+    raw = np.zeros(rows * 8 + 8)
+    off = (-raw.ctypes.data % 64) // 8
+    return raw[off: off + rows * 8].reshape(rows, 8)
+
+
 def _grow(arr, Py_ssize_t cap, fill):
     """Return ``arr`` enlarged to ``cap`` rows, new rows set to ``fill``."""
     arr = np.asarray(arr)
@@ -90,6 +97,21 @@ def _grow(arr, Py_ssize_t cap, fill):
     new[...] = fill
     new[: arr.shape[0]] = arr
     return new
+
+
+cdef void _shift_members(Py_ssize_t a, Py_ssize_t b, Py_ssize_t d, const i64[::1] lab,
+                         const unsigned char[::1] sgl, const double[:, ::1] sc,
+                         double[:, ::1] pos, double[:, ::1] vel) noexcept nogil:
+    """Serial member shift of rows a:b (singletons were assigned already)."""
+    cdef Py_ssize_t i, j
+    cdef i64 s
+    for i in range(a, b):
+        if sgl[i]:
+            continue
+        s = lab[i]
+        for j in range(d):
+            pos[i, j] += sc[s, 1 + j]
+            vel[i, j] += sc[s, 1 + d + j]
 
 
 cdef class HybridIndex:
@@ -218,8 +240,8 @@ cdef class HybridIndex:
             self.c_lo = np.zeros((cap, d))
             self.c_hi = np.zeros((cap, d))
             self.c_flag = np.zeros(cap, dtype=np.uint8)
-            self.c_acc = np.zeros((cap, 2 * d + 1))
-            self.c_sc = np.zeros((cap, 2 * d + 1))
+            self.c_acc = _rows64(cap)  # scratch, one cache line per slot
+            self.c_sc = _rows64(cap)
             self.c_blo = np.zeros((cap, d))
             self.c_bhi = np.zeros((cap, d))
             self.st_mov = np.zeros(cap, dtype=np.int64)
@@ -243,8 +265,8 @@ cdef class HybridIndex:
             self.c_lo = _grow(self.c_lo, cap, 0.0)
             self.c_hi = _grow(self.c_hi, cap, 0.0)
             self.c_flag = _grow(self.c_flag, cap, 0)
-            self.c_acc = _grow(self.c_acc, cap, 0.0)
-            self.c_sc = _grow(self.c_sc, cap, 0.0)
+            self.c_acc = _rows64(cap)
+            self.c_sc = _rows64(cap)
             self.c_blo = _grow(self.c_blo, cap, 0.0)
             self.c_bhi = _grow(self.c_bhi, cap, 0.0)
             self.st_mov = _grow(self.st_mov, cap, 0)
@@ -955,12 +977,19 @@ cdef class HybridIndex:
 
     def reduce_into(self, const double[:, ::1] pos, const double[:, ::1] vel,
                     const double[::1] mass, const i64[::1] order, double[:, ::1] out_pos,
-                    double[:, ::1] out_vel, double[::1] out_mass):
-        """:meth:`reduce`, then copy the state of slot ``order[k]`` to row k of the outputs."""
+                    double[:, ::1] out_vel, double[::1] out_mass, bint refresh=True):
+        """:meth:`reduce` (if ``refresh``), then copy slot ``order[k]``'s state to row k.
+
+        Without ``refresh`` the stored centres of mass are used: every
+        operation that changes a cluster's members or their state keeps them
+        (recomputing from the members or by the merge formula), and the
+        scatter moves the members by exactly the CoM's change.
+        """
         cdef Py_ssize_t k, j, d = self.d, m = order.shape[0]
         cdef i64 s
         with nogil:
-            self._reduce(pos, vel, mass)
+            if refresh:
+                self._reduce(pos, vel, mass)
             for k in range(m):
                 s = order[k]
                 out_mass[k] = self.c_mass[s]
@@ -975,31 +1004,48 @@ cdef class HybridIndex:
         cdef i64 c
         cdef double m
         cdef double[:, ::1] acc = self.c_acc
+        cdef i64[::1] lab = self.labels
+        cdef unsigned char[::1] sgl = self.single
+        cdef double[:, ::1] cp = self.c_pos, cv = self.c_vel
         for s in range(self.s_used):
             for j in range(w):
                 acc[s, j] = 0.0
-        for i in range(n):
-            if self.single[i]:
-                continue  # a singleton's state is copied from its particle below
-            c = self.labels[i]
-            m = mass[i]
-            acc[c, 0] += m
-            for j in range(d):
-                acc[c, 1 + j] += m * pos[i, j]
-                acc[c, 1 + d + j] += m * vel[i, j]
+        if d == 3:
+            for i in range(n):
+                if sgl[i]:
+                    continue  # a singleton's state is copied from its particle below
+                c = lab[i]
+                m = mass[i]
+                acc[c, 0] += m
+                acc[c, 1] += m * pos[i, 0]
+                acc[c, 2] += m * pos[i, 1]
+                acc[c, 3] += m * pos[i, 2]
+                acc[c, 4] += m * vel[i, 0]
+                acc[c, 5] += m * vel[i, 1]
+                acc[c, 6] += m * vel[i, 2]
+        else:
+            for i in range(n):
+                if sgl[i]:
+                    continue
+                c = lab[i]
+                m = mass[i]
+                acc[c, 0] += m
+                for j in range(d):
+                    acc[c, 1 + j] += m * pos[i, j]
+                    acc[c, 1 + d + j] += m * vel[i, j]
         for s in range(self.s_used):
             if not self.c_alive[s]:
                 continue
             if self.c_count[s] == 1:
                 i = self.c_head[s]
                 for j in range(d):
-                    self.c_pos[s, j] = pos[i, j]
-                    self.c_vel[s, j] = vel[i, j]
+                    cp[s, j] = pos[i, j]
+                    cv[s, j] = vel[i, j]
             else:
                 m = acc[s, 0]  # the mass itself changes only with the membership
                 for j in range(d):
-                    self.c_pos[s, j] = acc[s, 1 + j] / m
-                    self.c_vel[s, j] = acc[s, 1 + d + j] / m
+                    cp[s, j] = acc[s, 1 + j] / m
+                    cv[s, j] = acc[s, 1 + d + j] / m
 
     def scatter(self, const i64[::1] order, const double[:, ::1] new_pos,
                 const double[:, ::1] new_vel, double[:, ::1] pos, double[:, ::1] vel,
@@ -1048,6 +1094,10 @@ cdef class HybridIndex:
                         self.n_mov += 1
                     else:
                         self.mov_overflow = True
+        if nthreads <= 1:
+            with nogil:
+                _shift_members(0, n, d, lab, sgl, sc, pos, vel)
+            return
         for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
             if sgl[i]:
                 continue  # assigned its cluster's new state above
@@ -1322,6 +1372,32 @@ cdef class HybridIndex:
 
     def slot_labels(self):
         return np.asarray(self.labels[: self.n])
+
+    def slot_bounds(self):
+        """Views of the members' bounding boxes ``(lo, hi)``, each (s_used, d)."""
+        return np.asarray(self.c_lo[: self.s_used]), np.asarray(self.c_hi[: self.s_used])
+
+    def alive_mask(self):
+        """View of the alive flags of the slots (uint8, s_used)."""
+        return np.asarray(self.c_alive[: self.s_used])
+
+    def members_of(self, const unsigned char[::1] mask):
+        """Rows of the members of every alive slot ``s`` with ``mask[s]``, slot by slot."""
+        cdef Py_ssize_t s, k = 0, total = 0, su = min(self.s_used, mask.shape[0])
+        cdef i64 i
+        for s in range(su):
+            if mask[s] and self.c_alive[s]:
+                total += self.c_count[s]
+        out = np.empty(total, dtype=np.int64)
+        cdef i64[::1] o = out
+        for s in range(su):
+            if mask[s] and self.c_alive[s]:
+                i = self.c_head[s]
+                while i != -1:
+                    o[k] = i
+                    k += 1
+                    i = self.nxt[i]
+        return out
 
     def singles(self):
         """The per-particle singleton flags (bool copy)."""

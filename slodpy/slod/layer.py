@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 
+from slodpy.colliders import Plane
 from slodpy.particles import ParticleSet
 from slodpy.slod.index import ClusterIndex
 from slodpy.slod.params import SLODParams
@@ -13,6 +14,19 @@ from slodpy.slod.params import SLODParams
 __all__ = ["SLODLayer"]
 
 _PARALLEL_MIN = 500_000
+
+
+def _boxes_may_touch(col, lo, hi):
+    """Bool (m,): may a point of box ``[lo, hi]`` be inside ``col``? None if unknown."""
+    test = getattr(col, "boxes_may_touch", None)
+    if test is not None:
+        return np.asarray(test(lo, hi), dtype=bool)
+    if isinstance(col, Plane):
+        n = col.normal
+        low = np.where(n >= 0, lo * n, hi * n).sum(axis=1)  # min of n.x over the box
+        scale = np.abs(lo).max(initial=0.0) + np.abs(hi).max(initial=0.0) + abs(col.offset)
+        return low < col.offset + 1e-9 * (1.0 + scale)
+    return None
 
 
 class SLODLayer:
@@ -31,7 +45,8 @@ class SLODLayer:
     index : ClusterIndex
         The live clusters.
     timings : dict
-        Seconds the last :meth:`step` spent in each phase: ``reduce``,
+        Seconds the last :meth:`step` spent in each phase: ``reduce`` (the
+        CoM reduce when due, see ``SLODParams.com_refresh``, and the gather),
         ``engine``, ``scatter``, ``colliders``, ``maintain`` (for benchmarks;
         ``reduce + scatter + maintain`` is the SLOD bookkeeping).
     """
@@ -47,6 +62,7 @@ class SLODLayer:
         self.index.add(0, p.n, p.pos, p.vel, p.mass)
         self.index.take_counts()  # the initial clustering is not a step's work
         self.timings: dict = {}
+        self._since_refresh = 0
 
     @property
     def settings(self) -> SLODParams:
@@ -67,6 +83,31 @@ class SLODLayer:
         """Follow ``ParticleSet.kill``: ``keep`` = old rows of the survivors, in order."""
         p = self.particles
         self.index.kill(keep, p.pos, p.vel, p.mass)
+
+    @staticmethod
+    def _collide_members(core, col, pos, vel, hit) -> None:
+        """Apply ``col`` to the particles, marking the corrected ones in ``hit``.
+
+        Only the members of clusters whose bounding box may reach the collider
+        are tested when the collider can tell (``Plane``, or any collider with
+        a ``boxes_may_touch(lo, hi)`` method); otherwise every particle is.
+        """
+        lo, hi = core.slot_bounds()
+        may = _boxes_may_touch(col, lo, hi)
+        if may is None:
+            hit |= col.collide(pos, vel)
+            return
+        may &= core.alive_mask().view(bool)
+        if not may.any():
+            return
+        rows = core.members_of(may.view(np.uint8))
+        sub_p, sub_v = pos[rows], vel[rows]
+        h = col.collide(sub_p, sub_v)
+        if h.any():
+            r = rows[h]
+            pos[r] = sub_p[h]
+            vel[r] = sub_v[h]
+            hit[r] = True
 
     def step(self, engine, t, dt) -> dict:
         """One SLOD step: CoM reduce, engine step of the clusters, scatter, colliders, maintenance.
@@ -100,7 +141,11 @@ class SLODLayer:
         com_pos = np.empty((order.size, p.d))
         com_vel = np.empty((order.size, p.d))
         com_mass = np.empty(order.size)
-        core.reduce_into(pos, vel, mass, order, com_pos, com_vel, com_mass)
+        self._since_refresh += 1
+        refresh = self._since_refresh >= self.settings.com_refresh
+        if refresh:
+            self._since_refresh = 0
+        core.reduce_into(pos, vel, mass, order, com_pos, com_vel, com_mass, refresh)
         t1 = clock()
         hit_clusters = engine.step(com_pos, com_vel, com_mass, t, dt, cache_key=key)
         t2 = clock()
@@ -113,7 +158,7 @@ class SLODLayer:
             # members a cluster-level bounce did not keep out: correct and split them off
             hit = np.zeros(p.n, dtype=bool)
             for col in engine.colliders:
-                hit |= col.collide(pos, vel)
+                self._collide_members(core, col, pos, vel, hit)
             hits = np.flatnonzero(hit)
             if hits.size:
                 n_coll += int(hits.size)

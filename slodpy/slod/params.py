@@ -48,6 +48,13 @@ class SLODParams:
     leaf_size : int >= 1, default 8
         A kd leaf holding more clusters than this is split at the median
         centre of mass, so a merge looks at no more than this many neighbours.
+    com_refresh : int >= 1, default 16
+        Recompute every cluster's centre of mass from its members (one pass
+        over the particles) every this many steps; ``1`` = every step, as in
+        the paper. In between the stored centres are exact up to rounding:
+        every change of a cluster's members or of their state recomputes or
+        updates it, and the scatter moves the members by exactly the change
+        of their centre. The refresh bounds the rounding drift.
 
     Notes
     -----
@@ -72,6 +79,7 @@ class SLODParams:
     rest_speed: float = 1e-3
     cell_size: float | None = None
     leaf_size: int = 8
+    com_refresh: int = 16
 
     def __post_init__(self):
         s = object.__setattr__
@@ -92,6 +100,7 @@ class SLODParams:
         if self.cell_size is not None:
             s(self, "cell_size", V.positive(self.cell_size, "cell_size"))
         s(self, "leaf_size", V.integer(self.leaf_size, "leaf_size", minimum=1))
+        s(self, "com_refresh", V.integer(self.com_refresh, "com_refresh", minimum=1))
 
     @property
     def grid_cell(self) -> float:
