@@ -211,3 +211,29 @@ def test_settings_type_and_switch_off(rng):
     sim.slod = None
     assert sim.clusters is None
     assert sim.step()["n_entities"] == 50
+
+
+def test_regionset_gives_each_region_its_limits(rng):
+    from slodpy.slod import Box, Region, RegionSet
+
+    n = 3000
+    pos = rng.uniform(-1.5, 1.5, (n, 3))
+    vel = np.tile([0.6, 0.0, 0.0], (n, 1)) + rng.normal(0, 0.01, (n, 3))
+    p = slodpy.ParticleSet(pos, vel)
+    rs = RegionSet(SLODParams(16, 0.5, rest_speed=0.05),
+                   [Region(Box([0.0, 0.0, 0.0], [0.5, 0.5, 0.5]), SLODParams(1, 0.5), "fine")])
+    sim = slodpy.Simulation(p, dt=0.05, slod=rs)
+    assert sim.slod is rs
+    idx = sim.clusters
+    for k in range(24):
+        if k == 12:
+            rs.move("fine", [0.8, 0.0, 0.0])
+            sim.slod = rs  # same object, new version
+        s = sim.step()
+        idx.check(p.pos, p.vel, p.mass)
+        reg = idx.region
+        assert np.all(idx.sizes[reg == 1] == 1)  # full detail inside the region
+        assert np.mean(reg == rs.assign(idx.com_pos)) > 0.95
+    assert s["n_clusters"] < n and np.any(reg == 1) and np.any(reg == 0)
+    assert idx.sizes[reg == 0].max() > 4
+    assert sim._slod.log_series(s["step"])  # the regions' rows for the log

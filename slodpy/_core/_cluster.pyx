@@ -948,17 +948,19 @@ cdef class HybridIndex:
         self.Mm = mass
 
     def add_particles(self, Py_ssize_t start, Py_ssize_t stop, const double[:, ::1] pos,
-                      const double[:, ::1] vel, const double[::1] mass, i64 region=0):
+                      const double[:, ::1] vel, const double[::1] mass,
+                      const i64[::1] regions=None):
         """Rows ``start:stop`` (== the current n onwards) become singleton clusters.
 
-        They sit in no leaf until :meth:`maintain` inserts them.
+        ``regions[k]`` is the region of row ``start + k`` (all 0 if None). They
+        sit in no leaf until :meth:`maintain` inserts them.
         """
         cdef Py_ssize_t i
         cdef i64 s
         self._bind(pos, vel, mass)
         self._reserve_particles(stop)
         for i in range(start, stop):
-            s = self.new_cluster(region)
+            s = self.new_cluster(0 if regions is None else regions[i - start])
             self.labels[i] = s
             self.nxt[i] = -1
             self.c_head[s] = i
@@ -1232,6 +1234,24 @@ cdef class HybridIndex:
                 if self.c_leaf[s] != -1:
                     self.leaf_remove(s)
                 self.push_pend(s)
+
+    def set_regions(self, const i64[::1] order, const i64[::1] regions):
+        """Move cluster ``order[k]`` to region ``regions[k]``; requeue those that changed.
+
+        Returns the number of clusters that changed region.
+        """
+        cdef Py_ssize_t k
+        cdef i64 c, changed = 0
+        for k in range(order.shape[0]):
+            c = order[k]
+            if self.c_region[c] == regions[k]:
+                continue
+            if self.c_leaf[c] != -1:
+                self.leaf_remove(c)
+            self.c_region[c] = regions[k]
+            self.push_pend(c)
+            changed += 1
+        return changed
 
     def queue_violators(self):
         """Queue the clusters over their region's limits (after the limits were tightened)."""

@@ -122,17 +122,40 @@ class ClusterIndex:
         return self.region_params[0]
 
     # -- changes (all end with the invariants restored) ------------------------
-    def add(self, start, stop, pos, vel, mass) -> None:
+    def add(self, start, stop, pos, vel, mass, regions=None) -> None:
         """Rows ``start:stop`` of the particle arrays are new: cluster them.
 
-        ``start`` must equal the current number of particles. Each new particle
-        is inserted as a singleton and merges into a compatible cluster of its
-        kd leaf if there is one.
+        ``start`` must equal the current number of particles; ``regions``
+        (int64, ``stop - start``) gives each new particle's region (0 if None).
+        Each new particle is inserted as a singleton and merges into a
+        compatible cluster of its kd leaf if there is one.
         """
         if start != self._core.n:
             raise ValueError(f"new rows must start at {self._core.n}, got {start}")
-        self._core.add_particles(start, stop, pos, vel, mass, 0)
+        if regions is not None:
+            regions = np.ascontiguousarray(regions, dtype=np.int64)
+            if regions.shape != (stop - start,) or (regions.size and (
+                    regions.min() < 0 or regions.max() >= len(self.region_params))):
+                raise ValueError("regions must hold one known region id per new row")
+        self._core.add_particles(start, stop, pos, vel, mass, regions)
         self._core.maintain(pos, vel, mass)
+
+    def set_regions(self, regions, pos, vel, mass) -> int:
+        """Put cluster k in region ``regions[k]`` (cluster order); regroup those that moved.
+
+        A cluster that changes region is taken out of its cell and reinserted
+        under the new region's limits (split if over them). Returns how many
+        changed.
+        """
+        regions = np.ascontiguousarray(regions, dtype=np.int64)
+        if regions.shape != (self.n_clusters,):
+            raise ValueError(f"regions must have shape ({self.n_clusters},)")
+        if regions.size and (regions.min() < 0 or regions.max() >= len(self.region_params)):
+            raise ValueError("regions holds an unknown region id")
+        changed = self._core.set_regions(self.order, regions)
+        if changed:
+            self._core.maintain(pos, vel, mass)
+        return int(changed)
 
     def kill(self, keep, pos, vel, mass) -> None:
         """Forget dead particles; ``keep`` = old row indices of the survivors, increasing."""
@@ -151,10 +174,26 @@ class ClusterIndex:
         """
         if not isinstance(params, SLODParams):
             raise TypeError(f"settings must be SLODParams, got {type(params).__name__}")
-        old = self.params
-        self.set_region_params(0, params)
-        if (params.grid_cell != old.grid_cell or params.mass_ratio != old.mass_ratio
-                or params.coarser_or_looser(old)):
+        self.configure_regions([params] + self.region_params[1:], pos, vel, mass)
+
+    def configure_regions(self, params_by_id, pos, vel, mass) -> None:
+        """:meth:`configure` for every region at once (``params_by_id[r]`` for region r)."""
+        params_by_id = list(params_by_id)
+        for r, prm in enumerate(params_by_id):
+            if not isinstance(prm, SLODParams):
+                raise TypeError(f"params_by_id[{r}] must be SLODParams")
+        if len(params_by_id) < len(self.region_params):
+            raise ValueError("regions cannot be dropped from the tables (ids are never reused)")
+        evict = False
+        for r, prm in enumerate(params_by_id):
+            if r < len(self.region_params):
+                old = self.region_params[r]
+                if prm == old:
+                    continue
+                evict |= (prm.grid_cell != old.grid_cell or prm.mass_ratio != old.mass_ratio
+                          or prm.coarser_or_looser(old))
+            self.set_region_params(r, prm)
+        if evict:
             self._core.evict_all()
         else:
             self._core.queue_violators()

@@ -16,6 +16,17 @@ __all__ = ["SLODLayer"]
 _PARALLEL_MIN = 500_000
 
 
+def _split_settings(settings):
+    """``(region-0 params, RegionSet or None)`` of SLODParams or a RegionSet."""
+    from slodpy.slod.regions import RegionSet
+
+    if isinstance(settings, SLODParams):
+        return settings, None
+    if isinstance(settings, RegionSet):
+        return settings.background, settings
+    raise TypeError(f"slod settings must be SLODParams or RegionSet, got {type(settings).__name__}")
+
+
 def _boxes_may_touch(col, lo, hi):
     """Bool (m,): may a point of box ``[lo, hi]`` be inside ``col``? None if unknown."""
     test = getattr(col, "boxes_may_touch", None)
@@ -34,8 +45,10 @@ class SLODLayer:
 
     Parameters
     ----------
-    settings : SLODParams
-        The limits in force.
+    settings : SLODParams or RegionSet
+        The limits in force: one set for all of space, or a RegionSet whose
+        regions (ids 1, 2, ...) carry their own limits and, being part of the
+        cell key, their own grid and trees; region 0 is the background.
     particles : ParticleSet
         The live particle set (the layer follows its emissions and deaths
         through :meth:`on_emit` and :meth:`on_kill`).
@@ -52,37 +65,71 @@ class SLODLayer:
     """
 
     def __init__(self, settings, particles):
-        if not isinstance(settings, SLODParams):
-            raise TypeError(f"slod settings must be SLODParams, got {type(settings).__name__}")
         if not isinstance(particles, ParticleSet):
             raise TypeError("particles must be a ParticleSet")
+        params, regions = _split_settings(settings)
         self.particles = particles
         p = particles
-        self.index = ClusterIndex(settings, p.d)
-        self.index.add(0, p.n, p.pos, p.vel, p.mass)
+        self._settings = settings
+        self._regions = regions
+        self.index = ClusterIndex(params, p.d)
+        if regions is not None:
+            self.index.configure_regions(regions.params_by_id(), p.pos, p.vel, p.mass)
+        self.index.add(0, p.n, p.pos, p.vel, p.mass, self._assign(p.pos))
         self.index.take_counts()  # the initial clustering is not a step's work
         self.timings: dict = {}
         self._since_refresh = 0
 
     @property
-    def settings(self) -> SLODParams:
-        """The SLODParams in force."""
+    def settings(self):
+        """The settings in force (SLODParams, or the RegionSet given)."""
+        return self._settings
+
+    @property
+    def params(self) -> SLODParams:
+        """The SLODParams of region 0 (the background of a RegionSet)."""
         return self.index.params
 
+    def _assign(self, points):
+        if self._regions is None or len(points) == 0:
+            return None
+        return self._regions.assign(points)
+
     def configure(self, settings) -> None:
-        """Change the parameters while running (incremental, not a rebuild)."""
+        """Change the parameters while running (incremental, not a rebuild).
+
+        A RegionSet (the same object changed in place, or a new one) installs
+        every region's limits and moves the clusters to the regions their
+        centres of mass are in now.
+        """
+        params, regions = _split_settings(settings)
         p = self.particles
-        self.index.configure(settings, p.pos, p.vel, p.mass)
+        idx = self.index
+        if regions is None:
+            table = [params] + [params] * (len(idx.region_params) - 1)
+        else:
+            table = regions.params_by_id()
+        self._settings = settings
+        self._regions = regions
+        idx.configure_regions(table, p.pos, p.vel, p.mass)
+        if idx.n_clusters:
+            rid = (np.zeros(idx.n_clusters, dtype=np.int64) if regions is None
+                   else regions.assign(idx.com_pos))
+            idx.set_regions(rid, p.pos, p.vel, p.mass)
 
     def on_emit(self, rows: slice) -> None:
         """Cluster the particles just emitted at ``rows`` of the ParticleSet."""
         p = self.particles
-        self.index.add(rows.start, rows.stop, p.pos, p.vel, p.mass)
+        self.index.add(rows.start, rows.stop, p.pos, p.vel, p.mass, self._assign(p.pos[rows]))
 
     def on_kill(self, keep) -> None:
         """Follow ``ParticleSet.kill``: ``keep`` = old rows of the survivors, in order."""
         p = self.particles
         self.index.kill(keep, p.pos, p.vel, p.mass)
+
+    def log_series(self, step) -> dict:
+        """Per-step rows for the log: the regions' shapes and limits (empty without regions)."""
+        return {} if self._regions is None else self._regions.log_rows(step)
 
     @staticmethod
     def _collide_members(core, col, pos, vel, hit) -> None:
@@ -142,7 +189,7 @@ class SLODLayer:
         com_vel = np.empty((order.size, p.d))
         com_mass = np.empty(order.size)
         self._since_refresh += 1
-        refresh = self._since_refresh >= self.settings.com_refresh
+        refresh = self._since_refresh >= self.params.com_refresh
         if refresh:
             self._since_refresh = 0
         core.reduce_into(pos, vel, mass, order, com_pos, com_vel, com_mass, refresh)
@@ -163,6 +210,8 @@ class SLODLayer:
             if hits.size:
                 n_coll += int(hits.size)
                 core.split_hits(hits.astype(np.int64), hit.view(np.uint8), pos, vel, mass)
+        if self._regions is not None and order.size:
+            core.set_regions(order, self._regions.assign(com_pos))
         t4 = clock()
         core.maintain(pos, vel, mass)
         t5 = clock()
@@ -171,6 +220,6 @@ class SLODLayer:
         stats = {"n_entities": int(order.size), "n_collisions": n_coll,
                  "n_clusters": idx.n_clusters}
         stats.update(idx.take_counts())
-        stats["max_cluster_size"] = self.settings.max_cluster_size
-        stats["max_breadth"] = self.settings.max_breadth
+        stats["max_cluster_size"] = self.params.max_cluster_size
+        stats["max_breadth"] = self.params.max_breadth
         return stats
