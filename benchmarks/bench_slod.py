@@ -5,9 +5,10 @@ Run::
     pytest benchmarks/bench_slod.py --benchmark-json=benchmarks/results/slod_bench.json
 
 The state is a drifting cloud (a smoke-like puff): particles uniform in a
-cube, at about 8 per ``max_breadth^3`` cell, moving with a shared velocity
-plus a little noise, so clusters form and a small fraction of them leave
-their kd leaf each step. Groups compare, at each size:
+cube, moving with a shared velocity plus a little noise, so clusters form
+and a small fraction of them leave their home box each step; ``sparse``
+(8 particles per ``max_breadth^3`` cell, K = 16) and ``dense`` (64 per
+cell, K = 128). Groups compare, at each size:
 
 * ``bookkeeping``: CoM reduce + scatter + maintenance of one step, against
   ``np.copyto`` of pos and vel (the memory floor);
@@ -29,13 +30,17 @@ from slodpy.slod import ClusterIndex, SLODParams
 
 SIZES = [100_000, 1_000_000]
 BREADTH = 0.05
-PARAMS = SLODParams(16, BREADTH, velocity_ratio=0.5, relative_angle=30.0)
-DENSITY = 8.0  # particles per BREADTH^3
+#: sparse: ~8 particles per BREADTH^3 cell, small clusters (K = 16), friends-of-friends
+#: at linking length BREADTH is affordable; dense: ~64 per cell, K = 128, clusters of ~50.
+CLOUDS = {
+    "sparse": (8.0, SLODParams(16, BREADTH, velocity_ratio=0.5, relative_angle=30.0)),
+    "dense": (64.0, SLODParams(128, BREADTH, velocity_ratio=0.5, relative_angle=30.0)),
+}
 
 
-def _cloud(n, seed=0):
+def _cloud(n, density, seed=0):
     rng = np.random.default_rng(seed)
-    side = BREADTH * (n / DENSITY) ** (1 / 3)
+    side = BREADTH * (n / density) ** (1 / 3)
     pos = rng.uniform(0.0, side, (n, 3))
     vel = np.array([1.0, 0.3, 0.5]) + rng.normal(0.0, 0.05, (n, 3))
     return pos, vel, rng.uniform(0.5, 1.5, n)
@@ -44,25 +49,30 @@ def _cloud(n, seed=0):
 _CACHE = {}
 
 
-def _index(n):
-    if n not in _CACHE:
-        pos, vel, mass = _cloud(n)
-        _CACHE[n] = (ClusterIndex.build(PARAMS, pos, vel, mass), pos, vel, mass)
-    return _CACHE[n]
+def _index(n, cloud="sparse"):
+    if (n, cloud) not in _CACHE:
+        density, params = CLOUDS[cloud]
+        pos, vel, mass = _cloud(n, density)
+        _CACHE[n, cloud] = (ClusterIndex.build(params, pos, vel, mass), pos, vel, mass)
+    return _CACHE[n, cloud]
 
 
 def _drift(idx, pos, vel, mass, dt):
-    """A stand-in engine step: every cluster drifts with its velocity (no forces)."""
+    """A stand-in engine step: every cluster drifts with its velocity (no forces).
+
+    The CoM reduce is done every step (``com_refresh = 1``, the costliest setting).
+    """
     core = idx._core
     core.reduce(pos, vel, mass)
     order = idx.order
     cp = core.slot_pos()[order]
     cv = core.slot_vel()[order]
     cp += dt * cv
-    core.scatter(order, cp, cv, pos, vel, 2)
+    core.scatter(order, cp, cv, pos, vel, 1)
 
 
 DT = 0.02 * BREADTH  # CoMs move 2% of a cell per step
+CLOUD_IDS = list(CLOUDS)
 
 
 @pytest.mark.parametrize("n", SIZES, ids=lambda n: f"n={n:.0e}")
@@ -73,10 +83,11 @@ def test_floor_copyto(benchmark, n):
     benchmark(lambda: (np.copyto(a, pos), np.copyto(b, vel)))
 
 
+@pytest.mark.parametrize("cloud", CLOUD_IDS)
 @pytest.mark.parametrize("n", SIZES, ids=lambda n: f"n={n:.0e}")
-def test_bookkeeping_step(benchmark, n):
+def test_bookkeeping_step(benchmark, n, cloud):
     benchmark.group = f"bookkeeping n={n:.0e}"
-    idx, pos, vel, mass = _index(n)
+    idx, pos, vel, mass = _index(n, cloud)
 
     def one_step():
         _drift(idx, pos, vel, mass, DT)
@@ -87,10 +98,11 @@ def test_bookkeeping_step(benchmark, n):
     idx.take_counts()
 
 
+@pytest.mark.parametrize("cloud", CLOUD_IDS)
 @pytest.mark.parametrize("n", SIZES, ids=lambda n: f"n={n:.0e}")
-def test_maintenance(benchmark, n):
-    benchmark.group = f"regroup n={n:.0e}"
-    idx, pos, vel, mass = _index(n)
+def test_maintenance(benchmark, n, cloud):
+    benchmark.group = f"regroup {cloud} n={n:.0e}"
+    idx, pos, vel, mass = _index(n, cloud)
     idx.take_counts()
     benchmark.pedantic(lambda: idx.maintain(pos, vel, mass),
                        setup=lambda: _drift(idx, pos, vel, mass, DT), rounds=10, iterations=1)
@@ -100,11 +112,13 @@ def test_maintenance(benchmark, n):
     idx.check(pos, vel, mass)
 
 
+@pytest.mark.parametrize("cloud", CLOUD_IDS)
 @pytest.mark.parametrize("n", SIZES, ids=lambda n: f"n={n:.0e}")
-def test_rebuild_same_subdivision(benchmark, n):
-    benchmark.group = f"regroup n={n:.0e}"
-    _, pos, vel, mass = _index(n)
-    out = benchmark.pedantic(lambda: ClusterIndex.build(PARAMS, pos, vel, mass),
+def test_rebuild_same_subdivision(benchmark, n, cloud):
+    benchmark.group = f"regroup {cloud} n={n:.0e}"
+    _, pos, vel, mass = _index(n, cloud)
+    params = CLOUDS[cloud][1]
+    out = benchmark.pedantic(lambda: ClusterIndex.build(params, pos, vel, mass),
                              rounds=3, iterations=1)
     benchmark.extra_info["n_clusters"] = out.n_clusters
 
@@ -120,17 +134,20 @@ def fof_groups(pos, linking_length):
 
 @pytest.mark.parametrize("n", SIZES, ids=lambda n: f"n={n:.0e}")
 def test_rebuild_fof_ckdtree(benchmark, n):
-    benchmark.group = f"regroup n={n:.0e}"
+    # sparse cloud only: on the dense one the pairs within BREADTH alone would need
+    # ~n * 134 * 8 bytes (over 1 GB at 1e6)
+    benchmark.group = f"regroup sparse n={n:.0e}"
     _, pos, _, _ = _index(n)
     k, _ = benchmark.pedantic(lambda: fof_groups(pos, BREADTH), rounds=2, iterations=1)
     benchmark.extra_info["n_groups"] = int(k)
 
 
+@pytest.mark.parametrize("cloud", CLOUD_IDS)
 @pytest.mark.parametrize("speed", [0.005, 0.02, 0.08, 0.3], ids=lambda s: f"drift={s}")
-def test_maintenance_vs_movers(benchmark, speed):
+def test_maintenance_vs_movers(benchmark, speed, cloud):
     n = SIZES[-1]
-    benchmark.group = f"movers n={n:.0e}"
-    idx, pos, vel, mass = _index(n)
+    benchmark.group = f"movers {cloud} n={n:.0e}"
+    idx, pos, vel, mass = _index(n, cloud)
     idx.take_counts()
     benchmark.pedantic(lambda: idx.maintain(pos, vel, mass),
                        setup=lambda: _drift(idx, pos, vel, mass, speed * BREADTH),
