@@ -216,3 +216,21 @@ def test_random_sequences_keep_every_invariant(ops, seed, d):
             shift = max(mk, mo) / (mk + mo) * np.linalg.norm(vk - vo)
             assert shift <= prm.shift_bound(smax) * (1 + 1e-12) + 1e-15
         idx.merge_log.clear()
+
+
+def test_scatter_does_not_depend_on_the_thread_count(rng):
+    pos, vel, mass = _cloud(rng, 5000, 3)
+    out = []
+    for threads in (1, 2):
+        p, v = pos.copy(), vel.copy()
+        idx = ClusterIndex.build(SLODParams(8, 0.3, relative_angle=60), p, v, mass)
+        core = idx._core
+        order = idx.order
+        cp, cv = idx.com_pos, idx.com_vel
+        cp += 0.01 * cv
+        cv *= 0.99
+        core.scatter(order, cp, cv, p, v, threads)
+        idx.maintain(p, v, mass)
+        idx.check(p, v, mass)
+        out.append((p, v, idx.labels))
+    assert all(np.array_equal(a, b) for a, b in zip(out[0], out[1], strict=True))

@@ -237,3 +237,30 @@ def test_regionset_gives_each_region_its_limits(rng):
     assert s["n_clusters"] < n and np.any(reg == 1) and np.any(reg == 0)
     assert idx.sizes[reg == 0].max() > 4
     assert sim._slod.log_series(s["step"])  # the regions' rows for the log
+
+
+def test_merge_shift_stats_and_cell_boxes(rng):
+    p = _static_cloud(rng, moving=True)
+    p.vel[:] += rng.normal(0, 0.2, p.vel.shape)
+    params = SLODParams(8, 0.5, relative_angle=90, velocity_ratio=0.2)
+    sim = slodpy.Simulation(p, [slodpy.Gravity()], dt=0.05)
+    sim.slod = SLODParams(2, 0.5, relative_angle=90, velocity_ratio=0.2)
+    idx = sim.clusters
+    idx.record_merges = True
+    sim.slod = params  # coarsening: many merges, each logged
+    sim.slod = SLODParams(2, 0.5, relative_angle=90, velocity_ratio=0.2)
+    idx.merge_log.clear()
+    sim.slod = params
+    log = list(idx.merge_log)
+    s = sim.step()  # the stats cover the merges since the previous step
+    assert s["n_merges"] >= len(log) > 0
+    shifts = [max(mk, mo) / (mk + mo) * np.linalg.norm(vk - vo) for mk, mo, vk, vo, _ in log]
+    assert s["merge_dv_max"] >= max(shifts) * (1 - 1e-12)
+    assert 0 <= s["merge_dv_mean"] <= s["merge_dv_max"]
+    boxes = idx.cell_boxes()
+    assert boxes.shape == (len(idx.cells()), 2, 3)
+    com = idx.com_pos
+    inside = np.all((com[:, None, :] >= boxes[None, :, 0]) & (com[:, None, :] < boxes[None, :, 1]),
+                    axis=2)
+    assert np.all(inside.sum(axis=1) >= 1)  # every CoM lies in a leaf box (boxes of one
+    # grid cell and different mass bins may overlap)

@@ -167,6 +167,7 @@ cdef class HybridIndex:
     cdef const double[::1] Mm
     # counters
     cdef public i64 n_moves, n_merges, n_splits, n_inserts, version
+    cdef public double merge_dv_max, merge_dv_sum  # lighter part's velocity shift
     cdef public bint record_merges
     cdef public object merge_log
 
@@ -213,6 +214,7 @@ cdef class HybridIndex:
         self.n_mov = 0
         self.mov_overflow = False
         self.n_moves = self.n_merges = self.n_splits = self.n_inserts = 0
+        self.merge_dv_max = self.merge_dv_sum = 0.0
         self.version = 0
         self.record_merges = False
         self.merge_log = []
@@ -755,7 +757,7 @@ cdef class HybridIndex:
         """Merge two clusters (neither in a leaf); return the surviving slot."""
         cdef i64 keep = a, other = b, i
         cdef Py_ssize_t j
-        cdef double mk, mo, M
+        cdef double mk, mo, M, dv2, t
         if self.c_count[b] > self.c_count[a]:
             keep = b
             other = a
@@ -767,6 +769,14 @@ cdef class HybridIndex:
                                    int(self.c_region[keep])))
         if self.c_count[keep] == 1:
             self.single[self.c_head[keep]] = 0
+        dv2 = 0.0
+        for j in range(self.d):
+            t = self.c_vel[keep, j] - self.c_vel[other, j]
+            dv2 += t * t
+        t = max(mk, mo) / (mk + mo) * sqrt(dv2)
+        self.merge_dv_sum += t
+        if t > self.merge_dv_max:
+            self.merge_dv_max = t
         i = self.c_head[other]
         while i != -1:
             self.labels[i] = keep

@@ -315,12 +315,30 @@ class ClusterIndex:
             out.append(Cell(region, mbin, np.maximum(c * h, lo), np.minimum((c + 1) * h, hi), k))
         return out
 
+    def cell_boxes(self) -> np.ndarray:
+        """The kd leaves' boxes as an array (n_leaves, 2, d): ``[:, 0]`` lo, ``[:, 1]`` hi (m)."""
+        cells = self.cells()
+        if not cells:
+            return np.zeros((0, 2, self.d))
+        return np.stack([np.stack([c.lo, c.hi]) for c in cells])
+
     def take_counts(self) -> dict:
-        """Moves, merges, splits and insertions since the last call (then reset)."""
+        """Counts since the last call (then reset).
+
+        ``n_moves`` (clusters that left their home box), ``n_merges``,
+        ``n_splits`` (new clusters made by splitting), ``n_inserts``, and
+        ``merge_dv_max`` / ``merge_dv_mean`` (m/s): the largest and mean
+        velocity shift of the lighter part over the merges
+        (``m_heavy / (m_a + m_b) |v_a - v_b|``; 0 without merges).
+        """
         c = self._core
-        out = {"n_moves": int(c.n_moves), "n_merges": int(c.n_merges),
-               "n_splits": int(c.n_splits), "n_inserts": int(c.n_inserts)}
+        nm = int(c.n_merges)
+        out = {"n_moves": int(c.n_moves), "n_merges": nm,
+               "n_splits": int(c.n_splits), "n_inserts": int(c.n_inserts),
+               "merge_dv_max": float(c.merge_dv_max),
+               "merge_dv_mean": float(c.merge_dv_sum / nm) if nm else 0.0}
         c.n_moves = c.n_merges = c.n_splits = c.n_inserts = 0
+        c.merge_dv_max = c.merge_dv_sum = 0.0
         return out
 
     @property
