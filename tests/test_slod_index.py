@@ -153,6 +153,7 @@ _op = st.one_of(
     st.tuples(st.just("step"), st.sampled_from(["none", "gravity", "drag", "plane"])),
     st.tuples(st.just("params"), st.integers(1, 12), st.sampled_from([0.15, 0.3, 0.6]),
               st.sampled_from([10.0, 45.0, 180.0]), st.sampled_from([2.0, 4.0, np.inf])),
+    st.tuples(st.just("region"), st.integers(1, 6), st.floats(-0.4, 0.4)),
 )
 
 
@@ -169,7 +170,8 @@ def test_random_sequences_keep_every_invariant(ops, seed, d):
         return pos, vel, rng.uniform(0.5, 1.5, m)
 
     p = slodpy.ParticleSet(*batch(int(rng.integers(0, 60))))
-    params = SLODParams(4, 0.3, relative_angle=30.0)
+    # leaf_size 2: kd leaves split and get pruned often even with few particles
+    params = SLODParams(4, 0.3, relative_angle=30.0, leaf_size=2)
     layer = SLODLayer(params, p)
     layer.index.record_merges = True
     layer.index.check(p.pos, p.vel, p.mass)
@@ -202,15 +204,31 @@ def test_random_sequences_keep_every_invariant(ops, seed, d):
                 assert np.abs(p.momentum() - q0).max() <= 1e-12 * scale
             if op[1] == "plane" and p.n:
                 assert not engines["plane"].colliders[0].inside(p.pos).any()
+        elif op[0] == "region":
+            # a box region with its own size limit, created or moved (RegionSet machinery)
+            from slodpy.slod import Box, Region, RegionSet
+
+            _, k, x = op
+            center = np.zeros(d)
+            center[0] = x
+            fine = SLODParams(k, 0.2, relative_angle=20.0, leaf_size=2)
+            rs = layer.settings
+            if not isinstance(rs, RegionSet):
+                rs = RegionSet(layer.params, [Region(Box(center, 0.25), fine, "box")])
+            else:
+                rs.move("box", center)
+                rs.set_params("box", fine)
+            layer.configure(rs)
+            assert layer.settings is rs
         else:
             _, k, b, ang, q = op
-            new = SLODParams(k, b, relative_angle=ang, mass_ratio=q)
+            new = SLODParams(k, b, relative_angle=ang, mass_ratio=q, leaf_size=2)
             layer.configure(new)
             assert layer.settings is new
         idx = layer.index
         idx.check(p.pos, p.vel, p.mass)
-        prm = layer.settings  # the parameters in force during this operation
-        for mk, mo, vk, vo, _ in idx.merge_log:
+        for mk, mo, vk, vo, rid in idx.merge_log:
+            prm = idx.region_params[rid]  # the parameters in force during this operation
             smax = max(np.linalg.norm(vk), np.linalg.norm(vo))
             assert max(mk, mo) <= prm.mass_ratio * min(mk, mo)
             shift = max(mk, mo) / (mk + mo) * np.linalg.norm(vk - vo)
@@ -234,3 +252,26 @@ def test_scatter_does_not_depend_on_the_thread_count(rng):
         idx.check(p, v, mass)
         out.append((p, v, idx.labels))
     assert all(np.array_equal(a, b) for a, b in zip(out[0], out[1], strict=True))
+
+
+def test_kd_leaves_split_and_prune(rng):
+    # incompatible velocities in one cell: many clusters per cell, so leaves split
+    n = 400
+    pos = rng.uniform(0.0, 0.99, (n, 2))
+    vel = rng.normal(0.0, 1.0, (n, 2))
+    p = slodpy.ParticleSet(pos, vel)
+    layer = SLODLayer(SLODParams(4, 1.0, relative_angle=5.0, velocity_ratio=0.9, leaf_size=2,
+                                 rest_speed=0.0), p)
+    idx = layer.index
+    idx.check(p.pos, p.vel, p.mass)
+    assert idx.n_nodes > 3 * idx.n_cells  # kd-trees below the cells
+    boxes = idx.cell_boxes()
+    assert np.all(boxes[:, 1] - boxes[:, 0] <= 1.0)
+    assert idx.n_cells == 1
+    before = idx.n_nodes - 1  # kd nodes below the one cell's root
+    engine = slodpy.Engine()
+    for k in range(30):  # the clusters fly apart: leaves empty, get pruned, cells go
+        layer.step(engine, 0.05 * k, 0.05)
+        idx.check(p.pos, p.vel, p.mass)
+    assert idx.n_cells > 10  # the clusters spread over new cells...
+    assert idx.n_nodes - idx.n_cells < 0.8 * before  # ...and the old tree was pruned
