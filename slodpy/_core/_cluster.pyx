@@ -40,11 +40,19 @@ cdef double COORD_CLAMP = 4.0e18
 
 
 cdef inline i64 cell_coord(double x, double h) noexcept nogil:
+    """Grid cell of ``x``: the ``q`` with ``q * h <= x < (q + 1) * h`` as computed in floats.
+
+    The products are what the home boxes store, so the two tests always agree.
+    """
     cdef double q = floor(x / h)
     if q > COORD_CLAMP:
-        q = COORD_CLAMP
+        return <i64>COORD_CLAMP
     elif q < -COORD_CLAMP:
-        q = -COORD_CLAMP
+        return <i64>(-COORD_CLAMP)
+    if x < q * h:
+        q -= 1.0
+    elif x >= (q + 1.0) * h:
+        q += 1.0
     return <i64>q
 
 
@@ -75,6 +83,13 @@ cdef int cmp_double(const void* a, const void* b) noexcept nogil:
     return (x > y) - (x < y)
 
 
+def _rows64(Py_ssize_t rows):
+    """Zeroed (rows, 8) float64 scratch whose rows are 64-byte cache lines."""
+    raw = np.zeros(rows * 8 + 8)
+    off = (-raw.ctypes.data % 64) // 8
+    return raw[off: off + rows * 8].reshape(rows, 8)
+
+
 def _grow(arr, Py_ssize_t cap, fill):
     """Return ``arr`` enlarged to ``cap`` rows, new rows set to ``fill``."""
     arr = np.asarray(arr)
@@ -82,6 +97,21 @@ def _grow(arr, Py_ssize_t cap, fill):
     new[...] = fill
     new[: arr.shape[0]] = arr
     return new
+
+
+cdef void _shift_members(Py_ssize_t a, Py_ssize_t b, Py_ssize_t d, const i64[::1] lab,
+                         const unsigned char[::1] sgl, const double[:, ::1] sc,
+                         double[:, ::1] pos, double[:, ::1] vel) noexcept nogil:
+    """Serial member shift of rows a:b (singletons were assigned already)."""
+    cdef Py_ssize_t i, j
+    cdef i64 s
+    for i in range(a, b):
+        if sgl[i]:
+            continue
+        s = lab[i]
+        for j in range(d):
+            pos[i, j] += sc[s, 1 + j]
+            vel[i, j] += sc[s, 1 + d + j]
 
 
 cdef class HybridIndex:
@@ -98,15 +128,16 @@ cdef class HybridIndex:
     cdef public int d
     cdef public Py_ssize_t n
     cdef i64[::1] labels, nxt
+    cdef unsigned char[::1] single  # 1 if the particle is a singleton cluster
     # clusters (slots)
     cdef public Py_ssize_t s_used, n_clusters
     cdef Py_ssize_t s_cap, free_top
     cdef i64[::1] c_free, c_head, c_tail, c_count, c_leaf, c_prev, c_next, c_region, c_bin
     cdef i64[::1] c_work
     cdef i64[:, ::1] c_cell
-    cdef unsigned char[::1] c_alive, c_mark
+    cdef unsigned char[::1] c_alive, c_mark, c_flag
     cdef double[::1] c_mass
-    cdef double[:, ::1] c_pos, c_vel, c_lo, c_hi, c_dp, c_dv
+    cdef double[:, ::1] c_pos, c_vel, c_lo, c_hi, c_acc, c_sc, c_blo, c_bhi
     # kd nodes
     cdef public Py_ssize_t nd_used, n_nodes
     cdef Py_ssize_t nd_cap, nd_free_top
@@ -126,15 +157,17 @@ cdef class HybridIndex:
     cdef double[::1] r_B, r_h, r_rest, r_ratio, r_cos, r_logq, r_q
     cdef public i64 leaf_size
     # work
-    cdef i64[::1] st_ins, st_split, wbuf
+    cdef i64[::1] st_ins, st_pend, st_mov, st_contact, wbuf
     cdef double[::1] wval
-    cdef Py_ssize_t n_ins, n_split
+    cdef Py_ssize_t n_ins, n_pend, n_mov, n_contact
+    cdef bint mov_overflow
     # particle arrays of the current call
     cdef const double[:, ::1] P
     cdef const double[:, ::1] Vv
     cdef const double[::1] Mm
     # counters
     cdef public i64 n_moves, n_merges, n_splits, n_inserts, version
+    cdef public double merge_dv_max, merge_dv_sum  # lighter part's velocity shift
     cdef public bint record_merges
     cdef public object merge_log
 
@@ -144,6 +177,7 @@ cdef class HybridIndex:
         self.n = 0
         self.labels = np.zeros(16, dtype=np.int64)
         self.nxt = np.full(16, -1, dtype=np.int64)
+        self.single = np.zeros(16, dtype=np.uint8)
         self.s_cap = 0
         self.s_used = 0
         self.n_clusters = 0
@@ -170,12 +204,17 @@ cdef class HybridIndex:
         self.r_logq = np.zeros(0)
         self.r_q = np.zeros(0)
         self.st_ins = np.zeros(16, dtype=np.int64)
-        self.st_split = np.zeros(16, dtype=np.int64)
+        self.st_pend = np.zeros(16, dtype=np.int64)
+        self.st_contact = np.zeros(16, dtype=np.int64)
+        self.n_contact = 0
         self.wbuf = np.zeros(16, dtype=np.int64)
         self.wval = np.zeros(16)
         self.n_ins = 0
-        self.n_split = 0
+        self.n_pend = 0
+        self.n_mov = 0
+        self.mov_overflow = False
         self.n_moves = self.n_merges = self.n_splits = self.n_inserts = 0
+        self.merge_dv_max = self.merge_dv_sum = 0.0
         self.version = 0
         self.record_merges = False
         self.merge_log = []
@@ -202,8 +241,12 @@ cdef class HybridIndex:
             self.c_vel = np.zeros((cap, d))
             self.c_lo = np.zeros((cap, d))
             self.c_hi = np.zeros((cap, d))
-            self.c_dp = np.zeros((cap, d))
-            self.c_dv = np.zeros((cap, d))
+            self.c_flag = np.zeros(cap, dtype=np.uint8)
+            self.c_acc = _rows64(cap)  # scratch, one cache line per slot
+            self.c_sc = _rows64(cap)
+            self.c_blo = np.zeros((cap, d))
+            self.c_bhi = np.zeros((cap, d))
+            self.st_mov = np.zeros(cap, dtype=np.int64)
         else:
             self.c_free = _grow(self.c_free, cap, 0)
             self.c_head = _grow(self.c_head, cap, -1)
@@ -223,8 +266,12 @@ cdef class HybridIndex:
             self.c_vel = _grow(self.c_vel, cap, 0.0)
             self.c_lo = _grow(self.c_lo, cap, 0.0)
             self.c_hi = _grow(self.c_hi, cap, 0.0)
-            self.c_dp = _grow(self.c_dp, cap, 0.0)
-            self.c_dv = _grow(self.c_dv, cap, 0.0)
+            self.c_flag = _grow(self.c_flag, cap, 0)
+            self.c_acc = _rows64(cap)
+            self.c_sc = _rows64(cap)
+            self.c_blo = _grow(self.c_blo, cap, 0.0)
+            self.c_bhi = _grow(self.c_bhi, cap, 0.0)
+            self.st_mov = _grow(self.st_mov, cap, 0)
         self.s_cap = cap
         return 0
 
@@ -265,6 +312,7 @@ cdef class HybridIndex:
             cap = max(need, 2 * cap)
             self.labels = _grow(self.labels, cap, 0)
             self.nxt = _grow(self.nxt, cap, -1)
+            self.single = _grow(self.single, cap, 0)
         return 0
 
     cdef int _reserve_work(self, Py_ssize_t need) except -1:
@@ -286,6 +334,7 @@ cdef class HybridIndex:
             self.s_used += 1
         self.c_alive[s] = 1
         self.c_mark[s] = 0
+        self.c_flag[s] = 0
         self.c_leaf[s] = -1
         self.c_prev[s] = -1
         self.c_next[s] = -1
@@ -298,6 +347,7 @@ cdef class HybridIndex:
 
     cdef void free_cluster(self, i64 s) noexcept:
         self.c_alive[s] = 0
+        self.c_flag[s] = 0
         self.c_count[s] = 0
         self.c_head[s] = -1
         self.c_tail[s] = -1
@@ -341,11 +391,28 @@ cdef class HybridIndex:
         self.n_ins += 1
         return 0
 
-    cdef int push_split(self, i64 c) except -1:
-        if self.n_split == self.st_split.shape[0]:
-            self.st_split = _grow(self.st_split, 2 * self.n_split + 16, 0)
-        self.st_split[self.n_split] = c
-        self.n_split += 1
+    cdef int push_pend(self, i64 c) except -1:
+        """Queue ``c`` (in no leaf) for :meth:`maintain`: split if over the limits, insert."""
+        if self.c_flag[c] & 1:
+            return 0
+        self.c_flag[c] |= 1
+        if self.n_pend == self.st_pend.shape[0]:
+            self.st_pend = _grow(self.st_pend, 2 * self.n_pend + 16, 0)
+        self.st_pend[self.n_pend] = c
+        self.n_pend += 1
+        return 0
+
+    cdef int mark_contact(self, i64 c) except -1:
+        """``c`` was corrected by a collider this step: it neither seeks nor accepts merges
+        until the end of the next :meth:`maintain` (no split/merge churn for resting particles).
+        """
+        if self.c_flag[c] & 4:
+            return 0
+        self.c_flag[c] |= 4
+        if self.n_contact == self.st_contact.shape[0]:
+            self.st_contact = _grow(self.st_contact, 2 * self.n_contact + 16, 0)
+        self.st_contact[self.n_contact] = c
+        self.n_contact += 1
         return 0
 
     # ------------------------------------------------------------------ hash
@@ -429,16 +496,16 @@ cdef class HybridIndex:
 
     cdef void refresh_children(self, i64 x) noexcept:
         """Re-derive the boxes below ``x`` from its box (after ``x`` grew)."""
-        cdef i64 l = self.nd_left[x], r = self.nd_right[x], ax
-        if l == -1:
+        cdef i64 lc = self.nd_left[x], rc = self.nd_right[x], ax
+        if lc == -1:
             return
         ax = self.nd_axis[x]
-        self.copy_box(l, x)
-        self.nd_hi[l, ax] = self.nd_split[x]
-        self.copy_box(r, x)
-        self.nd_lo[r, ax] = self.nd_split[x]
-        self.refresh_children(l)
-        self.refresh_children(r)
+        self.copy_box(lc, x)
+        self.nd_hi[lc, ax] = self.nd_split[x]
+        self.copy_box(rc, x)
+        self.nd_lo[rc, ax] = self.nd_split[x]
+        self.refresh_children(lc)
+        self.refresh_children(rc)
 
     cdef i64 descend(self, i64 x, i64 c) noexcept:
         while self.nd_left[x] != -1:
@@ -457,6 +524,29 @@ cdef class HybridIndex:
         self.nd_first[L] = c
         self.nd_count[L] += 1
         self.c_leaf[c] = L
+        self.set_home(c)
+
+    cdef void set_home(self, i64 c) noexcept:
+        """Home box of ``c``: its kd leaf's box cut by its grid cell's."""
+        cdef i64 L = self.c_leaf[c]
+        cdef double h = self.r_h[self.c_region[c]], q
+        cdef Py_ssize_t j
+        for j in range(self.d):
+            q = <double>self.c_cell[c, j]
+            self.c_blo[c, j] = max(q * h, self.nd_lo[L, j])
+            self.c_bhi[c, j] = min((q + 1.0) * h, self.nd_hi[L, j])
+
+    cdef void rehome(self, i64 x) noexcept:
+        """Refresh the home boxes of every cluster below node ``x``."""
+        cdef i64 c
+        if self.nd_left[x] != -1:
+            self.rehome(self.nd_left[x])
+            self.rehome(self.nd_right[x])
+            return
+        c = self.nd_first[x]
+        while c != -1:
+            self.set_home(c)
+            c = self.c_next[c]
 
     cdef void leaf_remove(self, i64 c) noexcept:
         """Take cluster ``c`` out of its leaf; prune the leaf (and cell) if left empty."""
@@ -495,6 +585,7 @@ cdef class HybridIndex:
             self.nd_right[G] = S
         self.copy_box(S, P)
         self.refresh_children(S)
+        self.rehome(S)
         self.free_node(L)
         self.free_node(P)
 
@@ -585,6 +676,7 @@ cdef class HybridIndex:
             m = self.Mm[i]
             M += m
             cnt += 1
+            self.single[i] = 0
             for j in range(d):
                 x = self.P[i, j]
                 self.c_pos[c, j] += m * x
@@ -598,6 +690,7 @@ cdef class HybridIndex:
         self.c_count[c] = cnt
         if cnt == 1:
             i = self.c_head[c]
+            self.single[i] = 1
             for j in range(d):
                 self.c_pos[c, j] = self.P[i, j]
                 self.c_vel[c, j] = self.Vv[i, j]
@@ -606,7 +699,7 @@ cdef class HybridIndex:
                 self.c_pos[c, j] = self.c_pos[c, j] / M
                 self.c_vel[c, j] = self.c_vel[c, j] / M
 
-    cdef bint violates(self, i64 c) noexcept:
+    cdef bint violates(self, i64 c) noexcept nogil:
         cdef i64 r = self.c_region[c]
         cdef Py_ssize_t j
         if self.c_count[c] > self.r_K[r]:
@@ -616,17 +709,13 @@ cdef class HybridIndex:
                 return True
         return False
 
-    cdef bint is_mover(self, i64 c) noexcept:
-        cdef i64 r = self.c_region[c], L = self.c_leaf[c]
+    cdef bint is_mover(self, i64 c) noexcept nogil:
+        """Has the CoM of ``c`` left its home box (kd leaf within its grid cell)?"""
         cdef Py_ssize_t j
         cdef double x
-        if mass_bin(self.c_mass[c], self.r_logq[r]) != self.c_bin[c]:
-            return True
         for j in range(self.d):
             x = self.c_pos[c, j]
-            if cell_coord(x, self.r_h[r]) != self.c_cell[c, j]:
-                return True
-            if not (self.nd_lo[L, j] <= x < self.nd_hi[L, j]):
+            if not (self.c_blo[c, j] <= x < self.c_bhi[c, j]):
                 return True
         return False
 
@@ -668,7 +757,7 @@ cdef class HybridIndex:
         """Merge two clusters (neither in a leaf); return the surviving slot."""
         cdef i64 keep = a, other = b, i
         cdef Py_ssize_t j
-        cdef double mk, mo, M
+        cdef double mk, mo, M, dv2, t
         if self.c_count[b] > self.c_count[a]:
             keep = b
             other = a
@@ -678,9 +767,20 @@ cdef class HybridIndex:
             self.merge_log.append((mk, mo, np.asarray(self.c_vel[keep]).copy(),
                                    np.asarray(self.c_vel[other]).copy(),
                                    int(self.c_region[keep])))
+        if self.c_count[keep] == 1:
+            self.single[self.c_head[keep]] = 0
+        dv2 = 0.0
+        for j in range(self.d):
+            t = self.c_vel[keep, j] - self.c_vel[other, j]
+            dv2 += t * t
+        t = max(mk, mo) / (mk + mo) * sqrt(dv2)
+        self.merge_dv_sum += t
+        if t > self.merge_dv_max:
+            self.merge_dv_max = t
         i = self.c_head[other]
         while i != -1:
             self.labels[i] = keep
+            self.single[i] = 0
             i = self.nxt[i]
         self.nxt[self.c_tail[keep]] = self.c_head[other]
         self.c_tail[keep] = self.c_tail[other]
@@ -717,9 +817,9 @@ cdef class HybridIndex:
             self.h_put(key, root)
         L = self.descend(root, c)
         self.n_inserts += 1
-        q = self.nd_first[L]
+        q = -1 if self.c_flag[c] & 4 else self.nd_first[L]
         while q != -1:
-            if self.compatible(c, q):
+            if not (self.c_flag[q] & 4) and self.compatible(c, q):
                 dv2 = 0.0
                 for j in range(self.d):
                     t = self.c_vel[c, j] - self.c_vel[q, j]
@@ -858,22 +958,25 @@ cdef class HybridIndex:
         self.Mm = mass
 
     def add_particles(self, Py_ssize_t start, Py_ssize_t stop, const double[:, ::1] pos,
-                      const double[:, ::1] vel, const double[::1] mass, i64 region=0):
+                      const double[:, ::1] vel, const double[::1] mass,
+                      const i64[::1] regions=None):
         """Rows ``start:stop`` (== the current n onwards) become singleton clusters.
 
-        They sit in no leaf until :meth:`maintain` inserts them.
+        ``regions[k]`` is the region of row ``start + k`` (all 0 if None). They
+        sit in no leaf until :meth:`maintain` inserts them.
         """
         cdef Py_ssize_t i
         cdef i64 s
         self._bind(pos, vel, mass)
         self._reserve_particles(stop)
         for i in range(start, stop):
-            s = self.new_cluster(region)
+            s = self.new_cluster(0 if regions is None else regions[i - start])
             self.labels[i] = s
             self.nxt[i] = -1
             self.c_head[s] = i
             self.c_tail[s] = i
             self.recompute(s)
+            self.push_pend(s)
         self.n = stop
         if stop > start:
             self.version += 1
@@ -884,36 +987,77 @@ cdef class HybridIndex:
         with nogil:
             self._reduce(pos, vel, mass)
 
+    def reduce_into(self, const double[:, ::1] pos, const double[:, ::1] vel,
+                    const double[::1] mass, const i64[::1] order, double[:, ::1] out_pos,
+                    double[:, ::1] out_vel, double[::1] out_mass, bint refresh=True):
+        """:meth:`reduce` (if ``refresh``), then copy slot ``order[k]``'s state to row k.
+
+        Without ``refresh`` the stored centres of mass are used: every
+        operation that changes a cluster's members or their state keeps them
+        (recomputing from the members or by the merge formula), and the
+        scatter moves the members by exactly the CoM's change.
+        """
+        cdef Py_ssize_t k, j, d = self.d, m = order.shape[0]
+        cdef i64 s
+        with nogil:
+            if refresh:
+                self._reduce(pos, vel, mass)
+            for k in range(m):
+                s = order[k]
+                out_mass[k] = self.c_mass[s]
+                for j in range(d):
+                    out_pos[k, j] = self.c_pos[s, j]
+                    out_vel[k, j] = self.c_vel[s, j]
+
     cdef void _reduce(self, const double[:, ::1] pos, const double[:, ::1] vel,
                       const double[::1] mass) noexcept nogil:
-        cdef Py_ssize_t i, j, s, d = self.d, n = self.n
+        # one interleaved accumulator row per slot: a member touches one cache line
+        cdef Py_ssize_t i, j, s, d = self.d, n = self.n, w = 2 * d + 1
         cdef i64 c
         cdef double m
+        cdef double[:, ::1] acc = self.c_acc
+        cdef i64[::1] lab = self.labels
+        cdef unsigned char[::1] sgl = self.single
+        cdef double[:, ::1] cp = self.c_pos, cv = self.c_vel
         for s in range(self.s_used):
-            self.c_mass[s] = 0.0
-            for j in range(d):
-                self.c_pos[s, j] = 0.0
-                self.c_vel[s, j] = 0.0
-        for i in range(n):
-            c = self.labels[i]
-            m = mass[i]
-            self.c_mass[c] += m
-            for j in range(d):
-                self.c_pos[c, j] += m * pos[i, j]
-                self.c_vel[c, j] += m * vel[i, j]
+            for j in range(w):
+                acc[s, j] = 0.0
+        if d == 3:
+            for i in range(n):
+                if sgl[i]:
+                    continue  # a singleton's state is copied from its particle below
+                c = lab[i]
+                m = mass[i]
+                acc[c, 0] += m
+                acc[c, 1] += m * pos[i, 0]
+                acc[c, 2] += m * pos[i, 1]
+                acc[c, 3] += m * pos[i, 2]
+                acc[c, 4] += m * vel[i, 0]
+                acc[c, 5] += m * vel[i, 1]
+                acc[c, 6] += m * vel[i, 2]
+        else:
+            for i in range(n):
+                if sgl[i]:
+                    continue
+                c = lab[i]
+                m = mass[i]
+                acc[c, 0] += m
+                for j in range(d):
+                    acc[c, 1 + j] += m * pos[i, j]
+                    acc[c, 1 + d + j] += m * vel[i, j]
         for s in range(self.s_used):
             if not self.c_alive[s]:
                 continue
             if self.c_count[s] == 1:
                 i = self.c_head[s]
                 for j in range(d):
-                    self.c_pos[s, j] = pos[i, j]
-                    self.c_vel[s, j] = vel[i, j]
+                    cp[s, j] = pos[i, j]
+                    cv[s, j] = vel[i, j]
             else:
-                m = self.c_mass[s]
+                m = acc[s, 0]  # the mass itself changes only with the membership
                 for j in range(d):
-                    self.c_pos[s, j] = self.c_pos[s, j] / m
-                    self.c_vel[s, j] = self.c_vel[s, j] / m
+                    cp[s, j] = acc[s, 1 + j] / m
+                    cv[s, j] = acc[s, 1 + d + j] / m
 
     def scatter(self, const i64[::1] order, const double[:, ::1] new_pos,
                 const double[:, ::1] new_vel, double[:, ::1] pos, double[:, ::1] vel,
@@ -922,39 +1066,57 @@ cdef class HybridIndex:
 
         ``new_pos``/``new_vel`` row k is the stepped state of slot ``order[k]``.
         A singleton's particle is assigned the new state (bit-exact full detail).
+        Clusters whose CoM left its home box, or whose breadth grew past the
+        limit by rounding, are queued for :meth:`maintain`, so that maintenance
+        never scans the clusters that stayed.
         """
         cdef Py_ssize_t k, j, d = self.d, n = self.n, i, m = order.shape[0]
         cdef i64 s
-        cdef double dp
+        cdef double dp, x
         cdef i64[::1] lab = self.labels
-        cdef i64[::1] cnt = self.c_count
-        cdef double[:, ::1] cp = self.c_pos, cv = self.c_vel, ddp = self.c_dp, ddv = self.c_dv
-        cdef double[:, ::1] lo = self.c_lo, hi = self.c_hi
+        cdef double[:, ::1] sc = self.c_sc
+        cdef unsigned char[::1] sgl = self.single
         with nogil:
             for k in range(m):
                 s = order[k]
-                for j in range(d):
-                    dp = new_pos[k, j] - cp[s, j]
-                    ddp[s, j] = dp
-                    ddv[s, j] = new_vel[k, j] - cv[s, j]
-                    cp[s, j] = new_pos[k, j]
-                    cv[s, j] = new_vel[k, j]
-                    if cnt[s] == 1:
-                        lo[s, j] = new_pos[k, j]
-                        hi[s, j] = new_pos[k, j]
+                if self.c_count[s] == 1:
+                    i = self.c_head[s]
+                    for j in range(d):
+                        x = new_pos[k, j]
+                        pos[i, j] = x
+                        vel[i, j] = new_vel[k, j]
+                        self.c_pos[s, j] = x
+                        self.c_vel[s, j] = new_vel[k, j]
+                        self.c_lo[s, j] = x
+                        self.c_hi[s, j] = x
+                else:
+                    for j in range(d):
+                        dp = new_pos[k, j] - self.c_pos[s, j]
+                        sc[s, 1 + j] = dp
+                        sc[s, 1 + d + j] = new_vel[k, j] - self.c_vel[s, j]
+                        self.c_pos[s, j] = new_pos[k, j]
+                        self.c_vel[s, j] = new_vel[k, j]
+                        self.c_lo[s, j] = self.c_lo[s, j] + dp
+                        self.c_hi[s, j] = self.c_hi[s, j] + dp
+                if self.c_leaf[s] != -1 and not (self.c_flag[s] & 2) \
+                        and (self.is_mover(s) or self.violates(s)):
+                    if self.n_mov < self.st_mov.shape[0]:
+                        self.c_flag[s] |= 2
+                        self.st_mov[self.n_mov] = s
+                        self.n_mov += 1
                     else:
-                        lo[s, j] = lo[s, j] + dp
-                        hi[s, j] = hi[s, j] + dp
+                        self.mov_overflow = True
+        if nthreads <= 1:
+            with nogil:
+                _shift_members(0, n, d, lab, sgl, sc, pos, vel)
+            return
         for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+            if sgl[i]:
+                continue  # assigned its cluster's new state above
             s = lab[i]
-            if cnt[s] == 1:
-                for j in range(d):
-                    pos[i, j] = cp[s, j]
-                    vel[i, j] = cv[s, j]
-            else:
-                for j in range(d):
-                    pos[i, j] = pos[i, j] + ddp[s, j]
-                    vel[i, j] = vel[i, j] + ddv[s, j]
+            for j in range(d):
+                pos[i, j] = pos[i, j] + sc[s, 1 + j]
+                vel[i, j] = vel[i, j] + sc[s, 1 + d + j]
 
     def split_hits(self, const i64[::1] idx, const unsigned char[::1] hit,
                    const double[:, ::1] pos, const double[:, ::1] vel,
@@ -977,11 +1139,19 @@ cdef class HybridIndex:
         for t in range(m):
             c = self.wbuf[t]
             self.c_mark[c] = 0
+            if self.c_count[c] == 1:
+                # a singleton resting on a collider usually stays in its home box
+                self.recompute(c)
+                self.mark_contact(c)
+                if self.c_leaf[c] == -1:
+                    self.push_pend(c)
+                elif self.is_mover(c):
+                    self.leaf_remove(c)
+                    self.push_pend(c)
+                continue
             if self.c_leaf[c] != -1:
                 self.leaf_remove(c)
-            if self.c_count[c] == 1:
-                self.recompute(c)
-                continue
+            self.push_pend(c)
             r = self.c_region[c]
             kh = kt = hh = ht = -1
             i = self.c_head[c]
@@ -1005,6 +1175,7 @@ cdef class HybridIndex:
                 kh = kt = hh
                 hh = self.nxt[hh]
                 self.nxt[kh] = -1
+                self.mark_contact(c)
             self.c_head[c] = kh
             self.c_tail[c] = kt
             self.recompute(c)
@@ -1017,6 +1188,8 @@ cdef class HybridIndex:
                 self.c_head[s] = i
                 self.c_tail[s] = i
                 self.recompute(s)
+                self.mark_contact(s)
+                self.push_pend(s)
                 self.n_splits += 1
                 i = nx
         if m:
@@ -1030,6 +1203,7 @@ cdef class HybridIndex:
         self._bind(pos, vel, mass)
         for j in range(m):
             self.labels[j] = self.labels[keep[j]]
+            self.single[j] = self.single[keep[j]]
         for s in range(self.s_used):
             self.c_work[s] = 0
         for j in range(m):
@@ -1056,6 +1230,9 @@ cdef class HybridIndex:
                 if self.c_mark[s]:
                     self.recompute(s)
                     self.c_mark[s] = 0
+                    if self.c_leaf[s] != -1:
+                        self.leaf_remove(s)
+                    self.push_pend(s)
         self.n = m
         self.version += 1
 
@@ -1063,41 +1240,84 @@ cdef class HybridIndex:
         """Take every cluster out of the tree (all get reinserted by :meth:`maintain`)."""
         cdef Py_ssize_t s
         for s in range(self.s_used):
-            if self.c_alive[s] and self.c_leaf[s] != -1:
+            if self.c_alive[s]:
+                if self.c_leaf[s] != -1:
+                    self.leaf_remove(s)
+                self.push_pend(s)
+
+    def set_regions(self, const i64[::1] order, const i64[::1] regions):
+        """Move cluster ``order[k]`` to region ``regions[k]``; requeue those that changed.
+
+        Returns the number of clusters that changed region.
+        """
+        cdef Py_ssize_t k
+        cdef i64 c, changed = 0
+        for k in range(order.shape[0]):
+            c = order[k]
+            if self.c_region[c] == regions[k]:
+                continue
+            if self.c_leaf[c] != -1:
+                self.leaf_remove(c)
+            self.c_region[c] = regions[k]
+            self.push_pend(c)
+            changed += 1
+        return changed
+
+    def queue_violators(self):
+        """Queue the clusters over their region's limits (after the limits were tightened)."""
+        cdef Py_ssize_t s
+        for s in range(self.s_used):
+            if self.c_alive[s] and self.c_leaf[s] != -1 and self.violates(s):
                 self.leaf_remove(s)
+                self.push_pend(s)
 
     def maintain(self, const double[:, ::1] pos, const double[:, ::1] vel,
                  const double[::1] mass):
         """Incremental maintenance: reinsert movers, split oversized clusters, merge, prune.
 
-        Clusters still in their leaf and within limits are not touched beyond a
-        constant-time test each.
+        Works only on the clusters queued since the last call (movers found by
+        :meth:`scatter`, new, changed or evicted clusters), so its cost follows
+        the movers, not the number of clusters or particles.
         """
-        cdef Py_ssize_t s
+        cdef Py_ssize_t s, k
+        cdef i64 c
         self._bind(pos, vel, mass)
+        if self.mov_overflow:  # more queued than slots (scatter without maintain): scan
+            self.n_mov = 0
+            self.mov_overflow = False
+            for s in range(self.s_used):
+                self.c_flag[s] &= ~2
+                if self.c_alive[s] and self.c_leaf[s] != -1 and (
+                        self.is_mover(s) or self.violates(s)):
+                    self.n_moves += self.is_mover(s)
+                    self.leaf_remove(s)
+                    self.push_pend(s)
+        for k in range(self.n_mov):
+            c = self.st_mov[k]
+            self.c_flag[c] &= ~2
+            if self.c_alive[c] and self.c_leaf[c] != -1 and (
+                    self.is_mover(c) or self.violates(c)):
+                self.n_moves += self.is_mover(c)
+                self.leaf_remove(c)
+                self.push_pend(c)
+        self.n_mov = 0
         self.n_ins = 0
-        self.n_split = 0
-        for s in range(self.s_used):
-            if not self.c_alive[s]:
+        for k in range(self.n_pend):
+            c = self.st_pend[k]
+            self.c_flag[c] &= ~1
+            if not self.c_alive[c] or self.c_leaf[c] != -1:
                 continue
-            if self.c_leaf[s] == -1:
-                if self.violates(s):
-                    self.push_split(s)
-                else:
-                    self.push_ins(s)
-            elif self.violates(s):
-                self.leaf_remove(s)
-                self.push_split(s)
-            elif self.is_mover(s):
-                self.leaf_remove(s)
-                self.n_moves += 1
-                self.push_ins(s)
-        while self.n_split > 0:
-            self.n_split -= 1
-            self.split_cluster(self.st_split[self.n_split])
+            if self.violates(c):
+                self.split_cluster(c)
+            else:
+                self.push_ins(c)
+        self.n_pend = 0
         while self.n_ins > 0:
             self.n_ins -= 1
             self.insert(self.st_ins[self.n_ins])
+        for k in range(self.n_contact):
+            self.c_flag[self.st_contact[k]] &= ~4
+        self.n_contact = 0
         if self.s_used > 2 * self.n_clusters + 64:
             self.compact()
 
@@ -1133,7 +1353,10 @@ cdef class HybridIndex:
                 self.c_vel[t, j] = self.c_vel[s, j]
                 self.c_lo[t, j] = self.c_lo[s, j]
                 self.c_hi[t, j] = self.c_hi[s, j]
+                self.c_blo[t, j] = self.c_blo[s, j]
+                self.c_bhi[t, j] = self.c_bhi[s, j]
             self.c_alive[t] = 1
+            self.c_flag[t] = 0
             self.c_mark[t] = 0
         for s in range(k, self.s_used):
             self.c_alive[s] = 0
@@ -1180,6 +1403,36 @@ cdef class HybridIndex:
     def slot_labels(self):
         return np.asarray(self.labels[: self.n])
 
+    def slot_bounds(self):
+        """Views of the members' bounding boxes ``(lo, hi)``, each (s_used, d)."""
+        return np.asarray(self.c_lo[: self.s_used]), np.asarray(self.c_hi[: self.s_used])
+
+    def alive_mask(self):
+        """View of the alive flags of the slots (uint8, s_used)."""
+        return np.asarray(self.c_alive[: self.s_used])
+
+    def members_of(self, const unsigned char[::1] mask):
+        """Rows of the members of every alive slot ``s`` with ``mask[s]``, slot by slot."""
+        cdef Py_ssize_t s, k = 0, total = 0, su = min(self.s_used, mask.shape[0])
+        cdef i64 i
+        for s in range(su):
+            if mask[s] and self.c_alive[s]:
+                total += self.c_count[s]
+        out = np.empty(total, dtype=np.int64)
+        cdef i64[::1] o = out
+        for s in range(su):
+            if mask[s] and self.c_alive[s]:
+                i = self.c_head[s]
+                while i != -1:
+                    o[k] = i
+                    k += 1
+                    i = self.nxt[i]
+        return out
+
+    def singles(self):
+        """The per-particle singleton flags (bool copy)."""
+        return np.asarray(self.single[: self.n]).astype(bool)
+
     def members(self, i64 s):
         """Particle rows of slot ``s`` in list order."""
         out = []
@@ -1223,7 +1476,7 @@ cdef class HybridIndex:
 
     def tree_errors(self):
         """Check the grid and kd-trees (I4, I5); return '' or the first violation."""
-        cdef Py_ssize_t hs, t, seen_nodes = 0, seen_clusters = 0, j, top
+        cdef Py_ssize_t hs, t, seen_nodes = 0, seen_clusters = 0, j
         cdef i64 root, x, c, prev, cnt, r
         cdef double v
         stack = []
@@ -1273,6 +1526,11 @@ cdef class HybridIndex:
                             return f"slot {c}: centre of mass outside its grid cell"
                         if not (self.nd_lo[x, j] <= v < self.nd_hi[x, j]):
                             return f"slot {c}: centre of mass outside its kd leaf {x}"
+                        if self.c_blo[c, j] != max(self.h_key[hs, 2 + j] * self.r_h[r],
+                                                   self.nd_lo[x, j]) \
+                                or self.c_bhi[c, j] != min((self.h_key[hs, 2 + j] + 1.0)
+                                                           * self.r_h[r], self.nd_hi[x, j]):
+                            return f"slot {c}: stale home box"
                     cnt += 1
                     prev = c
                     c = self.c_next[c]

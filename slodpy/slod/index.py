@@ -103,7 +103,8 @@ class ClusterIndex:
         """
         region = V.integer(region, "region", minimum=0)
         if region > len(self.region_params):
-            raise ValueError(f"regions are numbered consecutively; next is {len(self.region_params)}")
+            raise ValueError(
+                f"regions are numbered consecutively; next is {len(self.region_params)}")
         q = params.mass_ratio
         self._core.set_region(region, params.max_cluster_size, params.max_breadth,
                               params.grid_cell, params.rest_speed, params.velocity_ratio,
@@ -121,17 +122,40 @@ class ClusterIndex:
         return self.region_params[0]
 
     # -- changes (all end with the invariants restored) ------------------------
-    def add(self, start, stop, pos, vel, mass) -> None:
+    def add(self, start, stop, pos, vel, mass, regions=None) -> None:
         """Rows ``start:stop`` of the particle arrays are new: cluster them.
 
-        ``start`` must equal the current number of particles. Each new particle
-        is inserted as a singleton and merges into a compatible cluster of its
-        kd leaf if there is one.
+        ``start`` must equal the current number of particles; ``regions``
+        (int64, ``stop - start``) gives each new particle's region (0 if None).
+        Each new particle is inserted as a singleton and merges into a
+        compatible cluster of its kd leaf if there is one.
         """
         if start != self._core.n:
             raise ValueError(f"new rows must start at {self._core.n}, got {start}")
-        self._core.add_particles(start, stop, pos, vel, mass, 0)
+        if regions is not None:
+            regions = np.ascontiguousarray(regions, dtype=np.int64)
+            if regions.shape != (stop - start,) or (regions.size and (
+                    regions.min() < 0 or regions.max() >= len(self.region_params))):
+                raise ValueError("regions must hold one known region id per new row")
+        self._core.add_particles(start, stop, pos, vel, mass, regions)
         self._core.maintain(pos, vel, mass)
+
+    def set_regions(self, regions, pos, vel, mass) -> int:
+        """Put cluster k in region ``regions[k]`` (cluster order); regroup those that moved.
+
+        A cluster that changes region is taken out of its cell and reinserted
+        under the new region's limits (split if over them). Returns how many
+        changed.
+        """
+        regions = np.ascontiguousarray(regions, dtype=np.int64)
+        if regions.shape != (self.n_clusters,):
+            raise ValueError(f"regions must have shape ({self.n_clusters},)")
+        if regions.size and (regions.min() < 0 or regions.max() >= len(self.region_params)):
+            raise ValueError("regions holds an unknown region id")
+        changed = self._core.set_regions(self.order, regions)
+        if changed:
+            self._core.maintain(pos, vel, mass)
+        return int(changed)
 
     def kill(self, keep, pos, vel, mass) -> None:
         """Forget dead particles; ``keep`` = old row indices of the survivors, increasing."""
@@ -150,11 +174,29 @@ class ClusterIndex:
         """
         if not isinstance(params, SLODParams):
             raise TypeError(f"settings must be SLODParams, got {type(params).__name__}")
-        old = self.params
-        self.set_region_params(0, params)
-        if (params.grid_cell != old.grid_cell or params.mass_ratio != old.mass_ratio
-                or params.coarser_or_looser(old)):
+        self.configure_regions([params] + self.region_params[1:], pos, vel, mass)
+
+    def configure_regions(self, params_by_id, pos, vel, mass) -> None:
+        """:meth:`configure` for every region at once (``params_by_id[r]`` for region r)."""
+        params_by_id = list(params_by_id)
+        for r, prm in enumerate(params_by_id):
+            if not isinstance(prm, SLODParams):
+                raise TypeError(f"params_by_id[{r}] must be SLODParams")
+        if len(params_by_id) < len(self.region_params):
+            raise ValueError("regions cannot be dropped from the tables (ids are never reused)")
+        evict = False
+        for r, prm in enumerate(params_by_id):
+            if r < len(self.region_params):
+                old = self.region_params[r]
+                if prm == old:
+                    continue
+                evict |= (prm.grid_cell != old.grid_cell or prm.mass_ratio != old.mass_ratio
+                          or prm.coarser_or_looser(old))
+            self.set_region_params(r, prm)
+        if evict:
             self._core.evict_all()
+        else:
+            self._core.queue_violators()
         self._core.maintain(pos, vel, mass)
 
     def reduce(self, pos, vel, mass) -> None:
@@ -273,12 +315,30 @@ class ClusterIndex:
             out.append(Cell(region, mbin, np.maximum(c * h, lo), np.minimum((c + 1) * h, hi), k))
         return out
 
+    def cell_boxes(self) -> np.ndarray:
+        """The kd leaves' boxes as an array (n_leaves, 2, d): ``[:, 0]`` lo, ``[:, 1]`` hi (m)."""
+        cells = self.cells()
+        if not cells:
+            return np.zeros((0, 2, self.d))
+        return np.stack([np.stack([c.lo, c.hi]) for c in cells])
+
     def take_counts(self) -> dict:
-        """Moves, merges, splits and insertions since the last call (then reset)."""
+        """Counts since the last call (then reset).
+
+        ``n_moves`` (clusters that left their home box), ``n_merges``,
+        ``n_splits`` (new clusters made by splitting), ``n_inserts``, and
+        ``merge_dv_max`` / ``merge_dv_mean`` (m/s): the largest and mean
+        velocity shift of the lighter part over the merges
+        (``m_heavy / (m_a + m_b) |v_a - v_b|``; 0 without merges).
+        """
         c = self._core
-        out = {"n_moves": int(c.n_moves), "n_merges": int(c.n_merges),
-               "n_splits": int(c.n_splits), "n_inserts": int(c.n_inserts)}
+        nm = int(c.n_merges)
+        out = {"n_moves": int(c.n_moves), "n_merges": nm,
+               "n_splits": int(c.n_splits), "n_inserts": int(c.n_inserts),
+               "merge_dv_max": float(c.merge_dv_max),
+               "merge_dv_mean": float(c.merge_dv_sum / nm) if nm else 0.0}
         c.n_moves = c.n_merges = c.n_splits = c.n_inserts = 0
+        c.merge_dv_max = c.merge_dv_sum = 0.0
         return out
 
     @property
@@ -336,6 +396,8 @@ class ClusterIndex:
             i = int(np.flatnonzero(owner != lab)[0])
             fail(f"particle {i} labelled {lab[i]} but listed in {owner[i]}")
         counts = np.bincount(lab, minlength=su)
+        if n and not np.array_equal(core.singles(), counts[lab] == 1):
+            fail("per-particle singleton flags disagree with the cluster sizes")
         if np.any(counts[alive] == 0):
             fail("an alive cluster has no members")
         if not np.array_equal(counts[alive], a["count"][alive]):

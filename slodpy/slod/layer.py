@@ -2,13 +2,42 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
+from slodpy.colliders import Plane
 from slodpy.particles import ParticleSet
 from slodpy.slod.index import ClusterIndex
 from slodpy.slod.params import SLODParams
 
 __all__ = ["SLODLayer"]
+
+_PARALLEL_MIN = 500_000
+
+
+def _split_settings(settings):
+    """``(region-0 params, RegionSet or None)`` of SLODParams or a RegionSet."""
+    from slodpy.slod.regions import RegionSet
+
+    if isinstance(settings, SLODParams):
+        return settings, None
+    if isinstance(settings, RegionSet):
+        return settings.background, settings
+    raise TypeError(f"slod settings must be SLODParams or RegionSet, got {type(settings).__name__}")
+
+
+def _boxes_may_touch(col, lo, hi):
+    """Bool (m,): may a point of box ``[lo, hi]`` be inside ``col``? None if unknown."""
+    test = getattr(col, "boxes_may_touch", None)
+    if test is not None:
+        return np.asarray(test(lo, hi), dtype=bool)
+    if isinstance(col, Plane):
+        n = col.normal
+        low = np.where(n >= 0, lo * n, hi * n).sum(axis=1)  # min of n.x over the box
+        scale = np.abs(lo).max(initial=0.0) + np.abs(hi).max(initial=0.0) + abs(col.offset)
+        return low < col.offset + 1e-9 * (1.0 + scale)
+    return None
 
 
 class SLODLayer:
@@ -16,8 +45,10 @@ class SLODLayer:
 
     Parameters
     ----------
-    settings : SLODParams
-        The limits in force.
+    settings : SLODParams or RegionSet
+        The limits in force: one set for all of space, or a RegionSet whose
+        regions (ids 1, 2, ...) carry their own limits and, being part of the
+        cell key, their own grid and trees; region 0 is the background.
     particles : ParticleSet
         The live particle set (the layer follows its emissions and deaths
         through :meth:`on_emit` and :meth:`on_kill`).
@@ -26,53 +57,122 @@ class SLODLayer:
     ----------
     index : ClusterIndex
         The live clusters.
+    timings : dict
+        Seconds the last :meth:`step` spent in each phase: ``reduce`` (the
+        CoM reduce when due, see ``SLODParams.com_refresh``, and the gather),
+        ``engine``, ``scatter``, ``colliders``, ``maintain`` (for benchmarks;
+        ``reduce + scatter + maintain`` is the SLOD bookkeeping).
     """
 
     def __init__(self, settings, particles):
-        if not isinstance(settings, SLODParams):
-            raise TypeError(f"slod settings must be SLODParams, got {type(settings).__name__}")
         if not isinstance(particles, ParticleSet):
             raise TypeError("particles must be a ParticleSet")
+        params, regions = _split_settings(settings)
         self.particles = particles
         p = particles
-        self.index = ClusterIndex(settings, p.d)
-        self.index.add(0, p.n, p.pos, p.vel, p.mass)
+        self._settings = settings
+        self._regions = regions
+        self.index = ClusterIndex(params, p.d)
+        if regions is not None:
+            self.index.configure_regions(regions.params_by_id(), p.pos, p.vel, p.mass)
+        self.index.add(0, p.n, p.pos, p.vel, p.mass, self._assign(p.pos))
         self.index.take_counts()  # the initial clustering is not a step's work
+        self.timings: dict = {}
+        self._since_refresh = 0
 
     @property
-    def settings(self) -> SLODParams:
-        """The SLODParams in force."""
+    def settings(self):
+        """The settings in force (SLODParams, or the RegionSet given)."""
+        return self._settings
+
+    @property
+    def params(self) -> SLODParams:
+        """The SLODParams of region 0 (the background of a RegionSet)."""
         return self.index.params
 
+    def _assign(self, points):
+        if self._regions is None or len(points) == 0:
+            return None
+        return self._regions.assign(points)
+
     def configure(self, settings) -> None:
-        """Change the parameters while running (incremental, not a rebuild)."""
+        """Change the parameters while running (incremental, not a rebuild).
+
+        A RegionSet (the same object changed in place, or a new one) installs
+        every region's limits and moves the clusters to the regions their
+        centres of mass are in now.
+        """
+        params, regions = _split_settings(settings)
         p = self.particles
-        self.index.configure(settings, p.pos, p.vel, p.mass)
+        idx = self.index
+        if regions is None:
+            table = [params] + [params] * (len(idx.region_params) - 1)
+        else:
+            table = regions.params_by_id()
+        self._settings = settings
+        self._regions = regions
+        idx.configure_regions(table, p.pos, p.vel, p.mass)
+        if idx.n_clusters:
+            rid = (np.zeros(idx.n_clusters, dtype=np.int64) if regions is None
+                   else regions.assign(idx.com_pos))
+            idx.set_regions(rid, p.pos, p.vel, p.mass)
 
     def on_emit(self, rows: slice) -> None:
         """Cluster the particles just emitted at ``rows`` of the ParticleSet."""
         p = self.particles
-        self.index.add(rows.start, rows.stop, p.pos, p.vel, p.mass)
+        self.index.add(rows.start, rows.stop, p.pos, p.vel, p.mass, self._assign(p.pos[rows]))
 
     def on_kill(self, keep) -> None:
         """Follow ``ParticleSet.kill``: ``keep`` = old rows of the survivors, in order."""
         p = self.particles
         self.index.kill(keep, p.pos, p.vel, p.mass)
 
+    def log_series(self, step) -> dict:
+        """Per-step rows for the log: the regions' shapes and limits (empty without regions)."""
+        return {} if self._regions is None else self._regions.log_rows(step)
+
+    @staticmethod
+    def _collide_members(core, col, pos, vel, hit) -> None:
+        """Apply ``col`` to the particles, marking the corrected ones in ``hit``.
+
+        Only the members of clusters whose bounding box may reach the collider
+        are tested when the collider can tell (``Plane``, or any collider with
+        a ``boxes_may_touch(lo, hi)`` method); otherwise every particle is.
+        """
+        lo, hi = core.slot_bounds()
+        may = _boxes_may_touch(col, lo, hi)
+        if may is None:
+            hit |= col.collide(pos, vel)
+            return
+        may &= core.alive_mask().view(bool)
+        if not may.any():
+            return
+        rows = core.members_of(may.view(np.uint8))
+        sub_p, sub_v = pos[rows], vel[rows]
+        h = col.collide(sub_p, sub_v)
+        if h.any():
+            r = rows[h]
+            pos[r] = sub_p[h]
+            vel[r] = sub_v[h]
+            hit[r] = True
+
     def step(self, engine, t, dt) -> dict:
         """One SLOD step: CoM reduce, engine step of the clusters, scatter, colliders, maintenance.
 
-        Colliders act on the particles, not on the clusters: after the
-        clusters are stepped (without colliders) and their members moved,
-        every collider corrects the particles that ended inside it, and each
-        corrected particle is split off its cluster as a singleton. So no
-        particle ends a step inside a collider, at any detail.
+        Colliders act twice. The engine applies them to the clusters as
+        bodies (a cluster's CoM bounces, resting clusters stay at rest on a
+        surface), and after the scatter every collider corrects the
+        particles that still ended inside it; each such particle is split
+        off its cluster as a singleton, which neither seeks nor accepts
+        merges during this step's maintenance. So no particle ends a step
+        inside a collider, at any detail.
 
         Returns
         -------
         dict
-            ``n_entities`` (clusters stepped), ``n_collisions`` (particles a
-            collider corrected), ``n_clusters`` (after maintenance),
+            ``n_entities`` (clusters stepped), ``n_collisions`` (clusters the
+            engine's colliders corrected plus particles corrected after the
+            scatter), ``n_clusters`` (after maintenance),
             ``n_moves``, ``n_merges``, ``n_splits``, ``n_inserts`` (since the
             previous step returned, so emissions and deaths between steps are
             counted in the next step), ``max_cluster_size``, ``max_breadth``.
@@ -81,32 +181,45 @@ class SLODLayer:
         idx = self.index
         core = idx._core
         pos, vel, mass = p.pos, p.vel, p.mass
-        core.reduce(pos, vel, mass)
+        clock = time.perf_counter
+        t0 = clock()
         order = idx.order
         key = ("slod", id(core), core.version)
-        com_pos = core.slot_pos()[order]
-        com_vel = core.slot_vel()[order]
-        com_mass = core.slot_mass()[order]
-        colliders = engine.colliders
-        engine.colliders = []
-        try:
-            engine.step(com_pos, com_vel, com_mass, t, dt, cache_key=key)
-        finally:
-            engine.colliders = colliders
-        core.scatter(order, com_pos, com_vel, pos, vel, engine.nthreads)
-        n_coll = 0
-        if colliders:
+        com_pos = np.empty((order.size, p.d))
+        com_vel = np.empty((order.size, p.d))
+        com_mass = np.empty(order.size)
+        self._since_refresh += 1
+        refresh = self._since_refresh >= self.params.com_refresh
+        if refresh:
+            self._since_refresh = 0
+        core.reduce_into(pos, vel, mass, order, com_pos, com_vel, com_mass, refresh)
+        t1 = clock()
+        hit_clusters = engine.step(com_pos, com_vel, com_mass, t, dt, cache_key=key)
+        t2 = clock()
+        # threads only pay off on big sets (the result does not depend on the count)
+        nthreads = engine.nthreads if p.n >= _PARALLEL_MIN else 1
+        core.scatter(order, com_pos, com_vel, pos, vel, nthreads)
+        t3 = clock()
+        n_coll = int(np.count_nonzero(hit_clusters))
+        if engine.colliders:
+            # members a cluster-level bounce did not keep out: correct and split them off
             hit = np.zeros(p.n, dtype=bool)
-            for col in colliders:
-                hit |= col.collide(pos, vel)
+            for col in engine.colliders:
+                self._collide_members(core, col, pos, vel, hit)
             hits = np.flatnonzero(hit)
-            n_coll = int(hits.size)
-            if n_coll:
+            if hits.size:
+                n_coll += int(hits.size)
                 core.split_hits(hits.astype(np.int64), hit.view(np.uint8), pos, vel, mass)
+        if self._regions is not None and order.size:
+            core.set_regions(order, self._regions.assign(com_pos))
+        t4 = clock()
         core.maintain(pos, vel, mass)
+        t5 = clock()
+        self.timings = {"reduce": t1 - t0, "engine": t2 - t1, "scatter": t3 - t2,
+                        "colliders": t4 - t3, "maintain": t5 - t4}
         stats = {"n_entities": int(order.size), "n_collisions": n_coll,
                  "n_clusters": idx.n_clusters}
         stats.update(idx.take_counts())
-        stats["max_cluster_size"] = self.settings.max_cluster_size
-        stats["max_breadth"] = self.settings.max_breadth
+        stats["max_cluster_size"] = self.params.max_cluster_size
+        stats["max_breadth"] = self.params.max_breadth
         return stats
