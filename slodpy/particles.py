@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from slodpy import _validate as V
+from slodpy._core import _kernels
 
 __all__ = ["ParticleSet"]
 
@@ -222,8 +223,8 @@ class ParticleSet:
         m = keep.size
         if m == n:
             return keep
-        for arr in self._arrays():
-            arr[:m] = arr[:n][keep]
+        _kernels.compact_rows(keep.astype(np.int64, copy=False), self._pos, self._vel,
+                              self._mass, self._birth, self._life, self._ids)
         self._n = m
         self._next_death = float((self._birth[:m] + self._life[:m]).min()) if m else np.inf
         return keep

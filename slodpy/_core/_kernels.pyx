@@ -267,3 +267,25 @@ def collide_heightfield(double[:, ::1] pos, double[:, ::1] vel, const double[::1
             for j in range(d):
                 vel[i, j] = (vel[i, j] - vn * nrm[j]) * scale - restitution * vn * nrm[j]
     return count
+
+
+def compact_rows(const long long[::1] keep, double[:, ::1] pos, double[:, ::1] vel,
+                 double[::1] mass, double[::1] birth, double[::1] life, long long[::1] ids):
+    """Move row ``keep[j]`` to row ``j`` of every array, in place, for increasing ``keep``.
+
+    Safe in place because ``keep[j] >= j``; one pass over all six arrays
+    (NumPy's fancy indexing would gather each into a temporary first).
+    """
+    cdef Py_ssize_t m = keep.shape[0], d = pos.shape[1], j, k, src
+    with nogil:
+        for j in range(m):
+            src = keep[j]
+            if src == j:
+                continue
+            for k in range(d):
+                pos[j, k] = pos[src, k]
+                vel[j, k] = vel[src, k]
+            mass[j] = mass[src]
+            birth[j] = birth[src]
+            life[j] = life[src]
+            ids[j] = ids[src]
