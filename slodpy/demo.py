@@ -1,4 +1,5 @@
-"""``slodpy demo``: the fountain at full detail and under SLOD, its logs, figures and report."""
+"""``slodpy demo``: the fountain and the smoke, at full detail and under SLOD with the
+frame-rate controller; their logs, figures and a report."""
 
 from __future__ import annotations
 
@@ -19,22 +20,56 @@ def _run(sim, steps, path, label, progress, snapshot_every):
     return stats
 
 
-def run_demo(out="slodpy-demo", *, steps=None, n=20_000, progress=None) -> int:
-    """Run the demonstration and write its logs, figures and ``report.md`` to ``out``.
+def _median_ms(stats, skip):
+    return 1e3 * float(np.median([s["wall_time"] for s in stats[skip:]]))
 
-    The fountain (``n`` drops in the steady state, uneven terrain) runs twice
-    from the same seed: at full detail, and under SLOD with the scene's
-    regions (fine where the jet leaves the nozzle and where it lands) and the
-    frame-rate controller holding a target of half the full-detail frame time.
+
+def _pair(scene, n, steps, out, budget, progress, **kw):
+    """Full detail, then SLOD (scene regions) + controller at ``budget`` x full detail's time."""
+    from slodpy import metrics, scenes
+
+    snap = max(steps // 4, 1)
+    full = scenes.build(scene, n=n, seed=0, prefill=True, **kw)
+    full_log = os.path.join(out, f"{scene}_full.h5")
+    full_stats = _run(full, steps, full_log, "full detail", progress, snap)
+    full_ms = _median_ms(full_stats, 5)
+    target_ms = budget * full_ms
+    sim = scenes.build(scene, n=n, seed=0, prefill=True, **kw)
+    scenes.configure_slod(sim, enabled=True, target_fps=1e3 / target_ms)
+    slod_log = os.path.join(out, f"{scene}_controller.h5")
+    slod_stats = _run(sim, steps, slod_log, "SLOD + controller", progress, snap)
+    late = slod_stats[steps // 2:]
+    cmp = metrics.compare(full_log, slod_log)
+    row = {
+        "scene": scene, "n": n, "steps": steps, "dt": full.dt,
+        "full_ms": full_ms, "target_ms": target_ms,
+        "slod_ms": _median_ms(late, 0),
+        "p95_ratio": float(np.percentile([s["wall_time"] for s in late], 95)) * 1e3 / target_ms,
+        "bodies_full": full_stats[-1]["n_entities"], "bodies_slod": slod_stats[-1]["n_entities"],
+        "pos_rms": cmp["pos_rms"], "pos_max": cmp["pos_max"], "density_l1": cmp["density_l1"],
+    }
+    return [full_log, slod_log], row
+
+
+def run_demo(out="slodpy-demo", *, steps=None, progress=None) -> int:
+    """Run the demonstration; write its logs, figures and ``report.md`` to ``out``.
+
+    Two scenes, each run twice from the same seed: at full detail, and under
+    SLOD with the scene's own regions of interest and the frame-rate
+    controller.
+
+    - the **fountain** (uneven terrain; a full-detail region at the nozzle and
+      a fine one where the jet lands), with a budget of 1/2 of full detail's
+      frame time;
+    - the **smoke** (buoyancy, gusty wind, curl-noise turbulence; a
+      full-detail region at the source), with a budget of 1/5.
 
     Parameters
     ----------
     out : str
         Output folder (created).
     steps : int, optional
-        Steps per run (240 by default).
-    n : int
-        Drops in the steady state.
+        Steps per run (200 by default).
     progress : bool, optional
         Progress bars (default: when stderr is a terminal).
 
@@ -43,51 +78,44 @@ def run_demo(out="slodpy-demo", *, steps=None, n=20_000, progress=None) -> int:
     int
         0 on success (the CLI's exit code).
     """
-    from slodpy import figures, metrics, scenes
+    from slodpy import figures
 
-    steps = 240 if steps is None else int(steps)
-    if steps < 1:
-        raise ValueError(f"steps must be >= 1, got {steps}")
+    steps = 200 if steps is None else int(steps)
+    if steps < 10:
+        raise ValueError(f"steps must be >= 10 for the controller to act, got {steps}")
     os.makedirs(out, exist_ok=True)
-    snap = max(steps // 4, 1)
-    full = scenes.build("fountain", n=n, seed=0, prefill=True)
-    full_log = os.path.join(out, "fountain_full.h5")
-    full_stats = _run(full, steps, full_log, "full detail", progress, snap)
-    full_ft = float(np.median([s["wall_time"] for s in full_stats]))
-
-    slod_sim = scenes.build("fountain", n=n, seed=0, prefill=True)
-    target_fps = 1.0 / (0.5 * full_ft)
-    scenes.configure_slod(slod_sim, enabled=True, target_fps=target_fps)
-    slod_log = os.path.join(out, "fountain_slod.h5")
-    slod_stats = _run(slod_sim, steps, slod_log, "SLOD + controller", progress, snap)
-
-    fig_dir = os.path.join(out, "figures")
-    paths = figures.draw_all([full_log, slod_log], fig_dir)
-    cmp = metrics.compare(full_log, slod_log)
-    slod_ft = float(np.median([s["wall_time"] for s in slod_stats]))
+    logs, rows = [], []
+    for scene, n, budget in (("fountain", 50_000, 0.5), ("smoke", 50_000, 0.2)):
+        paths, row = _pair(scene, n, steps, out, budget, progress)
+        logs += paths
+        rows.append(row)
+    fig_paths = figures.draw_all(logs, os.path.join(out, "figures"))
     lines = [
-        "# slodpy demo: the fountain",
-        "",
-        f"{steps} steps of dt = {full.dt:.4g} s, {n} drops in the steady state, seed 0.",
-        "",
-        "| run | median frame time (ms) | bodies stepped (last step) |",
-        "| --- | --- | --- |",
-        f"| full detail | {1e3 * full_ft:.2f} | {full_stats[-1]['n_entities']} |",
-        f"| SLOD + controller (target {1e3 / target_fps:.2f} ms) | {1e3 * slod_ft:.2f} | "
-        f"{slod_stats[-1]['n_entities']} |",
-        "",
-        f"Speed-up {full_ft / slod_ft:.2f}x; position error against full detail "
-        f"(matched by particle id, last snapshot): RMS {cmp['pos_rms']:.3g} m, "
-        f"max {cmp['pos_max']:.3g} m.",
-        "",
+        "# slodpy demo", "",
+        "Each scene ran twice from seed 0 with the same particles: at full detail, and "
+        "under SLOD with the scene's regions of interest and the frame-rate controller "
+        "holding a budget. Times are medians measured on this machine (second half of the "
+        "run for the controller).", "",
+        "| scene | particles | full detail (ms/step) | budget (ms) | SLOD + controller "
+        "(ms/step) | p95 / budget | bodies: full -> SLOD | position error RMS / max (m) "
+        "| density L1 (0-2) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for p in paths:
+    for r in rows:
+        lines.append(
+            f"| {r['scene']} | {r['n']} | {r['full_ms']:.2f} | {r['target_ms']:.2f} | "
+            f"{r['slod_ms']:.2f} | {r['p95_ratio']:.2f} | {r['bodies_full']} -> "
+            f"{r['bodies_slod']} | {r['pos_rms']:.3g} / {r['pos_max']:.3g} | "
+            f"{r['density_l1']:.3f} |")
+    lines += ["", "Where SLOD + controller stays above its budget, the scene's engine costs "
+              "less per particle than SLOD's bookkeeping (centres of mass, scatter, "
+              "colliders on the members): clustering cannot make it cheaper. "
+              "See docs/benchmarks.md.", ""]
+    for p in fig_paths:
         if p.endswith(".png"):
-            rel = os.path.relpath(p, out)
-            lines += [f"![{os.path.basename(p)}]({rel})", ""]
-    report = os.path.join(out, "report.md")
-    with open(report, "w") as fh:
+            lines += [f"![{os.path.basename(p)}]({os.path.relpath(p, out)})", ""]
+    with open(os.path.join(out, "report.md"), "w") as fh:
         fh.write("\n".join(lines))
-    print("\n".join(lines[:9]))
-    print(f"report, logs and figures in {out}/")
+    print("\n".join(lines[:7 + len(rows)]))
+    print(f"\nreport, logs and figures in {out}/")
     return 0

@@ -64,7 +64,7 @@ def _ballistic_prefill(emitter, n, g, k, lifetime, ground):
     return pos, vel, mass, lifetime - age
 
 
-def fountain(*, n=20_000, seed=0, dt=1 / 60, lifetime=4.0, speed=7.5, spread=10.0,
+def fountain(*, n=20_000, seed=0, dt=1 / 60, lifetime=2.5, speed=7.5, spread=10.0,
              drag=0.15, restitution=0.3, friction=0.4, prefill=False, terrain=True, d=3):
     """A water fountain: a jet from a nozzle, gravity, drag, falling onto uneven ground.
 
@@ -79,7 +79,8 @@ def fountain(*, n=20_000, seed=0, dt=1 / 60, lifetime=4.0, speed=7.5, spread=10.
     dt : float
         Step in s.
     lifetime : float
-        Seconds each drop lives.
+        Seconds each drop lives: the jet's flight takes about 1.5 s, the rest
+        is spent on the ground (where drops drain away).
     speed, spread : float
         Jet speed (m/s) and half-angle of the jet (degrees).
     drag : float
@@ -410,9 +411,13 @@ def _smoke_regions(meta):
 def _galaxy_regions(meta):
     from slodpy.slod import RegionSet, SLODParams
 
-    # about 100 stars per cluster; velocity tests loose (stars in one cell
-    # share the cluster's orbit), no mass bins (all stars weigh the same)
-    return RegionSet(SLODParams(128, 0.25, velocity_ratio=0.2, relative_angle=90.0))
+    # Stars in one cell of a virialised system move every which way, so the
+    # velocity tests are off (ratio 0.01, angle 180): clusters are set by size
+    # and breadth alone, and their internal motion is frozen while clustered;
+    # the speed-against-error tables measure what that costs. No mass bins
+    # (every star weighs the same).
+    return RegionSet(SLODParams(128, 0.5, velocity_ratio=0.01, relative_angle=180.0,
+                                mass_ratio=float("inf")))
 
 
 _SLOD_DEFAULTS = {
