@@ -336,3 +336,34 @@ def test_with_the_real_slod_layer_no_limit_cycle_on_a_granular_plant():
     assert stats[-1]["ctrl_max_cluster_size"] == sim.slod.max_cluster_size > 1
     p = sim.particles
     sim.clusters.check(p.pos, p.vel, p.mass)  # the core's invariants hold after the changes
+
+
+def test_smoke_scene_five_times_over_budget_is_held_within_ten_percent():
+    """The issue's check on a real scene: the smoke's dynamics, the real SLOD layer, and a
+    cost-model clock (seconds = 1e-5 x bodies stepped) that makes full detail 5x over budget.
+
+    Stated bounds: settled (inside +-10% for good) by step 260 of 400, overshoot below
+    the target at most 10%, and every frame after settling within +-10%.
+    """
+    import slodpy
+    from slodpy.slod import response_metrics
+
+    n = 4000
+    sim = slodpy.scenes.build("smoke", n=n, seed=0, prefill=True)
+    sim.emitters.clear()  # a fixed population: the plant is the clustering alone
+    sim.particles.lifetime[:] = np.inf
+    sim.clock = slodpy.CostModelClock(a=1e-5)
+    sim.slod = SLODParams(4, 0.3, velocity_ratio=0.3, relative_angle=60.0, rest_speed=0.1)
+    target = 1e-5 * n / 5
+    ctrl = FrameRateController(1.0 / target, window=10, mode="proportional")
+    sim.add_hook(ctrl)
+    stats = sim.run(400, progress=False)
+    wall = np.array([s["wall_time"] for s in stats])
+    assert wall[0] >= 2.5 * target  # it starts far over budget
+    m = response_metrics(wall, target, tol=0.1)
+    assert m["settling_step"] <= 260
+    assert m["overshoot"] <= 0.10
+    after = wall[m["settling_step"]:] / target
+    assert np.all(np.abs(after - 1.0) <= 0.10)
+    p = sim.particles
+    sim.clusters.check(p.pos, p.vel, p.mass)

@@ -333,3 +333,32 @@ def test_install_puts_every_id_in_the_cluster_index_tables():
     rs.install(idx)
     assert idx.region_params == [P(16, 2.0), P(16, 2.0), P(4, 1.0)]
     assert idx.region_params == rs.params_by_id()
+
+
+def test_particles_leaving_every_region_land_in_the_background_none_lost():
+    """A fine region the particles fly out of: afterwards every cluster outside it is in the
+    background (id 0) with the background's limits, and the ids are exactly the ones put in."""
+    import slodpy
+    from slodpy.slod import Box as RBox
+    from slodpy.slod import Region as RRegion
+    from slodpy.slod import RegionSet as RSet
+
+    rng = np.random.default_rng(8)
+    n = 2000
+    pos = rng.uniform(-0.5, 0.5, (n, 3))
+    vel = np.tile([2.0, 0.0, 0.0], (n, 1)) + rng.normal(0, 0.05, (n, 3))
+    p = slodpy.ParticleSet(pos, vel)
+    ids_before = np.sort(p.ids.copy())
+    rs = RSet(SLODParams(12, 0.4, rest_speed=0.05),
+              [RRegion(RBox([0.0, 0.0, 0.0], [0.6, 0.6, 0.6]), SLODParams(2, 0.2), "start")])
+    sim = slodpy.Simulation(p, dt=0.05, slod=rs)
+    idx = sim.clusters
+    for _ in range(30):  # 3 m at 2 m/s: everyone leaves the box
+        sim.step()
+        idx.check(p.pos, p.vel, p.mass)
+    np.testing.assert_array_equal(np.sort(p.ids), ids_before)  # none lost, none duplicated
+    assert len(np.unique(p.ids)) == n
+    outside = ~rs["start"].shape.contains(idx.com_pos)
+    assert outside.all()
+    assert np.all(idx.region == 0)
+    assert idx.sizes.max() <= 12 and idx.sizes.max() > 2  # background limits now apply
