@@ -1,4 +1,4 @@
-"""Speed against error: the settings that make each scene 5x, 10x and 30x faster, and what they cost.
+"""Speed against error: the settings that make each scene 5x, 10x and 30x faster, and their cost.
 
 For each scene and size, the scene is built from one seed (steady-state
 ``prefill`` where the scene has it) and run at full detail, then once per
