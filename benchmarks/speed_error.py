@@ -35,12 +35,16 @@ INF = float("inf")
 
 #: The grid of settings per scene (background limits; no regions, to measure clustering alone).
 GRIDS = {
-    "fountain": [SLODParams(k, b, velocity_ratio=0.5, relative_angle=30.0, rest_speed=0.05)
-                 for k, b in ((4, 0.1), (16, 0.25), (64, 0.25), (256, 0.5))],
-    "smoke": [SLODParams(k, b, velocity_ratio=0.3, relative_angle=60.0, rest_speed=0.1)
-              for k, b in ((8, 0.2), (32, 0.4), (128, 0.6), (512, 1.0))],
+    "fountain": [SLODParams(k, b, velocity_ratio=r, relative_angle=a, rest_speed=0.05)
+                 for k, b, r, a in ((8, 0.1, 0.95, 3.0), (16, 0.25, 0.9, 5.0),
+                                    (16, 0.25, 0.5, 30.0), (64, 0.25, 0.5, 30.0),
+                                    (256, 0.5, 0.5, 30.0))],
+    "smoke": [SLODParams(k, b, velocity_ratio=r, relative_angle=a, rest_speed=0.1)
+              for k, b, r, a in ((8, 0.2, 0.8, 15.0), (32, 0.4, 0.8, 15.0),
+                                 (32, 0.4, 0.3, 60.0), (128, 0.6, 0.3, 60.0),
+                                 (512, 1.0, 0.3, 60.0))],
     "galaxy": [SLODParams(k, b, velocity_ratio=0.01, relative_angle=180.0, mass_ratio=INF)
-               for k, b in ((16, 0.1), (64, 0.25), (128, 0.5), (512, 1.0))],
+               for k, b in ((16, 0.1), (64, 0.25), (128, 0.5), (512, 1.0), (1024, 1.5))],
 }
 
 STEPS = {"fountain": 60, "smoke": 60, "galaxy": 12}
@@ -80,7 +84,8 @@ def run_scene(scene, n, steps, seed=0):
         com = metrics.com_trajectory_error(ref, snap)
         rows.append({
             "scene": scene, "n": n, "steps": steps,
-            "setting": f"K={params.max_cluster_size}, B={params.max_breadth:g}",
+            "setting": (f"K={params.max_cluster_size}, B={params.max_breadth:g}, "
+                        f"r={params.velocity_ratio:g}, a={params.relative_angle:g}"),
             "ms_per_step": 1e3 * float(np.median(t[2:])),
             "speedup": ft / float(np.median(t[2:])), "bodies": int(stats["n_entities"]),
             "pos_rms": float(pe["rms"]), "pos_max": float(pe["max"]),

@@ -374,7 +374,10 @@ def _fountain_regions(meta):
     d = meta["d"]
     nozzle = np.asarray(meta["nozzle"])
     # background: drops in flight and at rest, grouped coarsely
-    rs = RegionSet(SLODParams(8, 0.5, velocity_ratio=0.7, relative_angle=20.0))
+    # (velocity tests tight: the jet's drops differ by up to 20 degrees in direction,
+    # and a merge of such drops would bend their paths; see docs/benchmarks.md)
+    rs = RegionSet(SLODParams(16, 0.25, velocity_ratio=0.9, relative_angle=5.0,
+                              rest_speed=0.05))
     # the emitter problem: new drops must spread before they are clustered
     rs.add(Region(Sphere(nozzle, 0.8), SLODParams(1, 0.5), "nozzle", priority=1))
     # where the jet lands on the uneven ground: fine, so splashes stay natural
@@ -403,7 +406,8 @@ def _streams_regions(meta):
 def _smoke_regions(meta):
     from slodpy.slod import Box, Region, RegionSet, SLODParams
 
-    rs = RegionSet(SLODParams(16, 0.4, velocity_ratio=0.5, relative_angle=35.0))
+    rs = RegionSet(SLODParams(32, 0.4, velocity_ratio=0.8, relative_angle=15.0,
+                              rest_speed=0.1))
     rs.add(Region(Box((0.0, 0.0, 0.4), (1.0, 1.0, 0.5)), SLODParams(1, 0.4), "source"))
     return rs
 
@@ -416,7 +420,9 @@ def _galaxy_regions(meta):
     # and breadth alone, and their internal motion is frozen while clustered;
     # the speed-against-error tables measure what that costs. No mass bins
     # (every star weighs the same).
-    return RegionSet(SLODParams(128, 0.5, velocity_ratio=0.01, relative_angle=180.0,
+    # K = 512, B = 1: about 1.7e4 clusters for 1e6 stars, 30x faster than full
+    # detail (docs/benchmarks.md)
+    return RegionSet(SLODParams(512, 1.0, velocity_ratio=0.01, relative_angle=180.0,
                                 mass_ratio=float("inf")))
 
 
