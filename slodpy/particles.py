@@ -2,12 +2,40 @@
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from slodpy import _validate as V
 from slodpy._core import _kernels
 
-__all__ = ["ParticleSet"]
+__all__ = ["ParticleSet", "Removal"]
+
+_NO_ROWS = np.zeros(0, dtype=np.int64)
+_NO_ROWS.setflags(write=False)
+
+
+class Removal(NamedTuple):
+    """What :meth:`ParticleSet.kill` did to the rows.
+
+    Attributes
+    ----------
+    dead : ndarray of int64, shape (k,)
+        Rows (before the kill) of the particles removed, increasing.
+    holes : ndarray of int64, shape (m,)
+        Rows below ``n`` that were dead and now hold a survivor, increasing.
+    sources : ndarray of int64, shape (m,)
+        Rows (before the kill, all ``>= n``) of the survivors moved:
+        the particle at old row ``sources[j]`` is now at row ``holes[j]``.
+        Every other survivor kept its row.
+    n : int
+        Particles alive after the kill (``n_before - k``).
+    """
+
+    dead: np.ndarray
+    holes: np.ndarray
+    sources: np.ndarray
+    n: int
 
 
 class ParticleSet:
@@ -38,17 +66,22 @@ class ParticleSet:
     time : float
         The set's clock in seconds (advanced by :meth:`advance`).
     ids : ndarray of int64, shape (n,)
-        Stable identifiers: assigned in emission order, never reused.
+        Stable identifiers: assigned in emission order, never reused. Unique,
+        but not sorted once particles were killed (see Notes).
 
     Notes
     -----
     Ages are not stored: each particle keeps its birth and death times, and
-    the earliest death time is cached, so a step in which nobody dies costs
-    nothing here (no pass over the particles). Killing particles compacts
-    the arrays while keeping the survivors in their order, so ``ids`` stays
-    increasing; :meth:`kill` returns the old indices of the survivors, so
-    that indices held elsewhere (the cluster index) can be remapped in one
-    vectorised step.
+    a lower bound of the earliest death time is cached, so a step in which
+    nobody dies costs nothing here (no pass over the particles).
+
+    Killing is a swap-remove: the survivors in the last rows move into the
+    holes the dead leave below the new count, so a kill costs O(dead), not
+    O(n). Row order is therefore *not* emission order after a kill; ``ids``
+    stay unique and stable (a particle keeps its id for life, ids are never
+    reused), so match particles by id, not by row. :meth:`kill` returns a
+    :class:`Removal` saying which rows moved where, so that indices held
+    elsewhere (the cluster index) can follow in O(dead).
     """
 
     def __init__(self, pos, vel=None, mass=1.0, *, lifetime=np.inf, capacity=None):
@@ -70,6 +103,8 @@ class ParticleSet:
         self._ids[:n] = np.arange(n, dtype=np.int64)
         self._next_id = n
         self._next_death = float(lifetime.min()) if n else np.inf
+        self._stamp = 0  # bumped by every emit and kill (keys the expiry scan cache)
+        self._scan = None
 
     @classmethod
     def empty(cls, d: int = 3, capacity: int = 1024) -> ParticleSet:
@@ -198,50 +233,101 @@ class ParticleSet:
         self._ids[n : n + m] = np.arange(self._next_id, self._next_id + m, dtype=np.int64)
         self._next_id += m
         self._n = n + m
+        if m:
+            self._stamp += 1
         return slice(n, n + m)
 
-    def kill(self, dead) -> np.ndarray:
-        """Remove particles; return the old row indices of the survivors, in order.
+    def kill(self, dead) -> Removal:
+        """Remove particles by swap-remove; return which rows moved where.
+
+        The survivors in the last rows fill the holes left by the dead below
+        the new count (see :class:`Removal`); nothing else moves, so the cost
+        is O(dead) for indices (a boolean mask adds one vectorised pass to
+        find its rows). Row order is not preserved; ids are.
 
         Parameters
         ----------
-        dead : array_like of bool, shape (n,), or of int
-            A mask of the rows to remove, or their indices.
+        dead : array_like of bool, shape (n,), or of int, shape (k,)
+            A mask of the rows to remove, or their indices (repeats allowed).
+
+        Returns
+        -------
+        Removal
         """
         n = self._n
         dead = np.asarray(dead)
         if dead.dtype == bool:
             if dead.shape != (n,):
                 raise ValueError(f"dead mask must have shape ({n},), got {dead.shape}")
-            mask = dead
+            rows = np.flatnonzero(dead).astype(np.int64, copy=False)
         else:
-            if dead.size and (dead.min() < 0 or dead.max() >= n):
-                raise ValueError("dead indices out of range")
-            mask = np.zeros(n, dtype=bool)
-            mask[dead.astype(np.intp)] = True
-        keep = np.flatnonzero(~mask)
-        m = keep.size
-        if m == n:
-            return keep
-        _kernels.compact_rows(keep.astype(np.int64, copy=False), self._pos, self._vel,
-                              self._mass, self._birth, self._life, self._ids)
+            if dead.ndim != 1:
+                raise ValueError(f"dead indices must be 1-D, got shape {dead.shape}")
+            if dead.size and dead.dtype.kind not in "iu":
+                raise TypeError(f"dead must be a boolean mask or integer rows, got {dead.dtype}")
+            rows = np.unique(dead.astype(np.int64, copy=False))
+            if rows.size and (rows[0] < 0 or rows[-1] >= n):
+                raise ValueError(f"dead indices out of range [0, {n})")
+        k = rows.size
+        if k == 0:
+            return Removal(_NO_ROWS, _NO_ROWS, _NO_ROWS, n)
+        m = n - k
+        n_holes = int(np.searchsorted(rows, m))
+        holes = rows[:n_holes]
+        tail_alive = np.ones(k, dtype=bool)
+        tail_alive[rows[n_holes:] - m] = False
+        sources = m + np.flatnonzero(tail_alive).astype(np.int64, copy=False)
+        _kernels.move_rows(holes, sources, self._pos, self._vel, self._mass, self._birth,
+                           self._life, self._ids)
+        scan = self._scan
+        if scan is not None and scan[:2] == (self._stamp, self._time) \
+                and np.array_equal(scan[2], rows):
+            self._next_death = scan[3]  # exactly the expired died: the scan knows the rest
+        # otherwise the cached bound stays a lower bound (the survivors' minimum can only rise)
         self._n = m
-        self._next_death = float((self._birth[:m] + self._life[:m]).min()) if m else np.inf
-        return keep
+        self._stamp += 1
+        self._scan = None
+        return Removal(rows, holes, sources, m)
 
     def advance(self, dt: float) -> None:
         """Age every particle by ``dt`` seconds."""
         self._time += float(dt)
 
+    def _expiry(self):
+        """``(rows, next_death)`` of the expired at this time (cached until a change)."""
+        scan = self._scan
+        if scan is None or scan[:2] != (self._stamp, self._time):
+            n = self._n
+            buf = np.empty(n, dtype=np.int64)
+            k, nd = _kernels.expired_scan(self._time, self._birth[:n], self._life[:n], buf)
+            scan = (self._stamp, self._time, buf[:k].copy(), float(nd))
+            self._scan = scan
+            if k == 0:
+                self._next_death = scan[3]  # exact again
+        return scan[2], scan[3]
+
     def any_expired(self) -> bool:
-        """True if some particle's age reached its lifetime (O(1) when none did)."""
-        return self._n > 0 and self._time >= self._next_death
+        """True if some particle's age reached its lifetime (O(1) when none can have)."""
+        if self._n == 0 or self._time < self._next_death:
+            return False
+        return self._expiry()[0].size > 0
+
+    def expired_rows(self) -> np.ndarray:
+        """Rows of the particles whose age reached their lifetime (int64, increasing).
+
+        O(1) when the cached earliest death time says nobody is due, else one
+        pass over the birth and lifetime arrays (cached until the next
+        emit, kill or advance).
+        """
+        if not (self._n and self._time >= self._next_death):
+            return _NO_ROWS
+        return self._expiry()[0]
 
     def expired(self) -> np.ndarray:
-        """Boolean mask of particles whose age reached their lifetime."""
-        if not self.any_expired():
-            return np.zeros(self._n, dtype=bool)
-        return self._time - self._birth[: self._n] >= self._life[: self._n]
+        """Boolean mask (n,) of particles whose age reached their lifetime."""
+        mask = np.zeros(self._n, dtype=bool)
+        mask[self.expired_rows()] = True
+        return mask
 
     def copy(self) -> ParticleSet:
         """Return an independent copy (same ids, ages and capacity)."""
@@ -257,6 +343,8 @@ class ParticleSet:
         other._birth = self._birth.copy()
         other._life = self._life.copy()
         other._ids = self._ids.copy()
+        other._stamp = 0
+        other._scan = None
         return other
 
     def total_mass(self) -> float:

@@ -201,14 +201,13 @@ class Simulation:
             n_coll = extra.pop("n_collisions")
         p.advance(self.dt)
         n_killed = 0
-        if p.any_expired():
-            dead = p.expired()
-            n_killed = int(np.count_nonzero(dead))
-            if n_killed:
-                keep = p.kill(dead)
-                self._version += 1
-                if self._slod is not None:
-                    self._slod.on_kill(keep)
+        dead = p.expired_rows()  # O(1) unless someone may be due
+        n_killed = int(dead.size)
+        if n_killed:
+            removal = p.kill(dead)  # swap-remove: O(dead)
+            self._version += 1
+            if self._slod is not None:
+                self._slod.on_kill(removal)
         if self._slod is not None:
             self._version += 1  # clusters may have regrouped: a new body set
             extra["n_clusters"] = self._slod.index.n_clusters  # after this step's deaths

@@ -63,22 +63,70 @@ def test_emit_grows_and_keeps_ids_increasing():
     np.testing.assert_array_equal(p.mass, expected + 1)
 
 
-def test_kill_compacts_in_order_and_never_reuses_ids(rng):
-    p = ParticleSet(rng.normal(size=(100, 3)), rng.normal(size=(100, 3)),
-                    mass=rng.uniform(1, 2, 100))
-    before = {int(i): (p.pos[k].copy(), p.vel[k].copy(), p.mass[k]) for k, i in enumerate(p.ids)}
-    dead = rng.random(100) < 0.3
-    keep = p.kill(dead)
-    np.testing.assert_array_equal(keep, np.flatnonzero(~dead))
-    assert p.n == (~dead).sum()
-    assert np.all(np.diff(p.ids) > 0)
+def _snapshot(p):
+    return {int(i): (p.pos[k].copy(), p.vel[k].copy(), p.mass[k], p.age[k], p.lifetime[k])
+            for k, i in enumerate(p.ids)}
+
+
+@pytest.mark.parametrize("as_mask", [True, False])
+def test_kill_swap_removes_and_never_reuses_ids(rng, as_mask):
+    n = 100
+    p = ParticleSet(rng.normal(size=(n, 3)), rng.normal(size=(n, 3)),
+                    mass=rng.uniform(1, 2, n), lifetime=rng.uniform(1, 2, n))
+    p.advance(0.25)
+    before = _snapshot(p)
+    ids_before = p.ids.copy()
+    dead = rng.random(n) < 0.3
+    dead[-1] = True  # a dead row among the tail too
+    dead_rows = np.flatnonzero(dead)
+    arg = dead if as_mask else rng.permutation(np.concatenate([dead_rows, dead_rows[:5]]))
+    r = p.kill(arg)
+    m = n - dead_rows.size
+    assert p.n == r.n == m
+    np.testing.assert_array_equal(r.dead, dead_rows)
+    # the holes are the dead rows below m; the sources the survivors at m or above
+    np.testing.assert_array_equal(r.holes, dead_rows[dead_rows < m])
+    np.testing.assert_array_equal(r.sources, np.flatnonzero(~dead[m:]) + m)
+    assert r.holes.size == r.sources.size
+    # only the holes changed: every other row kept its particle
+    expect_ids = ids_before[:m].copy()
+    expect_ids[r.holes] = ids_before[r.sources]
+    np.testing.assert_array_equal(p.ids, expect_ids)
+    # the set of ids is the brute-force survivors', and each row's data follows its id
+    assert set(p.ids.tolist()) == set(ids_before[~dead].tolist())
+    assert np.unique(p.ids).size == m
     for k, i in enumerate(p.ids):
-        pos, vel, m = before[int(i)]
+        pos, vel, mass, age, life = before[int(i)]
         np.testing.assert_array_equal(p.pos[k], pos)
         np.testing.assert_array_equal(p.vel[k], vel)
-        assert p.mass[k] == m
+        assert (p.mass[k], p.age[k], p.lifetime[k]) == (mass, age, life)
     p.emit(np.zeros((3, 3)))
-    assert p.ids[-3:].tolist() == [100, 101, 102]
+    assert p.ids[-3:].tolist() == [100, 101, 102]  # never reused
+
+
+def test_kill_nothing_and_everything(rng):
+    p = ParticleSet(rng.normal(size=(5, 2)))
+    r = p.kill(np.zeros(5, dtype=bool))
+    assert r.n == 5 and r.dead.size == r.holes.size == r.sources.size == 0
+    r = p.kill([])
+    assert r.n == 5
+    r = p.kill(np.arange(5))
+    assert p.n == r.n == 0 and r.holes.size == 0
+    np.testing.assert_array_equal(r.dead, np.arange(5))
+
+
+@pytest.mark.parametrize("dead, err, match", [
+    (np.zeros(4, dtype=bool), ValueError, r"dead mask must have shape \(5,\)"),
+    ([5], ValueError, "dead indices out of range"),
+    ([-1], ValueError, "dead indices out of range"),
+    ([[0, 1]], ValueError, "dead indices must be 1-D"),
+    ([0.5], TypeError, "boolean mask or integer rows"),
+])
+def test_kill_bad_input(rng, dead, err, match):
+    p = ParticleSet(rng.normal(size=(5, 2)))
+    with pytest.raises(err, match=match):
+        p.kill(dead)
+    assert p.n == 5
 
 
 def test_expiry_by_lifetime():
@@ -93,7 +141,28 @@ def test_expiry_by_lifetime():
     p.kill(p.expired())
     assert not p.any_expired()
     p.advance(0.5)  # now t = 2.0: the lifetime-2 particle is due
-    np.testing.assert_array_equal(p.expired(), [True, False])
+    # swap-remove moved the immortal (id 2) into row 0; the lifetime-2 one (id 1) is due
+    np.testing.assert_array_equal(p.ids, [2, 1])
+    np.testing.assert_array_equal(p.expired(), [False, True])
+    np.testing.assert_array_equal(p.expired_rows(), [1])
+
+
+def test_expiry_stays_exact_after_any_kill(rng):
+    # brute force: age >= lifetime over the rows, after kills of non-expired rows too
+    p = ParticleSet(rng.normal(size=(200, 3)), lifetime=rng.uniform(0.1, 3.0, 200))
+    for step in range(40):
+        p.advance(0.1)
+        if step % 3 == 0 and p.n:
+            p.kill(rng.random(p.n) < 0.2)  # not the expired: the cached bound goes stale
+        if step % 5 == 0:
+            p.emit(rng.normal(size=(10, 3)), lifetime=rng.uniform(0.1, 3.0, 10))
+        truth = np.flatnonzero(p.age >= p.lifetime)
+        assert p.any_expired() == (truth.size > 0)
+        np.testing.assert_array_equal(p.expired_rows(), truth)
+        np.testing.assert_array_equal(p.expired(), p.age >= p.lifetime)
+        if step % 2:
+            p.kill(p.expired_rows())
+            assert not p.any_expired()
 
 
 @settings(max_examples=60, deadline=None)
@@ -117,6 +186,6 @@ def test_random_emit_kill_sequences_keep_a_consistent_store(ops):
                 del truth[int(i)]
             p.kill(dead)
         assert p.n == len(truth)
-        assert sorted(truth) == p.ids.tolist()
+        assert sorted(truth) == sorted(p.ids.tolist())  # unique ids, rows in any order
         for k, i in enumerate(p.ids):
             np.testing.assert_array_equal(p.pos[k], truth[int(i)])

@@ -1197,7 +1197,7 @@ cdef class HybridIndex:
 
     def kill_remap(self, const i64[::1] keep, const double[:, ::1] pos,
                    const double[:, ::1] vel, const double[::1] mass):
-        """Drop dead particles: ``keep`` = old rows of the survivors, increasing."""
+        """Drop dead particles: new row ``j`` holds old row ``keep[j]`` (``keep[j] >= j``)."""
         cdef Py_ssize_t j, m = keep.shape[0], s
         cdef i64 c
         self._bind(pos, vel, mass)

@@ -12,7 +12,7 @@ Every body is updated independently of the others, so results do not depend
 on the number of threads.
 """
 from cython.parallel cimport prange
-from libc.math cimport exp, expm1, sqrt, fabs
+from libc.math cimport exp, expm1, sqrt, fabs, INFINITY
 
 
 cdef inline double _phi1(double k, double dt) noexcept nogil:
@@ -269,23 +269,47 @@ def collide_heightfield(double[:, ::1] pos, double[:, ::1] vel, const double[::1
     return count
 
 
-def compact_rows(const long long[::1] keep, double[:, ::1] pos, double[:, ::1] vel,
-                 double[::1] mass, double[::1] birth, double[::1] life, long long[::1] ids):
-    """Move row ``keep[j]`` to row ``j`` of every array, in place, for increasing ``keep``.
+def move_rows(const long long[::1] dst, const long long[::1] src, double[:, ::1] pos,
+              double[:, ::1] vel, double[::1] mass, double[::1] birth, double[::1] life,
+              long long[::1] ids):
+    """Copy row ``src[j]`` to row ``dst[j]`` of every array, in place.
 
-    Safe in place because ``keep[j] >= j``; one pass over all six arrays
-    (NumPy's fancy indexing would gather each into a temporary first).
+    The caller guarantees that no row is both a source and a destination
+    (swap-remove: the destinations are holes below the new count, the
+    sources survivors above it), so the order of the copies does not matter.
+    One pass over the moved rows only, whatever the arrays' length.
     """
-    cdef Py_ssize_t m = keep.shape[0], d = pos.shape[1], j, k, src
+    cdef Py_ssize_t m = dst.shape[0], d = pos.shape[1], j, k, s, t
     with nogil:
         for j in range(m):
-            src = keep[j]
-            if src == j:
-                continue
+            s = src[j]
+            t = dst[j]
             for k in range(d):
-                pos[j, k] = pos[src, k]
-                vel[j, k] = vel[src, k]
-            mass[j] = mass[src]
-            birth[j] = birth[src]
-            life[j] = life[src]
-            ids[j] = ids[src]
+                pos[t, k] = pos[s, k]
+                vel[t, k] = vel[s, k]
+            mass[t] = mass[s]
+            birth[t] = birth[s]
+            life[t] = life[s]
+            ids[t] = ids[s]
+
+
+def expired_scan(double time, const double[::1] birth, const double[::1] life,
+                 long long[::1] rows):
+    """Rows ``i`` with ``time - birth[i] >= life[i]`` (written to ``rows``, increasing).
+
+    Returns ``(count, next_death)``: how many were written and the earliest
+    ``birth + life`` over the rows that did not expire (inf if none), in
+    one pass over the two arrays.
+    """
+    cdef Py_ssize_t n = birth.shape[0], i, k = 0
+    cdef double nd = INFINITY, t
+    with nogil:
+        for i in range(n):
+            if time - birth[i] >= life[i]:
+                rows[k] = i
+                k += 1
+            else:
+                t = birth[i] + life[i]
+                if t < nd:
+                    nd = t
+    return k, nd

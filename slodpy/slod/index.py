@@ -8,6 +8,7 @@ from typing import NamedTuple
 import numpy as np
 
 from slodpy import _validate as V
+from slodpy.particles import Removal
 from slodpy._core._cluster import HybridIndex
 from slodpy.slod.params import SLODParams
 
@@ -157,9 +158,25 @@ class ClusterIndex:
             self._core.maintain(pos, vel, mass)
         return int(changed)
 
-    def kill(self, keep, pos, vel, mass) -> None:
-        """Forget dead particles; ``keep`` = old row indices of the survivors, increasing."""
-        keep = np.ascontiguousarray(keep, dtype=np.int64)
+    def kill(self, removal, pos, vel, mass) -> None:
+        """Follow :meth:`ParticleSet.kill`: forget the dead, relabel the moved rows.
+
+        Parameters
+        ----------
+        removal : Removal
+            What the kill did (dead rows, and the survivors moved from
+            ``sources`` to ``holes``).
+        pos, vel, mass : ndarray
+            The particle arrays after the kill, (n, d), (n, d), (n,).
+        """
+        if not isinstance(removal, Removal):
+            raise TypeError(f"removal must be a Removal, got {type(removal).__name__}")
+        n = self._core.n
+        if removal.n + removal.dead.size != n:
+            raise ValueError(f"removal of {removal.dead.size} rows leaving {removal.n} does "
+                             f"not match the {n} particles indexed")
+        keep = np.arange(removal.n, dtype=np.int64)
+        keep[removal.holes] = removal.sources
         self._core.kill_remap(keep, pos, vel, mass)
         self._core.maintain(pos, vel, mass)
 

@@ -122,10 +122,10 @@ class SLODLayer:
         p = self.particles
         self.index.add(rows.start, rows.stop, p.pos, p.vel, p.mass, self._assign(p.pos[rows]))
 
-    def on_kill(self, keep) -> None:
-        """Follow ``ParticleSet.kill``: ``keep`` = old rows of the survivors, in order."""
+    def on_kill(self, removal) -> None:
+        """Follow ``ParticleSet.kill``: ``removal`` is the :class:`Removal` it returned."""
         p = self.particles
-        self.index.kill(keep, p.pos, p.vel, p.mass)
+        self.index.kill(removal, p.pos, p.vel, p.mass)
 
     def log_series(self, step) -> dict:
         """Per-step rows for the log: the regions' shapes and limits (empty without regions)."""
