@@ -8,8 +8,8 @@ from typing import NamedTuple
 import numpy as np
 
 from slodpy import _validate as V
-from slodpy.particles import Removal
 from slodpy._core._cluster import HybridIndex
+from slodpy.particles import Removal
 from slodpy.slod.params import SLODParams
 
 __all__ = ["ClusterIndex", "Cell"]
