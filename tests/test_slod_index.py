@@ -146,6 +146,69 @@ def test_static_clusters_never_move_and_coincident_points(rng):
     assert idx.sizes.max() <= 7
 
 
+# -- deaths ------------------------------------------------------------------------
+def _clusters_by_id(idx, ids):
+    """Each cluster as (frozenset of particle ids, its stored state)."""
+    lab = idx.labels
+    order = np.argsort(lab, kind="stable")
+    cuts = np.flatnonzero(np.diff(lab[order])) + 1
+    out = {}
+    com = idx.com_pos
+    for rows in np.split(order, cuts):
+        if rows.size:
+            out[frozenset(ids[rows].tolist())] = com[lab[rows[0]]].copy()
+    return out
+
+
+@pytest.mark.parametrize("d, size", [(2, 1), (3, 6), (3, 40)])
+def test_kill_follows_the_swap_remove(rng, d, size):
+    """Brute force by id: survivors keep their clusters; untouched clusters keep their state."""
+    n = 1500
+    pos = rng.uniform(-1.0, 1.0, (n, d))
+    vel = np.tile(np.eye(d)[0], (n, 1)) + rng.normal(0, 0.01, (n, d))
+    p = slodpy.ParticleSet(pos, vel, rng.uniform(0.5, 1.5, n))
+    layer = SLODLayer(SLODParams(size, 0.4, rest_speed=0.05, leaf_size=3), p)
+    idx = layer.index
+    for cycle in range(6):
+        before = _clusters_by_id(idx, p.ids)
+        m0 = idx.mass.sum()
+        if cycle % 2:  # whole clusters die, from the tail rows too
+            k = rng.integers(0, idx.n_clusters, 8)
+            dead = np.flatnonzero(np.isin(idx.labels, k) | (np.arange(p.n) >= p.n - 20))
+        else:
+            dead = rng.choice(p.n, size=p.n // 20, replace=False)
+        dead_ids = set(p.ids[dead].tolist())
+        m_dead = p.mass[dead].sum()
+        r = p.kill(dead)
+        layer.on_kill(r)
+        idx.check(p.pos, p.vel, p.mass)
+        assert idx.mass.sum() == pytest.approx(m0 - m_dead, rel=1e-12)
+        after = _clusters_by_id(idx, p.ids)
+        assert sum(len(a) for a in after) == p.n
+        home = {i: a for a in after for i in a}
+        for members, com in before.items():
+            alive = members - dead_ids
+            if not alive:
+                continue
+            # the survivors of a cluster stay together (a merge may add others)
+            cluster = home[next(iter(alive))]
+            assert alive <= cluster
+            if alive == members and cluster == members:
+                np.testing.assert_array_equal(after[cluster], com)  # state kept bit for bit
+        if size == 1:
+            assert idx.n_clusters == p.n
+
+
+def test_kill_rejects_a_foreign_removal(rng):
+    p = slodpy.ParticleSet(rng.uniform(-1, 1, (50, 3)))
+    layer = SLODLayer(SLODParams(4, 0.5), p)
+    with pytest.raises(TypeError, match="Removal"):
+        layer.index.kill(np.arange(40), p.pos, p.vel, p.mass)
+    other = slodpy.ParticleSet(rng.uniform(-1, 1, (10, 3)))
+    with pytest.raises(ValueError, match="does not match"):
+        layer.index.kill(other.kill([0, 1]), p.pos, p.vel, p.mass)
+
+
 # -- random operation sequences -------------------------------------------------------
 _op = st.one_of(
     st.tuples(st.just("emit"), st.integers(0, 40)),

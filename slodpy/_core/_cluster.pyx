@@ -8,7 +8,7 @@ linked lists (``head``/``nxt``/``tail``), so a merge or a split touches only
 the members involved. Cluster slots and tree nodes are pools with free lists.
 
 Invariants kept after every public method that changes the structure
-(``add_particles``, ``kill_remap``, ``maintain``; checked from scratch by
+(``add_particles``, ``kill_rows``, ``maintain``; checked from scratch by
 ``slodpy.slod.ClusterIndex.check``):
 
 I1  every alive particle ``i < n`` belongs to exactly one alive cluster slot
@@ -129,6 +129,7 @@ cdef class HybridIndex:
     cdef public Py_ssize_t n
     cdef i64[::1] labels, nxt
     cdef unsigned char[::1] single  # 1 if the particle is a singleton cluster
+    cdef unsigned char[::1] p_dead  # scratch of kill_rows (all 0 between calls)
     # clusters (slots)
     cdef public Py_ssize_t s_used, n_clusters
     cdef Py_ssize_t s_cap, free_top
@@ -178,6 +179,7 @@ cdef class HybridIndex:
         self.labels = np.zeros(16, dtype=np.int64)
         self.nxt = np.full(16, -1, dtype=np.int64)
         self.single = np.zeros(16, dtype=np.uint8)
+        self.p_dead = np.zeros(16, dtype=np.uint8)
         self.s_cap = 0
         self.s_used = 0
         self.n_clusters = 0
@@ -313,6 +315,7 @@ cdef class HybridIndex:
             self.labels = _grow(self.labels, cap, 0)
             self.nxt = _grow(self.nxt, cap, -1)
             self.single = _grow(self.single, cap, 0)
+            self.p_dead = _grow(self.p_dead, cap, 0)
         return 0
 
     cdef int _reserve_work(self, Py_ssize_t need) except -1:
@@ -1195,46 +1198,103 @@ cdef class HybridIndex:
         if m:
             self.version += 1
 
-    def kill_remap(self, const i64[::1] keep, const double[:, ::1] pos,
-                   const double[:, ::1] vel, const double[::1] mass):
-        """Drop dead particles: new row ``j`` holds old row ``keep[j]`` (``keep[j] >= j``)."""
-        cdef Py_ssize_t j, m = keep.shape[0], s
-        cdef i64 c
+    def kill_rows(self, const i64[::1] dead, const i64[::1] holes, const i64[::1] sources,
+                  Py_ssize_t n_new, const double[:, ::1] pos, const double[:, ::1] vel,
+                  const double[::1] mass):
+        """Follow a swap-remove of the particles: O(touched members), not O(n).
+
+        ``dead`` = old rows removed; old row ``sources[j]`` (>= ``n_new``) is
+        now row ``holes[j]`` (< ``n_new``); ``pos``/``vel``/``mass`` are the
+        arrays after the move. Only the clusters holding a dead or moved
+        particle are visited, each by one walk of its member list (at most
+        ``K`` long). A cluster that lost members is recomputed from the rest
+        and requeued (freed if none is left, its leaf pruned); one whose
+        members were only renamed keeps its state and its leaf.
+        """
+        cdef Py_ssize_t k = dead.shape[0], nm = sources.shape[0], n_old = self.n
+        cdef Py_ssize_t t, nt = 0, total = 0, w, a
+        cdef i64 i, c, r, nx, prev
         self._bind(pos, vel, mass)
-        for j in range(m):
-            self.labels[j] = self.labels[keep[j]]
-            self.single[j] = self.single[keep[j]]
-        for s in range(self.s_used):
-            self.c_work[s] = 0
-        for j in range(m):
-            self.c_work[self.labels[j]] += 1
-        for s in range(self.s_used):
-            if not self.c_alive[s]:
+        tail_map = np.full(n_old - n_new, -1, dtype=np.int64)  # old row - n_new -> new row
+        cdef i64[::1] tmap = tail_map
+        touched = np.empty(k + nm, dtype=np.int64)
+        cdef i64[::1] tc = touched
+        for t in range(nm):
+            tmap[sources[t] - n_new] = holes[t]
+        for t in range(k):
+            i = dead[t]
+            if i < n_new:
+                self.p_dead[i] = 1
+            c = self.labels[i]
+            if self.c_mark[c] != 1:
+                if self.c_mark[c] == 0:
+                    tc[nt] = c
+                    nt += 1
+                self.c_mark[c] = 1  # lost a member
+        for t in range(nm):
+            c = self.labels[sources[t]]
+            if self.c_mark[c] == 0:
+                self.c_mark[c] = 2  # members renamed only
+                tc[nt] = c
+                nt += 1
+        for t in range(nt):
+            total += self.c_count[tc[t]]
+        self._reserve_work(total)
+        # pass 1: the new member rows of every touched cluster, read before any relinking
+        # (a hole's nxt entry is overwritten when a moved particle takes its row)
+        starts = np.empty(nt + 1, dtype=np.int64)
+        cdef i64[::1] st = starts
+        w = 0
+        for t in range(nt):
+            st[t] = w
+            i = self.c_head[tc[t]]
+            while i != -1:
+                if i >= n_new:
+                    r = tmap[i - n_new]
+                elif self.p_dead[i]:
+                    r = -1
+                else:
+                    r = i
+                if r != -1:
+                    self.wbuf[w] = r
+                    w += 1
+                i = self.nxt[i]
+        st[nt] = w
+        # pass 2: relink, then recompute or free
+        for t in range(nt):
+            c = tc[t]
+            a = st[t]
+            if a == st[t + 1]:
+                self.c_mark[c] = 0
+                if self.c_leaf[c] != -1:
+                    self.leaf_remove(c)
+                self.free_cluster(c)
                 continue
-            if self.c_work[s] == 0:
-                if self.c_leaf[s] != -1:
-                    self.leaf_remove(s)
-                self.free_cluster(s)
-                continue
-            self.c_mark[s] = self.c_work[s] != self.c_count[s]
-            self.c_head[s] = -1
-            self.c_tail[s] = -1
-        for j in range(m - 1, -1, -1):
-            c = self.labels[j]
-            self.nxt[j] = self.c_head[c]
-            if self.c_head[c] == -1:
-                self.c_tail[c] = j
-            self.c_head[c] = j
-        for s in range(self.s_used):
-            if self.c_alive[s]:
-                if self.c_mark[s]:
-                    self.recompute(s)
-                    self.c_mark[s] = 0
-                    if self.c_leaf[s] != -1:
-                        self.leaf_remove(s)
-                    self.push_pend(s)
-        self.n = m
-        self.version += 1
+            prev = -1
+            nx = self.c_count[c] == 1
+            for w in range(a, st[t + 1]):
+                r = self.wbuf[w]
+                self.labels[r] = c
+                self.single[r] = nx  # renamed only: unchanged (recompute resets them)
+                if prev == -1:
+                    self.c_head[c] = r
+                else:
+                    self.nxt[prev] = r
+                prev = r
+            self.nxt[prev] = -1
+            self.c_tail[c] = prev
+            if self.c_mark[c] == 1:
+                self.recompute(c)
+                if self.c_leaf[c] != -1:
+                    self.leaf_remove(c)
+                self.push_pend(c)
+            self.c_mark[c] = 0
+        for t in range(k):
+            if dead[t] < n_new:
+                self.p_dead[dead[t]] = 0
+        self.n = n_new
+        if k:
+            self.version += 1
 
     def evict_all(self):
         """Take every cluster out of the tree (all get reinserted by :meth:`maintain`)."""

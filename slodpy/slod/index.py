@@ -168,6 +168,15 @@ class ClusterIndex:
             ``sources`` to ``holes``).
         pos, vel, mass : ndarray
             The particle arrays after the kill, (n, d), (n, d), (n,).
+
+        Notes
+        -----
+        Costs O(members of the clusters holding a dead or moved particle),
+        not O(n): those clusters' member lists are walked once (each is at
+        most ``max_cluster_size`` long). A cluster that lost members is
+        recomputed from the rest and reinserted (merging on insertion), or
+        freed with its leaf pruned if none is left; a cluster whose members
+        only changed rows keeps its state and its leaf.
         """
         if not isinstance(removal, Removal):
             raise TypeError(f"removal must be a Removal, got {type(removal).__name__}")
@@ -175,9 +184,10 @@ class ClusterIndex:
         if removal.n + removal.dead.size != n:
             raise ValueError(f"removal of {removal.dead.size} rows leaving {removal.n} does "
                              f"not match the {n} particles indexed")
-        keep = np.arange(removal.n, dtype=np.int64)
-        keep[removal.holes] = removal.sources
-        self._core.kill_remap(keep, pos, vel, mass)
+        self._core.kill_rows(np.ascontiguousarray(removal.dead, dtype=np.int64),
+                             np.ascontiguousarray(removal.holes, dtype=np.int64),
+                             np.ascontiguousarray(removal.sources, dtype=np.int64),
+                             removal.n, pos, vel, mass)
         self._core.maintain(pos, vel, mass)
 
     def configure(self, params: SLODParams, pos, vel, mass) -> None:
