@@ -30,12 +30,19 @@ class Removal(NamedTuple):
         Every other survivor kept its row.
     n : int
         Particles alive after the kill (``n_before - k``).
+    dead_pos, dead_vel : ndarray, shape (k, d)
+        Positions (m) and velocities (m/s) of the dead, row for row with ``dead``.
+    dead_mass : ndarray, shape (k,)
+        Their masses in kg.
     """
 
     dead: np.ndarray
     holes: np.ndarray
     sources: np.ndarray
     n: int
+    dead_pos: np.ndarray
+    dead_vel: np.ndarray
+    dead_mass: np.ndarray
 
 
 class ParticleSet:
@@ -270,7 +277,9 @@ class ParticleSet:
                 raise ValueError(f"dead indices out of range [0, {n})")
         k = rows.size
         if k == 0:
-            return Removal(_NO_ROWS, _NO_ROWS, _NO_ROWS, n)
+            none = np.zeros((0, self._d))
+            return Removal(_NO_ROWS, _NO_ROWS, _NO_ROWS, n, none, none.copy(), np.zeros(0))
+        gone = (self._pos[rows], self._vel[rows], self._mass[rows])  # before holes are filled
         m = n - k
         n_holes = int(np.searchsorted(rows, m))
         holes = rows[:n_holes]
@@ -287,7 +296,7 @@ class ParticleSet:
         self._n = m
         self._stamp += 1
         self._scan = None
-        return Removal(rows, holes, sources, m)
+        return Removal(rows, holes, sources, m, *gone)
 
     def advance(self, dt: float) -> None:
         """Age every particle by ``dt`` seconds."""

@@ -4,8 +4,9 @@
 A sparse uniform grid (an open-addressing hash table of int64 keys
 ``(region, mass bin, ix, iy, iz)``) whose cells are subdivided as kd-trees;
 clusters live in the leaves. Particles are grouped into clusters held as
-linked lists (``head``/``nxt``/``tail``), so a merge or a split touches only
-the members involved. Cluster slots and tree nodes are pools with free lists.
+doubly linked lists (``head``/``nxt``/``prv``/``tail``), so a merge, a split
+or a death touches only the members involved. Cluster slots and tree nodes
+are pools with free lists.
 
 Invariants kept after every public method that changes the structure
 (``add_particles``, ``kill_rows``, ``maintain``; checked from scratch by
@@ -127,9 +128,8 @@ cdef class HybridIndex:
 
     cdef public int d
     cdef public Py_ssize_t n
-    cdef i64[::1] labels, nxt
+    cdef i64[::1] labels, nxt, prv  # member lists: doubly linked through the rows
     cdef unsigned char[::1] single  # 1 if the particle is a singleton cluster
-    cdef unsigned char[::1] p_dead  # scratch of kill_rows (all 0 between calls)
     # clusters (slots)
     cdef public Py_ssize_t s_used, n_clusters
     cdef Py_ssize_t s_cap, free_top
@@ -179,7 +179,7 @@ cdef class HybridIndex:
         self.labels = np.zeros(16, dtype=np.int64)
         self.nxt = np.full(16, -1, dtype=np.int64)
         self.single = np.zeros(16, dtype=np.uint8)
-        self.p_dead = np.zeros(16, dtype=np.uint8)
+        self.prv = np.full(16, -1, dtype=np.int64)
         self.s_cap = 0
         self.s_used = 0
         self.n_clusters = 0
@@ -315,7 +315,7 @@ cdef class HybridIndex:
             self.labels = _grow(self.labels, cap, 0)
             self.nxt = _grow(self.nxt, cap, -1)
             self.single = _grow(self.single, cap, 0)
-            self.p_dead = _grow(self.p_dead, cap, 0)
+            self.prv = _grow(self.prv, cap, -1)
         return 0
 
     cdef int _reserve_work(self, Py_ssize_t need) except -1:
@@ -786,6 +786,7 @@ cdef class HybridIndex:
             self.single[i] = 0
             i = self.nxt[i]
         self.nxt[self.c_tail[keep]] = self.c_head[other]
+        self.prv[self.c_head[other]] = self.c_tail[keep]
         self.c_tail[keep] = self.c_tail[other]
         M = mk + mo
         for j in range(self.d):
@@ -912,6 +913,7 @@ cdef class HybridIndex:
                 for t in range(a, b):
                     self.labels[self.wbuf[t]] = s
                     self.nxt[self.wbuf[t]] = self.wbuf[t + 1] if t + 1 < b else -1
+                    self.prv[self.wbuf[t]] = self.wbuf[t - 1] if t > a else -1
                 self.c_tail[s] = self.wbuf[b - 1]
                 self.recompute(s)
                 self.push_ins(s)
@@ -976,6 +978,7 @@ cdef class HybridIndex:
             s = self.new_cluster(0 if regions is None else regions[i - start])
             self.labels[i] = s
             self.nxt[i] = -1
+            self.prv[i] = -1
             self.c_head[s] = i
             self.c_tail[s] = i
             self.recompute(s)
@@ -1166,18 +1169,21 @@ cdef class HybridIndex:
                         hh = i
                     else:
                         self.nxt[ht] = i
+                    self.prv[i] = ht
                     ht = i
                 else:
                     if kh == -1:
                         kh = i
                     else:
                         self.nxt[kt] = i
+                    self.prv[i] = kt
                     kt = i
                 i = nx
             if kh == -1:  # every member was hit: c keeps the first one
                 kh = kt = hh
                 hh = self.nxt[hh]
                 self.nxt[kh] = -1
+                self.prv[kh] = -1
                 self.mark_contact(c)
             self.c_head[c] = kh
             self.c_tail[c] = kt
@@ -1186,6 +1192,7 @@ cdef class HybridIndex:
             while i != -1:
                 nx = self.nxt[i]
                 self.nxt[i] = -1
+                self.prv[i] = -1
                 s = self.new_cluster(r)
                 self.labels[i] = s
                 self.c_head[s] = i
@@ -1199,100 +1206,100 @@ cdef class HybridIndex:
             self.version += 1
 
     def kill_rows(self, const i64[::1] dead, const i64[::1] holes, const i64[::1] sources,
-                  Py_ssize_t n_new, const double[:, ::1] pos, const double[:, ::1] vel,
-                  const double[::1] mass):
-        """Follow a swap-remove of the particles: O(touched members), not O(n).
+                  Py_ssize_t n_new, const double[:, ::1] dead_pos, const double[:, ::1] dead_vel,
+                  const double[::1] dead_mass, const double[:, ::1] pos,
+                  const double[:, ::1] vel, const double[::1] mass):
+        """Follow a swap-remove of the particles in O(dead + moved + touched clusters).
 
-        ``dead`` = old rows removed; old row ``sources[j]`` (>= ``n_new``) is
-        now row ``holes[j]`` (< ``n_new``); ``pos``/``vel``/``mass`` are the
-        arrays after the move. Only the clusters holding a dead or moved
-        particle are visited, each by one walk of its member list (at most
-        ``K`` long). A cluster that lost members is recomputed from the rest
-        and requeued (freed if none is left, its leaf pruned); one whose
-        members were only renamed keeps its state and its leaf.
+        ``dead`` = old rows removed (``dead_pos``/``dead_vel``/``dead_mass``:
+        their state, row for row); old row ``sources[j]`` (>= ``n_new``) is
+        now row ``holes[j]``; ``pos``/``vel``/``mass`` are the arrays after
+        the move. Each dead particle is unlinked from its (doubly linked)
+        member list and each moved one relinked under its new row, in O(1).
+        A cluster that lost members has the dead subtracted from its sums;
+        it is recomputed from its members instead when a dead one was on its
+        bounding box, when it lost half its mass or more (no cancellation),
+        or when one member is left (a singleton's state is its particle's,
+        bit for bit). It is then requeued (merging on reinsertion), or freed
+        with its leaf pruned if it is empty.
         """
-        cdef Py_ssize_t k = dead.shape[0], nm = sources.shape[0], n_old = self.n
-        cdef Py_ssize_t t, nt = 0, total = 0, w, a
-        cdef i64 i, c, r, nx, prev
+        cdef Py_ssize_t k = dead.shape[0], nm = sources.shape[0], d = self.d
+        cdef Py_ssize_t t, j, nt = 0
+        cdef i64 i, c, p, q, s, h
+        cdef double m, x, Mn
+        cdef double[:, ::1] acc = self.c_acc
         self._bind(pos, vel, mass)
-        tail_map = np.full(n_old - n_new, -1, dtype=np.int64)  # old row - n_new -> new row
-        cdef i64[::1] tmap = tail_map
-        touched = np.empty(k + nm, dtype=np.int64)
-        cdef i64[::1] tc = touched
-        for t in range(nm):
-            tmap[sources[t] - n_new] = holes[t]
+        self._reserve_work(k)
+        # unlink the dead (rows in the old numbering: nothing has been relabelled yet)
         for t in range(k):
             i = dead[t]
-            if i < n_new:
-                self.p_dead[i] = 1
             c = self.labels[i]
-            if self.c_mark[c] != 1:
-                if self.c_mark[c] == 0:
-                    tc[nt] = c
-                    nt += 1
-                self.c_mark[c] = 1  # lost a member
-        for t in range(nm):
-            c = self.labels[sources[t]]
-            if self.c_mark[c] == 0:
-                self.c_mark[c] = 2  # members renamed only
-                tc[nt] = c
+            if not self.c_mark[c]:
+                self.c_mark[c] = 1
+                self.wbuf[nt] = c
                 nt += 1
+                for j in range(2 * d + 1):
+                    acc[c, j] = 0.0
+            p = self.prv[i]
+            q = self.nxt[i]
+            if p != -1:
+                self.nxt[p] = q
+            else:
+                self.c_head[c] = q
+            if q != -1:
+                self.prv[q] = p
+            else:
+                self.c_tail[c] = p
+            self.c_count[c] -= 1
+            m = dead_mass[t]
+            acc[c, 0] += m
+            for j in range(d):
+                x = dead_pos[t, j]
+                acc[c, 1 + j] += m * x
+                acc[c, 1 + d + j] += m * dead_vel[t, j]
+                if x == self.c_lo[c, j] or x == self.c_hi[c, j]:
+                    self.c_mark[c] = 2  # the box may shrink: recompute
+        # relink the moved under their new rows (their neighbours may move later: still right)
+        for t in range(nm):
+            s = sources[t]
+            h = holes[t]
+            c = self.labels[s]
+            p = self.prv[s]
+            q = self.nxt[s]
+            self.labels[h] = c
+            self.single[h] = self.single[s]
+            self.prv[h] = p
+            self.nxt[h] = q
+            if p != -1:
+                self.nxt[p] = h
+            else:
+                self.c_head[c] = h
+            if q != -1:
+                self.prv[q] = h
+            else:
+                self.c_tail[c] = h
+        self.n = n_new
         for t in range(nt):
-            total += self.c_count[tc[t]]
-        self._reserve_work(total)
-        # pass 1: the new member rows of every touched cluster, read before any relinking
-        # (a hole's nxt entry is overwritten when a moved particle takes its row)
-        starts = np.empty(nt + 1, dtype=np.int64)
-        cdef i64[::1] st = starts
-        w = 0
-        for t in range(nt):
-            st[t] = w
-            i = self.c_head[tc[t]]
-            while i != -1:
-                if i >= n_new:
-                    r = tmap[i - n_new]
-                elif self.p_dead[i]:
-                    r = -1
-                else:
-                    r = i
-                if r != -1:
-                    self.wbuf[w] = r
-                    w += 1
-                i = self.nxt[i]
-        st[nt] = w
-        # pass 2: relink, then recompute or free
-        for t in range(nt):
-            c = tc[t]
-            a = st[t]
-            if a == st[t + 1]:
+            c = self.wbuf[t]
+            if self.c_count[c] == 0:
                 self.c_mark[c] = 0
                 if self.c_leaf[c] != -1:
                     self.leaf_remove(c)
                 self.free_cluster(c)
                 continue
-            prev = -1
-            nx = self.c_count[c] == 1
-            for w in range(a, st[t + 1]):
-                r = self.wbuf[w]
-                self.labels[r] = c
-                self.single[r] = nx  # renamed only: unchanged (recompute resets them)
-                if prev == -1:
-                    self.c_head[c] = r
-                else:
-                    self.nxt[prev] = r
-                prev = r
-            self.nxt[prev] = -1
-            self.c_tail[c] = prev
-            if self.c_mark[c] == 1:
+            Mn = self.c_mass[c] - acc[c, 0]
+            if self.c_mark[c] == 2 or self.c_count[c] == 1 or Mn <= 0.5 * self.c_mass[c]:
                 self.recompute(c)
-                if self.c_leaf[c] != -1:
-                    self.leaf_remove(c)
-                self.push_pend(c)
+            else:
+                for j in range(d):
+                    self.c_pos[c, j] = (self.c_mass[c] * self.c_pos[c, j] - acc[c, 1 + j]) / Mn
+                    self.c_vel[c, j] = ((self.c_mass[c] * self.c_vel[c, j] - acc[c, 1 + d + j])
+                                        / Mn)
+                self.c_mass[c] = Mn
             self.c_mark[c] = 0
-        for t in range(k):
-            if dead[t] < n_new:
-                self.p_dead[dead[t]] = 0
-        self.n = n_new
+            if self.c_leaf[c] != -1:
+                self.leaf_remove(c)
+            self.push_pend(c)
         if k:
             self.version += 1
 
@@ -1505,7 +1512,8 @@ cdef class HybridIndex:
     def list_owner(self):
         """Owner slot of each particle found by walking every member list (-1: none).
 
-        Returns ``(owner, error)``; error is a message if a list is corrupt.
+        Returns ``(owner, error)``; error is a message if a list is corrupt (count,
+        tail, or a back link ``prv`` that is not the previous member).
         """
         owner = np.full(self.n, -1, dtype=np.int64)
         cdef i64[::1] ow = owner
@@ -1520,6 +1528,8 @@ cdef class HybridIndex:
             while i != -1:
                 if i < 0 or i >= self.n:
                     return owner, f"slot {s}: member index {i} out of range"
+                if self.prv[i] != last:
+                    return owner, f"slot {s}: member {i} links back to {self.prv[i]}, not {last}"
                 if ow[i] != -1:
                     return owner, f"particle {i} is in the lists of slots {ow[i]} and {s}"
                 ow[i] = s

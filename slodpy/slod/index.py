@@ -171,12 +171,14 @@ class ClusterIndex:
 
         Notes
         -----
-        Costs O(members of the clusters holding a dead or moved particle),
-        not O(n): those clusters' member lists are walked once (each is at
-        most ``max_cluster_size`` long). A cluster that lost members is
-        recomputed from the rest and reinserted (merging on insertion), or
-        freed with its leaf pruned if none is left; a cluster whose members
-        only changed rows keeps its state and its leaf.
+        Costs O(dead + moved + clusters touched), not O(n): each dead
+        particle is unlinked from its cluster's (doubly linked) member list
+        and each moved one relinked under its new row in O(1); a cluster
+        that lost members has the dead subtracted from its mass and
+        mass-weighted sums (recomputed from its few members when a dead one
+        was on its bounding box, when it lost half its mass, or when one
+        member is left), then is reinserted, merging on insertion, or freed
+        with its leaf pruned if none is left.
         """
         if not isinstance(removal, Removal):
             raise TypeError(f"removal must be a Removal, got {type(removal).__name__}")
@@ -184,10 +186,14 @@ class ClusterIndex:
         if removal.n + removal.dead.size != n:
             raise ValueError(f"removal of {removal.dead.size} rows leaving {removal.n} does "
                              f"not match the {n} particles indexed")
-        self._core.kill_rows(np.ascontiguousarray(removal.dead, dtype=np.int64),
-                             np.ascontiguousarray(removal.holes, dtype=np.int64),
-                             np.ascontiguousarray(removal.sources, dtype=np.int64),
-                             removal.n, pos, vel, mass)
+        r = removal
+        self._core.kill_rows(np.ascontiguousarray(r.dead, dtype=np.int64),
+                             np.ascontiguousarray(r.holes, dtype=np.int64),
+                             np.ascontiguousarray(r.sources, dtype=np.int64), r.n,
+                             np.ascontiguousarray(r.dead_pos, dtype=np.float64),
+                             np.ascontiguousarray(r.dead_vel, dtype=np.float64),
+                             np.ascontiguousarray(r.dead_mass, dtype=np.float64),
+                             pos, vel, mass)
         self._core.maintain(pos, vel, mass)
 
     def configure(self, params: SLODParams, pos, vel, mass) -> None:
