@@ -17,7 +17,13 @@ cell, K = 128). Groups compare, at each size:
   friends-of-friends regrouping (``query_pairs`` +
   ``connected_components``) at linking length ``max_breadth``;
 * ``movers``: maintenance at 1e6 for steps moving more or fewer clusters out
-  of their leaves (the cost follows the movers, not N).
+  of their leaves (the cost follows the movers, not N);
+* ``kill``: 0.5% of 1e6 particles die (dense cloud): ``ParticleSet.kill``
+  (swap-remove) + ``SLODLayer.on_kill`` (``ClusterIndex.kill``), against two
+  O(N) baselines: the former order-preserving compaction of the particle
+  rows (:func:`compact_in_order`, kept here as the reference) and one CoM
+  reduce pass (the floor of any index update that visits every particle,
+  as the former relink of every member list did).
 """
 
 import numpy as np
@@ -26,7 +32,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from slodpy.slod import ClusterIndex, SLODParams
+import slodpy
+from slodpy.slod import ClusterIndex, SLODLayer, SLODParams
 
 SIZES = [100_000, 1_000_000]
 BREADTH = 0.05
@@ -155,3 +162,82 @@ def test_maintenance_vs_movers(benchmark, speed, cloud):
     c = idx.take_counts()
     benchmark.extra_info.update(n_clusters=idx.n_clusters,
                                 moved_fraction=c["n_moves"] / 6 / idx.n_clusters)
+
+
+# -- deaths ---------------------------------------------------------------------------
+KILL_N = 1_000_000
+KILL_FRACTION = 0.005
+
+
+def compact_in_order(p, dead):
+    """The former ``ParticleSet.kill``: survivors keep their order, O(n) (reference only)."""
+    keep = np.flatnonzero(~dead)
+    m = keep.size
+    for a in (p._pos, p._vel, p._mass, p._birth, p._life, p._ids):
+        a[:m] = a[keep]
+    p._n = m
+    return keep
+
+
+_KILL = {}
+
+
+def _kill_state():
+    if not _KILL:
+        density, params = CLOUDS["dense"]
+        pos, vel, mass = _cloud(KILL_N, density, seed=1)
+        p = slodpy.ParticleSet(pos, vel, mass, capacity=KILL_N + KILL_N // 10)
+        _KILL["p"], _KILL["layer"] = p, SLODLayer(params, p)
+        _KILL["rng"] = np.random.default_rng(2)
+    return _KILL["p"], _KILL["layer"], _KILL["rng"]
+
+
+def _deaths_then_refill(p, layer, rng):
+    """Top the set up to KILL_N (emission is not timed), then pick the rows to die."""
+    if p.n < KILL_N:
+        pos, vel, mass = _cloud(KILL_N - p.n, CLOUDS["dense"][0], seed=int(rng.integers(1 << 30)))
+        layer.on_emit(p.emit(pos, vel, mass))
+    dead = rng.choice(p.n, size=int(KILL_FRACTION * p.n), replace=False)
+    return (dead,), {}
+
+
+def test_kill_swap_remove_with_index(benchmark):
+    benchmark.group = f"kill n={KILL_N:.0e} {KILL_FRACTION:.1%}"
+    p, layer, rng = _kill_state()
+    benchmark.pedantic(lambda dead: layer.on_kill(p.kill(dead)),
+                       setup=lambda: _deaths_then_refill(p, layer, rng), rounds=8, iterations=1)
+    layer.index.check(p.pos, p.vel, p.mass)
+    benchmark.extra_info["n_clusters"] = layer.index.n_clusters
+
+
+def test_kill_swap_remove_particles_only(benchmark):
+    benchmark.group = f"kill n={KILL_N:.0e} {KILL_FRACTION:.1%}"
+    rng = np.random.default_rng(3)
+    pos, vel, mass = _cloud(KILL_N, 8.0, seed=3)
+    state = {}
+
+    def setup():
+        state["p"] = slodpy.ParticleSet(pos, vel, mass)
+        return (rng.choice(KILL_N, size=int(KILL_FRACTION * KILL_N), replace=False),), {}
+
+    benchmark.pedantic(lambda dead: state["p"].kill(dead), setup=setup, rounds=8, iterations=1)
+
+
+def test_kill_baseline_compact_in_order(benchmark):
+    benchmark.group = f"kill n={KILL_N:.0e} {KILL_FRACTION:.1%}"
+    rng = np.random.default_rng(3)
+    pos, vel, mass = _cloud(KILL_N, 8.0, seed=3)
+    state = {}
+
+    def setup():
+        state["p"] = slodpy.ParticleSet(pos, vel, mass)
+        return (rng.random(KILL_N) < KILL_FRACTION,), {}
+
+    benchmark.pedantic(lambda dead: compact_in_order(state["p"], dead), setup=setup, rounds=8,
+                       iterations=1)
+
+
+def test_kill_baseline_index_reduce_pass(benchmark):
+    benchmark.group = f"kill n={KILL_N:.0e} {KILL_FRACTION:.1%}"
+    p, layer, _ = _kill_state()
+    benchmark.pedantic(lambda: layer.index.reduce(p.pos, p.vel, p.mass), rounds=8, iterations=1)
