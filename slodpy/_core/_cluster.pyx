@@ -4,11 +4,12 @@
 A sparse uniform grid (an open-addressing hash table of int64 keys
 ``(region, mass bin, ix, iy, iz)``) whose cells are subdivided as kd-trees;
 clusters live in the leaves. Particles are grouped into clusters held as
-linked lists (``head``/``nxt``/``tail``), so a merge or a split touches only
-the members involved. Cluster slots and tree nodes are pools with free lists.
+doubly linked lists (``head``/``nxt``/``prv``/``tail``), so a merge, a split
+or a death touches only the members involved. Cluster slots and tree nodes
+are pools with free lists.
 
 Invariants kept after every public method that changes the structure
-(``add_particles``, ``kill_remap``, ``maintain``; checked from scratch by
+(``add_particles``, ``kill_rows``, ``maintain``; checked from scratch by
 ``slodpy.slod.ClusterIndex.check``):
 
 I1  every alive particle ``i < n`` belongs to exactly one alive cluster slot
@@ -127,7 +128,7 @@ cdef class HybridIndex:
 
     cdef public int d
     cdef public Py_ssize_t n
-    cdef i64[::1] labels, nxt
+    cdef i64[::1] labels, nxt, prv  # member lists: doubly linked through the rows
     cdef unsigned char[::1] single  # 1 if the particle is a singleton cluster
     # clusters (slots)
     cdef public Py_ssize_t s_used, n_clusters
@@ -178,6 +179,7 @@ cdef class HybridIndex:
         self.labels = np.zeros(16, dtype=np.int64)
         self.nxt = np.full(16, -1, dtype=np.int64)
         self.single = np.zeros(16, dtype=np.uint8)
+        self.prv = np.full(16, -1, dtype=np.int64)
         self.s_cap = 0
         self.s_used = 0
         self.n_clusters = 0
@@ -313,6 +315,7 @@ cdef class HybridIndex:
             self.labels = _grow(self.labels, cap, 0)
             self.nxt = _grow(self.nxt, cap, -1)
             self.single = _grow(self.single, cap, 0)
+            self.prv = _grow(self.prv, cap, -1)
         return 0
 
     cdef int _reserve_work(self, Py_ssize_t need) except -1:
@@ -783,6 +786,7 @@ cdef class HybridIndex:
             self.single[i] = 0
             i = self.nxt[i]
         self.nxt[self.c_tail[keep]] = self.c_head[other]
+        self.prv[self.c_head[other]] = self.c_tail[keep]
         self.c_tail[keep] = self.c_tail[other]
         M = mk + mo
         for j in range(self.d):
@@ -909,6 +913,7 @@ cdef class HybridIndex:
                 for t in range(a, b):
                     self.labels[self.wbuf[t]] = s
                     self.nxt[self.wbuf[t]] = self.wbuf[t + 1] if t + 1 < b else -1
+                    self.prv[self.wbuf[t]] = self.wbuf[t - 1] if t > a else -1
                 self.c_tail[s] = self.wbuf[b - 1]
                 self.recompute(s)
                 self.push_ins(s)
@@ -973,6 +978,7 @@ cdef class HybridIndex:
             s = self.new_cluster(0 if regions is None else regions[i - start])
             self.labels[i] = s
             self.nxt[i] = -1
+            self.prv[i] = -1
             self.c_head[s] = i
             self.c_tail[s] = i
             self.recompute(s)
@@ -1163,18 +1169,21 @@ cdef class HybridIndex:
                         hh = i
                     else:
                         self.nxt[ht] = i
+                    self.prv[i] = ht
                     ht = i
                 else:
                     if kh == -1:
                         kh = i
                     else:
                         self.nxt[kt] = i
+                    self.prv[i] = kt
                     kt = i
                 i = nx
             if kh == -1:  # every member was hit: c keeps the first one
                 kh = kt = hh
                 hh = self.nxt[hh]
                 self.nxt[kh] = -1
+                self.prv[kh] = -1
                 self.mark_contact(c)
             self.c_head[c] = kh
             self.c_tail[c] = kt
@@ -1183,6 +1192,7 @@ cdef class HybridIndex:
             while i != -1:
                 nx = self.nxt[i]
                 self.nxt[i] = -1
+                self.prv[i] = -1
                 s = self.new_cluster(r)
                 self.labels[i] = s
                 self.c_head[s] = i
@@ -1195,46 +1205,103 @@ cdef class HybridIndex:
         if m:
             self.version += 1
 
-    def kill_remap(self, const i64[::1] keep, const double[:, ::1] pos,
-                   const double[:, ::1] vel, const double[::1] mass):
-        """Drop dead particles: ``keep`` = old rows of the survivors, increasing."""
-        cdef Py_ssize_t j, m = keep.shape[0], s
-        cdef i64 c
+    def kill_rows(self, const i64[::1] dead, const i64[::1] holes, const i64[::1] sources,
+                  Py_ssize_t n_new, const double[:, ::1] dead_pos, const double[:, ::1] dead_vel,
+                  const double[::1] dead_mass, const double[:, ::1] pos,
+                  const double[:, ::1] vel, const double[::1] mass):
+        """Follow a swap-remove of the particles in O(dead + moved + touched clusters).
+
+        ``dead`` = old rows removed (``dead_pos``/``dead_vel``/``dead_mass``:
+        their state, row for row); old row ``sources[j]`` (>= ``n_new``) is
+        now row ``holes[j]``; ``pos``/``vel``/``mass`` are the arrays after
+        the move. Each dead particle is unlinked from its (doubly linked)
+        member list and each moved one relinked under its new row, in O(1).
+        A cluster that lost members has the dead subtracted from its sums;
+        it is recomputed from its members instead when a dead one was on its
+        bounding box, when it lost half its mass or more (no cancellation),
+        or when one member is left (a singleton's state is its particle's,
+        bit for bit). It is then requeued (merging on reinsertion), or freed
+        with its leaf pruned if it is empty.
+        """
+        cdef Py_ssize_t k = dead.shape[0], nm = sources.shape[0], d = self.d
+        cdef Py_ssize_t t, j, nt = 0
+        cdef i64 i, c, p, q, s, h
+        cdef double m, x, Mn
+        cdef double[:, ::1] acc = self.c_acc
         self._bind(pos, vel, mass)
-        for j in range(m):
-            self.labels[j] = self.labels[keep[j]]
-            self.single[j] = self.single[keep[j]]
-        for s in range(self.s_used):
-            self.c_work[s] = 0
-        for j in range(m):
-            self.c_work[self.labels[j]] += 1
-        for s in range(self.s_used):
-            if not self.c_alive[s]:
+        self._reserve_work(k)
+        # unlink the dead (rows in the old numbering: nothing has been relabelled yet)
+        for t in range(k):
+            i = dead[t]
+            c = self.labels[i]
+            if not self.c_mark[c]:
+                self.c_mark[c] = 1
+                self.wbuf[nt] = c
+                nt += 1
+                for j in range(2 * d + 1):
+                    acc[c, j] = 0.0
+            p = self.prv[i]
+            q = self.nxt[i]
+            if p != -1:
+                self.nxt[p] = q
+            else:
+                self.c_head[c] = q
+            if q != -1:
+                self.prv[q] = p
+            else:
+                self.c_tail[c] = p
+            self.c_count[c] -= 1
+            m = dead_mass[t]
+            acc[c, 0] += m
+            for j in range(d):
+                x = dead_pos[t, j]
+                acc[c, 1 + j] += m * x
+                acc[c, 1 + d + j] += m * dead_vel[t, j]
+                if x == self.c_lo[c, j] or x == self.c_hi[c, j]:
+                    self.c_mark[c] = 2  # the box may shrink: recompute
+        # relink the moved under their new rows (their neighbours may move later: still right)
+        for t in range(nm):
+            s = sources[t]
+            h = holes[t]
+            c = self.labels[s]
+            p = self.prv[s]
+            q = self.nxt[s]
+            self.labels[h] = c
+            self.single[h] = self.single[s]
+            self.prv[h] = p
+            self.nxt[h] = q
+            if p != -1:
+                self.nxt[p] = h
+            else:
+                self.c_head[c] = h
+            if q != -1:
+                self.prv[q] = h
+            else:
+                self.c_tail[c] = h
+        self.n = n_new
+        for t in range(nt):
+            c = self.wbuf[t]
+            if self.c_count[c] == 0:
+                self.c_mark[c] = 0
+                if self.c_leaf[c] != -1:
+                    self.leaf_remove(c)
+                self.free_cluster(c)
                 continue
-            if self.c_work[s] == 0:
-                if self.c_leaf[s] != -1:
-                    self.leaf_remove(s)
-                self.free_cluster(s)
-                continue
-            self.c_mark[s] = self.c_work[s] != self.c_count[s]
-            self.c_head[s] = -1
-            self.c_tail[s] = -1
-        for j in range(m - 1, -1, -1):
-            c = self.labels[j]
-            self.nxt[j] = self.c_head[c]
-            if self.c_head[c] == -1:
-                self.c_tail[c] = j
-            self.c_head[c] = j
-        for s in range(self.s_used):
-            if self.c_alive[s]:
-                if self.c_mark[s]:
-                    self.recompute(s)
-                    self.c_mark[s] = 0
-                    if self.c_leaf[s] != -1:
-                        self.leaf_remove(s)
-                    self.push_pend(s)
-        self.n = m
-        self.version += 1
+            Mn = self.c_mass[c] - acc[c, 0]
+            if self.c_mark[c] == 2 or self.c_count[c] == 1 or Mn <= 0.5 * self.c_mass[c]:
+                self.recompute(c)
+            else:
+                for j in range(d):
+                    self.c_pos[c, j] = (self.c_mass[c] * self.c_pos[c, j] - acc[c, 1 + j]) / Mn
+                    self.c_vel[c, j] = ((self.c_mass[c] * self.c_vel[c, j] - acc[c, 1 + d + j])
+                                        / Mn)
+                self.c_mass[c] = Mn
+            self.c_mark[c] = 0
+            if self.c_leaf[c] != -1:
+                self.leaf_remove(c)
+            self.push_pend(c)
+        if k:
+            self.version += 1
 
     def evict_all(self):
         """Take every cluster out of the tree (all get reinserted by :meth:`maintain`)."""
@@ -1445,7 +1512,8 @@ cdef class HybridIndex:
     def list_owner(self):
         """Owner slot of each particle found by walking every member list (-1: none).
 
-        Returns ``(owner, error)``; error is a message if a list is corrupt.
+        Returns ``(owner, error)``; error is a message if a list is corrupt (count,
+        tail, or a back link ``prv`` that is not the previous member).
         """
         owner = np.full(self.n, -1, dtype=np.int64)
         cdef i64[::1] ow = owner
@@ -1460,6 +1528,8 @@ cdef class HybridIndex:
             while i != -1:
                 if i < 0 or i >= self.n:
                     return owner, f"slot {s}: member index {i} out of range"
+                if self.prv[i] != last:
+                    return owner, f"slot {s}: member {i} links back to {self.prv[i]}, not {last}"
                 if ow[i] != -1:
                     return owner, f"particle {i} is in the lists of slots {ow[i]} and {s}"
                 ow[i] = s

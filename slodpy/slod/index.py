@@ -9,6 +9,7 @@ import numpy as np
 
 from slodpy import _validate as V
 from slodpy._core._cluster import HybridIndex
+from slodpy.particles import Removal
 from slodpy.slod.params import SLODParams
 
 __all__ = ["ClusterIndex", "Cell"]
@@ -157,10 +158,42 @@ class ClusterIndex:
             self._core.maintain(pos, vel, mass)
         return int(changed)
 
-    def kill(self, keep, pos, vel, mass) -> None:
-        """Forget dead particles; ``keep`` = old row indices of the survivors, increasing."""
-        keep = np.ascontiguousarray(keep, dtype=np.int64)
-        self._core.kill_remap(keep, pos, vel, mass)
+    def kill(self, removal, pos, vel, mass) -> None:
+        """Follow :meth:`ParticleSet.kill`: forget the dead, relabel the moved rows.
+
+        Parameters
+        ----------
+        removal : Removal
+            What the kill did (dead rows, and the survivors moved from
+            ``sources`` to ``holes``).
+        pos, vel, mass : ndarray
+            The particle arrays after the kill, (n, d), (n, d), (n,).
+
+        Notes
+        -----
+        Costs O(dead + moved + clusters touched), not O(n): each dead
+        particle is unlinked from its cluster's (doubly linked) member list
+        and each moved one relinked under its new row in O(1); a cluster
+        that lost members has the dead subtracted from its mass and
+        mass-weighted sums (recomputed from its few members when a dead one
+        was on its bounding box, when it lost half its mass, or when one
+        member is left), then is reinserted, merging on insertion, or freed
+        with its leaf pruned if none is left.
+        """
+        if not isinstance(removal, Removal):
+            raise TypeError(f"removal must be a Removal, got {type(removal).__name__}")
+        n = self._core.n
+        if removal.n + removal.dead.size != n:
+            raise ValueError(f"removal of {removal.dead.size} rows leaving {removal.n} does "
+                             f"not match the {n} particles indexed")
+        r = removal
+        self._core.kill_rows(np.ascontiguousarray(r.dead, dtype=np.int64),
+                             np.ascontiguousarray(r.holes, dtype=np.int64),
+                             np.ascontiguousarray(r.sources, dtype=np.int64), r.n,
+                             np.ascontiguousarray(r.dead_pos, dtype=np.float64),
+                             np.ascontiguousarray(r.dead_vel, dtype=np.float64),
+                             np.ascontiguousarray(r.dead_mass, dtype=np.float64),
+                             pos, vel, mass)
         self._core.maintain(pos, vel, mass)
 
     def configure(self, params: SLODParams, pos, vel, mass) -> None:
