@@ -49,6 +49,7 @@ def _ft(stats, skip=0):
 def _fountain(out, sz, progress, notes):
     """Growing fountain: full detail, fixed SLOD, SLOD + controller."""
     from slodpy import scenes
+    from slodpy.slod import response_metrics
 
     steps = sz["fountain_steps"]
     kw = {"n": 4 * sz["fountain_rate"], "lifetime": np.inf, "seed": 0}
@@ -72,7 +73,9 @@ def _fountain(out, sz, progress, notes):
                       progress, "fountain controller")
     w_ctrl = np.array([s["wall_time"] for s in st_ctrl])
     late = w_ctrl[third:]
+    resp = response_metrics(w_ctrl, target_ft, tol=0.1, window=10)
     notes["fountain"] = {
+        "ctrl_settling_step": resp["settling_step"], "ctrl_overshoot": resp["overshoot"],
         "steps": steps, "final_particles": st_full[-1]["n_particles"],
         "full_last_ms": 1e3 * float(np.median(w_full[-20:])),
         "fixed_last_ms": 1e3 * float(np.median([s["wall_time"] for s in st_fixed[-20:]])),
@@ -100,6 +103,7 @@ def _streams(out, sz, progress, notes):
 def _smoke(out, sz, progress, notes):
     """Smoke at full detail, and with the controller at 1/5 of full detail's frame time."""
     from slodpy import scenes
+    from slodpy.slod import response_metrics
 
     steps = sz["smoke_steps"]
     kw = {"n": sz["smoke_n"], "seed": 0, "prefill": True}
@@ -114,12 +118,16 @@ def _smoke(out, sz, progress, notes):
     p_ctrl = os.path.join(out, "smoke_controller.h5")
     st_ctrl = _record(ctrl, p_ctrl, "SLOD + controller", steps, max(steps // 3, 1), progress,
                       "smoke controller")
-    w = np.array([s["wall_time"] for s in st_ctrl[steps // 3:]])
-    notes["smoke"] = {"steps": steps, "full_ms": 1e3 * ft_full, "target_ms": 1e3 * target,
-                      "ctrl_median_ratio": float(np.median(w) / target),
-                      "ctrl_p95_ratio": float(np.percentile(w, 95) / target),
-                      "ctrl_entities": st_ctrl[-1]["n_entities"],
-                      "particles": st_ctrl[-1]["n_particles"]}
+    w_all = np.array([s["wall_time"] for s in st_ctrl])
+    w = w_all[steps // 3:]
+    resp = response_metrics(w_all, target, tol=0.1, window=10)
+    notes["smoke"] = {
+        "ctrl_settling_step": resp["settling_step"], "ctrl_overshoot": resp["overshoot"],
+        "steps": steps, "full_ms": 1e3 * ft_full, "target_ms": 1e3 * target,
+        "ctrl_median_ratio": float(np.median(w) / target),
+        "ctrl_p95_ratio": float(np.percentile(w, 95) / target),
+        "ctrl_entities": st_ctrl[-1]["n_entities"],
+        "particles": st_ctrl[-1]["n_particles"]}
     return [p_full, p_ctrl]
 
 
@@ -264,13 +272,16 @@ def _write_report(out, notes, paths, quick):
         f"| SLOD, fixed regions | {f.get('fixed_last_ms', float('nan')):.2f} |",
         f"| SLOD + controller, target {f.get('ctrl_target_ms', float('nan')):.2f} ms | "
         f"median {f.get('ctrl_median_ratio', float('nan')):.2f}x target, p95 "
-        f"{f.get('ctrl_p95_ratio', float('nan')):.2f}x |", "",
+        f"{f.get('ctrl_p95_ratio', float('nan')):.2f}x; settled at step "
+        f"{f.get('ctrl_settling_step')}, overshoot {f.get('ctrl_overshoot', float('nan')):.2f} |",
+        "",
         "## Smoke at a budget of 1/5 of full detail", "",
         f"Full detail {s.get('full_ms', float('nan')):.2f} ms per step; target "
         f"{s.get('target_ms', float('nan')):.2f} ms; the controller's median frame time is "
         f"{s.get('ctrl_median_ratio', float('nan')):.2f}x the target, p95 "
-        f"{s.get('ctrl_p95_ratio', float('nan')):.2f}x, with {s.get('ctrl_entities')} bodies "
-        f"for {s.get('particles')} particles.", "",
+        f"{s.get('ctrl_p95_ratio', float('nan')):.2f}x (settled at step "
+        f"{s.get('ctrl_settling_step')}, overshoot {s.get('ctrl_overshoot', float('nan')):.2f}), "
+        f"with {s.get('ctrl_entities')} bodies for {s.get('particles')} particles.", "",
         "## Galaxy", "",
         f"{g.get('n')} stars: full detail {g.get('full_ms', float('nan')):.1f} ms per step, "
         f"SLOD {g.get('slod_ms', float('nan')):.1f} ms with {g.get('clusters')} clusters.", "",

@@ -99,7 +99,9 @@ def fountain(*, n=20_000, seed=0, dt=1 / 60, lifetime=2.5, speed=7.5, spread=10.
     if d not in (2, 3):
         raise ValueError(f"d must be 2 or 3, got {d}")
     n = V.integer(n, "n", minimum=0)
-    lifetime = V.positive(lifetime, "lifetime")
+    if isinstance(lifetime, bool) or not (float(lifetime) > 0):  # inf is allowed: a growing count
+        raise ValueError(f"lifetime must be > 0 (inf for drops that never drain), got {lifetime!r}")
+    lifetime = float(lifetime)
     rate = n / lifetime if np.isfinite(lifetime) else n / 4.0
     nozzle = np.zeros(d)
     nozzle[-1] = 0.5
