@@ -305,3 +305,24 @@ def test_compiled_heightfield_matches_numpy_reference(d):
     np.testing.assert_array_equal(p1, p2)
     np.testing.assert_allclose(v1, v2, rtol=1e-13, atol=1e-13)
     assert not hf.inside(p1).any()
+
+
+def test_compiled_heightfield_is_thread_count_independent():
+    rng = np.random.default_rng(5)
+    hf = HeightField(rng.normal(scale=0.3, size=(33, 33)), (-4.0, 4.0, -4.0, 4.0),
+                     restitution=0.3, friction=0.5)
+    n = 200_000  # big enough for the kernel to use every thread
+    pos = rng.uniform(-5, 5, size=(n, 3))
+    pos[:, 2] = rng.uniform(-1, 1, n)
+    vel = rng.normal(size=(n, 3))
+    out = []
+    for threads in (1, 2):
+        hf._nthreads = threads
+        p, v = pos.copy(), vel.copy()
+        hit = hf.collide(p, v)
+        out.append((hit, p, v))
+    for a, b in zip(out[0], out[1], strict=True):
+        np.testing.assert_array_equal(a, b)
+    p, v = pos.copy(), vel.copy()
+    hf.collide_reference(p, v)
+    np.testing.assert_allclose(out[1][2], v, rtol=1e-13, atol=1e-13)

@@ -116,6 +116,37 @@ def step_exact(double[:, ::1] pos, double[:, ::1] vel, const double[::1] c, doub
             vel[i, j] = v * decay + b * ph
 
 
+cdef inline void _reflect(double* v, double n0, double n1, double n2, Py_ssize_t d,
+                          double restitution, double friction) noexcept nogil:
+    """Collision response of one body's velocity ``v`` (d,) about the unit normal (n0, n1[, n2]).
+
+    The inbound normal component is reversed and scaled by ``restitution``;
+    the tangential one is reduced by Coulomb friction
+    ``friction * (1 + restitution) * |v_n|``, never reversed. Outbound
+    velocities are left alone. (``Collider._respond`` is the NumPy twin.)
+    """
+    cdef double n[3]
+    cdef double vn = 0.0, vt2 = 0.0, dv, t, scale
+    cdef Py_ssize_t j
+    n[0] = n0
+    n[1] = n1
+    n[2] = n2
+    for j in range(d):
+        vn = vn + v[j] * n[j]
+    if vn >= 0.0:
+        return
+    for j in range(d):
+        t = v[j] - vn * n[j]
+        vt2 = vt2 + t * t
+    dv = friction * (1.0 + restitution) * (-vn)
+    if vt2 > 0.0 and dv * dv < vt2:
+        scale = 1.0 - dv / sqrt(vt2)
+    else:
+        scale = 0.0
+    for j in range(d):
+        v[j] = (v[j] - vn * n[j]) * scale - restitution * vn * n[j]
+
+
 def collide_plane(double[:, ::1] pos, double[:, ::1] vel, const double[::1] normal,
                   double offset, double restitution, double friction,
                   unsigned char[::1] hit, int nthreads):
@@ -128,7 +159,7 @@ def collide_plane(double[:, ::1] pos, double[:, ::1] vel, const double[::1] norm
     """
     cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], i, j, it
     cdef Py_ssize_t count = 0
-    cdef double s, vn, vt2, scale, dv
+    cdef double s
     for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
         s = -offset
         for j in range(d):
@@ -147,21 +178,8 @@ def collide_plane(double[:, ::1] pos, double[:, ::1] vel, const double[::1] norm
                 s = s + pos[i, j] * normal[j]
             if s >= 0.0:
                 break
-        vn = 0.0
-        for j in range(d):
-            vn = vn + vel[i, j] * normal[j]
-        if vn < 0.0:
-            vt2 = 0.0
-            for j in range(d):
-                dv = vel[i, j] - vn * normal[j]
-                vt2 = vt2 + dv * dv
-            dv = friction * (1.0 + restitution) * (-vn)
-            if vt2 > 0.0 and dv * dv < vt2:
-                scale = 1.0 - dv / sqrt(vt2)
-            else:
-                scale = 0.0
-            for j in range(d):
-                vel[i, j] = (vel[i, j] - vn * normal[j]) * scale - restitution * vn * normal[j]
+        _reflect(&vel[i, 0], normal[0], normal[1], normal[d - 1] if d == 3 else 0.0, d,
+                 restitution, friction)
     return count
 
 
@@ -218,6 +236,8 @@ def heightfield_height(const double[:, ::1] pos, const double[::1] h, const doub
     cdef Py_ssize_t n = pos.shape[0], na = pos.shape[1] - 1, i
     cdef double gx, gy
     for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+        gx = 0.0  # private scratch (see collide_heightfield)
+        gy = 0.0
         out[i] = _hf_height(h, &pos[i, 0], na, lo, step, nn, sy, &gx, &gy)
 
 
@@ -231,10 +251,13 @@ def collide_heightfield(double[:, ::1] pos, double[:, ::1] vel, const double[::1
     velocity is reversed and scaled by ``restitution``, the tangential one
     reduced by Coulomb friction. Returns the number of bodies hit.
     """
-    cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], na = d - 1, i, j
+    cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], na = d - 1, i
     cdef Py_ssize_t count = 0
-    cdef double z, gx = 0.0, gy = 0.0, nrm[3], inv, vn, vt2, dv, scale, t
+    cdef double z, gx = 0.0, gy = 0.0, inv
     for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+        # assigned in the loop, so private to each thread (they are written through pointers)
+        gx = 0.0
+        gy = 0.0
         z = _hf_height(h, &pos[i, 0], na, lo, step, nn, sy, &gx, &gy)
         if not (pos[i, d - 1] < z):
             hit[i] = 0
@@ -242,30 +265,13 @@ def collide_heightfield(double[:, ::1] pos, double[:, ::1] vel, const double[::1
         hit[i] = 1
         count += 1
         pos[i, d - 1] = z
-        nrm[0] = -gx
+        # unit normal (-grad h, 1) / |(-grad h, 1)|
         if na == 2:
-            nrm[1] = -gy
-        nrm[d - 1] = 1.0
-        inv = 0.0
-        for j in range(d):
-            inv = inv + nrm[j] * nrm[j]
-        inv = 1.0 / sqrt(inv)
-        vn = 0.0
-        for j in range(d):
-            nrm[j] = nrm[j] * inv
-            vn = vn + vel[i, j] * nrm[j]
-        if vn < 0.0:
-            vt2 = 0.0
-            for j in range(d):
-                t = vel[i, j] - vn * nrm[j]
-                vt2 = vt2 + t * t
-            dv = friction * (1.0 + restitution) * (-vn)
-            if vt2 > 0.0 and dv * dv < vt2:
-                scale = 1.0 - dv / sqrt(vt2)
-            else:
-                scale = 0.0
-            for j in range(d):
-                vel[i, j] = (vel[i, j] - vn * nrm[j]) * scale - restitution * vn * nrm[j]
+            inv = 1.0 / sqrt(gx * gx + gy * gy + 1.0)
+            _reflect(&vel[i, 0], -gx * inv, -gy * inv, inv, d, restitution, friction)
+        else:
+            inv = 1.0 / sqrt(gx * gx + 1.0)
+            _reflect(&vel[i, 0], -gx * inv, inv, 0.0, d, restitution, friction)
     return count
 
 
