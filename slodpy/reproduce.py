@@ -19,9 +19,9 @@ __all__ = ["reproduce", "SIZES"]
 #: Problem sizes of the default and of the ``--quick`` (CI) runs.
 SIZES = {
     "default": {"fountain_rate": 6_000, "fountain_steps": 420, "streams_n": 6_000,
-                "streams_steps": 360, "smoke_n": 40_000, "smoke_steps": 150,
-                "galaxy_n": 50_000, "galaxy_steps": 12, "maint_n": 3_000,
-                "sweep_n": 20_000, "sweep_steps": 120, "nbody_n": 20_000,
+                "streams_steps": 360, "smoke_n": 200_000, "smoke_steps": 150,
+                "galaxy_n": 200_000, "galaxy_steps": 12, "maint_n": 3_000,
+                "sweep_n": 100_000, "sweep_steps": 90, "nbody_n": 20_000,
                 "nbody_scaling": (1_000, 10_000, 100_000)},
     "quick": {"fountain_rate": 600, "fountain_steps": 90, "streams_n": 1_500,
               "streams_steps": 90, "smoke_n": 3_000, "smoke_steps": 40,
