@@ -19,7 +19,7 @@ __all__ = ["reproduce", "SIZES"]
 #: Problem sizes of the default and of the ``--quick`` (CI) runs.
 SIZES = {
     "default": {"fountain_rate": 6_000, "fountain_steps": 420, "streams_n": 6_000,
-                "streams_steps": 360, "smoke_n": 200_000, "smoke_steps": 150,
+                "streams_steps": 360, "smoke_n": 200_000, "smoke_steps": 300,
                 "galaxy_n": 200_000, "galaxy_steps": 12, "maint_n": 3_000,
                 "sweep_n": 100_000, "sweep_steps": 90, "nbody_n": 20_000,
                 "nbody_scaling": (1_000, 10_000, 100_000)},

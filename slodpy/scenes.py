@@ -347,7 +347,7 @@ def configure_slod(sim, *, enabled=False, max_cluster_size=None, max_breadth=Non
         settings.set_params(BACKGROUND, dataclasses.replace(settings.background, **given))
     sim.slod = settings
     if fps is not None:
-        sim.add_hook(FrameRateController(fps))
+        sim.add_hook(FrameRateController(fps, mode="proportional"))
     meta["slod"] = True
     meta["target_fps"] = fps
     return sim
