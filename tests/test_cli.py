@@ -71,8 +71,10 @@ def test_run_writes_a_log_and_figures_read_it(tmp_path, capsys):
     assert (tmp_path / "figs" / "frame_rate.png").stat().st_size > 0
 
 
-def test_python_dash_m_entry_point_exit_code():
+def test_python_dash_m_entry_point_exit_code(tmp_path):
+    # from an empty folder: "-m" puts the working directory first on sys.path, and in
+    # the repository root that would be the uncompiled source tree
     proc = subprocess.run([sys.executable, "-m", "slodpy", "run", "nope"], capture_output=True,
-                          text=True, timeout=120)
+                          text=True, timeout=120, cwd=tmp_path)
     assert proc.returncode == 2
     assert "choose from" in proc.stderr

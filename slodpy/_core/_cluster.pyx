@@ -821,7 +821,8 @@ cdef class HybridIndex:
             self.h_put(key, root)
         L = self.descend(root, c)
         self.n_inserts += 1
-        q = -1 if self.c_flag[c] & 4 else self.nd_first[L]
+        # nothing can merge in a full-detail region (K = 1): skip the candidates
+        q = -1 if (self.c_flag[c] & 4) or self.r_K[self.c_region[c]] <= 1 else self.nd_first[L]
         while q != -1:
             if not (self.c_flag[q] & 4) and self.compatible(c, q):
                 dv2 = 0.0
@@ -837,7 +838,9 @@ cdef class HybridIndex:
             self.push_ins(self.merge(c, best))
             return 0
         self.leaf_link(L, c)
-        if self.nd_count[L] > self.leaf_size:
+        # kd splits only serve merges; in a full-detail region they would only make
+        # the home boxes small, so that singletons leave them (and churn) every step
+        if self.nd_count[L] > self.leaf_size and self.r_K[self.c_region[c]] > 1:
             self.split_leaf(L)
         return 0
 
