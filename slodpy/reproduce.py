@@ -20,12 +20,12 @@ __all__ = ["reproduce", "SIZES"]
 SIZES = {
     "default": {"fountain_rate": 6_000, "fountain_steps": 420, "streams_n": 6_000,
                 "streams_steps": 360, "smoke_n": 200_000, "smoke_steps": 300,
-                "galaxy_n": 200_000, "galaxy_steps": 12, "maint_n": 3_000,
+                "galaxy_n": 200_000, "galaxy_steps": 12, "galaxy_ctrl_steps": 400, "maint_n": 3_000,
                 "sweep_n": 100_000, "sweep_steps": 90, "nbody_n": 20_000,
                 "nbody_scaling": (1_000, 10_000, 100_000)},
     "quick": {"fountain_rate": 600, "fountain_steps": 90, "streams_n": 1_500,
               "streams_steps": 90, "smoke_n": 3_000, "smoke_steps": 40,
-              "galaxy_n": 4_000, "galaxy_steps": 4, "maint_n": 600,
+              "galaxy_n": 4_000, "galaxy_steps": 4, "galaxy_ctrl_steps": 30, "maint_n": 600,
               "sweep_n": 2_000, "sweep_steps": 40, "nbody_n": 2_000,
               "nbody_scaling": (500, 2_000, 8_000)},
 }
@@ -132,7 +132,9 @@ def _smoke(out, sz, progress, notes):
 
 
 def _galaxy(out, sz, progress, notes):
+    """Galaxy at full detail, with fixed SLOD, and with the controller at 1/10 of full detail."""
     from slodpy import scenes
+    from slodpy.slod import response_metrics
 
     steps = sz["galaxy_steps"]
     kw = {"n": sz["galaxy_n"], "seed": 0}
@@ -142,10 +144,27 @@ def _galaxy(out, sz, progress, notes):
     p_slod = os.path.join(out, "galaxy_slod.h5")
     sim = scenes.configure_slod(scenes.build("galaxy", **kw), enabled=True)
     st_slod = _record(sim, p_slod, "SLOD fixed", steps, steps, progress, "galaxy SLOD")
-    notes["galaxy"] = {"steps": steps, "n": kw["n"], "full_ms": 1e3 * _ft(st_full, 1)[0],
+    full_ft = _ft(st_full, 1)[0]
+    target = full_ft / 10.0
+    ctrl_steps = sz["galaxy_ctrl_steps"]
+    p_ctrl = os.path.join(out, "galaxy_controller.h5")
+    sim = scenes.configure_slod(scenes.build("galaxy", **kw), enabled=True,
+                                target_fps=1.0 / target)
+    st_ctrl = _record(sim, p_ctrl, "SLOD + controller", ctrl_steps, ctrl_steps, progress,
+                      "galaxy controller")
+    w_all = np.array([s["wall_time"] for s in st_ctrl])
+    resp = response_metrics(w_all, target, tol=0.1, window=10)
+    settled = resp["settling_step"]
+    w = w_all[settled:] if settled is not None else w_all[ctrl_steps // 2:]
+    notes["galaxy"] = {"steps": steps, "n": kw["n"], "full_ms": 1e3 * full_ft,
                        "slod_ms": 1e3 * _ft(st_slod, 1)[0],
-                       "clusters": st_slod[-1]["n_entities"]}
-    return [p_full, p_slod]
+                       "clusters": st_slod[-1]["n_entities"], "ctrl_target_ms": 1e3 * target,
+                       "ctrl_steps": ctrl_steps, "ctrl_settling_step": settled,
+                       "ctrl_overshoot": resp["overshoot"],
+                       "ctrl_median_ratio": float(np.median(w) / target),
+                       "ctrl_p95_ratio": float(np.percentile(w, 95) / target),
+                       "ctrl_clusters": st_ctrl[-1]["n_entities"]}
+    return [p_full, p_slod, p_ctrl]
 
 
 def _maintenance(out, sz, progress, notes):
@@ -285,6 +304,13 @@ def _write_report(out, notes, paths, quick):
         "## Galaxy", "",
         f"{g.get('n')} stars: full detail {g.get('full_ms', float('nan')):.1f} ms per step, "
         f"SLOD {g.get('slod_ms', float('nan')):.1f} ms with {g.get('clusters')} clusters.", "",
+        f"With the controller holding 1/10 of full detail's frame time "
+        f"({g.get('ctrl_target_ms', float('nan')):.1f} ms) for {g.get('ctrl_steps')} steps: "
+        f"settled at step {g.get('ctrl_settling_step')}, overshoot "
+        f"{g.get('ctrl_overshoot', float('nan')):.2f}; after settling the median frame time is "
+        f"{g.get('ctrl_median_ratio', float('nan')):.2f}x the target and p95 "
+        f"{g.get('ctrl_p95_ratio', float('nan')):.2f}x, with {g.get('ctrl_clusters')} clusters.",
+        "",
         "## Speed against error (smoke, sweep of max cluster size)", "",
         notes.get("sweep", ""), "",
         "## Figures", "",
