@@ -155,7 +155,7 @@ def _galaxy(out, sz, progress, notes):
     w_all = np.array([s["wall_time"] for s in st_ctrl])
     resp = response_metrics(w_all, target, tol=0.1, window=10)
     settled = resp["settling_step"]
-    w = w_all[settled:] if settled is not None else w_all[ctrl_steps // 2:]
+    w = w_all[ctrl_steps // 2:]  # the second half: the controller has had time to act
     notes["galaxy"] = {"steps": steps, "n": kw["n"], "full_ms": 1e3 * full_ft,
                        "slod_ms": 1e3 * _ft(st_slod, 1)[0],
                        "clusters": st_slod[-1]["n_entities"], "ctrl_target_ms": 1e3 * target,
@@ -307,7 +307,8 @@ def _write_report(out, notes, paths, quick):
         f"With the controller holding 1/10 of full detail's frame time "
         f"({g.get('ctrl_target_ms', float('nan')):.1f} ms) for {g.get('ctrl_steps')} steps: "
         f"settled at step {g.get('ctrl_settling_step')}, overshoot "
-        f"{g.get('ctrl_overshoot', float('nan')):.2f}; after settling the median frame time is "
+        f"{g.get('ctrl_overshoot', float('nan')):.2f}; over the second half the median frame "
+        f"time is "
         f"{g.get('ctrl_median_ratio', float('nan')):.2f}x the target and p95 "
         f"{g.get('ctrl_p95_ratio', float('nan')):.2f}x, with {g.get('ctrl_clusters')} clusters.",
         "",
