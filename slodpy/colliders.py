@@ -333,6 +333,7 @@ class HeightField(Collider):
         self._k_n = np.ascontiguousarray(self._n, dtype=np.intp)
         self._k_sy = int(self._stride[-1])
         self._nthreads = V.threads(None)
+        self._hmax = float(h.max())
 
     def _cells(self, horiz):
         """Per horizontal axis: cell index, fraction in [0, 1], and whether inside the extent."""
@@ -395,6 +396,16 @@ class HeightField(Collider):
         _kernels.heightfield_height(pos, self._flat, self._k_lo, self._k_step, self._k_n,
                                     self._k_sy, out, V.threads_for(len(pos), self._nthreads))
         return out
+
+    def boxes_may_touch(self, lo, hi) -> np.ndarray:
+        """Bool (m,): may a point of the box ``[lo, hi]`` (m, d) be below the ground?
+
+        A point is inside only when its height is below ``h(x, y) <= max(heights)``,
+        so a box whose bottom is at or above the highest node cannot hold one.
+        Lets SLOD test only the members of clusters near the ground.
+        """
+        lo = np.asarray(lo, dtype=np.float64)
+        return lo[:, -1] < self._hmax
 
     def inside(self, pos):
         pos = V.as_points(pos, "pos", d=self.d)

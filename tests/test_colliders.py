@@ -326,3 +326,18 @@ def test_compiled_heightfield_is_thread_count_independent():
     p, v = pos.copy(), vel.copy()
     hf.collide_reference(p, v)
     np.testing.assert_allclose(out[1][2], v, rtol=1e-13, atol=1e-13)
+
+
+def test_heightfield_box_pretest_never_misses_a_body_inside():
+    """boxes_may_touch is conservative: every box holding a body below ground says True."""
+    rng = np.random.default_rng(21)
+    hf = HeightField(rng.normal(scale=0.4, size=(17, 17)), (-2.0, 2.0, -2.0, 2.0))
+    centres = rng.uniform(-3, 3, size=(400, 3))
+    half = rng.uniform(0.01, 0.5, size=(400, 3))
+    lo, hi = centres - half, centres + half
+    may = hf.boxes_may_touch(lo, hi)
+    assert may.any() and not may.all()
+    for k in range(400):  # brute force: sample points in each box
+        pts = lo[k] + rng.random((200, 3)) * (hi[k] - lo[k])
+        if hf.inside(pts).any():
+            assert may[k]
