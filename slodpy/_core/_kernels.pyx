@@ -183,40 +183,40 @@ def collide_plane(double[:, ::1] pos, double[:, ::1] vel, const double[::1] norm
     return count
 
 
+cdef inline double _hf_axis(double x, double lo, double step, Py_ssize_t n, Py_ssize_t* cell,
+                            bint* within) noexcept nogil:
+    """Cell index (into ``cell``) and fraction along one axis of an ``n``-node grid,
+    clamped to the grid; ``within`` says whether ``x`` is strictly inside it."""
+    cdef double u = (x - lo) / step
+    cdef Py_ssize_t i
+    within[0] = (u > 0) and (u < n - 1)
+    if u < 0.0:
+        u = 0.0
+    elif u > n - 1:
+        u = <double> (n - 1)
+    i = <Py_ssize_t> u
+    if i > n - 2:
+        i = n - 2
+    cell[0] = i
+    return u - i
+
+
 cdef inline double _hf_height(const double[::1] h, const double* horiz, Py_ssize_t na,
                               const double[::1] lo, const double[::1] step,
                               const Py_ssize_t[::1] nn, Py_ssize_t sy,
                               double* gx, double* gy) noexcept nogil:
     """Bilinear height (and gradient) of a grid; the same operations, in the same
     order, as ``HeightField._eval`` in NumPy, so both give identical doubles."""
-    cdef double u, fx, fy = 0.0, h0, h1, h00, h10, h01, h11, lower, upper
-    cdef Py_ssize_t i, j = 0, k
-    cdef bint inx, iny = 0
-    u = (horiz[0] - lo[0]) / step[0]
-    inx = (u > 0) and (u < nn[0] - 1)
-    if u < 0.0:
-        u = 0.0
-    elif u > nn[0] - 1:
-        u = <double> (nn[0] - 1)
-    i = <Py_ssize_t> u
-    if i > nn[0] - 2:
-        i = nn[0] - 2
-    fx = u - i
+    cdef double fx, fy, h0, h1, h00, h10, h01, h11, lower, upper
+    cdef Py_ssize_t i, j, k
+    cdef bint inx, iny
+    fx = _hf_axis(horiz[0], lo[0], step[0], nn[0], &i, &inx)
     if na == 1:
         h0 = h[i]
         h1 = h[i + 1]
         gx[0] = ((h1 - h0) / step[0]) * inx
         return h0 + fx * (h1 - h0)
-    u = (horiz[1] - lo[1]) / step[1]
-    iny = (u > 0) and (u < nn[1] - 1)
-    if u < 0.0:
-        u = 0.0
-    elif u > nn[1] - 1:
-        u = <double> (nn[1] - 1)
-    j = <Py_ssize_t> u
-    if j > nn[1] - 2:
-        j = nn[1] - 2
-    fy = u - j
+    fy = _hf_axis(horiz[1], lo[1], step[1], nn[1], &j, &iny)
     k = i + sy * j
     h00 = h[k]
     h10 = h[k + 1]
