@@ -87,17 +87,46 @@ def _fountain(out, sz, progress, notes):
     return list(paths.values())
 
 
+def _cone_errors(full_pos, full_ids, run_pos, run_ids):
+    """Per cone side (x < 0: the fine cone, x > 0: the coarse one): landing W1 and RMS error."""
+    from scipy.stats import wasserstein_distance
+
+    _, ia, ib = np.intersect1d(full_ids, run_ids, return_indices=True)
+    a_all, b_all = full_pos[ia], run_pos[ib]
+    out = {}
+    for side, sel in (("fine", a_all[:, 0] < 0), ("coarse", a_all[:, 0] > 0)):
+        a, b = a_all[sel], b_all[sel]
+        landed_a = full_pos[(full_pos[:, 0] < 0) == (side == "fine")]
+        landed_b = run_pos[(run_pos[:, 0] < 0) == (side == "fine")]
+        landed_a = landed_a[landed_a[:, 2] < 0.05]
+        landed_b = landed_b[landed_b[:, 2] < 0.05]
+        out[side] = {
+            "pos_rms": float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1)))) if len(a) else np.nan,
+            "landing_w1_x": float(wasserstein_distance(landed_a[:, 0], landed_b[:, 0]))
+            if len(landed_a) and len(landed_b) else np.nan,
+            "landing_w1_y": float(wasserstein_distance(landed_a[:, 1], landed_b[:, 1]))
+            if len(landed_a) and len(landed_b) else np.nan,
+        }
+    return out
+
+
 def _streams(out, sz, progress, notes):
+    """Two streams on two cones, at full detail and with a fine and a coarse cone region."""
     from slodpy import scenes
 
     steps = sz["streams_steps"]
+    full = scenes.build("streams", n=sz["streams_n"], seed=0)
+    path_full = os.path.join(out, "streams_full.h5")
+    _record(full, path_full, "full detail", steps, max(steps // 3, 1), progress, "streams")
     sim = scenes.configure_slod(scenes.build("streams", n=sz["streams_n"], seed=0),
                                 enabled=True)
     path = os.path.join(out, "streams_slod.h5")
     st = _record(sim, path, "SLOD fixed", steps, max(steps // 3, 1), progress, "streams")
     notes["streams"] = {"steps": steps, "particles": st[-1]["n_particles"],
-                        "entities": st[-1]["n_entities"]}
-    return [path]
+                        "entities": st[-1]["n_entities"],
+                        **_cone_errors(full.particles.pos, full.particles.ids,
+                                       sim.particles.pos, sim.particles.ids)}
+    return [path_full, path]
 
 
 def _smoke(out, sz, progress, notes):
@@ -294,6 +323,15 @@ def _write_report(out, notes, paths, quick):
         f"{f.get('ctrl_p95_ratio', float('nan')):.2f}x; settled at step "
         f"{f.get('ctrl_settling_step')}, overshoot {f.get('ctrl_overshoot', float('nan')):.2f} |",
         "",
+        "## Two streams on two cones: a fine and a coarse region", "",
+        "Error against full detail at the end, particles matched by id, on each cone's "
+        "side: a coarse region makes whole clusters bounce as one body.", "",
+        "| cone | position RMS (m) | landing W1 along x (m) | landing W1 along y (m) |",
+        "| --- | --- | --- | --- |",
+        *[f"| {side} | {notes.get('streams', {}).get(side, {}).get('pos_rms', float('nan')):.3f} | "
+          f"{notes.get('streams', {}).get(side, {}).get('landing_w1_x', float('nan')):.3f} | "
+          f"{notes.get('streams', {}).get(side, {}).get('landing_w1_y', float('nan')):.3f} |"
+          for side in ("fine", "coarse")], "",
         "## Smoke at a budget of 1/5 of full detail", "",
         f"Full detail {s.get('full_ms', float('nan')):.2f} ms per step; target "
         f"{s.get('target_ms', float('nan')):.2f} ms; the controller's median frame time is "

@@ -397,9 +397,9 @@ def _streams_regions(meta):
     left, right = (np.asarray(c) for c in meta["cones"])
     rs = RegionSet(SLODParams(6, 0.25, velocity_ratio=0.7, relative_angle=20.0))
     # one cone at full detail: natural bounces
-    rs.add(Region(Sphere(left - [0, 0, 0.4], 1.0), SLODParams(1, 0.25), "fine cone"))
+    rs.add(Region(Sphere(left - [0, 0, 0.4], 1.3), SLODParams(1, 0.25), "fine cone"))
     # the other coarse: big clusters bounce as one body, the paper's artefact
-    rs.add(Region(Sphere(right - [0, 0, 0.4], 1.0), SLODParams(32, 0.6, velocity_ratio=0.3,
+    rs.add(Region(Sphere(right - [0, 0, 0.4], 1.3), SLODParams(32, 0.6, velocity_ratio=0.3,
                                                                relative_angle=60.0),
                   "coarse cone"))
     return rs
