@@ -947,7 +947,8 @@ def draw_all(paths, out_dir) -> list[str]:
     list of str
         PNG and PDF paths, in drawing order:
 
-        - ``frame_rate``, ``frame_time_vs_particles``: all logs together;
+        - ``frame_rate``, ``frame_time_vs_particles``: the logs of each scene
+          together (``frame_rate_<scene>`` ... when the logs hold several scenes);
         - ``clusters_<log>``: each SLOD log;
         - ``region_<log>`` (last snapshot) and ``maintenance_<log>``: each log
           with snapshots (the sequence needs two or more);
@@ -982,9 +983,16 @@ def draw_all(paths, out_dir) -> list[str]:
         fig.clf()
 
     if logs:
-        labelled = _logs(logs)
-        emit(frame_rate(labelled), "frame_rate")
-        emit(frame_time_vs_particles(labelled), "frame_time_vs_particles")
+        # runs of one scene share a plot (their frame rates compare); several scenes
+        # get one plot each, named after the scene
+        by_scene = {}
+        for lg in logs:
+            by_scene.setdefault(str(lg.attrs.get("scene", "") or "run"), []).append(lg)
+        for scene, group in by_scene.items():
+            suffix = "" if len(by_scene) == 1 else f"_{scene}"
+            labelled = _logs(group)
+            emit(frame_rate(labelled), f"frame_rate{suffix}")
+            emit(frame_time_vs_particles(labelled), f"frame_time_vs_particles{suffix}")
         for lg in logs:
             stem = os.path.splitext(os.path.basename(lg.path))[0]
             if run_kind(lg) != "full":

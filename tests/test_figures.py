@@ -229,3 +229,21 @@ def test_paper_figure_scripts(logs, tmp_path):
         runpy.run_path(str(here / f"{name}.py"))["main"]([*argv, "--out", str(out)])
         assert imread(str(out) + ".png").shape[0] > 100, name
         assert (tmp_path / f"{name}.pdf").stat().st_size > 1000, name
+
+
+def test_draw_all_gives_each_scene_its_own_frame_rate_plot(tmp_path):
+    from slodpy.log import Recorder
+
+    paths = []
+    for scene in ("alpha", "beta"):
+        sim = slodpy.Simulation(slodpy.ParticleSet(np.zeros((5, 2))), dt=0.1)
+        path = tmp_path / f"{scene}.h5"
+        with Recorder(path, scene=scene) as rec:
+            sim.add_hook(rec)
+            sim.run(4, progress=False)
+        paths.append(path)
+    out = F.draw_all(paths, tmp_path / "figs")
+    names = {p.rsplit("/", 1)[1].rsplit(".", 1)[0] for p in out}
+    assert {"frame_rate_alpha", "frame_rate_beta", "frame_time_vs_particles_alpha",
+            "frame_time_vs_particles_beta"} <= names
+    assert "frame_rate" not in names
