@@ -10,16 +10,6 @@ import numpy as np
 __all__ = ["run_demo"]
 
 
-def _run(sim, steps, path, label, progress, snapshot_every):
-    from slodpy.log import Recorder
-
-    with Recorder(path, scene=sim.meta["scene"], params={**sim.meta, "label": label},
-                  seed=sim.meta["seed"], snapshot_every=snapshot_every) as rec:
-        sim.add_hook(rec)
-        stats = sim.run(steps, progress=progress)
-    return stats
-
-
 def _median_ms(stats, skip):
     return 1e3 * float(np.median([s["wall_time"] for s in stats[skip:]]))
 
@@ -27,17 +17,20 @@ def _median_ms(stats, skip):
 def _pair(scene, n, steps, out, budget, progress, **kw):
     """Full detail, then SLOD (scene regions) + controller at ``budget`` x full detail's time."""
     from slodpy import metrics, scenes
+    from slodpy.log import record_run
 
     snap = max(steps // 4, 1)
     full = scenes.build(scene, n=n, seed=0, prefill=True, **kw)
     full_log = os.path.join(out, f"{scene}_full.h5")
-    full_stats = _run(full, steps, full_log, "full detail", progress, snap)
+    full_stats = record_run(full, full_log, steps, label="full detail", snapshot_every=snap,
+                            progress=progress)
     full_ms = _median_ms(full_stats, 5)
     target_ms = budget * full_ms
     sim = scenes.build(scene, n=n, seed=0, prefill=True, **kw)
     scenes.configure_slod(sim, enabled=True, target_fps=1e3 / target_ms)
     slod_log = os.path.join(out, f"{scene}_controller.h5")
-    slod_stats = _run(sim, steps, slod_log, "SLOD + controller", progress, snap)
+    slod_stats = record_run(sim, slod_log, steps, label="SLOD + controller",
+                            snapshot_every=snap, progress=progress)
     late = slod_stats[steps // 2:]
     cmp = metrics.compare(full_log, slod_log)
     row = {

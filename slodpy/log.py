@@ -23,7 +23,7 @@ import os
 import h5py
 import numpy as np
 
-__all__ = ["Recorder", "Log", "read_log", "LOG_FORMAT"]
+__all__ = ["Recorder", "Log", "read_log", "record_run", "LOG_FORMAT"]
 
 #: Version of the on-disk layout, stored in the root attribute ``format``.
 LOG_FORMAT = 1
@@ -296,6 +296,35 @@ class Log:
     def __repr__(self):
         return (f"Log({self.path!r}, scene={self.scene!r}, steps={self.n_steps}, "
                 f"stats={sorted(self.stats)}, snapshots={len(self.snapshots)})")
+
+
+def record_run(sim, path, steps, *, label=None, snapshot_every=0, progress=None) -> list[dict]:
+    """Run ``sim`` for ``steps`` steps with a :class:`Recorder` writing ``path``; return the stats.
+
+    The scene name, parameters and seed are taken from ``sim.meta`` when the
+    simulation has one (scenes built by :func:`slodpy.scenes.build` do).
+
+    Parameters
+    ----------
+    sim : Simulation
+    path : str or os.PathLike
+        Log file to create.
+    steps : int
+        Steps to take.
+    label : str, optional
+        Stored in the ``params`` attribute (the figures use it to name the run).
+    snapshot_every : int
+        Snapshot period in steps (0: none).
+    progress : bool, optional
+        See :meth:`slodpy.Simulation.run`.
+    """
+    meta = dict(getattr(sim, "meta", None) or {})
+    if label is not None:
+        meta["label"] = label
+    with Recorder(path, scene=meta.get("scene"), params=meta, seed=meta.get("seed"),
+                  snapshot_every=snapshot_every) as rec:
+        sim.add_hook(rec)
+        return sim.run(steps, progress=progress)
 
 
 def read_log(path) -> Log:

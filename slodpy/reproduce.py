@@ -14,6 +14,8 @@ import time
 
 import numpy as np
 
+from slodpy.log import record_run
+
 __all__ = ["reproduce", "SIZES"]
 
 #: Problem sizes of the default and of the ``--quick`` (CI) runs.
@@ -31,14 +33,9 @@ SIZES = {
 }
 
 
-def _record(sim, path, label, steps, snapshot_every, progress, _desc):
-    from slodpy.log import Recorder
-
-    with Recorder(path, scene=sim.meta["scene"], params={**sim.meta, "label": label},
-                  seed=sim.meta.get("seed"), snapshot_every=snapshot_every) as rec:
-        sim.add_hook(rec)
-        stats = sim.run(steps, progress=progress)
-    return stats
+def _record(sim, path, label, steps, snapshot_every, progress):
+    return record_run(sim, path, steps, label=label, snapshot_every=snapshot_every,
+                      progress=progress)
 
 
 def _ft(stats, skip=0):
@@ -56,12 +53,10 @@ def _fountain(out, sz, progress, notes):
     paths = {}
     full = scenes.build("fountain", **kw)
     paths["full"] = os.path.join(out, "fountain_full.h5")
-    st_full = _record(full, paths["full"], "full detail", steps, max(steps // 6, 1), progress,
-                      "fountain full")
+    st_full = _record(full, paths["full"], "full detail", steps, max(steps // 6, 1), progress)
     fixed = scenes.configure_slod(scenes.build("fountain", **kw), enabled=True)
     paths["fixed"] = os.path.join(out, "fountain_slod.h5")
-    st_fixed = _record(fixed, paths["fixed"], "SLOD fixed", steps, max(steps // 6, 1), progress,
-                       "fountain SLOD")
+    st_fixed = _record(fixed, paths["fixed"], "SLOD fixed", steps, max(steps // 6, 1), progress)
     # the budget: what full detail cost a third of the way through (it keeps slowing down)
     w_full = np.array([s["wall_time"] for s in st_full])
     third = max(len(w_full) // 3, 1)
@@ -70,7 +65,7 @@ def _fountain(out, sz, progress, notes):
                                  target_fps=1.0 / target_ft)
     paths["ctrl"] = os.path.join(out, "fountain_controller.h5")
     st_ctrl = _record(ctrl, paths["ctrl"], "SLOD + controller", steps, max(steps // 6, 1),
-                      progress, "fountain controller")
+                      progress)
     w_ctrl = np.array([s["wall_time"] for s in st_ctrl])
     late = w_ctrl[third:]
     resp = response_metrics(w_ctrl, target_ft, tol=0.1, window=10)
@@ -117,11 +112,11 @@ def _streams(out, sz, progress, notes):
     steps = sz["streams_steps"]
     full = scenes.build("streams", n=sz["streams_n"], seed=0)
     path_full = os.path.join(out, "streams_full.h5")
-    _record(full, path_full, "full detail", steps, max(steps // 3, 1), progress, "streams")
+    _record(full, path_full, "full detail", steps, max(steps // 3, 1), progress)
     sim = scenes.configure_slod(scenes.build("streams", n=sz["streams_n"], seed=0),
                                 enabled=True)
     path = os.path.join(out, "streams_slod.h5")
-    st = _record(sim, path, "SLOD fixed", steps, max(steps // 3, 1), progress, "streams")
+    st = _record(sim, path, "SLOD fixed", steps, max(steps // 3, 1), progress)
     notes["streams"] = {"steps": steps, "particles": st[-1]["n_particles"],
                         "entities": st[-1]["n_entities"],
                         **_cone_errors(full.particles.pos, full.particles.ids,
@@ -138,15 +133,13 @@ def _smoke(out, sz, progress, notes):
     kw = {"n": sz["smoke_n"], "seed": 0, "prefill": True}
     full = scenes.build("smoke", **kw)
     p_full = os.path.join(out, "smoke_full.h5")
-    st_full = _record(full, p_full, "full detail", steps, max(steps // 3, 1), progress,
-                      "smoke full")
+    st_full = _record(full, p_full, "full detail", steps, max(steps // 3, 1), progress)
     ft_full, _ = _ft(st_full, skip=3)
     target = ft_full / 5.0
     ctrl = scenes.configure_slod(scenes.build("smoke", **kw), enabled=True,
                                  target_fps=1.0 / target)
     p_ctrl = os.path.join(out, "smoke_controller.h5")
-    st_ctrl = _record(ctrl, p_ctrl, "SLOD + controller", steps, max(steps // 3, 1), progress,
-                      "smoke controller")
+    st_ctrl = _record(ctrl, p_ctrl, "SLOD + controller", steps, max(steps // 3, 1), progress)
     w_all = np.array([s["wall_time"] for s in st_ctrl])
     w = w_all[steps // 3:]
     resp = response_metrics(w_all, target, tol=0.1, window=10)
@@ -169,18 +162,17 @@ def _galaxy(out, sz, progress, notes):
     kw = {"n": sz["galaxy_n"], "seed": 0}
     p_full = os.path.join(out, "galaxy_full.h5")
     st_full = _record(scenes.build("galaxy", **kw), p_full, "full detail", steps, steps,
-                      progress, "galaxy full")
+                      progress)
     p_slod = os.path.join(out, "galaxy_slod.h5")
     sim = scenes.configure_slod(scenes.build("galaxy", **kw), enabled=True)
-    st_slod = _record(sim, p_slod, "SLOD fixed", steps, steps, progress, "galaxy SLOD")
+    st_slod = _record(sim, p_slod, "SLOD fixed", steps, steps, progress)
     full_ft = _ft(st_full, 1)[0]
     target = full_ft / 10.0
     ctrl_steps = sz["galaxy_ctrl_steps"]
     p_ctrl = os.path.join(out, "galaxy_controller.h5")
     sim = scenes.configure_slod(scenes.build("galaxy", **kw), enabled=True,
                                 target_fps=1.0 / target)
-    st_ctrl = _record(sim, p_ctrl, "SLOD + controller", ctrl_steps, ctrl_steps, progress,
-                      "galaxy controller")
+    st_ctrl = _record(sim, p_ctrl, "SLOD + controller", ctrl_steps, ctrl_steps, progress)
     w_all = np.array([s["wall_time"] for s in st_ctrl])
     resp = response_metrics(w_all, target, tol=0.1, window=10)
     settled = resp["settling_step"]

@@ -6,20 +6,9 @@ import math
 import numpy as np
 import pytest
 
+from slodpy.slod import SLODParams
 from slodpy.slod.controller import FrameRateController, response_metrics
 from slodpy.slod.regions import Box, Region, RegionSet, full_detail
-
-try:
-    from slodpy.slod import SLODParams
-except ImportError:  # the SLOD core (branch `slod`) has not landed: same fields, by keyword
-    @dataclasses.dataclass(frozen=True)
-    class SLODParams:
-        max_cluster_size: int = 8
-        max_breadth: float = 1.0
-        velocity_ratio: float = 2.0
-        relative_angle: float = 30.0
-        mass_ratio: float = 10.0
-        cell_size: float = 1.0
 
 
 class _Particles:

@@ -1,12 +1,12 @@
 """Regions of interest: geometry, the overlap rule and stable ids against a brute-force model."""
 
-import dataclasses
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from slodpy.slod import SLODParams
 from slodpy.slod.regions import (
     BACKGROUND,
     LOG_COLUMNS,
@@ -18,18 +18,6 @@ from slodpy.slod.regions import (
     Sphere,
     full_detail,
 )
-
-try:
-    from slodpy.slod import SLODParams
-except ImportError:  # the SLOD core (branch `slod`) has not landed: same fields, by keyword
-    @dataclasses.dataclass(frozen=True)
-    class SLODParams:
-        max_cluster_size: int = 8
-        max_breadth: float = 1.0
-        velocity_ratio: float = 2.0
-        relative_angle: float = 30.0
-        mass_ratio: float = 10.0
-        cell_size: float = 1.0
 
 
 def P(k=8, b=1.0):
