@@ -16,7 +16,11 @@ I1  every alive particle ``i < n`` belongs to exactly one alive cluster slot
     ``labels[i]``; the member list of slot ``s`` holds exactly those particles.
 I2  ``c_mass``, ``c_pos``, ``c_vel`` of a slot are the mass and mass-weighted
     mean position/velocity of its members (a singleton's are its particle's,
-    bit for bit); ``c_lo``/``c_hi`` are its members' bounding box, exactly.
+    bit for bit); ``c_lo``/``c_hi`` is a box holding every member: exactly
+    their bounding box after any operation that walks the members (insert,
+    merge, split, recompute), and the box from before after deaths, which
+    only shrink the set (a conservative bound; tightening it would cost a
+    walk over all the members of every cluster that lost one).
 I3  ``c_count <= K[region]`` and ``max_j(c_hi - c_lo) <= B[region]``.
 I4  each alive cluster is in exactly one leaf: the leaf of the cell keyed
     ``(region, mass_bin(c_mass), floor(c_pos / h))`` whose kd box holds ``c_pos``.
@@ -1220,11 +1224,13 @@ cdef class HybridIndex:
         the move. Each dead particle is unlinked from its (doubly linked)
         member list and each moved one relinked under its new row, in O(1).
         A cluster that lost members has the dead subtracted from its sums;
-        it is recomputed from its members instead when a dead one was on its
-        bounding box, when it lost half its mass or more (no cancellation),
-        or when one member is left (a singleton's state is its particle's,
-        bit for bit). It is then requeued (merging on reinsertion), or freed
-        with its leaf pruned if it is empty.
+        it is recomputed from its members instead when it lost half its mass
+        or more (no cancellation), or when one member is left (a
+        singleton's state is its particle's, bit for bit). Its bounding box
+        is kept (it still holds the survivors, I2). It stays in its leaf
+        unless its centre of mass left the leaf's box or its mass its mass
+        bin; then it is requeued (merging on reinsertion). An empty cluster
+        is freed with its leaf pruned.
         """
         cdef Py_ssize_t k = dead.shape[0], nm = sources.shape[0], d = self.d
         cdef Py_ssize_t t, j, nt = 0
@@ -1260,8 +1266,6 @@ cdef class HybridIndex:
                 x = dead_pos[t, j]
                 acc[c, 1 + j] += m * x
                 acc[c, 1 + d + j] += m * dead_vel[t, j]
-                if x == self.c_lo[c, j] or x == self.c_hi[c, j]:
-                    self.c_mark[c] = 2  # the box may shrink: recompute
         # relink the moved under their new rows (their neighbours may move later: still right)
         for t in range(nm):
             s = sources[t]
@@ -1291,18 +1295,25 @@ cdef class HybridIndex:
                 self.free_cluster(c)
                 continue
             Mn = self.c_mass[c] - acc[c, 0]
-            if self.c_mark[c] == 2 or self.c_count[c] == 1 or Mn <= 0.5 * self.c_mass[c]:
-                self.recompute(c)
+            if self.c_count[c] == 1 or Mn <= 0.5 * self.c_mass[c]:
+                self.recompute(c)  # exact again, box included
             else:
                 for j in range(d):
                     self.c_pos[c, j] = (self.c_mass[c] * self.c_pos[c, j] - acc[c, 1 + j]) / Mn
                     self.c_vel[c, j] = ((self.c_mass[c] * self.c_vel[c, j] - acc[c, 1 + d + j])
                                         / Mn)
                 self.c_mass[c] = Mn
+                # the box is kept: it still holds every member (I2), and only a
+                # recompute (a walk over all the members) could tighten it
             self.c_mark[c] = 0
-            if self.c_leaf[c] != -1:
+            if self.c_leaf[c] == -1:
+                self.push_pend(c)
+            elif self.is_mover(c) or mass_bin(self.c_mass[c], self.r_logq[self.c_region[c]]) \
+                    != self.c_bin[c]:
+                # its CoM left its home box, or its mass its bin: move it (I4)
+                self.n_moves += self.is_mover(c)
                 self.leaf_remove(c)
-            self.push_pend(c)
+                self.push_pend(c)
         if k:
             self.version += 1
 
@@ -1388,7 +1399,10 @@ cdef class HybridIndex:
         for k in range(self.n_contact):
             self.c_flag[self.st_contact[k]] &= ~4
         self.n_contact = 0
-        if self.s_used > 2 * self.n_clusters + 64:
+        # compacting relabels every particle, O(n): only worth it once the unused
+        # slots (which cost the slot loops a little each step) are many, not when
+        # a step's emissions briefly took slots that their merges gave back
+        if self.s_used > 2 * self.n_clusters + 64 and self.s_used - self.n_clusters > self.n // 4:
             self.compact()
 
     cdef int compact(self) except -1:

@@ -175,10 +175,13 @@ class ClusterIndex:
         particle is unlinked from its cluster's (doubly linked) member list
         and each moved one relinked under its new row in O(1); a cluster
         that lost members has the dead subtracted from its mass and
-        mass-weighted sums (recomputed from its few members when a dead one
-        was on its bounding box, when it lost half its mass, or when one
-        member is left), then is reinserted, merging on insertion, or freed
-        with its leaf pruned if none is left.
+        mass-weighted sums (recomputed from its members when it lost half
+        its mass, or when one member is left). Its bounding box is kept: it
+        still holds every survivor, and tightening it would cost a walk
+        over all the members (see :meth:`bounds`). It is reinserted
+        (merging on insertion) only if its centre of mass left its cell's
+        kd box or its mass its mass bin, and freed with its leaf pruned if
+        none is left.
         """
         if not isinstance(removal, Removal):
             raise TypeError(f"removal must be a Removal, got {type(removal).__name__}")
@@ -307,20 +310,27 @@ class ClusterIndex:
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Members' bounding boxes ``(lo, hi)``, each (n_clusters, d), metres."""
+        """Boxes holding each cluster's members ``(lo, hi)``, each (n_clusters, d), metres.
+
+        Exactly the members' bounding box, except after deaths: a cluster
+        that lost members keeps its box (which still holds the survivors)
+        until something walks its members again (a merge, a split, a
+        recompute when it lost half its mass). The limits are checked on
+        these boxes, so a cluster is never broader than ``max_breadth``.
+        """
         a = self._core.arrays()
         o = self.order
         return a["lo"][o], a["hi"][o]
 
     @property
     def extent(self) -> np.ndarray:
-        """Bounding-box extent per axis in metres, (n_clusters, d)."""
+        """Extent per axis of :attr:`bounds` in metres, (n_clusters, d)."""
         lo, hi = self.bounds
         return hi - lo
 
     @property
     def breadth(self) -> np.ndarray:
-        """Breadth (largest bounding-box extent) in metres, (n_clusters,)."""
+        """Breadth (largest extent of :attr:`bounds`) in metres, (n_clusters,)."""
         e = self.extent
         return e.max(axis=1) if e.size else np.zeros(0)
 
@@ -394,8 +404,8 @@ class ClusterIndex:
 
         Checks: partition of the alive particles (labels and member lists
         agree, counts), stored masses (1e-12 relative) and centres of mass
-        (1e-10 of the coordinate scale; singletons bit for bit), bounding boxes
-        (exactly), limits (size and breadth of each cluster's region), and the
+        (1e-10 of the coordinate scale; singletons bit for bit), boxes (each
+        holds its members' bounding box, and equals it for singletons), limits (size and breadth of each cluster's region), and the
         grid/kd-tree structure (every cluster in the leaf of its cell and mass
         bin whose box holds its centre, no empty leaf or cell kept, hash
         consistent).
@@ -454,15 +464,18 @@ class ClusterIndex:
         hi = np.full((su, self.d), -np.inf)
         np.minimum.at(lo, lab, pos)
         np.maximum.at(hi, lab, pos)
-        if not (np.array_equal(lo[alive], a["lo"][alive])
-                and np.array_equal(hi[alive], a["hi"][alive])):
-            fail("stored bounding boxes differ from the members'")
+        if not (np.all(a["lo"][alive] <= lo[alive]) and np.all(a["hi"][alive] >= hi[alive])):
+            fail("a stored box does not hold all its cluster's members")
+        single = alive & (counts == 1)
+        if not (np.array_equal(lo[single], a["lo"][single])
+                and np.array_equal(hi[single], a["hi"][single])):
+            fail("a singleton's box is not its particle's position")
         reg = a["region"][alive]
         K = np.array([p.max_cluster_size for p in self.region_params])[reg]
         B = np.array([p.max_breadth for p in self.region_params])[reg]
         if np.any(counts[alive] > K):
             fail(f"a cluster has {int(counts[alive].max())} members, over max_cluster_size")
-        br = (hi[alive] - lo[alive]).max(axis=1) if alive.any() else np.zeros(0)
+        br = (a["hi"][alive] - a["lo"][alive]).max(axis=1) if alive.any() else np.zeros(0)
         if np.any(br > B):
             k = int(np.argmax(br - B))
             fail(f"a cluster is {br[k]!r} across, over max_breadth {B[k]!r}")
