@@ -98,7 +98,7 @@ def _build(name, n, seed, variant):
     sim = slodpy.scenes.build(name, **kw)
     if variant == "steady":
         sim.emitters.clear()
-        sim.particles.lifetime[:] = np.inf
+        sim.particles.set_lifetime(np.inf)
     return sim
 
 

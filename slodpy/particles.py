@@ -45,6 +45,105 @@ class Removal(NamedTuple):
     dead_mass: np.ndarray
 
 
+def _death_keys(birth, life):
+    """Queue keys: a lower bound of each death time that the exact test can never beat.
+
+    A particle is expired when ``time - birth >= life`` (in floats); that can
+    hold a few rounding errors before ``time >= birth + life`` does, so the
+    key is ``birth + life`` lowered by ``4 eps (|birth| + |life|)``. The same
+    inputs always give the same key, which is how stale entries are told.
+    """
+    key = birth + life
+    margin = 4.0 * np.finfo(np.float64).eps * (np.abs(birth) + np.abs(life))
+    np.subtract(key, margin, out=key, where=np.isfinite(margin))  # immortal: inf stays inf
+    return key
+
+
+class _DeathQueue:
+    """Rows keyed by when they may die, as sorted chunks (one per push).
+
+    Popping what is due costs O(chunks due + entries due), never O(n). An
+    entry is not updated when its row later holds another particle (or
+    none): the owner validates what it pops against the row's current key.
+    A chunk is dropped once read to its end; past ``max_chunks`` the half
+    that is furthest in the future is merged into one.
+    """
+
+    max_chunks = 2048
+
+    def __init__(self):
+        self._keys = []    # sorted float64 arrays
+        self._rows = []    # int64 arrays, entry for entry
+        self._start = []   # first entry not yet popped, per chunk
+        self._heads = np.empty(0)  # keys[c][start[c]]
+
+    def copy(self) -> _DeathQueue:
+        q = _DeathQueue()
+        q._keys, q._rows, q._start = list(self._keys), list(self._rows), list(self._start)
+        q._heads = self._heads.copy()  # the chunk arrays are never written after a push
+        return q
+
+    def __len__(self) -> int:
+        return sum(k.size - s for k, s in zip(self._keys, self._start, strict=True))
+
+    def next_key(self) -> float:
+        """The smallest key queued (inf if none)."""
+        return float(self._heads.min()) if self._heads.size else np.inf
+
+    def push(self, keys, rows) -> None:
+        """Queue ``rows`` (int64) under ``keys``; infinite keys are never due and are not kept."""
+        fin = np.isfinite(keys)
+        if not fin.all():
+            keys, rows = keys[fin], rows[fin]
+        if not keys.size:
+            return
+        o = np.argsort(keys, kind="stable")
+        keys, rows = keys[o], rows[o]
+        self._keys.append(keys)
+        self._rows.append(rows)
+        self._start.append(0)
+        self._heads = np.append(self._heads, keys[0])
+        if len(self._keys) > self.max_chunks:
+            self._merge_far()
+
+    def pop(self, t) -> tuple[np.ndarray, np.ndarray]:
+        """Remove and return ``(keys, rows)`` of every entry with key <= t."""
+        due = np.flatnonzero(self._heads <= t)
+        if not due.size:
+            return np.empty(0), _NO_ROWS
+        ks, rs = [], []
+        for c in due.tolist():
+            keys, a = self._keys[c], self._start[c]
+            b = int(np.searchsorted(keys, t, side="right"))
+            ks.append(keys[a:b])
+            rs.append(self._rows[c][a:b])
+            self._start[c] = b
+            self._heads[c] = keys[b] if b < keys.size else np.inf
+        gone = np.isinf(self._heads)
+        if gone.any():
+            keep = np.flatnonzero(~gone).tolist()
+            self._keys = [self._keys[c] for c in keep]
+            self._rows = [self._rows[c] for c in keep]
+            self._start = [self._start[c] for c in keep]
+            self._heads = self._heads[keep]
+        return np.concatenate(ks), np.concatenate(rs)
+
+    def _merge_far(self) -> None:
+        order = np.argsort(self._heads, kind="stable")
+        near, far = order[: order.size // 2].tolist(), order[order.size // 2:].tolist()
+        keys = np.concatenate([self._keys[c][self._start[c]:] for c in far])
+        rows = np.concatenate([self._rows[c][self._start[c]:] for c in far])
+        self._keys = [self._keys[c] for c in near]
+        self._rows = [self._rows[c] for c in near]
+        self._start = [self._start[c] for c in near]
+        self._heads = self._heads[near]
+        o = np.argsort(keys, kind="stable")
+        self._keys.append(keys[o])
+        self._rows.append(rows[o])
+        self._start.append(0)
+        self._heads = np.append(self._heads, keys[o[0]])
+
+
 class ParticleSet:
     """Alive particles as a structure of arrays.
 
@@ -66,8 +165,11 @@ class ParticleSet:
     ----------
     pos, vel : ndarray, shape (n, d)
         Live, writable views of the first ``n`` rows (C-contiguous float64).
-    mass, lifetime : ndarray, shape (n,)
-        Mass in kg; lifetime in seconds.
+    mass : ndarray, shape (n,)
+        Mass in kg (a live, writable view).
+    lifetime : ndarray, shape (n,)
+        Lifetime in seconds (a read-only view: change it with
+        :meth:`set_lifetime`, which keeps the death queue right).
     age : ndarray, shape (n,)
         Seconds since each particle was emitted (a computed copy).
     time : float
@@ -78,9 +180,10 @@ class ParticleSet:
 
     Notes
     -----
-    Ages are not stored: each particle keeps its birth and death times, and
-    a lower bound of the earliest death time is cached, so a step in which
-    nobody dies costs nothing here (no pass over the particles).
+    Ages are not stored: each particle keeps its birth time and lifetime,
+    and its row is queued by (a lower bound of) its death time, so finding
+    who died costs O(deaths), never a pass over the particles, and a step
+    in which nobody dies costs nothing here.
 
     Killing is a swap-remove: the survivors in the last rows move into the
     holes the dead leave below the new count, so a kill costs O(dead), not
@@ -109,8 +212,10 @@ class ParticleSet:
         self._life[:n] = lifetime
         self._ids[:n] = np.arange(n, dtype=np.int64)
         self._next_id = n
-        self._next_death = float(lifetime.min()) if n else np.inf
-        self._stamp = 0  # bumped by every emit and kill (keys the expiry scan cache)
+        self._queue = _DeathQueue()
+        self._queue.push(_death_keys(self._birth[:n], self._life[:n]), np.arange(n, dtype=np.int64))
+        self._due = (np.empty(0), _NO_ROWS)  # popped entries found expired, kept until killed
+        self._stamp = 0  # bumped by every emit and kill (keys the expiry cache)
         self._scan = None
 
     @classmethod
@@ -197,7 +302,9 @@ class ParticleSet:
 
     @property
     def lifetime(self) -> np.ndarray:
-        return self._life[: self._n]
+        view = self._life[: self._n]
+        view.flags.writeable = False
+        return view
 
     @property
     def ids(self) -> np.ndarray:
@@ -236,7 +343,8 @@ class ParticleSet:
         self._birth[n : n + m] = self._time
         self._life[n : n + m] = life
         if m:
-            self._next_death = min(self._next_death, self._time + float(life.min()))
+            self._queue.push(_death_keys(self._birth[n : n + m], life),
+                             np.arange(n, n + m, dtype=np.int64))
         self._ids[n : n + m] = np.arange(self._next_id, self._next_id + m, dtype=np.int64)
         self._next_id += m
         self._n = n + m
@@ -288,49 +396,97 @@ class ParticleSet:
         sources = m + np.flatnonzero(tail_alive).astype(np.int64, copy=False)
         _kernels.move_rows(holes, sources, self._pos, self._vel, self._mass, self._birth,
                            self._life, self._ids)
-        scan = self._scan
-        if scan is not None and scan[:2] == (self._stamp, self._time) \
-                and np.array_equal(scan[2], rows):
-            self._next_death = scan[3]  # exactly the expired died: the scan knows the rest
-        # otherwise the cached bound stays a lower bound (the survivors' minimum can only rise)
+        if holes.size:  # the moved are queued again under their new rows (old entries go stale)
+            self._queue.push(_death_keys(self._birth[holes], self._life[holes]), holes)
         self._n = m
         self._stamp += 1
         self._scan = None
         return Removal(rows, holes, sources, m, *gone)
+
+    def set_lifetime(self, lifetime, rows=None) -> None:
+        """Give particles a new lifetime (seconds from their birth, > 0, inf for immortal).
+
+        Parameters
+        ----------
+        lifetime : float or array_like
+            Scalar, or one value per row selected.
+        rows : array_like of int or bool mask, optional
+            Rows to change (all by default).
+        """
+        n = self._n
+        if rows is None:
+            idx = np.arange(n, dtype=np.int64)
+        else:
+            rows = np.asarray(rows)
+            if rows.dtype == bool:
+                if rows.shape != (n,):
+                    raise ValueError(f"rows mask must have shape ({n},), got {rows.shape}")
+                idx = np.flatnonzero(rows).astype(np.int64, copy=False)
+            else:
+                if rows.ndim != 1 or (rows.size and rows.dtype.kind not in "iu"):
+                    raise TypeError("rows must be a boolean mask or 1-D integer rows")
+                idx = rows.astype(np.int64, copy=False)
+                if idx.size and (idx.min() < 0 or idx.max() >= n):
+                    raise ValueError(f"rows out of range [0, {n})")
+        life = np.asarray(lifetime, dtype=np.float64)
+        life = self._lifetimes(life if life.ndim else float(life), idx.size)
+        self._life[idx] = life
+        # the old entries no longer match these rows' keys: they go stale
+        self._queue.push(_death_keys(self._birth[idx], self._life[idx]), idx)
+        self._stamp += 1
+        self._scan = None
 
     def advance(self, dt: float) -> None:
         """Age every particle by ``dt`` seconds."""
         self._time += float(dt)
 
     def _expiry(self):
-        """``(rows, next_death)`` of the expired at this time (cached until a change)."""
+        """Rows of the expired at this time, increasing (cached until a change).
+
+        Pops the queue's entries that may be due, keeps those whose row still
+        holds the particle they were queued for (same key), and applies the
+        exact test; the few a rounding error early go back in the queue. The
+        expired stay on hand (``_due``) until they are killed, so asking
+        again, or later, finds them again.
+        """
         scan = self._scan
-        if scan is None or scan[:2] != (self._stamp, self._time):
-            n = self._n
-            buf = np.empty(n, dtype=np.int64)
-            k, nd = _kernels.expired_scan(self._time, self._birth[:n], self._life[:n], buf)
-            scan = (self._stamp, self._time, buf[:k].copy(), float(nd))
-            self._scan = scan
-            if k == 0:
-                self._next_death = scan[3]  # exact again
-        return scan[2], scan[3]
+        if scan is not None and scan[:2] == (self._stamp, self._time):
+            return scan[2]
+        n, t = self._n, self._time
+        keys, rows = self._queue.pop(t)
+        if self._due[1].size:
+            keys = np.concatenate((self._due[0], keys))
+            rows = np.concatenate((self._due[1], rows))
+        ok = rows < n
+        keys, rows = keys[ok], rows[ok]
+        ok = _death_keys(self._birth[rows], self._life[rows]) == keys
+        keys, rows = keys[ok], rows[ok]
+        rows, first = np.unique(rows, return_index=True)
+        keys = keys[first]
+        dead = t - self._birth[rows] >= self._life[rows]
+        if not dead.all():
+            self._queue.push(keys[~dead], rows[~dead])
+            keys, rows = keys[dead], rows[dead]
+        self._due = (keys, rows)
+        self._scan = (self._stamp, t, rows)
+        return rows
 
     def any_expired(self) -> bool:
         """True if some particle's age reached its lifetime (O(1) when none can have)."""
-        if self._n == 0 or self._time < self._next_death:
+        if self._n == 0 or (self._time < self._queue.next_key() and not self._due[1].size):
             return False
-        return self._expiry()[0].size > 0
+        return self._expiry().size > 0
 
     def expired_rows(self) -> np.ndarray:
         """Rows of the particles whose age reached their lifetime (int64, increasing).
 
-        O(1) when the cached earliest death time says nobody is due, else one
-        pass over the birth and lifetime arrays (cached until the next
-        emit, kill or advance).
+        O(1) when the queue says nobody is due, else O(entries due): the
+        rows are queued by death time (see Notes of :class:`ParticleSet`).
+        Cached until the next emit, kill or advance.
         """
-        if not (self._n and self._time >= self._next_death):
+        if not self.any_expired():
             return _NO_ROWS
-        return self._expiry()[0]
+        return self._expiry()
 
     def expired(self) -> np.ndarray:
         """Boolean mask (n,) of particles whose age reached their lifetime."""
@@ -348,7 +504,8 @@ class ParticleSet:
         other._vel = self._vel.copy()
         other._mass = self._mass.copy()
         other._time = self._time
-        other._next_death = self._next_death
+        other._queue = self._queue.copy()
+        other._due = self._due
         other._birth = self._birth.copy()
         other._life = self._life.copy()
         other._ids = self._ids.copy()

@@ -340,7 +340,7 @@ def test_smoke_scene_five_times_over_budget_is_held_within_ten_percent():
     n = 4000
     sim = slodpy.scenes.build("smoke", n=n, seed=0, prefill=True)
     sim.emitters.clear()  # a fixed population: the plant is the clustering alone
-    sim.particles.lifetime[:] = np.inf
+    sim.particles.set_lifetime(np.inf)
     sim.clock = slodpy.CostModelClock(a=1e-5)
     sim.slod = SLODParams(4, 0.3, velocity_ratio=0.3, relative_angle=60.0, rest_speed=0.1)
     target = 1e-5 * n / 5

@@ -165,6 +165,97 @@ def test_expiry_stays_exact_after_any_kill(rng):
             assert not p.any_expired()
 
 
+_OPS = st.sampled_from(["emit", "advance", "kill_some", "kill_expired", "relife", "copy",
+                         "ask"])
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.tuples(_OPS, st.integers(0, 2**31)), min_size=1, max_size=40),
+       st.sampled_from([2048, 2]))
+def test_death_queue_finds_exactly_the_expired(ops, max_chunks):
+    """Property: after any sequence of emits (finite and immortal lifetimes), advances, kills
+    of any rows, lifetime changes and copies, the expired rows are exactly
+    ``age >= lifetime`` by brute force. ``max_chunks=2`` forces the queue's merges."""
+    r0 = np.random.default_rng(0)
+    p = ParticleSet(r0.normal(size=(20, 3)), lifetime=r0.uniform(0.05, 1.0, 20))
+    p._queue.max_chunks = max_chunks
+    for op, seed in ops:
+        r = np.random.default_rng(seed)
+        if op == "emit":
+            m = int(r.integers(0, 15))
+            life = np.where(r.random(m) < 0.2, np.inf, r.uniform(0.01, 1.0, m))
+            p.emit(r.normal(size=(m, 3)), lifetime=life)
+        elif op == "advance":
+            p.advance(float(r.choice([0.01, 0.1, 1 / 60, 1 / 3])))
+        elif op == "kill_some" and p.n:
+            p.kill(r.random(p.n) < 0.3)
+        elif op == "kill_expired":
+            p.kill(p.expired_rows())
+            assert not p.any_expired()
+        elif op == "relife" and p.n:
+            rows = r.random(p.n) < 0.5
+            p.set_lifetime(np.where(r.random(int(rows.sum())) < 0.2, np.inf,
+                                    r.uniform(0.01, 2.0, int(rows.sum()))), rows)
+        elif op == "copy":
+            q = p.copy()
+            q.kill(q.expired_rows())  # the copy's queue is its own
+            p._queue.max_chunks = max_chunks
+        truth = np.flatnonzero(p.age >= p.lifetime)
+        assert p.any_expired() == (truth.size > 0)
+        np.testing.assert_array_equal(p.expired_rows(), truth)
+        np.testing.assert_array_equal(p.expired_rows(), truth)  # asking twice changes nothing
+    # stale entries are dropped when due: the queue holds O(alive + moved), not all history
+    assert len(p._queue) <= 4 * (p.n + 20 + 15 * len(ops))
+
+
+def _edge_cases(k):
+    """(birth, lifetime, dt1, dt2): at ``t = (birth + dt1) + dt2`` the age ``t - birth``
+    reached the lifetime (expired), yet ``t < birth + lifetime`` in floats."""
+    rng = np.random.default_rng(5)
+    b, life = rng.uniform(0.0, 10.0, 200_000), rng.uniform(0.0, 100.0, 200_000)
+    t = np.nextafter(b + life, -np.inf)
+    dt1 = 0.75 * t - b
+    dt2 = t - (b + dt1)  # exact (Sterbenz), so that the second advance lands on t
+    edge = (t - b >= life) & (t < b + life) & ((b + dt1) + dt2 == t) & (dt1 > 0)
+    assert edge.sum() >= k
+    return list(zip(*(a[edge][:k] for a in (b, life, dt1, dt2)), strict=True))
+
+
+@pytest.mark.parametrize("birth, life, dt1, dt2", _edge_cases(12))
+def test_death_queue_at_the_rounding_edge(birth, life, dt1, dt2):
+    """The queue's keys are lowered below ``birth + lifetime``, so that a particle expired
+    by ``age >= lifetime`` is never found late."""
+    p = ParticleSet.empty(d=3)
+    p.advance(birth)
+    p.emit(np.zeros((1, 3)), lifetime=life)
+    p.advance(dt1)
+    p.advance(dt2)
+    assert p.age[0] >= p.lifetime[0] and p.time < birth + life  # expired before the sum
+    np.testing.assert_array_equal(p.expired_rows(), [0])
+
+
+def test_lifetime_is_read_only_and_set_lifetime_validates():
+    p = ParticleSet(np.zeros((4, 3)), lifetime=1.0)
+    with pytest.raises(ValueError, match="read-only"):
+        p.lifetime[0] = 5.0
+    p.set_lifetime([0.5, 3.0], rows=[1, 2])
+    np.testing.assert_array_equal(p.lifetime, [1.0, 0.5, 3.0, 1.0])
+    p.advance(0.6)
+    np.testing.assert_array_equal(p.expired_rows(), [1])
+    p.set_lifetime(np.inf)
+    assert not p.any_expired()
+    with pytest.raises(ValueError, match="lifetime must be > 0"):
+        p.set_lifetime(0.0)
+    with pytest.raises(ValueError, match="lifetime must be a scalar or have shape"):
+        p.set_lifetime([1.0, 2.0])
+    with pytest.raises(ValueError, match="rows out of range"):
+        p.set_lifetime(1.0, rows=[4])
+    with pytest.raises(ValueError, match="rows mask must have shape"):
+        p.set_lifetime(1.0, rows=np.ones(3, dtype=bool))
+    with pytest.raises(TypeError, match="boolean mask or 1-D integer rows"):
+        p.set_lifetime(1.0, rows=[0.5])
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.tuples(st.booleans(), st.integers(0, 20), st.integers(0, 2**31)),
                 min_size=1, max_size=25))

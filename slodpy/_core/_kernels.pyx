@@ -12,7 +12,7 @@ Every body is updated independently of the others, so results do not depend
 on the number of threads.
 """
 from cython.parallel cimport prange
-from libc.math cimport exp, expm1, sqrt, fabs, INFINITY
+from libc.math cimport exp, expm1, sqrt, fabs
 
 
 cdef inline double _phi1(double k, double dt) noexcept nogil:
@@ -297,25 +297,3 @@ def move_rows(const long long[::1] dst, const long long[::1] src, double[:, ::1]
             birth[t] = birth[s]
             life[t] = life[s]
             ids[t] = ids[s]
-
-
-def expired_scan(double time, const double[::1] birth, const double[::1] life,
-                 long long[::1] rows):
-    """Rows ``i`` with ``time - birth[i] >= life[i]`` (written to ``rows``, increasing).
-
-    Returns ``(count, next_death)``: how many were written and the earliest
-    ``birth + life`` over the rows that did not expire (inf if none), in
-    one pass over the two arrays.
-    """
-    cdef Py_ssize_t n = birth.shape[0], i, k = 0
-    cdef double nd = INFINITY, t
-    with nogil:
-        for i in range(n):
-            if time - birth[i] >= life[i]:
-                rows[k] = i
-                k += 1
-            else:
-                t = birth[i] + life[i]
-                if t < nd:
-                    nd = t
-    return k, nd

@@ -405,9 +405,10 @@ class ClusterIndex:
         Checks: partition of the alive particles (labels and member lists
         agree, counts), stored masses (1e-12 relative) and centres of mass
         (1e-10 of the coordinate scale; singletons bit for bit), boxes (each
-        holds its members' bounding box, and equals it for singletons), limits (size and breadth of each cluster's region), and the
-        grid/kd-tree structure (every cluster in the leaf of its cell and mass
-        bin whose box holds its centre, no empty leaf or cell kept, hash
+        holds its members' bounding box, and equals it for singletons),
+        limits (size and breadth of each cluster's region), and the
+        grid/kd-tree structure (every cluster in the leaf of its cell and
+        mass bin whose box holds its centre, no empty leaf or cell kept, hash
         consistent).
         """
         pos = np.asarray(pos, dtype=np.float64)
