@@ -45,6 +45,14 @@ class Removal(NamedTuple):
     dead_mass: np.ndarray
 
 
+def _sorted_unique(rows):
+    """``np.unique`` of int64 rows, with no sort when they already increase (as expiry gives)."""
+    if rows.size > 1 and not np.all(rows[1:] > rows[:-1]):
+        rows = np.sort(rows)
+        rows = rows[np.concatenate(([True], rows[1:] != rows[:-1]))]
+    return rows
+
+
 def _death_keys(birth, life):
     """Queue keys: a lower bound of each death time that the exact test can never beat.
 
@@ -97,7 +105,7 @@ class _DeathQueue:
             keys, rows = keys[fin], rows[fin]
         if not keys.size:
             return
-        o = np.argsort(keys, kind="stable")
+        o = np.argsort(keys)
         keys, rows = keys[o], rows[o]
         self._keys.append(keys)
         self._rows.append(rows)
@@ -129,7 +137,7 @@ class _DeathQueue:
         return np.concatenate(ks), np.concatenate(rs)
 
     def _merge_far(self) -> None:
-        order = np.argsort(self._heads, kind="stable")
+        order = np.argsort(self._heads)
         near, far = order[: order.size // 2].tolist(), order[order.size // 2:].tolist()
         keys = np.concatenate([self._keys[c][self._start[c]:] for c in far])
         rows = np.concatenate([self._rows[c][self._start[c]:] for c in far])
@@ -137,7 +145,7 @@ class _DeathQueue:
         self._rows = [self._rows[c] for c in near]
         self._start = [self._start[c] for c in near]
         self._heads = self._heads[near]
-        o = np.argsort(keys, kind="stable")
+        o = np.argsort(keys)
         self._keys.append(keys[o])
         self._rows.append(rows[o])
         self._start.append(0)
@@ -380,7 +388,7 @@ class ParticleSet:
                 raise ValueError(f"dead indices must be 1-D, got shape {dead.shape}")
             if dead.size and dead.dtype.kind not in "iu":
                 raise TypeError(f"dead must be a boolean mask or integer rows, got {dead.dtype}")
-            rows = np.unique(dead.astype(np.int64, copy=False))
+            rows = _sorted_unique(dead.astype(np.int64, copy=False))
             if rows.size and (rows[0] < 0 or rows[-1] >= n):
                 raise ValueError(f"dead indices out of range [0, {n})")
         k = rows.size
@@ -461,8 +469,8 @@ class ParticleSet:
         keys, rows = keys[ok], rows[ok]
         ok = _death_keys(self._birth[rows], self._life[rows]) == keys
         keys, rows = keys[ok], rows[ok]
-        rows, first = np.unique(rows, return_index=True)
-        keys = keys[first]
+        rows = _sorted_unique(rows)  # a row's valid entries all carry its current key
+        keys = _death_keys(self._birth[rows], self._life[rows])
         dead = t - self._birth[rows] >= self._life[rows]
         if not dead.all():
             self._queue.push(keys[~dead], rows[~dead])
