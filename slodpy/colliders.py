@@ -41,6 +41,31 @@ class Collider:
         """
         raise NotImplementedError
 
+    def collide_rows(self, pos, vel, rows) -> np.ndarray:
+        """:meth:`collide` on the bodies ``rows`` only; return the bool mask (m,) of those hit.
+
+        Parameters
+        ----------
+        pos, vel : ndarray, shape (n, d)
+            Positions (m) and velocities (m/s); rows ``rows`` are corrected in place.
+        rows : ndarray of int64, shape (m,)
+            Distinct row indices.
+
+        Notes
+        -----
+        This default gathers the rows, calls :meth:`collide` and writes back
+        the bodies hit; compiled colliders (:class:`Plane`,
+        :class:`HeightField`) work on the rows in place.
+        """
+        sub_p = np.take(pos, rows, axis=0)
+        sub_v = np.take(vel, rows, axis=0)
+        h = np.asarray(self.collide(sub_p, sub_v), dtype=bool)
+        if h.any():
+            r = rows[h]
+            pos[r] = sub_p[h]
+            vel[r] = sub_v[h]
+        return h
+
     def inside(self, pos) -> np.ndarray:
         """Bool mask of bodies strictly inside the collider, shape (n,)."""
         raise NotImplementedError
@@ -99,6 +124,15 @@ class Plane(Collider):
         nt = V.threads_for(len(pos), self._nthreads)
         _kernels.collide_plane(pos, vel, self.normal, self.offset, self.restitution,
                                self.friction, hit, nt)
+        return hit.view(bool)
+
+    def collide_rows(self, pos, vel, rows):
+        self._check_dim(pos)
+        rows = np.ascontiguousarray(rows, dtype=np.int64)
+        hit = np.empty(rows.shape[0], dtype=np.uint8)
+        nt = V.threads_for(len(rows), self._nthreads)
+        _kernels.collide_plane(pos, vel, self.normal, self.offset, self.restitution,
+                               self.friction, hit, nt, rows)
         return hit.view(bool)
 
     def __repr__(self):
@@ -418,6 +452,15 @@ class HeightField(Collider):
         _kernels.collide_heightfield(pos, vel, self._flat, self._k_lo, self._k_step, self._k_n,
                                      self._k_sy, self.restitution, self.friction, hit,
                                      V.threads_for(len(pos), self._nthreads))
+        return hit.view(bool)
+
+    def collide_rows(self, pos, vel, rows):
+        _as_bodies(pos, self.d, "HeightField")
+        rows = np.ascontiguousarray(rows, dtype=np.int64)
+        hit = np.empty(rows.shape[0], dtype=np.uint8)
+        _kernels.collide_heightfield(pos, vel, self._flat, self._k_lo, self._k_step, self._k_n,
+                                     self._k_sy, self.restitution, self.friction, hit,
+                                     V.threads_for(len(rows), self._nthreads), rows)
         return hit.view(bool)
 
     def collide_reference(self, pos, vel):

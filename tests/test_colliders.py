@@ -341,3 +341,29 @@ def test_heightfield_box_pretest_never_misses_a_body_inside():
         pts = lo[k] + rng.random((200, 3)) * (hi[k] - lo[k])
         if hf.inside(pts).any():
             assert may[k]
+
+
+@pytest.mark.parametrize("make", [
+    lambda: Plane((0.2, -0.1, 1.0), 0.1, restitution=0.6, friction=0.3),
+    lambda: HeightField(np.random.default_rng(4).uniform(-0.3, 0.3, (9, 7)),
+                        [-2.0, 2.0, -1.5, 1.5], restitution=0.4, friction=0.2),
+    lambda: Sphere((0.0, 0.0, 0.0), 1.0, restitution=0.5),  # the gather/scatter default
+], ids=["plane", "heightfield", "sphere-default"])
+def test_collide_rows_equals_collide_on_those_rows_and_leaves_the_rest(make):
+    col = make()
+    rng = np.random.default_rng(9)
+    pos = rng.uniform(-2.0, 2.0, (500, 3))
+    vel = rng.normal(size=(500, 3))
+    rows = np.sort(rng.choice(500, 180, replace=False)).astype(np.int64)[::-1].copy()
+    ref_p, ref_v = pos[rows].copy(), vel[rows].copy()
+    ref_hit = col.collide(ref_p, ref_v)
+    p, v = pos.copy(), vel.copy()
+    hit = col.collide_rows(p, v, rows)
+    assert ref_hit.any() and not ref_hit.all()
+    np.testing.assert_array_equal(hit, ref_hit)
+    np.testing.assert_array_equal(p[rows], ref_p)  # bit for bit, in place
+    np.testing.assert_array_equal(v[rows], ref_v)
+    rest = np.setdiff1d(np.arange(500), rows)
+    np.testing.assert_array_equal(p[rest], pos[rest])
+    np.testing.assert_array_equal(v[rest], vel[rest])
+    assert col.collide_rows(p, v, np.zeros(0, dtype=np.int64)).shape == (0,)

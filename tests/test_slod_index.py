@@ -317,6 +317,19 @@ def test_scatter_does_not_depend_on_the_thread_count(rng):
     assert all(np.array_equal(a, b) for a, b in zip(out[0], out[1], strict=True))
 
 
+@pytest.mark.parametrize("fraction", [0.02, 0.5, 1.0])  # the list walk, then the label pass
+def test_members_of_picks_exactly_the_members_of_the_picked_clusters(rng, fraction):
+    pos, vel, mass = _cloud(rng, 3000, 3)
+    idx = ClusterIndex.build(SLODParams(16, 0.3, relative_angle=60), pos, vel, mass)
+    core = idx._core
+    alive = core.alive_mask().view(bool)
+    pick = alive & (rng.random(alive.size) < fraction)
+    rows = core.members_of(pick.view(np.uint8))
+    truth = np.flatnonzero(pick[core.slot_labels()])  # brute force over the particles
+    assert rows.size == np.unique(rows).size  # each once
+    np.testing.assert_array_equal(np.sort(rows), truth)
+
+
 def test_kd_leaves_split_and_prune(rng):
     # incompatible velocities in one cell: many clusters per cell, so leaves split
     n = 400

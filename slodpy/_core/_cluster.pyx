@@ -1496,14 +1496,31 @@ cdef class HybridIndex:
         return np.asarray(self.c_alive[: self.s_used])
 
     def members_of(self, const unsigned char[::1] mask):
-        """Rows of the members of every alive slot ``s`` with ``mask[s]``, slot by slot."""
+        """Rows of the members of every alive slot ``s`` with ``mask[s]``, each once.
+
+        Walks the member lists of the slots picked when they hold few of the
+        particles; when they hold more than an eighth, one sequential pass
+        over the labels is cheaper than chasing the lists through memory
+        (then the rows come out increasing, else slot by slot).
+        """
         cdef Py_ssize_t s, k = 0, total = 0, su = min(self.s_used, mask.shape[0])
-        cdef i64 i
+        cdef i64 i, c
         for s in range(su):
             if mask[s] and self.c_alive[s]:
                 total += self.c_count[s]
         out = np.empty(total, dtype=np.int64)
         cdef i64[::1] o = out
+        cdef i64[::1] lab = self.labels
+        if 8 * total > self.n:
+            with nogil:
+                for i in range(self.n):
+                    if k == total:
+                        break
+                    c = lab[i]
+                    o[k] = i  # no branch on the mask: kept only if the slot is picked
+                    if c < su:
+                        k += <Py_ssize_t>(mask[c] != 0)
+            return out
         for s in range(su):
             if mask[s] and self.c_alive[s]:
                 i = self.c_head[s]

@@ -149,25 +149,29 @@ cdef inline void _reflect(double* v, double n0, double n1, double n2, Py_ssize_t
 
 def collide_plane(double[:, ::1] pos, double[:, ::1] vel, const double[::1] normal,
                   double offset, double restitution, double friction,
-                  unsigned char[::1] hit, int nthreads):
+                  unsigned char[::1] hit, int nthreads, const long long[::1] rows=None):
     """Push bodies with ``dot(pos, normal) < offset`` back onto the plane.
 
     The normal is unit length. The normal velocity component, if inbound, is
     reversed and scaled by ``restitution``; the tangential one is reduced by
     Coulomb friction ``friction * (1 + restitution) * |v_n|`` (never reversed).
-    Marks ``hit[i] = 1`` for every body that was corrected and returns the count.
+    Marks ``hit[k] = 1`` for every body ``k`` that was corrected and returns
+    the count. With ``rows``, only bodies ``rows[k]`` are tested, in place,
+    and ``hit[k]`` is about ``rows[k]``.
     """
-    cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], i, j, it
+    cdef bint sub = rows is not None
+    cdef Py_ssize_t n = rows.shape[0] if sub else pos.shape[0], d = pos.shape[1], i, j, it, k
     cdef Py_ssize_t count = 0
     cdef double s
-    for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+    for k in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+        i = rows[k] if sub else k
         s = -offset
         for j in range(d):
             s = s + pos[i, j] * normal[j]
         if s >= 0.0:
-            hit[i] = 0
+            hit[k] = 0
             continue
-        hit[i] = 1
+        hit[k] = 1
         count += 1
         for it in range(4):
             # projection can round to just below the surface: repeat, then nudge
@@ -244,25 +248,29 @@ def heightfield_height(const double[:, ::1] pos, const double[::1] h, const doub
 def collide_heightfield(double[:, ::1] pos, double[:, ::1] vel, const double[::1] h,
                         const double[::1] lo, const double[::1] step,
                         const Py_ssize_t[::1] nn, Py_ssize_t sy, double restitution,
-                        double friction, unsigned char[::1] hit, int nthreads):
+                        double friction, unsigned char[::1] hit, int nthreads,
+                        const long long[::1] rows=None):
     """Lift bodies below the ground vertically onto it; reflect about the gradient normal.
 
     The response is the one of ``Collider._respond``: the inbound normal
     velocity is reversed and scaled by ``restitution``, the tangential one
-    reduced by Coulomb friction. Returns the number of bodies hit.
+    reduced by Coulomb friction. Returns the number of bodies hit. With
+    ``rows``, only bodies ``rows[k]`` are tested, in place (``hit[k]``).
     """
-    cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], na = d - 1, i
-    cdef Py_ssize_t count = 0
+    cdef bint sub = rows is not None
+    cdef Py_ssize_t n = rows.shape[0] if sub else pos.shape[0], d = pos.shape[1], na = d - 1
+    cdef Py_ssize_t count = 0, i, k
     cdef double z, gx = 0.0, gy = 0.0, inv
-    for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+    for k in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+        i = rows[k] if sub else k
         # assigned in the loop, so private to each thread (they are written through pointers)
         gx = 0.0
         gy = 0.0
         z = _hf_height(h, &pos[i, 0], na, lo, step, nn, sy, &gx, &gy)
         if not (pos[i, d - 1] < z):
-            hit[i] = 0
+            hit[k] = 0
             continue
-        hit[i] = 1
+        hit[k] = 1
         count += 1
         pos[i, d - 1] = z
         # unit normal (-grad h, 1) / |(-grad h, 1)|

@@ -148,13 +148,8 @@ class SLODLayer:
         if not may.any():
             return
         rows = core.members_of(may.view(np.uint8))
-        sub_p, sub_v = pos[rows], vel[rows]
-        h = col.collide(sub_p, sub_v)
-        if h.any():
-            r = rows[h]
-            pos[r] = sub_p[h]
-            vel[r] = sub_v[h]
-            hit[r] = True
+        h = col.collide_rows(pos, vel, rows)
+        hit[rows[h]] = True
 
     def step(self, engine, t, dt) -> dict:
         """One SLOD step: CoM reduce, engine step of the clusters, scatter, colliders, maintenance.
