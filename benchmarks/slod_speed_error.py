@@ -22,9 +22,8 @@ at full detail, the other under SLOD; both take the same steps. Reported:
 
 ``variant = steady`` removes the emitter and makes every particle immortal
 (only the dynamics are compared); ``scene`` runs the scene as built, with
-emission and deaths. While ``slodpy.scenes`` has no galaxy (it needs
-``slodpy.nbody``), the galaxy is a cold rotating disc under pytreegrav's
-Barnes-Hut gravity (:func:`galaxy_fallback`); set ``NUMBA_NUM_THREADS=1`` too.
+emission and deaths. The galaxy is ``slodpy.scenes.galaxy`` (a Plummer
+sphere under slodpy's Barnes-Hut gravity).
 """
 
 from __future__ import annotations
@@ -50,48 +49,9 @@ PARAMS = {
 }
 
 
-class TreeGravity(slodpy.Force):
-    """Self-gravity through pytreegrav's Barnes-Hut tree (G = 1), for when
-    ``slodpy.scenes`` has no galaxy yet (it needs ``slodpy.nbody``)."""
-
-    has_general = True
-    velocity_dependent = False
-
-    def __init__(self, softening, theta=0.7):
-        self.softening = softening
-        self.theta = theta
-
-    def accumulate(self, pos, vel, mass, t, out):
-        import pytreegrav
-
-        eps = np.full(len(mass), self.softening)
-        out += pytreegrav.Accel(pos, mass, softening=eps, theta=self.theta, method="tree")
-
-
-def galaxy_fallback(n, seed=0, dt=0.01):
-    """A cold rotating exponential disc (total mass 1, scale length 1, G = 1)."""
-    rng = np.random.default_rng(seed)
-    r = rng.gamma(2.0, 1.0, n)  # surface density ~ exp(-r)
-    phi = rng.uniform(0, 2 * np.pi, n)
-    z = rng.normal(0, 0.05, n)
-    pos = np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
-    m = np.full(n, 1.0 / n)
-    enclosed = (np.argsort(np.argsort(r)) + 1) / n  # mass inside r (spherical estimate)
-    vc = np.sqrt(enclosed / np.sqrt(r**2 + 0.05**2))
-    vel = np.column_stack([-vc * np.sin(phi), vc * np.cos(phi), np.zeros(n)])
-    vel += rng.normal(0, 0.05, (n, 3)) * vc[:, None]
-    p = slodpy.ParticleSet(pos, vel, m)
-    sim = slodpy.Simulation(p, forces=[TreeGravity(0.05)], integrator="verlet", dt=dt)
-    sim.meta = {"scene": "galaxy", "fallback": "pytreegrav disc"}
-    return sim
-
-
 def _build(name, n, seed, variant):
     if name == "galaxy":
-        try:
-            return slodpy.scenes.build(name, n=n, seed=seed)
-        except ValueError:
-            return galaxy_fallback(n, seed)
+        return slodpy.scenes.build(name, n=n, seed=seed)
     kw = {"n": n, "seed": seed}
     if name in ("fountain", "smoke"):
         kw["prefill"] = True
@@ -158,7 +118,6 @@ def run_case(name, n, steps, variant, seed=0, fof_max_pairs=3e7):
     book = med["reduce"] + med["scatter"] + med["maintain"]
     return {
         "scene": name, "n": int(n), "variant": variant, "steps": steps,
-        "scene_source": (full.meta or {}).get("fallback", "slodpy.scenes"),
         "params": {k: getattr(params, k) for k in params.__dataclass_fields__},
         "n_particles": int(ps.n), "n_clusters": int(np.median(clusters)),
         "full_ms": 1e3 * float(np.median(wf)), "slod_ms": 1e3 * float(np.median(ws)),

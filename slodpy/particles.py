@@ -395,7 +395,9 @@ class ParticleSet:
         if k == 0:
             none = np.zeros((0, self._d))
             return Removal(_NO_ROWS, _NO_ROWS, _NO_ROWS, n, none, none.copy(), np.zeros(0))
-        gone = (self._pos[rows], self._vel[rows], self._mass[rows])  # before holes are filled
+        # before holes are filled (take: 2-D fancy indexing is several times slower)
+        gone = (np.take(self._pos, rows, axis=0), np.take(self._vel, rows, axis=0),
+                self._mass[rows])
         m = n - k
         n_holes = int(np.searchsorted(rows, m))
         holes = rows[:n_holes]
