@@ -132,8 +132,8 @@ class SLODLayer:
         return {} if self._regions is None else self._regions.log_rows(step)
 
     @staticmethod
-    def _collide_members(core, col, pos, vel, hit) -> None:
-        """Apply ``col`` to the particles, marking the corrected ones in ``hit``.
+    def _collide_members(core, col, pos, vel) -> np.ndarray:
+        """Apply ``col`` to the particles; return the rows it corrected (int64, any order).
 
         Only the members of clusters whose bounding box may reach the collider
         are tested when the collider can tell (``Plane``, or any collider with
@@ -142,14 +142,12 @@ class SLODLayer:
         lo, hi = core.slot_bounds()
         may = _boxes_may_touch(col, lo, hi)
         if may is None:
-            hit |= col.collide(pos, vel)
-            return
+            return np.flatnonzero(col.collide(pos, vel)).astype(np.int64, copy=False)
         may &= core.alive_mask().view(bool)
         if not may.any():
-            return
+            return np.zeros(0, dtype=np.int64)
         rows = core.members_of(may.view(np.uint8))
-        h = col.collide_rows(pos, vel, rows)
-        hit[rows[h]] = True
+        return rows[col.collide_rows(pos, vel, rows)]
 
     def step(self, engine, t, dt) -> dict:
         """One SLOD step: CoM reduce, engine step of the clusters, scatter, colliders, maintenance.
@@ -198,13 +196,14 @@ class SLODLayer:
         n_coll = int(np.count_nonzero(hit_clusters))
         if engine.colliders:
             # members a cluster-level bounce did not keep out: correct and split them off
-            hit = np.zeros(p.n, dtype=bool)
-            for col in engine.colliders:
-                self._collide_members(core, col, pos, vel, hit)
-            hits = np.flatnonzero(hit)
+            hits = [self._collide_members(core, col, pos, vel) for col in engine.colliders]
+            hits = hits[0] if len(hits) == 1 else np.concatenate(hits)
             if hits.size:
+                hit = np.zeros(p.n, dtype=np.uint8)  # only when some particle was corrected
+                hit[hits] = 1
+                hits = np.flatnonzero(hit).astype(np.int64, copy=False)
                 n_coll += int(hits.size)
-                core.split_hits(hits.astype(np.int64), hit.view(np.uint8), pos, vel, mass)
+                core.split_hits(hits, hit, pos, vel, mass)
         if self._regions is not None and order.size:
             core.set_regions(order, self._regions.assign(com_pos))
         t4 = clock()
