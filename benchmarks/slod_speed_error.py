@@ -44,8 +44,10 @@ from slodpy.slod import ClusterIndex, SLODParams
 PARAMS = {
     "fountain": SLODParams(64, 0.25, velocity_ratio=0.5, relative_angle=30.0, rest_speed=0.05),
     "smoke": SLODParams(128, 0.6, velocity_ratio=0.3, relative_angle=60.0, rest_speed=0.1),
-    "galaxy": SLODParams(256, 0.5, velocity_ratio=0.3, relative_angle=60.0, mass_ratio=8.0,
-                         rest_speed=0.05),
+    # the headline setting of speed_error.py: the stars' velocities are too dispersed for
+    # the velocity tests (clusters are then held together by gravity, not by shared motion)
+    "galaxy": SLODParams(512, 1.0, velocity_ratio=0.01, relative_angle=180.0,
+                         mass_ratio=float("inf")),
 }
 
 

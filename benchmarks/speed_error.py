@@ -14,7 +14,8 @@ the full-detail run, particles matched by id (:mod:`slodpy.metrics`):
 
 Run::
 
-    python benchmarks/speed_error.py --sizes 1e5 1e6 --out benchmarks/results/speed_error.json
+    python benchmarks/speed_error.py --scenes smoke galaxy --sizes 1e5 1e6 \
+        --out benchmarks/results/speed_error_smoke_galaxy.json
 
 and the markdown tables are printed (``docs/benchmarks.md`` holds them).
 """

@@ -199,6 +199,33 @@ def test_kill_follows_the_swap_remove(rng, d, size):
             assert idx.n_clusters == p.n
 
 
+def test_a_death_inside_a_cluster_leaves_it_in_place_with_a_box_that_still_holds(rng):
+    """One member dies: the cluster is not reinserted (its CoM stays in its home box),
+    its box is kept (it still holds the survivors), its CoM is updated exactly."""
+    n = 400
+    pos = rng.uniform(0.0, 0.1, (n, 3)) + 0.45  # one cell, one cluster
+    vel = np.tile([1.0, 0.0, 0.0], (n, 1))
+    p = slodpy.ParticleSet(pos, vel)
+    layer = SLODLayer(SLODParams(1000, 1.0, mass_ratio=math.inf), p)
+    idx = layer.index
+    assert idx.n_clusters == 1
+    lo0, hi0 = (b.copy() for b in idx.bounds)
+    corner = int(np.argmin(p.pos[:, 0]))  # the member on the box's low x face
+    layer.on_kill(p.kill([corner]))
+    counts = idx.take_counts()
+    assert counts["n_inserts"] == 0 and counts["n_moves"] == 0
+    idx.check(p.pos, p.vel, p.mass)  # partition, CoM and containment, from scratch
+    np.testing.assert_array_equal(idx.bounds[0], lo0)  # kept, not tightened
+    np.testing.assert_array_equal(idx.bounds[1], hi0)
+    assert idx.bounds[0][0, 0] < p.pos[:, 0].min()  # now loose on that face
+    np.testing.assert_allclose(idx.com_pos[0], p.pos.mean(axis=0), rtol=0, atol=1e-14)
+    # half the mass gone: recomputed from the members, the box is exact again
+    layer.on_kill(p.kill(np.arange(p.n // 2 + 1)))
+    np.testing.assert_array_equal(idx.bounds[0][0], p.pos.min(axis=0))
+    np.testing.assert_array_equal(idx.bounds[1][0], p.pos.max(axis=0))
+    idx.check(p.pos, p.vel, p.mass)
+
+
 def test_kill_rejects_a_foreign_removal(rng):
     p = slodpy.ParticleSet(rng.uniform(-1, 1, (50, 3)))
     layer = SLODLayer(SLODParams(4, 0.5), p)
