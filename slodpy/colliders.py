@@ -57,6 +57,7 @@ class Collider:
         the bodies hit; compiled colliders (:class:`Plane`,
         :class:`HeightField`) work on the rows in place.
         """
+        rows = _check_pair(pos, vel, rows)
         sub_p = np.take(pos, rows, axis=0)
         sub_v = np.take(vel, rows, axis=0)
         h = np.asarray(self.collide(sub_p, sub_v), dtype=bool)
@@ -120,6 +121,7 @@ class Plane(Collider):
 
     def collide(self, pos, vel):
         self._check_dim(pos)
+        _check_pair(pos, vel)
         hit = np.empty(pos.shape[0], dtype=np.uint8)
         nt = V.threads_for(len(pos), self._nthreads)
         _kernels.collide_plane(pos, vel, self.normal, self.offset, self.restitution,
@@ -128,7 +130,7 @@ class Plane(Collider):
 
     def collide_rows(self, pos, vel, rows):
         self._check_dim(pos)
-        rows = np.ascontiguousarray(rows, dtype=np.int64)
+        rows = _check_pair(pos, vel, rows)
         hit = np.empty(rows.shape[0], dtype=np.uint8)
         nt = V.threads_for(len(rows), self._nthreads)
         _kernels.collide_plane(pos, vel, self.normal, self.offset, self.restitution,
@@ -171,6 +173,20 @@ def _perpendicular(axis):
 def _as_bodies(pos, d, who):
     if pos.ndim != 2 or pos.shape[1] != d:
         raise ValueError(f"{who} is {d}-D but pos has shape {pos.shape}")
+
+
+def _check_pair(pos, vel, rows=None):
+    """Shape checks before a compiled kernel writes ``pos``/``vel`` (rows: int64 or None)."""
+    if np.shape(vel) != np.shape(pos):
+        raise ValueError(f"vel must have the shape of pos {np.shape(pos)}, got {np.shape(vel)}")
+    if rows is None:
+        return None
+    rows = np.ascontiguousarray(rows, dtype=np.int64)
+    if rows.ndim != 1:
+        raise ValueError(f"rows must be 1-D, got shape {rows.shape}")
+    if rows.size and (rows.min() < 0 or rows.max() >= len(pos)):
+        raise ValueError(f"rows must lie in [0, {len(pos)})")
+    return rows
 
 
 class Sphere(Collider):
@@ -448,6 +464,7 @@ class HeightField(Collider):
 
     def collide(self, pos, vel):
         _as_bodies(pos, self.d, "HeightField")
+        _check_pair(pos, vel)
         hit = np.empty(pos.shape[0], dtype=np.uint8)
         _kernels.collide_heightfield(pos, vel, self._flat, self._k_lo, self._k_step, self._k_n,
                                      self._k_sy, self.restitution, self.friction, hit,
@@ -456,7 +473,7 @@ class HeightField(Collider):
 
     def collide_rows(self, pos, vel, rows):
         _as_bodies(pos, self.d, "HeightField")
-        rows = np.ascontiguousarray(rows, dtype=np.int64)
+        rows = _check_pair(pos, vel, rows)
         hit = np.empty(rows.shape[0], dtype=np.uint8)
         _kernels.collide_heightfield(pos, vel, self._flat, self._k_lo, self._k_step, self._k_n,
                                      self._k_sy, self.restitution, self.friction, hit,

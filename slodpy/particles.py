@@ -438,9 +438,7 @@ class ParticleSet:
                 idx = rows.astype(np.int64, copy=False)
                 if idx.size and (idx.min() < 0 or idx.max() >= n):
                     raise ValueError(f"rows out of range [0, {n})")
-        life = np.asarray(lifetime, dtype=np.float64)
-        life = self._lifetimes(life if life.ndim else float(life), idx.size)
-        self._life[idx] = life
+        self._life[idx] = self._lifetimes(lifetime, idx.size)
         # the old entries no longer match these rows' keys: they go stale
         self._queue.push(_death_keys(self._birth[idx], self._life[idx]), idx)
         self._stamp += 1

@@ -367,3 +367,20 @@ def test_collide_rows_equals_collide_on_those_rows_and_leaves_the_rest(make):
     np.testing.assert_array_equal(p[rest], pos[rest])
     np.testing.assert_array_equal(v[rest], vel[rest])
     assert col.collide_rows(p, v, np.zeros(0, dtype=np.int64)).shape == (0,)
+
+
+@pytest.mark.parametrize("col", [Plane(), HeightField(np.zeros((3, 3)), [-1, 1, -1, 1]),
+                                 Sphere((0, 0, 0), 1.0)], ids=["plane", "heightfield", "sphere"])
+def test_collide_rows_rejects_bad_rows_and_mismatched_velocities(col):
+    pos, vel = np.zeros((4, 3)), np.zeros((4, 3))
+    with pytest.raises(ValueError, match=r"rows must lie in \[0, 4\)"):
+        col.collide_rows(pos, vel, np.array([0, 4]))
+    with pytest.raises(ValueError, match="rows must lie in"):
+        col.collide_rows(pos, vel, np.array([-1]))
+    with pytest.raises(ValueError, match="rows must be 1-D"):
+        col.collide_rows(pos, vel, np.zeros((2, 2), dtype=np.int64))
+    with pytest.raises(ValueError, match="vel must have the shape of pos"):
+        col.collide_rows(pos, vel[:2], np.array([0]))
+    if not isinstance(col, Sphere):  # the compiled kernels write vel row for row
+        with pytest.raises(ValueError, match="vel must have the shape of pos"):
+            col.collide(pos, vel[:2])
