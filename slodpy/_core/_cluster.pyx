@@ -104,12 +104,34 @@ def _grow(arr, Py_ssize_t cap, fill):
     return new
 
 
+cdef inline void _shift3(Py_ssize_t i, const i64* lab, const double* sc, double* p,
+                         double* v) noexcept nogil:
+    """Member ``i`` (3-D) moved by its cluster's shift row: ``sc[8 s + 1:4]`` for the
+    position, ``sc[8 s + 4:7]`` for the velocity (loaded before the stores: the rows may
+    alias nothing, but the compiler cannot know)."""
+    cdef const double* q = sc + 8 * lab[i]
+    cdef double a0 = q[1], a1 = q[2], a2 = q[3], b0 = q[4], b1 = q[5], b2 = q[6]
+    p += 3 * i
+    v += 3 * i
+    p[0] += a0
+    p[1] += a1
+    p[2] += a2
+    v[0] += b0
+    v[1] += b1
+    v[2] += b2
+
+
 cdef void _shift_members(Py_ssize_t a, Py_ssize_t b, Py_ssize_t d, const i64[::1] lab,
                          const unsigned char[::1] sgl, const double[:, ::1] sc,
                          double[:, ::1] pos, double[:, ::1] vel) noexcept nogil:
     """Serial member shift of rows a:b (singletons were assigned already)."""
     cdef Py_ssize_t i, j
     cdef i64 s
+    if d == 3 and b > a:
+        for i in range(a, b):
+            if not sgl[i]:
+                _shift3(i, &lab[0], &sc[0, 0], &pos[0, 0], &vel[0, 0])
+        return
     for i in range(a, b):
         if sgl[i]:
             continue
@@ -1084,44 +1106,75 @@ cdef class HybridIndex:
         never scans the clusters that stayed.
         """
         cdef Py_ssize_t k, j, d = self.d, n = self.n, i, m = order.shape[0]
-        cdef i64 s
-        cdef double dp, x
+        cdef i64 s, r
+        cdef double dp, x, v
+        cdef bint queue
+        # locals, not attributes: a store through a double* could alias ``self``'s
+        # fields, so attribute views would be reloaded on every access
         cdef i64[::1] lab = self.labels
         cdef double[:, ::1] sc = self.c_sc
         cdef unsigned char[::1] sgl = self.single
+        cdef double[:, ::1] cpos = self.c_pos, cvel = self.c_vel, lo = self.c_lo, hi = self.c_hi
+        cdef double[:, ::1] blo = self.c_blo, bhi = self.c_bhi
+        cdef i64[::1] cnt = self.c_count, head = self.c_head, leaf = self.c_leaf
+        cdef i64[::1] reg = self.c_region, K = self.r_K, st = self.st_mov
+        cdef double[::1] B = self.r_B
+        cdef unsigned char[::1] flag = self.c_flag
+        cdef Py_ssize_t n_mov = self.n_mov, cap = st.shape[0]
+        cdef bint overflow = False
         with nogil:
             for k in range(m):
                 s = order[k]
-                if self.c_count[s] == 1:
-                    i = self.c_head[s]
+                queue = False
+                if cnt[s] == 1:
+                    i = head[s]
                     for j in range(d):
                         x = new_pos[k, j]
+                        v = new_vel[k, j]
                         pos[i, j] = x
-                        vel[i, j] = new_vel[k, j]
-                        self.c_pos[s, j] = x
-                        self.c_vel[s, j] = new_vel[k, j]
-                        self.c_lo[s, j] = x
-                        self.c_hi[s, j] = x
+                        vel[i, j] = v
+                        cpos[s, j] = x
+                        cvel[s, j] = v
+                        lo[s, j] = x
+                        hi[s, j] = x
+                        queue = queue or not (blo[s, j] <= x < bhi[s, j])
                 else:
+                    r = reg[s]
+                    queue = cnt[s] > K[r]
                     for j in range(d):
-                        dp = new_pos[k, j] - self.c_pos[s, j]
+                        x = new_pos[k, j]
+                        dp = x - cpos[s, j]
                         sc[s, 1 + j] = dp
-                        sc[s, 1 + d + j] = new_vel[k, j] - self.c_vel[s, j]
-                        self.c_pos[s, j] = new_pos[k, j]
-                        self.c_vel[s, j] = new_vel[k, j]
-                        self.c_lo[s, j] = self.c_lo[s, j] + dp
-                        self.c_hi[s, j] = self.c_hi[s, j] + dp
-                if self.c_leaf[s] != -1 and not (self.c_flag[s] & 2) \
-                        and (self.is_mover(s) or self.violates(s)):
-                    if self.n_mov < self.st_mov.shape[0]:
-                        self.c_flag[s] |= 2
-                        self.st_mov[self.n_mov] = s
-                        self.n_mov += 1
+                        sc[s, 1 + d + j] = new_vel[k, j] - cvel[s, j]
+                        cpos[s, j] = x
+                        cvel[s, j] = new_vel[k, j]
+                        lo[s, j] = lo[s, j] + dp
+                        hi[s, j] = hi[s, j] + dp
+                        # mover (CoM out of its home box), or over the breadth by rounding
+                        queue = queue or not (blo[s, j] <= x < bhi[s, j]) \
+                            or hi[s, j] - lo[s, j] > B[r]
+                if queue and leaf[s] != -1 and not (flag[s] & 2):
+                    if n_mov < cap:
+                        flag[s] |= 2
+                        st[n_mov] = s
+                        n_mov += 1
                     else:
-                        self.mov_overflow = True
-        if nthreads <= 1:
+                        overflow = True
+        self.n_mov = n_mov
+        if overflow:
+            self.mov_overflow = True
+        if nthreads <= 1 or n == 0:
             with nogil:
                 _shift_members(0, n, d, lab, sgl, sc, pos, vel)
+            return
+        cdef const i64* lab_p = &lab[0]
+        cdef const double* sc_p = &sc[0, 0]
+        cdef double* pos_p = &pos[0, 0]
+        cdef double* vel_p = &vel[0, 0]
+        if d == 3:
+            for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+                if not sgl[i]:
+                    _shift3(i, lab_p, sc_p, pos_p, vel_p)
             return
         for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
             if sgl[i]:
