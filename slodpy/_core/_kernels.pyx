@@ -35,11 +35,47 @@ def kick_drift(double[:, ::1] pos, double[:, ::1] vel, const double[::1] c, doub
     step_euler_like(pos, vel, c, k, extra, has_extra, h, dt, nthreads)
 
 
+# The 3-D loops below run through pointers, with the constants in locals: with d read at
+# run time and c[j] re-read after every store (a store through a double* may alias it),
+# the generic loops ran far above the memory floor. Same operations in the same order,
+# so the results are bit-identical to the generic loops'.
+
+cdef inline void _euler3(double* p, double* v, const double* e, double c0, double c1,
+                         double c2, double k, double h, double dt) noexcept nogil:
+    cdef double a0 = c0 - k * v[0], a1 = c1 - k * v[1], a2 = c2 - k * v[2]
+    if e != NULL:
+        a0 = a0 + e[0]
+        a1 = a1 + e[1]
+        a2 = a2 + e[2]
+    v[0] = v[0] + h * a0
+    v[1] = v[1] + h * a1
+    v[2] = v[2] + h * a2
+    p[0] = p[0] + dt * v[0]
+    p[1] = p[1] + dt * v[1]
+    p[2] = p[2] + dt * v[2]
+
+
 cdef void step_euler_like(double[:, ::1] pos, double[:, ::1] vel, const double[::1] c,
                           double k, const double[:, ::1] extra, bint has_extra,
                           double h, double dt, int nthreads) noexcept:
     cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], i, j
     cdef double a
+    cdef double* P
+    cdef double* V
+    cdef const double* E = NULL
+    cdef double c0, c1, c2
+    if d == 3 and n > 0:
+        P = &pos[0, 0]
+        V = &vel[0, 0]
+        c0, c1, c2 = c[0], c[1], c[2]
+        if has_extra:
+            E = &extra[0, 0]
+            for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+                _euler3(P + 3 * i, V + 3 * i, E + 3 * i, c0, c1, c2, k, h, dt)
+        else:
+            for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+                _euler3(P + 3 * i, V + 3 * i, NULL, c0, c1, c2, k, h, dt)
+        return
     for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
         for j in range(d):
             a = c[j] - k * vel[i, j]
@@ -61,6 +97,16 @@ def kick(double[:, ::1] vel, const double[::1] c, double k,
     cdef Py_ssize_t n = vel.shape[0], d = vel.shape[1], i, j
     cdef double a
     cdef double inv = 1.0 / (1.0 + h * k)
+    cdef double* V
+    cdef double c0, c1, c2
+    if d == 3 and n > 0 and not has_extra:
+        V = &vel[0, 0]
+        c0, c1, c2 = c[0], c[1], c[2]
+        for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+            V[3 * i] = (V[3 * i] + h * c0) * inv
+            V[3 * i + 1] = (V[3 * i + 1] + h * c1) * inv
+            V[3 * i + 2] = (V[3 * i + 2] + h * c2) * inv
+        return
     for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
         for j in range(d):
             a = c[j]
@@ -79,12 +125,36 @@ def step_verlet_affine(double[:, ::1] pos, double[:, ::1] vel, const double[::1]
     cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], i, j
     cdef double h = 0.5 * dt, v
     cdef double inv = 1.0 / (1.0 + h * k)
+    cdef double* P
+    cdef double* V
+    cdef double c0, c1, c2
+    if d == 3 and n > 0:
+        P = &pos[0, 0]
+        V = &vel[0, 0]
+        c0, c1, c2 = c[0], c[1], c[2]
+        for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+            _verlet3(P + 3 * i, V + 3 * i, c0, c1, c2, k, h, dt, inv)
+        return
     for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
         for j in range(d):
             v = vel[i, j]
             v = v + h * (c[j] - k * v)
             pos[i, j] = pos[i, j] + dt * v
             vel[i, j] = (v + h * c[j]) * inv
+
+
+cdef inline void _verlet3(double* p, double* v, double c0, double c1, double c2, double k,
+                          double h, double dt, double inv) noexcept nogil:
+    cdef double v0 = v[0], v1 = v[1], v2 = v[2]
+    v0 = v0 + h * (c0 - k * v0)
+    v1 = v1 + h * (c1 - k * v1)
+    v2 = v2 + h * (c2 - k * v2)
+    p[0] = p[0] + dt * v0
+    p[1] = p[1] + dt * v1
+    p[2] = p[2] + dt * v2
+    v[0] = (v0 + h * c0) * inv
+    v[1] = (v1 + h * c1) * inv
+    v[2] = (v2 + h * c2) * inv
 
 
 def step_exact(double[:, ::1] pos, double[:, ::1] vel, const double[::1] c, double k,
@@ -106,6 +176,22 @@ def step_exact(double[:, ::1] pos, double[:, ::1] vel, const double[::1] c, doub
     else:
         ps = (dt - ph) / k
     cdef double b, v
+    cdef double* P
+    cdef double* V
+    cdef const double* E
+    cdef double c0, c1, c2
+    if d == 3 and n > 0:
+        P = &pos[0, 0]
+        V = &vel[0, 0]
+        c0, c1, c2 = c[0], c[1], c[2]
+        if has_extra:
+            E = &extra[0, 0]
+            for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+                _exact3(P + 3 * i, V + 3 * i, E + 3 * i, c0, c1, c2, ph, ps, decay)
+        else:
+            for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+                _exact3(P + 3 * i, V + 3 * i, NULL, c0, c1, c2, ph, ps, decay)
+        return
     for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
         for j in range(d):
             b = c[j]
@@ -114,6 +200,22 @@ def step_exact(double[:, ::1] pos, double[:, ::1] vel, const double[::1] c, doub
             v = vel[i, j]
             pos[i, j] = pos[i, j] + v * ph + b * ps
             vel[i, j] = v * decay + b * ph
+
+
+cdef inline void _exact3(double* p, double* v, const double* e, double c0, double c1,
+                         double c2, double ph, double ps, double decay) noexcept nogil:
+    cdef double b0 = c0, b1 = c1, b2 = c2
+    cdef double v0 = v[0], v1 = v[1], v2 = v[2]
+    if e != NULL:
+        b0 = b0 + e[0]
+        b1 = b1 + e[1]
+        b2 = b2 + e[2]
+    p[0] = p[0] + v0 * ph + b0 * ps
+    p[1] = p[1] + v1 * ph + b1 * ps
+    p[2] = p[2] + v2 * ph + b2 * ps
+    v[0] = v0 * decay + b0 * ph
+    v[1] = v1 * decay + b1 * ph
+    v[2] = v2 * decay + b2 * ph
 
 
 cdef inline void _reflect(double* v, double n0, double n1, double n2, Py_ssize_t d,
