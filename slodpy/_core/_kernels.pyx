@@ -265,11 +265,14 @@ def collide_plane(double[:, ::1] pos, double[:, ::1] vel, const double[::1] norm
     cdef Py_ssize_t n = rows.shape[0] if sub else pos.shape[0], d = pos.shape[1], i, j, it, k
     cdef Py_ssize_t count = 0
     cdef double s
+    # the normal in locals: the test below is the whole cost for bodies that miss
+    cdef double n0 = normal[0], n1 = normal[1], n2 = normal[d - 1] if d == 3 else 0.0
     for k in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
         i = rows[k] if sub else k
-        s = -offset
-        for j in range(d):
-            s = s + pos[i, j] * normal[j]
+        s = -offset + pos[i, 0] * n0  # the generic loop's order: ((-offset + x n0) + y n1) ...
+        s = s + pos[i, 1] * n1
+        if d == 3:
+            s = s + pos[i, 2] * n2
         if s >= 0.0:
             hit[k] = 0
             continue
