@@ -310,12 +310,13 @@ cdef inline double _hf_axis(double x, double lo, double step, Py_ssize_t n, Py_s
     return u - i
 
 
-cdef inline double _hf_height(const double[::1] h, const double* horiz, Py_ssize_t na,
-                              const double[::1] lo, const double[::1] step,
-                              const Py_ssize_t[::1] nn, Py_ssize_t sy,
+cdef inline double _hf_height(const double* h, const double* horiz, Py_ssize_t na,
+                              const double* lo, const double* step,
+                              const Py_ssize_t* nn, Py_ssize_t sy,
                               double* gx, double* gy) noexcept nogil:
-    """Bilinear height (and gradient) of a grid; the same operations, in the same
-    order, as ``HeightField._eval`` in NumPy, so both give identical doubles."""
+    """Bilinear height (and gradient, unless ``gx`` is NULL) of a grid; the same
+    operations, in the same order, as ``HeightField._eval`` in NumPy, so both give
+    identical doubles. The gradient costs two divisions: ask for it only on a hit."""
     cdef double fx, fy, h0, h1, h00, h10, h01, h11, lower, upper
     cdef Py_ssize_t i, j, k
     cdef bint inx, iny
@@ -323,7 +324,8 @@ cdef inline double _hf_height(const double[::1] h, const double* horiz, Py_ssize
     if na == 1:
         h0 = h[i]
         h1 = h[i + 1]
-        gx[0] = ((h1 - h0) / step[0]) * inx
+        if gx != NULL:
+            gx[0] = ((h1 - h0) / step[0]) * inx
         return h0 + fx * (h1 - h0)
     fy = _hf_axis(horiz[1], lo[1], step[1], nn[1], &j, &iny)
     k = i + sy * j
@@ -333,8 +335,9 @@ cdef inline double _hf_height(const double[::1] h, const double* horiz, Py_ssize
     h11 = h[k + sy + 1]
     lower = h00 + fx * (h10 - h00)
     upper = h01 + fx * (h11 - h01)
-    gx[0] = ((1.0 - fy) * (h10 - h00) + fy * (h11 - h01)) / step[0] * inx
-    gy[0] = (upper - lower) / step[1] * iny
+    if gx != NULL:
+        gx[0] = ((1.0 - fy) * (h10 - h00) + fy * (h11 - h01)) / step[0] * inx
+        gy[0] = (upper - lower) / step[1] * iny
     return lower + fy * (upper - lower)
 
 
@@ -343,11 +346,12 @@ def heightfield_height(const double[:, ::1] pos, const double[::1] h, const doub
                        double[::1] out, int nthreads):
     """Ground height under each body (its last coordinate is ignored), into ``out`` (n,)."""
     cdef Py_ssize_t n = pos.shape[0], na = pos.shape[1] - 1, i
-    cdef double gx, gy
+    cdef const double* hp = &h[0]
+    cdef const double* lop = &lo[0]
+    cdef const double* stp = &step[0]
+    cdef const Py_ssize_t* nnp = &nn[0]
     for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
-        gx = 0.0  # private scratch (see collide_heightfield)
-        gy = 0.0
-        out[i] = _hf_height(h, &pos[i, 0], na, lo, step, nn, sy, &gx, &gy)
+        out[i] = _hf_height(hp, &pos[i, 0], na, lop, stp, nnp, sy, NULL, NULL)
 
 
 def collide_heightfield(double[:, ::1] pos, double[:, ::1] vel, const double[::1] h,
@@ -366,17 +370,22 @@ def collide_heightfield(double[:, ::1] pos, double[:, ::1] vel, const double[::1
     cdef Py_ssize_t n = rows.shape[0] if sub else pos.shape[0], d = pos.shape[1], na = d - 1
     cdef Py_ssize_t count = 0, i, k
     cdef double z, gx = 0.0, gy = 0.0, inv
+    cdef const double* hp = &h[0]
+    cdef const double* lop = &lo[0]
+    cdef const double* stp = &step[0]
+    cdef const Py_ssize_t* nnp = &nn[0]
     for k in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
         i = rows[k] if sub else k
         # assigned in the loop, so private to each thread (they are written through pointers)
         gx = 0.0
         gy = 0.0
-        z = _hf_height(h, &pos[i, 0], na, lo, step, nn, sy, &gx, &gy)
+        z = _hf_height(hp, &pos[i, 0], na, lop, stp, nnp, sy, NULL, NULL)
         if not (pos[i, d - 1] < z):
             hit[k] = 0
             continue
         hit[k] = 1
         count += 1
+        z = _hf_height(hp, &pos[i, 0], na, lop, stp, nnp, sy, &gx, &gy)  # same z, and grad
         pos[i, d - 1] = z
         # unit normal (-grad h, 1) / |(-grad h, 1)|
         if na == 2:
