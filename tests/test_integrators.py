@@ -219,3 +219,66 @@ def test_verlet_stiff_drag_stays_bounded():
     x0, v0 = start()
     _, vel = run(Engine([Gravity(G), Drag(50.0)], integrator="verlet"), x0, v0, 1.0, 200)
     assert np.abs(vel).max() < np.abs(v0).max() + 1.0
+
+
+def _kernel_cases(d):
+    """Each compiled integrator kernel beside the same arithmetic in NumPy (same order)."""
+    from slodpy._core import _kernels as K
+
+    c, k, dt = np.array([0.3, -0.2, -9.81])[-d:], 0.7, 1 / 60
+    h = 0.5 * dt
+
+    def verlet(p, v, e):
+        w = v + h * (c - k * v)
+        return p + dt * w, (w + h * c) * (1.0 / (1.0 + h * k))
+
+    def euler(p, v, e, hh=dt):
+        a = c - k * v
+        if e is not None:
+            a = a + e
+        w = v + hh * a
+        return p + dt * w, w
+
+    def kick(p, v, e):
+        a = c if e is None else c + e
+        return p, (v + h * a) * (1.0 / (1.0 + h * k))
+
+    ph = -np.expm1(-k * dt) / k
+    ps = (dt - ph) / k
+    decay = np.exp(-k * dt)
+
+    def exact(p, v, e):
+        b = c if e is None else c + e
+        return p + v * ph + b * ps, v * decay + b * ph
+
+    none = np.zeros((1, d))
+    return {
+        "verlet_affine": (lambda p, v, e, t: K.step_verlet_affine(p, v, c, k, dt, t), verlet),
+        "euler": (lambda p, v, e, t: K.step_euler(p, v, c, k, none if e is None else e,
+                                                  e is not None, dt, t), euler),
+        "kick_drift": (lambda p, v, e, t: K.kick_drift(p, v, c, k, none if e is None else e,
+                                                       e is not None, h, dt, t),
+                       lambda p, v, e: euler(p, v, e, hh=h)),
+        "kick": (lambda p, v, e, t: K.kick(v, c, k, none, False, h, t), kick),
+        "exact": (lambda p, v, e, t: K.step_exact(p, v, c, k, none if e is None else e,
+                                                  e is not None, dt, t), exact),
+    }
+
+
+@pytest.mark.parametrize("name, with_extra", [
+    ("verlet_affine", False), ("euler", False), ("euler", True), ("kick_drift", False),
+    ("kick_drift", True), ("kick", False), ("exact", False), ("exact", True)])
+@pytest.mark.parametrize("d", [3, 2])  # the 3-D pointer loops, and the generic ones
+def test_compiled_kernels_equal_numpy_and_each_other_on_one_or_two_threads(name, with_extra, d):
+    """The compiled kernels do the NumPy arithmetic, bit for bit, on any thread count."""
+    kernel, reference = _kernel_cases(d)[name]
+    rng = np.random.default_rng(11)
+    n = 70_000  # enough rows for two threads
+    p0, v0 = rng.normal(size=(n, d)), rng.normal(size=(n, d))
+    extra = rng.normal(size=(n, d)) if with_extra else None
+    want_p, want_v = reference(p0, v0, extra)
+    for threads in (1, 2):
+        p, v = p0.copy(), v0.copy()
+        kernel(p, v, extra, threads)
+        np.testing.assert_array_equal(p, want_p)
+        np.testing.assert_array_equal(v, want_v)
