@@ -1106,63 +1106,41 @@ cdef class HybridIndex:
         never scans the clusters that stayed.
         """
         cdef Py_ssize_t k, j, d = self.d, n = self.n, i, m = order.shape[0]
-        cdef i64 s, r
-        cdef double dp, x, v
-        cdef bint queue
-        # locals, not attributes: a store through a double* could alias ``self``'s
-        # fields, so attribute views would be reloaded on every access
+        cdef i64 s
+        cdef double dp, x
         cdef i64[::1] lab = self.labels
         cdef double[:, ::1] sc = self.c_sc
         cdef unsigned char[::1] sgl = self.single
-        cdef double[:, ::1] cpos = self.c_pos, cvel = self.c_vel, lo = self.c_lo, hi = self.c_hi
-        cdef double[:, ::1] blo = self.c_blo, bhi = self.c_bhi
-        cdef i64[::1] cnt = self.c_count, head = self.c_head, leaf = self.c_leaf
-        cdef i64[::1] reg = self.c_region, K = self.r_K, st = self.st_mov
-        cdef double[::1] B = self.r_B
-        cdef unsigned char[::1] flag = self.c_flag
-        cdef Py_ssize_t n_mov = self.n_mov, cap = st.shape[0]
-        cdef bint overflow = False
         with nogil:
             for k in range(m):
                 s = order[k]
-                queue = False
-                if cnt[s] == 1:
-                    i = head[s]
+                if self.c_count[s] == 1:
+                    i = self.c_head[s]
                     for j in range(d):
                         x = new_pos[k, j]
-                        v = new_vel[k, j]
                         pos[i, j] = x
-                        vel[i, j] = v
-                        cpos[s, j] = x
-                        cvel[s, j] = v
-                        lo[s, j] = x
-                        hi[s, j] = x
-                        queue = queue or not (blo[s, j] <= x < bhi[s, j])
+                        vel[i, j] = new_vel[k, j]
+                        self.c_pos[s, j] = x
+                        self.c_vel[s, j] = new_vel[k, j]
+                        self.c_lo[s, j] = x
+                        self.c_hi[s, j] = x
                 else:
-                    r = reg[s]
-                    queue = cnt[s] > K[r]
                     for j in range(d):
-                        x = new_pos[k, j]
-                        dp = x - cpos[s, j]
+                        dp = new_pos[k, j] - self.c_pos[s, j]
                         sc[s, 1 + j] = dp
-                        sc[s, 1 + d + j] = new_vel[k, j] - cvel[s, j]
-                        cpos[s, j] = x
-                        cvel[s, j] = new_vel[k, j]
-                        lo[s, j] = lo[s, j] + dp
-                        hi[s, j] = hi[s, j] + dp
-                        # mover (CoM out of its home box), or over the breadth by rounding
-                        queue = queue or not (blo[s, j] <= x < bhi[s, j]) \
-                            or hi[s, j] - lo[s, j] > B[r]
-                if queue and leaf[s] != -1 and not (flag[s] & 2):
-                    if n_mov < cap:
-                        flag[s] |= 2
-                        st[n_mov] = s
-                        n_mov += 1
+                        sc[s, 1 + d + j] = new_vel[k, j] - self.c_vel[s, j]
+                        self.c_pos[s, j] = new_pos[k, j]
+                        self.c_vel[s, j] = new_vel[k, j]
+                        self.c_lo[s, j] = self.c_lo[s, j] + dp
+                        self.c_hi[s, j] = self.c_hi[s, j] + dp
+                if self.c_leaf[s] != -1 and not (self.c_flag[s] & 2) \
+                        and (self.is_mover(s) or self.violates(s)):
+                    if self.n_mov < self.st_mov.shape[0]:
+                        self.c_flag[s] |= 2
+                        self.st_mov[self.n_mov] = s
+                        self.n_mov += 1
                     else:
-                        overflow = True
-        self.n_mov = n_mov
-        if overflow:
-            self.mov_overflow = True
+                        self.mov_overflow = True
         if nthreads <= 1 or n == 0:
             with nogil:
                 _shift_members(0, n, d, lab, sgl, sc, pos, vel)
@@ -1289,6 +1267,7 @@ cdef class HybridIndex:
         cdef Py_ssize_t t, j, nt = 0
         cdef i64 i, c, p, q, s, h
         cdef double m, x, Mn
+        cdef bint moved
         cdef double[:, ::1] acc = self.c_acc
         self._bind(pos, vel, mass)
         self._reserve_work(k)
@@ -1361,10 +1340,11 @@ cdef class HybridIndex:
             self.c_mark[c] = 0
             if self.c_leaf[c] == -1:
                 self.push_pend(c)
-            elif self.is_mover(c) or mass_bin(self.c_mass[c], self.r_logq[self.c_region[c]]) \
-                    != self.c_bin[c]:
+                continue
+            moved = self.is_mover(c)
+            if moved or mass_bin(self.c_mass[c], self.r_logq[self.c_region[c]]) != self.c_bin[c]:
                 # its CoM left its home box, or its mass its bin: move it (I4)
-                self.n_moves += self.is_mover(c)
+                self.n_moves += moved
                 self.leaf_remove(c)
                 self.push_pend(c)
         if k:

@@ -196,8 +196,8 @@ class SLODLayer:
         n_coll = int(np.count_nonzero(hit_clusters))
         if engine.colliders:
             # members a cluster-level bounce did not keep out: correct and split them off
-            hits = [self._collide_members(core, col, pos, vel) for col in engine.colliders]
-            hits = hits[0] if len(hits) == 1 else np.concatenate(hits)
+            hits = np.concatenate([self._collide_members(core, col, pos, vel)
+                                   for col in engine.colliders])
             if hits.size:
                 hit = np.zeros(p.n, dtype=np.uint8)  # only when some particle was corrected
                 hit[hits] = 1
