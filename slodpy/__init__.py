@@ -7,6 +7,7 @@ clusters' centres of mass, and every member follows its cluster.
 """
 
 from slodpy import figures, metrics, nbody, scenes, slod
+from slodpy.camera import Camera, CameraPath
 from slodpy.colliders import Collider, Cone, HeightField, Plane, Sphere
 from slodpy.emitters import BoxEmitter, ConeEmitter, DiskEmitter, Emitter, PointEmitter
 from slodpy.forces import Attractor, Buoyancy, Drag, Force, Gravity, Turbulence, Vortex, Wind
@@ -24,6 +25,8 @@ __all__ = [
     "Attractor",
     "BoxEmitter",
     "Buoyancy",
+    "Camera",
+    "CameraPath",
     "Collider",
     "Cone",
     "ConeEmitter",
