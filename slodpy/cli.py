@@ -9,6 +9,10 @@ import sys
 
 __all__ = ["main"]
 
+#: Scenes of the other systems, each run by its own subpackage's command line:
+#: ``slodpy run park ...`` calls ``slodpy.culling.cli.main(argv, prog)``.
+SYSTEM_SCENES = {"park": "slodpy.culling.cli", "prairie": "slodpy.prairie.cli"}
+
 
 class _Parser(argparse.ArgumentParser):
     """An ArgumentParser whose errors are one line and exit with code 2."""
@@ -59,7 +63,8 @@ def _build_parser():
 
     run = sub.add_parser("run", help="run a built-in scene")
     run.add_argument("scene", metavar="SCENE", choices=scenes.names(),
-                     help="one of: " + ", ".join(scenes.names()))
+                     help="one of: " + ", ".join(scenes.names() + list(SYSTEM_SCENES))
+                     + f" ({', '.join(SYSTEM_SCENES)}: see 'slodpy run NAME --help')")
     run.add_argument("--steps", type=_nonneg_int("--steps"), default=None,
                      help="steps to take (scene default if omitted)")
     run.add_argument("--dt", type=_positive_float("--dt"), default=None, help="step in seconds")
@@ -188,8 +193,26 @@ def _demo(args) -> int:
     return demo.run_demo(args.out, steps=args.steps, progress=not args.no_progress and None)
 
 
+def _run_system(name, argv) -> int:
+    """``slodpy run NAME ...`` for a scene of another system (its own options)."""
+    import importlib
+
+    module = importlib.import_module(SYSTEM_SCENES[name])
+    try:
+        return int(module.main(argv, prog=f"slodpy run {name}"))
+    except (ValueError, TypeError, OSError) as exc:
+        print(f"slodpy run {name}: error: {exc}".splitlines()[0], file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("slodpy: interrupted", file=sys.stderr)
+        return 130
+
+
 def main(argv=None) -> int:
     """Entry point of the ``slodpy`` command; returns the exit code."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if len(argv) >= 2 and argv[0] == "run" and argv[1] in SYSTEM_SCENES:
+        return _run_system(argv[1], argv[2:])
     parser = _build_parser()
     args = parser.parse_args(argv)
     try:
