@@ -35,6 +35,10 @@ class Force:
     #: the force again at a predicted end-of-step velocity and never caches it;
     #: forces of position and time only should set it False (they are cheaper).
     velocity_dependent = True
+    #: True when :meth:`accumulate` and :meth:`jacobian` take a ``body_size``
+    #: keyword (n,) in metres: the force treats bodies as extended (SLOD
+    #: passes each cluster's half breadth; n-body gravity softens by it).
+    sized_bodies = False
 
     def affine(self, d: int) -> tuple[np.ndarray, float]:
         """Return ``(c, k)``: this force's acceleration ``c - k v`` part.
@@ -68,6 +72,49 @@ class Force:
             Accumulator, modified in place.
         """
 
+    def jacobian(self, pos, vel, mass, t):
+        """Jacobians of the general acceleration at each body (SLOD's affine motion).
+
+        The default differentiates :meth:`accumulate` by central differences,
+        moving each body alone (steps of ``1e-6 (1 + |x|)``), which is right
+        for an external field; a force whose field depends on the other
+        bodies (mutual gravity) must override it. Subclasses with an analytic
+        Jacobian override it too.
+
+        Parameters
+        ----------
+        pos, vel : ndarray, shape (n, d)
+            Body positions (m) and velocities (m/s).
+        mass : ndarray, shape (n,)
+            Body masses (kg).
+        t : float
+            Simulated time in seconds.
+
+        Returns
+        -------
+        jx : ndarray, shape (n, d, d)
+            ``jx[i, a, b] = d a_a / d x_b`` at body i, in 1/s^2.
+        jv : ndarray, shape (n, d, d), or None
+            ``d a_a / d v_b`` in 1/s; None when the general part does not
+            depend on velocity.
+        """
+        pos = np.ascontiguousarray(pos, dtype=np.float64)
+        vel = np.ascontiguousarray(vel, dtype=np.float64)
+        n, d = pos.shape
+        jx = np.zeros((n, d, d))
+        if not self.has_general or n == 0:
+            return jx, None
+        jx = _central_differences(lambda p: self._general(p, vel, mass, t), pos)
+        jv = None
+        if self.velocity_dependent:
+            jv = _central_differences(lambda v: self._general(pos, v, mass, t), vel)
+        return jx, jv
+
+    def _general(self, pos, vel, mass, t):
+        out = np.zeros(pos.shape)
+        self.accumulate(pos, vel, mass, t, out)
+        return out
+
     def acceleration(self, pos, vel, mass=None, t=0.0) -> np.ndarray:
         """Return the total acceleration (m/s^2) this force gives each body, shape (n, d).
 
@@ -85,6 +132,24 @@ class Force:
         if self.has_general:
             self.accumulate(pos, vel, mass, t, out)
         return out
+
+
+def _central_differences(f, x):
+    """``J[i, a, b] = d f_a / d x_b`` at every row of ``x`` (n, d), each row moved alone.
+
+    Every row is moved by the same component at once, which is a per-row
+    derivative because ``f`` acts on each row independently (an external field).
+    """
+    n, d = x.shape
+    jac = np.empty((n, d, d))
+    h = 1e-6 * (1.0 + np.abs(x))
+    for b in range(d):  # d calls on all bodies, not a loop over bodies
+        xp = x.copy()
+        xm = x.copy()
+        xp[:, b] += h[:, b]
+        xm[:, b] -= h[:, b]
+        jac[:, :, b] = (f(xp) - f(xm)) / (xp[:, b] - xm[:, b])[:, None]
+    return jac
 
 
 class Gravity(Force):
@@ -157,6 +222,22 @@ class Drag(Force):
         speed = np.sqrt(np.einsum("ij,ij->i", rel, rel))
         rel *= (-self.k * speed)[:, None]
         out += rel
+
+    def jacobian(self, pos, vel, mass, t):
+        """Quadratic drag: ``d a / d v = -k (|w| I + w w^T / |w|)``, ``w = v - u``; no
+        position dependence. Linear drag is all affine (its ``-k I`` enters SLOD's
+        affine motion exactly, through the folded rate)."""
+        n, d = np.shape(pos)
+        jx = np.zeros((n, d, d))
+        if not self.quadratic:
+            return jx, None
+        w = vel - self._u(d)
+        s = np.sqrt(np.einsum("ij,ij->i", w, w))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ww = np.where(s[:, None, None] > 0, w[:, :, None] * w[:, None, :]
+                          / s[:, None, None], 0.0)
+        jv = -self.k * (s[:, None, None] * np.eye(d) + ww)
+        return jx, jv
 
     def __repr__(self):
         return f"Drag(k={self.k}, quadratic={self.quadratic})"
@@ -244,6 +325,11 @@ class Wind(Force):
     def accumulate(self, pos, vel, mass, t, out):
         _check_dim("Wind velocity", self.velocity, out.shape[1])
         out += self.k * self.gust(t)
+
+    def jacobian(self, pos, vel, mass, t):
+        """The gusts are uniform in space and do not depend on velocity: zero."""
+        n, d = np.shape(pos)
+        return np.zeros((n, d, d)), None
 
     def __repr__(self):
         return (f"Wind(velocity={self.velocity.tolist()}, k={self.k}, "
@@ -384,6 +470,19 @@ class Turbulence(Force):
             _fields.add_cos_modes(pos, wavevec_t, coef_t, theta, tmp, self._threads(pos))
             out += tmp
 
+    def jacobian(self, pos, vel, mass, t):
+        """Analytic: ``d a / d x = -sum_q B_q k_q^T sin(k_q . x + omega_q t + phi_q)``
+        (1/s^2, (n, d, d), traceless since the field is divergence-free); none in
+        velocity."""
+        from slodpy._core import _fields
+
+        wavevec_t, coef_t, _, _, _, _ = table = self._modes(pos.shape[1])
+        pos = np.ascontiguousarray(pos, dtype=np.float64)
+        jx = np.zeros((pos.shape[0], pos.shape[1], pos.shape[1]))
+        _fields.add_cos_modes_jacobian(pos, wavevec_t, coef_t, self._phase(table, t), jx,
+                                       self._threads(pos))
+        return jx, None
+
     def potential(self, pos, t=0.0) -> np.ndarray:
         """The vector potential ``psi`` whose curl is the acceleration.
 
@@ -478,6 +577,35 @@ class Vortex(Force):
         swirl *= (self.strength * self.core_radius * profile)[:, None]
         out += swirl
 
+    def jacobian(self, pos, vel, mass, t):
+        """Analytic. With ``a = s r_c P(q) A x``, ``x`` the offset from the centre, ``A``
+        the cross product with the axis (the quarter turn in 2-D), ``q`` the squared
+        distance from the axis and ``P(q) = (1 - exp(-q / r_c^2)) / q``:
+        ``d a / d x = s r_c (P A + 2 P'(q) (A x)(Pi x)^T)``, ``Pi`` the projection
+        off the axis. None in velocity."""
+        _check_dim("Vortex center", self.center, pos.shape[1])
+        d = pos.shape[1]
+        rel = pos - self.center
+        if self.axis is None:
+            A = np.array([[0.0, -1.0], [1.0, 0.0]])
+            perp = rel
+        else:
+            ax, ay, az = self.axis
+            A = np.array([[0.0, -az, ay], [az, 0.0, -ax], [-ay, ax, 0.0]])
+            perp = rel - (rel @ self.axis)[:, None] * self.axis
+        rc2 = self.core_radius * self.core_radius
+        q = _rows(perp)
+        small = q < 1e-6 * rc2
+        qs = np.where(small, 1.0, q)
+        e = np.exp(-q / rc2)
+        P = np.where(small, (1.0 - 0.5 * q / rc2) / rc2, -np.expm1(-q / rc2) / qs)
+        dP = np.where(small, -0.5 / (rc2 * rc2) + q / (3.0 * rc2 ** 3), (e / rc2 - P) / qs)
+        swirl = rel @ A.T
+        jx = P[:, None, None] * A + 2.0 * dP[:, None, None] * swirl[:, :, None] \
+            * perp[:, None, :]
+        jx *= self.strength * self.core_radius
+        return jx.reshape(pos.shape[0], d, d), None
+
     def __repr__(self):
         return (f"Vortex(center={self.center.tolist()}, strength={self.strength}, "
                 f"core_radius={self.core_radius})")
@@ -523,6 +651,23 @@ class Attractor(Force):
                 f = np.where(s2 > 0, -self.strength / (s2 * np.sqrt(s2)), 0.0)
             rel *= f[:, None]
         out += rel
+
+    def jacobian(self, pos, vel, mass, t):
+        """Analytic: ``-strength I`` (linear), or
+        ``-strength (I / s^3 - 3 x x^T / s^5)``, ``s^2 = |x|^2 + softening^2``
+        (inverse-square; zero where s = 0). None in velocity."""
+        _check_dim("Attractor center", self.center, pos.shape[1])
+        n, d = pos.shape
+        if self.falloff == "linear":
+            return np.broadcast_to(-self.strength * np.eye(d), (n, d, d)).copy(), None
+        rel = pos - self.center
+        s2 = _rows(rel) + self.softening * self.softening
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv3 = np.where(s2 > 0, 1.0 / (s2 * np.sqrt(s2)), 0.0)
+            inv5 = np.where(s2 > 0, inv3 / s2, 0.0)
+        jx = inv3[:, None, None] * np.eye(d) - 3.0 * inv5[:, None, None] * rel[:, :, None] \
+            * rel[:, None, :]
+        return -self.strength * jx, None
 
     def potential(self, pos) -> np.ndarray:
         """Potential energy per unit mass (J/kg) at ``pos`` (n, d), shape (n,).
@@ -577,6 +722,17 @@ class Buoyancy(Force):
     def accumulate(self, pos, vel, mass, t, out):
         height = np.maximum(pos[:, -1] - self.base, 0.0)
         out[:, -1] += self.strength * np.exp(-height / self.scale_height)
+
+    def jacobian(self, pos, vel, mass, t):
+        """Analytic: only ``d a_up / d z = -strength / H exp(-(z - base) / H)`` above
+        ``base`` (0 below, and everywhere for a uniform push). None in velocity."""
+        n, d = np.shape(pos)
+        jx = np.zeros((n, d, d))
+        if self.scale_height is not None:
+            h = pos[:, -1] - self.base
+            jx[:, -1, -1] = np.where(h > 0, -self.strength / self.scale_height
+                                     * np.exp(-np.maximum(h, 0.0) / self.scale_height), 0.0)
+        return jx, None
 
     def __repr__(self):
         return (f"Buoyancy(strength={self.strength}, scale_height={self.scale_height}, "

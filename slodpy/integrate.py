@@ -60,7 +60,48 @@ class Engine:
         """The summed general (non-affine) acceleration, shape (n, d), or None."""
         return _sum_general([f for f in self.forces if f.has_general], pos, vel, mass, t)
 
-    def step(self, pos, vel, mass, t, dt, cache_key=None):
+    def jacobian(self, pos, vel, mass, t, body_size=None):
+        """Jacobians of the total acceleration at each body, for SLOD's affine motion.
+
+        Parameters
+        ----------
+        pos, vel : ndarray, shape (n, d)
+            Positions (m) and velocities (m/s) of the bodies.
+        mass : ndarray, shape (n,)
+            Masses in kg.
+        t : float
+            Simulated time in seconds.
+        body_size : ndarray, shape (n,), optional
+            Size of each body in metres (under SLOD a cluster's half breadth),
+            passed to forces that model extended bodies (``sized_bodies``).
+
+        Returns
+        -------
+        jx : ndarray, shape (n, d, d)
+            ``d a / d x`` of the general forces, 1/s^2.
+        jv : ndarray, shape (n, d, d) or None
+            ``d a / d v`` of the general forces, 1/s (None if none depends on v).
+        k : float
+            The folded linear drag rate (1/s): the affine part contributes
+            ``-k I`` to ``d a / d v``, kept apart so it can be integrated exactly.
+        """
+        n, d = pos.shape
+        _, k = fold_affine(self.forces, d)
+        jx = np.zeros((n, d, d))
+        jv = None
+        for f in self.forces:
+            if not f.has_general:
+                continue
+            if body_size is not None and getattr(f, "sized_bodies", False):
+                fx, fv = f.jacobian(pos, vel, mass, t, body_size=body_size)
+            else:
+                fx, fv = f.jacobian(pos, vel, mass, t)
+            jx += fx
+            if fv is not None:
+                jv = fv.copy() if jv is None else jv + fv
+        return jx, jv, k
+
+    def step(self, pos, vel, mass, t, dt, cache_key=None, body_size=None):
         """Advance bodies in place by ``dt`` seconds, then apply the colliders.
 
         Parameters
@@ -78,6 +119,10 @@ class Engine:
             key (same bodies, same forces, no collider hit), velocity Verlet
             reuses that step's closing acceleration of the velocity-independent
             forces instead of evaluating them again.
+        body_size : ndarray, shape (n,), optional
+            Size of each body in metres, for forces that model extended
+            bodies (``Force.sized_bodies``; under SLOD a cluster's half breadth,
+            so that n-body gravity softens a cluster by its extent).
 
         Returns
         -------
@@ -108,8 +153,8 @@ class Engine:
                 and cached[1] == signature and cached[2].shape == pos.shape:
             fixed_acc = cached[2]
         else:
-            fixed_acc = _sum_general(fixed, pos, vel, mass, t)
-        extra = _add(fixed_acc, _sum_general(moving, pos, vel, mass, t))
+            fixed_acc = _sum_general(fixed, pos, vel, mass, t, body_size)
+        extra = _add(fixed_acc, _sum_general(moving, pos, vel, mass, t, body_size))
         has = extra is not None
         ex = extra if has else _EMPTY[d]
         if self.integrator == "euler":
@@ -121,13 +166,13 @@ class Engine:
         else:
             h = 0.5 * dt
             _kernels.kick_drift(pos, vel, c, k, ex, True, h, dt, nt)
-            fixed_acc = _sum_general(fixed, pos, vel, mass, t + dt)
+            fixed_acc = _sum_general(fixed, pos, vel, mass, t + dt, body_size)
             if moving:
                 # predict v(t + dt) with the half-step velocity, then kick with forces there
                 v_half = vel.copy()
-                pred = _add(fixed_acc, _sum_general(moving, pos, v_half, mass, t + dt))
+                pred = _add(fixed_acc, _sum_general(moving, pos, v_half, mass, t + dt, body_size))
                 _kernels.kick(vel, c, k, pred, True, h, nt)
-                closing = _add(fixed_acc, _sum_general(moving, pos, vel, mass, t + dt))
+                closing = _add(fixed_acc, _sum_general(moving, pos, vel, mass, t + dt, body_size))
                 vel[:] = v_half
             else:
                 closing = fixed_acc
@@ -141,13 +186,16 @@ class Engine:
         return hit
 
 
-def _sum_general(forces, pos, vel, mass, t):
+def _sum_general(forces, pos, vel, mass, t, body_size=None):
     """Sum of ``accumulate`` over ``forces`` into a new (n, d) array, or None if none."""
     if not forces:
         return None
     out = np.zeros_like(pos)
     for f in forces:
-        f.accumulate(pos, vel, mass, t, out)
+        if body_size is not None and getattr(f, "sized_bodies", False):
+            f.accumulate(pos, vel, mass, t, out, body_size=body_size)
+        else:
+            f.accumulate(pos, vel, mass, t, out)
     return out
 
 

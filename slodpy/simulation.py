@@ -152,7 +152,7 @@ class Simulation:
         if settings is None:
             self._slod = None
         elif self._slod is None:
-            self._slod = SLODLayer(settings, self.particles)
+            self._slod = SLODLayer(settings, self.particles, dt=self.dt)
         else:
             self._slod.configure(settings)
         self._version += 1

@@ -31,7 +31,7 @@ Everything here trusts its inputs (the Python layer validates).
 import numpy as np
 
 from cython.parallel cimport prange
-from libc.math cimport floor, log, sqrt, INFINITY
+from libc.math cimport fabs, floor, log, sqrt, INFINITY
 from libc.stdlib cimport qsort
 
 ctypedef long long i64
@@ -141,6 +141,115 @@ cdef void _shift_members(Py_ssize_t a, Py_ssize_t b, Py_ssize_t d, const i64[::1
             vel[i, j] += sc[s, 1 + d + j]
 
 
+cdef void _drift_members(Py_ssize_t n, Py_ssize_t d, double dt, const i64* lab,
+                         const unsigned char* sgl, double* T, Py_ssize_t w,
+                         double* pos, double* vel) noexcept nogil:
+    """Drift: member ``i`` of slot ``s`` moves by its cluster's change of CoM plus its own
+    velocity relative to the cluster, ``x += (dX - V_old dt) + v dt``, and its velocity
+    by the cluster's change, ``v += dV``. Row ``T[w s:]`` (128-byte aligned) holds
+    ``dX - V_old dt``, ``dV`` and the box ``lo, hi`` that grows to hold the member
+    (d each): one pair of cache lines per member."""
+    cdef Py_ssize_t i, j
+    cdef double* t
+    cdef double* p
+    cdef double* v
+    cdef double x, x0, x1, x2, v0, v1, v2
+    if d == 3:
+        for i in range(n):
+            if sgl[i]:
+                continue
+            t = T + w * lab[i]
+            p = pos + 3 * i
+            v = vel + 3 * i
+            v0 = v[0]
+            v1 = v[1]
+            v2 = v[2]
+            x0 = p[0] + t[0] + v0 * dt
+            x1 = p[1] + t[1] + v1 * dt
+            x2 = p[2] + t[2] + v2 * dt
+            v0 = v0 + t[3]
+            v1 = v1 + t[4]
+            v2 = v2 + t[5]
+            t[6] = min(t[6], x0)
+            t[7] = min(t[7], x1)
+            t[8] = min(t[8], x2)
+            t[9] = max(t[9], x0)
+            t[10] = max(t[10], x1)
+            t[11] = max(t[11], x2)
+            p[0] = x0
+            p[1] = x1
+            p[2] = x2
+            v[0] = v0
+            v[1] = v1
+            v[2] = v2
+        return
+    for i in range(n):
+        if sgl[i]:
+            continue
+        t = T + w * lab[i]
+        p = pos + d * i
+        v = vel + d * i
+        for j in range(d):
+            x = p[j] + t[j] + v[j] * dt
+            p[j] = x
+            v[j] = v[j] + t[d + j]
+            t[2 * d + j] = min(t[2 * d + j], x)  # branch-free: which member is extreme is random
+            t[3 * d + j] = max(t[3 * d + j], x)
+
+
+cdef void _affine_members(Py_ssize_t n, Py_ssize_t d, double e, double f1, double f2,
+                          bint with_jv, const i64* lab, const unsigned char* sgl, double* T,
+                          Py_ssize_t w, double* pos, double* vel) noexcept nogil:
+    """Affine: member ``i`` at offset ``r = x - X_old`` with relative velocity
+    ``u = v - V_old`` feels ``g = J_x r + J_v u`` beyond its cluster's acceleration, and
+    the isotropic drag ``-k u`` exactly: ``u' = e u + f1 g``, ``r' = r + f1 u + f2 g``
+    with ``e = exp(-k dt)``, ``f1 = (1 - e) / k``, ``f2 = (dt - f1) / k`` (``dt`` and
+    ``dt^2 / 2`` at k = 0); then ``x = X_new + r'``, ``v = V_new + u'``. Row ``T[w s:]``
+    (128-byte aligned) holds ``lo, hi`` (the box, grown to hold the member),
+    ``X_old, V_old, X_new, V_new`` (d each), ``J_x`` and, if ``with_jv``, ``J_v``
+    (d x d, row-major)."""
+    cdef Py_ssize_t i, j, b
+    cdef double* t
+    cdef const double* jx
+    cdef const double* jv
+    cdef double* p
+    cdef double* v
+    cdef double r[3]
+    cdef double u[3]
+    cdef double g, x
+    for i in range(n):
+        if sgl[i]:
+            continue
+        t = T + w * lab[i]
+        jx = t + 6 * d
+        jv = jx + d * d
+        p = pos + d * i
+        v = vel + d * i
+        for j in range(d):
+            r[j] = p[j] - t[2 * d + j]
+            u[j] = v[j] - t[3 * d + j]
+        for j in range(d):
+            g = 0.0
+            for b in range(d):
+                g = g + jx[d * j + b] * r[b]
+            if with_jv:
+                for b in range(d):
+                    g = g + jv[d * j + b] * u[b]
+            x = t[4 * d + j] + (r[j] + f1 * u[j] + f2 * g)
+            p[j] = x
+            v[j] = t[5 * d + j] + (e * u[j] + f1 * g)
+            t[j] = min(t[j], x)
+            t[d + j] = max(t[d + j], x)
+
+
+def _aligned_rows(Py_ssize_t rows, Py_ssize_t width):
+    """Zeroed (rows, width) float64 table whose rows start on 128-byte boundaries
+    (``width`` a multiple of 16): a row is one pair of cache lines, or a few."""
+    raw = np.zeros(rows * width + 16)
+    off = (-raw.ctypes.data % 128) // 8
+    return raw[off: off + rows * width].reshape(rows, width)
+
+
 cdef class HybridIndex:
     """Cluster pool, kd-tree node pool and the sparse grid hash of one index.
 
@@ -165,6 +274,7 @@ cdef class HybridIndex:
     cdef unsigned char[::1] c_alive, c_mark, c_flag
     cdef double[::1] c_mass
     cdef double[:, ::1] c_pos, c_vel, c_lo, c_hi, c_acc, c_sc, c_blo, c_bhi
+    cdef double[:, ::1] c_motion  # per-slot table of scatter_motion (old/new CoM, Jacobians)
     # kd nodes
     cdef public Py_ssize_t nd_used, n_nodes
     cdef Py_ssize_t nd_cap, nd_free_top
@@ -182,6 +292,7 @@ cdef class HybridIndex:
     cdef public Py_ssize_t n_regions
     cdef i64[::1] r_K
     cdef double[::1] r_B, r_h, r_rest, r_ratio, r_cos, r_logq, r_q
+    cdef double[::1] r_Bm  # breadth a merge may make (<= r_B: hysteresis for spreading)
     cdef public i64 leaf_size
     # work
     cdef i64[::1] st_ins, st_pend, st_mov, st_contact, wbuf
@@ -196,6 +307,7 @@ cdef class HybridIndex:
     cdef public i64 n_moves, n_merges, n_splits, n_inserts, version
     cdef public double merge_dv_max, merge_dv_sum  # lighter part's velocity shift
     cdef public bint record_merges
+    cdef public double hold_time  # s; > 0 when members keep their motion (see compatible)
     cdef public object merge_log
 
     def __init__(self, int d, i64 leaf_size=8):
@@ -231,6 +343,7 @@ cdef class HybridIndex:
         self.r_cos = np.zeros(0)
         self.r_logq = np.zeros(0)
         self.r_q = np.zeros(0)
+        self.r_Bm = np.zeros(0)
         self.st_ins = np.zeros(16, dtype=np.int64)
         self.st_pend = np.zeros(16, dtype=np.int64)
         self.st_contact = np.zeros(16, dtype=np.int64)
@@ -244,7 +357,9 @@ cdef class HybridIndex:
         self.n_moves = self.n_merges = self.n_splits = self.n_inserts = 0
         self.merge_dv_max = self.merge_dv_sum = 0.0
         self.version = 0
+        self.c_motion = np.zeros((0, 16))
         self.record_merges = False
+        self.hold_time = 0.0
         self.merge_log = []
 
     # ------------------------------------------------------------------ pools
@@ -761,7 +876,10 @@ cdef class HybridIndex:
         for j in range(self.d):
             lo = min(self.c_lo[a, j], self.c_lo[b, j])
             hi = max(self.c_hi[a, j], self.c_hi[b, j])
-            if hi - lo > self.r_B[r]:
+            # members keep their own velocities (drift, affine): the merged box must
+            # stay within the limit for hold_time while the two parts drift apart
+            if hi - lo + fabs(self.c_vel[a, j] - self.c_vel[b, j]) * self.hold_time \
+                    > self.r_Bm[r]:
                 return False
         ma = self.c_mass[a]
         mb = self.c_mass[b]
@@ -934,7 +1052,8 @@ cdef class HybridIndex:
                 if ext > bext:
                     bext = ext
                     ax = j
-            if (b - a <= self.r_K[r] and bext <= self.r_B[r]) or b - a == 1 \
+            # pieces as narrow as a merge may make (r_Bm <= r_B): room to spread again
+            if (b - a <= self.r_K[r] and bext <= self.r_Bm[r]) or b - a == 1 \
                     or top + 2 > MAXSTACK:
                 s = c if first else self.new_cluster(r)
                 first = False
@@ -961,10 +1080,11 @@ cdef class HybridIndex:
 
     # ------------------------------------------------------------------ API
     def set_region(self, Py_ssize_t r, i64 K, double B, double h, double rest, double ratio,
-                   double cos_angle, double q):
+                   double cos_angle, double q, double merge_breadth=-1.0):
         """Set the limits of region ``r`` (0 = everything); grow the tables if needed.
 
-        ``q`` is the mass ratio of the mass bins (``inf``: a single bin).
+        ``q`` is the mass ratio of the mass bins (``inf``: a single bin);
+        ``merge_breadth`` (<= B; B if negative) the largest breadth a merge may make.
         """
         if r >= self.n_regions:
             self.r_K = _grow(self.r_K, r + 1, 0)
@@ -975,9 +1095,11 @@ cdef class HybridIndex:
             self.r_cos = _grow(self.r_cos, r + 1, 1.0)
             self.r_logq = _grow(self.r_logq, r + 1, 0.0)
             self.r_q = _grow(self.r_q, r + 1, INFINITY)
+            self.r_Bm = _grow(self.r_Bm, r + 1, 0.0)
             self.n_regions = r + 1
         self.r_K[r] = K
         self.r_B[r] = B
+        self.r_Bm[r] = B if merge_breadth < 0 or merge_breadth > B else merge_breadth
         self.r_h[r] = h
         self.r_rest[r] = rest
         self.r_ratio[r] = ratio
@@ -1161,6 +1283,93 @@ cdef class HybridIndex:
             for j in range(d):
                 pos[i, j] = pos[i, j] + sc[s, 1 + j]
                 vel[i, j] = vel[i, j] + sc[s, 1 + d + j]
+
+    def scatter_motion(self, const i64[::1] order, const double[:, ::1] new_pos,
+                       const double[:, ::1] new_vel, double[:, ::1] pos, double[:, ::1] vel,
+                       int mode, double dt, double e, double f1, double f2,
+                       const double[:, :, ::1] jx, const double[:, :, ::1] jv, bint with_jv):
+        """Members follow their cluster keeping their internal motion (``mode`` 1: drift,
+        2: affine; see ``_drift_members`` and ``_affine_members``).
+
+        ``new_pos``/``new_vel`` row k is the stepped state of slot ``order[k]``; with
+        mode 2, ``jx[k]`` (and ``jv[k]`` if ``with_jv``) are the Jacobians of the
+        acceleration in position and velocity at its centre of mass (the isotropic
+        drag ``k`` excluded: it enters through ``e, f1, f2``). A singleton's particle
+        is assigned the new state, as in :meth:`scatter`, so max_cluster_size=1 stays
+        bit-exact. Every other cluster's box is recomputed from its moved members
+        (they spread), and clusters whose CoM left their home box or whose box
+        outgrew the limits are queued for :meth:`maintain`, which splits them.
+        Serial: a slot's box is a reduction over members anywhere in the particle
+        order.
+        """
+        cdef Py_ssize_t k, j, d = self.d, n = self.n, i, m = order.shape[0], a
+        cdef Py_ssize_t w = 16 if mode == 1 else (32 if not with_jv or d == 2 else 48)
+        cdef Py_ssize_t lo_at = 2 * d if mode == 1 else 0
+        cdef i64 s
+        cdef double x
+        if self.c_motion.shape[0] < self.s_used or self.c_motion.shape[1] != w:
+            self.c_motion = _aligned_rows(max(self.s_cap, 16), w)
+        cdef double[:, ::1] T = self.c_motion
+        with nogil:
+            for k in range(m):
+                s = order[k]
+                if self.c_count[s] == 1:
+                    i = self.c_head[s]
+                    for j in range(d):
+                        x = new_pos[k, j]
+                        pos[i, j] = x
+                        vel[i, j] = new_vel[k, j]
+                        self.c_pos[s, j] = x
+                        self.c_vel[s, j] = new_vel[k, j]
+                        self.c_lo[s, j] = x
+                        self.c_hi[s, j] = x
+                    continue
+                for j in range(d):
+                    if mode == 1:
+                        T[s, j] = (new_pos[k, j] - self.c_pos[s, j]) - self.c_vel[s, j] * dt
+                        T[s, d + j] = new_vel[k, j] - self.c_vel[s, j]
+                    else:
+                        T[s, 2 * d + j] = self.c_pos[s, j]
+                        T[s, 3 * d + j] = self.c_vel[s, j]
+                        T[s, 4 * d + j] = new_pos[k, j]
+                        T[s, 5 * d + j] = new_vel[k, j]
+                        for a in range(d):
+                            T[s, 6 * d + d * j + a] = jx[k, j, a]
+                            if with_jv:
+                                T[s, 6 * d + d * d + d * j + a] = jv[k, j, a]
+                    T[s, lo_at + j] = INFINITY
+                    T[s, lo_at + d + j] = -INFINITY
+                    self.c_pos[s, j] = new_pos[k, j]
+                    self.c_vel[s, j] = new_vel[k, j]
+            if n > 0 and mode == 1:
+                _drift_members(n, d, dt, &self.labels[0], &self.single[0], &T[0, 0], w,
+                               &pos[0, 0], &vel[0, 0])
+            elif n > 0:
+                _affine_members(n, d, e, f1, f2, with_jv, &self.labels[0], &self.single[0],
+                                &T[0, 0], w, &pos[0, 0], &vel[0, 0])
+            for k in range(m):
+                s = order[k]
+                if self.c_count[s] > 1:
+                    for j in range(d):
+                        self.c_lo[s, j] = T[s, lo_at + j]
+                        self.c_hi[s, j] = T[s, lo_at + d + j]
+                if self.c_leaf[s] != -1 and not (self.c_flag[s] & 2) \
+                        and (self.is_mover(s) or self.violates(s)):
+                    if self.n_mov < self.st_mov.shape[0]:
+                        self.c_flag[s] |= 2
+                        self.st_mov[self.n_mov] = s
+                        self.n_mov += 1
+                    else:
+                        self.mov_overflow = True
+
+    def counts_in(self, const i64[::1] order):
+        """Members of slot ``order[k]`` for every k, int64 (m,)."""
+        out = np.empty(order.shape[0], dtype=np.int64)
+        cdef i64[::1] o = out
+        cdef Py_ssize_t k
+        for k in range(order.shape[0]):
+            o[k] = self.c_count[order[k]]
+        return out
 
     def split_hits(self, const i64[::1] idx, const unsigned char[::1] hit,
                    const double[:, ::1] pos, const double[:, ::1] vel,

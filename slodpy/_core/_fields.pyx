@@ -106,3 +106,37 @@ def sum_sin_modes(const double[:, ::1] pos, const double[:, ::1] wavevec,
             s = sin(arg)
             for j in range(nc):
                 out[i, j] += amp[q, j] * s
+
+
+def add_cos_modes_jacobian(const double[:, ::1] pos, const double[:, ::1] wavevec_t,
+                           const double[:, ::1] coef_t, const double[::1] phase,
+                           double[:, :, ::1] out, int nthreads):
+    """The Jacobian of :func:`add_cos_modes`' field, added to ``out`` (n, d, d).
+
+    ``out[i, a, b] += -sum_q coef_t[a, q] * wavevec_t[b, q] * sin(k_q . x_i + phase[q])``,
+    the sine taken as ``cos(x - pi/2)`` by the same polynomial as the field. Each
+    body is independent and the modes are summed in a fixed order, so the result
+    does not depend on the number of threads.
+    """
+    cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], m = phase.shape[0]
+    cdef Py_ssize_t i, q, a, b
+    cdef double arg, acc
+    cdef double *buf
+    if n == 0 or m == 0:
+        return
+    with nogil, parallel(num_threads=nthreads):
+        buf = <double *> malloc(m * sizeof(double))
+        if buf != NULL:
+            for i in prange(n, schedule='static'):
+                for q in range(m):
+                    arg = phase[q]
+                    for b in range(d):
+                        arg = arg + wavevec_t[b, q] * pos[i, b]
+                    buf[q] = _cos(arg - 1.5707963267948966)
+                for a in range(d):
+                    for b in range(d):
+                        acc = 0.0
+                        for q in range(m):
+                            acc = acc + coef_t[a, q] * wavevec_t[b, q] * buf[q]
+                        out[i, a, b] -= acc
+            free(buf)

@@ -109,7 +109,8 @@ class ClusterIndex:
         q = params.mass_ratio
         self._core.set_region(region, params.max_cluster_size, params.max_breadth,
                               params.grid_cell, params.rest_speed, params.velocity_ratio,
-                              math.cos(math.radians(params.relative_angle)), q)
+                              math.cos(math.radians(params.relative_angle)), q,
+                              params.merge_breadth)
         if region == len(self.region_params):
             self.region_params.append(params)
         else:

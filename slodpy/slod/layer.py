@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -14,6 +15,23 @@ from slodpy.slod.params import SLODParams
 __all__ = ["SLODLayer"]
 
 _PARALLEL_MIN = 500_000
+_NO_JAC = {2: np.zeros((1, 2, 2)), 3: np.zeros((1, 3, 3))}
+
+
+def _drag_coefficients(k, dt):
+    """``(exp(-k dt), (1 - exp(-k dt)) / k, (dt - f1) / k)``, accurate for any k dt >= 0.
+
+    The limits at k = 0 are ``(1, dt, dt^2 / 2)``; for small ``k dt`` the last term
+    is taken from its series, since ``dt - f1`` cancels.
+    """
+    x = k * dt
+    if x < 1e-4:
+        f1 = dt * (1.0 - x / 2.0 + x * x / 6.0)
+        f2 = dt * dt * (0.5 - x / 6.0 + x * x / 24.0)
+        return 1.0 - x + x * x / 2.0 - x ** 3 / 6.0, f1, f2
+    e = math.exp(-x)
+    f1 = -math.expm1(-x) / k
+    return e, f1, (dt - f1) / k
 
 
 def _split_settings(settings):
@@ -52,6 +70,10 @@ class SLODLayer:
     particles : ParticleSet
         The live particle set (the layer follows its emissions and deaths
         through :meth:`on_emit` and :meth:`on_kill`).
+    dt : float, optional
+        The step in seconds, for the merge hold of drift and affine motion
+        (``SLODParams.hold_steps``) during the initial clustering; each
+        :meth:`step` sets it from its own ``dt``.
 
     Attributes
     ----------
@@ -59,12 +81,13 @@ class SLODLayer:
         The live clusters.
     timings : dict
         Seconds the last :meth:`step` spent in each phase: ``reduce`` (the
-        CoM reduce when due, see ``SLODParams.com_refresh``, and the gather),
+        CoM reduce when due, see ``SLODParams.com_refresh``, the gather and,
+        with affine motion, the Jacobians at the centres of mass),
         ``engine``, ``scatter``, ``colliders``, ``maintain`` (for benchmarks;
         ``reduce + scatter + maintain`` is the SLOD bookkeeping).
     """
 
-    def __init__(self, settings, particles):
+    def __init__(self, settings, particles, dt=None):
         if not isinstance(particles, ParticleSet):
             raise TypeError("particles must be a ParticleSet")
         params, regions = _split_settings(settings)
@@ -73,12 +96,18 @@ class SLODLayer:
         self._settings = settings
         self._regions = regions
         self.index = ClusterIndex(params, p.d)
+        self._dt = None if dt is None else float(dt)
+        self._set_hold()
         if regions is not None:
             self.index.configure_regions(regions.params_by_id(), p.pos, p.vel, p.mass)
         self.index.add(0, p.n, p.pos, p.vel, p.mass, self._assign(p.pos))
         self.index.take_counts()  # the initial clustering is not a step's work
         self.timings: dict = {}
         self._since_refresh = 0
+
+    def _set_hold(self):
+        dt = self._dt or 0.0
+        self.index._core.hold_time = self.params.hold * dt
 
     @property
     def settings(self):
@@ -112,6 +141,7 @@ class SLODLayer:
         self._settings = settings
         self._regions = regions
         idx.configure_regions(table, p.pos, p.vel, p.mass)
+        self._set_hold()
         if idx.n_clusters:
             rid = (np.zeros(idx.n_clusters, dtype=np.int64) if regions is None
                    else regions.assign(idx.com_pos))
@@ -149,6 +179,41 @@ class SLODLayer:
         rows = core.members_of(may.view(np.uint8))
         return rows[col.collide_rows(pos, vel, rows)]
 
+    @staticmethod
+    def _body_size(engine, core, order):
+        """Half breadth of every cluster (m, cluster order) if a force models extended
+        bodies, else None (singletons: 0)."""
+        if not any(getattr(f, "sized_bodies", False) for f in engine.forces):
+            return None
+        lo, hi = core.slot_bounds()
+        return 0.5 * (hi[order] - lo[order]).max(axis=1, initial=0.0)
+
+    @staticmethod
+    def _linearise(engine, core, order, com_pos, com_vel, com_mass, size, t, dt):
+        """Jacobians at the centres of mass of the clusters with more than one member.
+
+        Returns ``jx`` (m, d, d) and ``jv`` (m, d, d, or None when no force
+        depends on velocity) in cluster order (zero for singletons, which are
+        assigned their engine state) and the exact-drag coefficients
+        ``(e, f1, f2)`` of the folded rate k.
+        """
+        m, d = com_pos.shape
+        jx = np.zeros((m, d, d))
+        jv = None
+        multi = core.counts_in(order) > 1
+        sel = np.flatnonzero(multi)
+        k = 0.0
+        if sel.size:
+            jxs, jvs, k = engine.jacobian(com_pos[sel], com_vel[sel], com_mass[sel], t,
+                                          None if size is None else size[sel])
+            jx[sel] = jxs
+            if jvs is not None:
+                jv = np.zeros((m, d, d))
+                jv[sel] = jvs
+        else:
+            k = engine.jacobian(com_pos[:0], com_vel[:0], com_mass[:0], t)[2]
+        return jx, jv, _drag_coefficients(k, dt)
+
     def step(self, engine, t, dt) -> dict:
         """One SLOD step: CoM reduce, engine step of the clusters, scatter, colliders, maintenance.
 
@@ -173,6 +238,9 @@ class SLODLayer:
         p = self.particles
         idx = self.index
         core = idx._core
+        if self._dt != dt:
+            self._dt = float(dt)
+            self._set_hold()
         pos, vel, mass = p.pos, p.vel, p.mass
         clock = time.perf_counter
         t0 = clock()
@@ -186,12 +254,25 @@ class SLODLayer:
         if refresh:
             self._since_refresh = 0
         core.reduce_into(pos, vel, mass, order, com_pos, com_vel, com_mass, refresh)
+        motion = self.params.motion
+        size = self._body_size(engine, core, order)
+        if motion == "affine":
+            jx, jv, coef = self._linearise(engine, core, order, com_pos, com_vel, com_mass,
+                                           size, t, dt)
         t1 = clock()
-        hit_clusters = engine.step(com_pos, com_vel, com_mass, t, dt, cache_key=key)
+        hit_clusters = engine.step(com_pos, com_vel, com_mass, t, dt, cache_key=key,
+                                   body_size=size)
         t2 = clock()
-        # threads only pay off on big sets (the result does not depend on the count)
-        nthreads = engine.nthreads if p.n >= _PARALLEL_MIN else 1
-        core.scatter(order, com_pos, com_vel, pos, vel, nthreads)
+        if motion == "rigid":
+            # threads only pay off on big sets (the result does not depend on the count)
+            nthreads = engine.nthreads if p.n >= _PARALLEL_MIN else 1
+            core.scatter(order, com_pos, com_vel, pos, vel, nthreads)
+        elif motion == "drift":
+            core.scatter_motion(order, com_pos, com_vel, pos, vel, 1, dt, 1.0, dt,
+                                0.5 * dt * dt, _NO_JAC[p.d], _NO_JAC[p.d], False)
+        else:
+            core.scatter_motion(order, com_pos, com_vel, pos, vel, 2, dt, *coef, jx,
+                                _NO_JAC[p.d] if jv is None else jv, jv is not None)
         t3 = clock()
         n_coll = int(np.count_nonzero(hit_clusters))
         if engine.colliders:

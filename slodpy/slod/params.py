@@ -8,7 +8,10 @@ from dataclasses import dataclass
 
 from slodpy import _validate as V
 
-__all__ = ["SLODParams"]
+__all__ = ["SLODParams", "MOTIONS"]
+
+#: How members follow their cluster (:attr:`SLODParams.motion`).
+MOTIONS = ("rigid", "drift", "affine")
 
 
 @dataclass(frozen=True)
@@ -80,6 +83,9 @@ class SLODParams:
     cell_size: float | None = None
     leaf_size: int = 8
     com_refresh: int = 16
+    motion: str = "rigid"
+    merge_fraction: float | None = None
+    hold_steps: int | None = None
 
     def __post_init__(self):
         s = object.__setattr__
@@ -101,6 +107,28 @@ class SLODParams:
             s(self, "cell_size", V.positive(self.cell_size, "cell_size"))
         s(self, "leaf_size", V.integer(self.leaf_size, "leaf_size", minimum=1))
         s(self, "com_refresh", V.integer(self.com_refresh, "com_refresh", minimum=1))
+        if not isinstance(self.motion, str) or self.motion not in MOTIONS:
+            raise ValueError(f"motion must be one of {MOTIONS}, got {self.motion!r}")
+        if self.hold_steps is not None:
+            s(self, "hold_steps", V.integer(self.hold_steps, "hold_steps", minimum=0))
+        if self.merge_fraction is not None:
+            s(self, "merge_fraction", V.in_range(self.merge_fraction, "merge_fraction", 0.0,
+                                                 1.0, lo_open=True))
+
+    @property
+    def hold(self) -> int:
+        """The hold in steps in force (:attr:`hold_steps`, or its motion's default)."""
+        if self.hold_steps is not None:
+            return self.hold_steps
+        return 0 if self.motion == "rigid" else 8
+
+    @property
+    def merge_breadth(self) -> float:
+        """Largest breadth (m) a merge may make: ``merge_fraction * max_breadth``."""
+        f = self.merge_fraction
+        if f is None:
+            f = 1.0 if self.motion == "rigid" else 0.7
+        return f * self.max_breadth
 
     @property
     def grid_cell(self) -> float:
@@ -131,6 +159,7 @@ class SLODParams:
         """True if some merge allowed by ``self`` was not allowed by ``other``."""
         return (self.max_cluster_size > other.max_cluster_size
                 or self.max_breadth > other.max_breadth
+                or self.merge_breadth > other.merge_breadth
                 or self.velocity_ratio < other.velocity_ratio
                 or self.relative_angle > other.relative_angle
                 or self.rest_speed > other.rest_speed)

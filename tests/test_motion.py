@@ -1,0 +1,325 @@
+"""SLOD motion modes (rigid, drift, affine): exactness, conservation, analytic solutions,
+spreading clusters, and the force Jacobians they use."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import slodpy
+from slodpy.slod import SLODParams
+from slodpy.slod.layer import _drag_coefficients
+
+MODES = ("rigid", "drift", "affine")
+
+
+def _cloud(rng, n=3000, spread=1.0, vspread=0.5):
+    pos = rng.normal(scale=spread, size=(n, 3))
+    vel = rng.normal(scale=vspread, size=(n, 3))
+    mass = rng.uniform(0.5, 1.5, n)
+    return slodpy.ParticleSet(pos, vel, mass)
+
+
+def _sorted_state(sim):
+    p = sim.particles
+    o = np.argsort(p.ids)
+    return p.pos[o], p.vel[o]
+
+
+# -- parameters ------------------------------------------------------------------------
+def test_motion_is_validated_and_documented_defaults():
+    with pytest.raises(ValueError, match="motion"):
+        SLODParams(4, 0.5, motion="wobbly")
+    with pytest.raises(ValueError, match="motion"):
+        SLODParams(4, 0.5, motion=None)
+    with pytest.raises(ValueError, match="merge_fraction"):
+        SLODParams(4, 0.5, merge_fraction=0.0)
+    with pytest.raises(ValueError, match="merge_fraction"):
+        SLODParams(4, 0.5, merge_fraction=1.5)
+    with pytest.raises(ValueError, match="hold_steps"):
+        SLODParams(4, 0.5, hold_steps=-1)
+    rigid = SLODParams(4, 0.5)
+    assert rigid.motion == "rigid" and rigid.merge_breadth == 0.5 and rigid.hold == 0
+    drift = SLODParams(4, 0.5, motion="drift")
+    assert drift.merge_breadth == pytest.approx(0.35) and drift.hold == 8
+    assert SLODParams(4, 0.5, motion="affine", merge_fraction=1.0, hold_steps=0).hold == 0
+
+
+@pytest.mark.parametrize("k, dt", [(0.0, 0.1), (1e-9, 0.1), (0.7, 1 / 30), (50.0, 0.1),
+                                   (1e4, 1.0)])
+def test_drag_coefficients_match_closed_form(k, dt):
+    e, f1, f2 = _drag_coefficients(k, dt)
+    if k == 0:
+        assert (e, f1, f2) == (1.0, dt, 0.5 * dt * dt)
+        return
+    # the relative motion u' = -k u + g, r' = u with constant g, integrated exactly
+    def rhs(_, y):
+        return [y[1], -k * y[1] + 1.0]
+    sol = solve_ivp(rhs, (0, dt), [0.0, 1.0], method="DOP853", rtol=1e-12, atol=1e-14)
+    r, u = sol.y[:, -1]
+    # r = f1 * u0 + f2 * g, u = e * u0 + f1 * g with u0 = 1, g = 1
+    assert u == pytest.approx(e + f1, rel=1e-9, abs=1e-12)
+    assert r == pytest.approx(f1 + f2, rel=1e-9, abs=1e-12)
+
+
+# -- exactness and conservation ---------------------------------------------------------
+@pytest.mark.parametrize("motion", MODES)
+def test_size_one_is_full_detail_bit_for_bit_in_every_mode(motion):
+    def build(slod):
+        sim = slodpy.scenes.build("smoke", n=3000, seed=3, prefill=True)
+        if slod:
+            sim.slod = SLODParams(1, 0.5, motion=motion)
+        return sim
+    full, slod = build(False), build(True)
+    for _ in range(40):
+        full.step()
+        slod.step()
+    assert np.array_equal(full.particles.ids, slod.particles.ids)
+    assert np.array_equal(full.particles.pos, slod.particles.pos)
+    assert np.array_equal(full.particles.vel, slod.particles.vel)
+
+
+@pytest.mark.parametrize("motion", ("drift", "affine"))
+def test_mass_and_momentum_are_the_engines(rng, motion):
+    """Members' momentum sums to the clusters' (which the engine stepped), to 1e-12."""
+    p = _cloud(rng)
+    forces = [slodpy.Turbulence(3.0, 2.0, seed=1), slodpy.Drag(0.5),
+              slodpy.Attractor((0, 0, 0), 2.0, falloff="linear")]
+    sim = slodpy.Simulation(p, forces=forces, dt=0.02,
+                            slod=SLODParams(64, 1.0, velocity_ratio=0.1, relative_angle=90,
+                                            motion=motion))
+    m0 = p.mass.sum()
+    for _ in range(30):
+        sim.step()
+        idx = sim.clusters
+        mom = (p.mass[:, None] * p.vel).sum(axis=0)
+        com_mom = (idx.mass[:, None] * idx.com_vel).sum(axis=0)
+        scale = (p.mass[:, None] * np.abs(p.vel)).sum()
+        assert np.all(np.abs(mom - com_mom) <= 1e-12 * scale)
+        assert p.mass.sum() == pytest.approx(m0, rel=1e-15)
+    idx.check(p.pos, p.vel, p.mass)
+    assert idx.n_clusters < p.n / 2  # clustered, so the test says something
+
+
+def test_drift_without_forces_is_exactly_ballistic(rng):
+    p = _cloud(rng, n=2000)
+    x0, v0 = p.pos.copy(), p.vel.copy()
+    ids = p.ids.copy()
+    sim = slodpy.Simulation(p, dt=0.05, slod=SLODParams(128, 2.0, velocity_ratio=0.01,
+                                                        relative_angle=180, motion="drift"))
+    for _ in range(40):
+        sim.step()
+    o = np.argsort(p.ids)
+    exact = x0[np.argsort(ids)] + v0[np.argsort(ids)] * 2.0
+    np.testing.assert_allclose(p.pos[o], exact, atol=1e-11)
+    np.testing.assert_allclose(p.vel[o], v0[np.argsort(ids)], atol=1e-12)
+    # the rigid paper update is not: members move as blocks
+    q = _cloud(np.random.default_rng(12345), n=2000)
+    rigid = slodpy.Simulation(q, dt=0.05, slod=SLODParams(128, 2.0, velocity_ratio=0.01,
+                                                          relative_angle=180))
+    rigid.run(40, progress=False)
+    o = np.argsort(q.ids)
+    assert np.sqrt(((q.pos[o] - exact) ** 2).sum(1).mean()) > 0.1
+
+
+@pytest.mark.parametrize("motion", ("drift", "affine"))
+def test_uniform_gravity_is_exact_for_members(rng, motion):
+    p = _cloud(rng, n=1500)
+    x0, v0 = p.pos.copy(), p.vel.copy()
+    g = np.array([0.0, 0.0, -9.81])
+    sim = slodpy.Simulation(p, forces=[slodpy.Gravity(g)], dt=0.02,
+                            slod=SLODParams(64, 3.0, velocity_ratio=0.01, relative_angle=180,
+                                            motion=motion))
+    sim.run(25, progress=False)
+    t = 0.5
+    o = np.argsort(p.ids)
+    np.testing.assert_allclose(p.pos[o], x0 + v0 * t + 0.5 * g * t * t, atol=1e-10)
+    np.testing.assert_allclose(p.vel[o], v0 + g * t, atol=1e-11)
+
+
+def _harmonic_run(motion, k_drag, dt, steps, rng, n=1200, integrator="exact"):
+    omega2 = 4.0
+    p = _cloud(rng, n=n, spread=0.3, vspread=0.3)
+    x0, v0, ids0 = p.pos.copy(), p.vel.copy(), p.ids.copy()
+    forces = [slodpy.Attractor((0, 0, 0), omega2, falloff="linear")]
+    if k_drag:
+        forces.append(slodpy.Drag(k_drag))
+    slod = None if motion is None else SLODParams(256, 5.0, velocity_ratio=0.01,
+                                                  relative_angle=180, motion=motion)
+    sim = slodpy.Simulation(p, forces=forces, dt=dt, integrator=integrator, slod=slod)
+    sim.run(steps, progress=False)
+    o = np.argsort(p.ids)
+    return p.pos[o], p.vel[o], x0[np.argsort(ids0)], v0[np.argsort(ids0)]
+
+
+def _harmonic_exact(x0, v0, t, omega2, k):
+    def rhs(_, y):
+        x, v = y[:3], y[3:]
+        return np.concatenate([v, -omega2 * x - k * v])
+    out = np.empty((len(x0), 3))
+    for i in range(0, len(x0), 97):  # a sample of the bodies is enough for the reference
+        sol = solve_ivp(rhs, (0, t), np.concatenate([x0[i], v0[i]]), method="DOP853",
+                        rtol=1e-11, atol=1e-13)
+        out[i] = sol.y[:3, -1]
+    return out
+
+
+def test_affine_follows_a_linear_field_drift_and_rigid_do_not():
+    """In a linear field (a harmonic well with drag) the affine map is the field: every
+    member follows the full-detail run of the same integrator (to rounding), which
+    converges to solve_ivp at first order; rigid and drift members do not follow."""
+    errs = {}
+    for dt, steps in ((0.01, 100), (0.005, 200)):
+        full, _, x0, v0 = _harmonic_run(None, 0.3, dt, steps, np.random.default_rng(5))
+        ref = _harmonic_exact(x0, v0, dt * steps, 4.0, 0.3)
+        errs[dt] = float(np.sqrt(((full[::97] - ref[::97]) ** 2).sum(1).mean()))
+        for motion in MODES:
+            pos, _, _, _ = _harmonic_run(motion, 0.3, dt, steps, np.random.default_rng(5))
+            gap = np.abs(pos - full).max()
+            if motion == "affine":
+                assert gap < 1e-12
+            else:
+                assert gap > 0.1
+    assert errs[0.005] < 5e-3
+    assert errs[0.01] / errs[0.005] == pytest.approx(2.0, rel=0.05)  # first order
+
+
+def test_affine_is_stable_under_stiff_drag(rng):
+    """k dt = 100: the drag on the relative motion is integrated exactly, so members
+    settle onto their cluster instead of blowing up."""
+    pos, vel, _, _ = _harmonic_run("affine", 1000.0, 0.1, 50, rng)
+    assert np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))
+    assert np.abs(pos).max() < 2.0
+
+
+def test_spreading_clusters_split_and_keep_their_limits(rng):
+    """Drift with fast random velocities: boxes are recomputed from the moved members
+    and clusters that outgrow max_breadth are split in maintenance."""
+    p = _cloud(rng, n=4000, spread=0.5, vspread=1.0)
+    sim = slodpy.Simulation(p, dt=0.05, slod=SLODParams(64, 0.6, velocity_ratio=0.01,
+                                                        relative_angle=180, motion="drift",
+                                                        hold_steps=0, merge_fraction=1.0))
+    n0 = sim.clusters.n_clusters
+    splits = 0
+    for _ in range(20):
+        splits += sim.step()["n_splits"]
+        sim.clusters.check(p.pos, p.vel, p.mass)   # boxes hold members, within limits
+    assert splits > 0
+    assert sim.clusters.n_clusters > n0
+    assert sim.clusters.breadth.max() <= 0.6
+
+
+def test_hold_steps_refuses_merges_that_drift_apart(rng):
+    p = _cloud(rng, n=4000, spread=0.5, vspread=1.0)
+    counts = {}
+    for hold in (0, 20):
+        q = slodpy.ParticleSet(p.pos, p.vel, p.mass)
+        sim = slodpy.Simulation(q, dt=0.05, slod=SLODParams(
+            64, 0.6, velocity_ratio=0.01, relative_angle=180, motion="drift",
+            hold_steps=hold, merge_fraction=1.0))
+        splits = sum(sim.step()["n_splits"] for _ in range(20))
+        counts[hold] = splits
+        sim.clusters.check(q.pos, q.vel, q.mass)
+    assert counts[20] < counts[0]
+
+
+def test_motion_can_change_while_running(rng):
+    p = _cloud(rng, n=2000)
+    sim = slodpy.Simulation(p, forces=[slodpy.Turbulence(2.0, 2.0)], dt=0.02,
+                            slod=SLODParams(32, 1.0))
+    sim.run(5, progress=False)
+    for motion in ("drift", "affine", "rigid"):
+        sim.slod = SLODParams(32, 1.0, motion=motion)
+        sim.run(5, progress=False)
+        assert sim.slod.motion == motion
+        sim.clusters.check(p.pos, p.vel, p.mass)
+
+
+# -- Jacobians ---------------------------------------------------------------------------
+def _fd_jacobian(force, pos, vel, t, wrt="x", h=1e-6):
+    n, d = pos.shape
+    jac = np.empty((n, d, d))
+    for b in range(d):
+        e = np.zeros(d)
+        e[b] = h
+        if wrt == "x":
+            ap = force.acceleration(pos + e, vel, t=t)
+            am = force.acceleration(pos - e, vel, t=t)
+        else:
+            ap = force.acceleration(pos, vel + e, t=t)
+            am = force.acceleration(pos, vel - e, t=t)
+        jac[:, :, b] = (ap - am) / (2 * h)
+    return jac
+
+
+FORCES = [
+    ("turbulence3", lambda: slodpy.Turbulence(2.0, 1.5, octaves=3, seed=4), 3),
+    ("turbulence2", lambda: slodpy.Turbulence(2.0, 1.5, octaves=2, seed=4), 2),
+    ("vortex3", lambda: slodpy.Vortex((0.2, -0.1, 0.0), 1.5, core_radius=0.7,
+                                      axis=(0.3, 0.2, 1.0)), 3),
+    ("vortex2", lambda: slodpy.Vortex((0.2, -0.1), -1.5, core_radius=0.7), 2),
+    ("attractor", lambda: slodpy.Attractor((0.1, 0, 0), 2.0, softening=0.3), 3),
+    ("spring", lambda: slodpy.Attractor((0.1, 0, 0), 2.0, falloff="linear"), 3),
+    ("buoyancy", lambda: slodpy.Buoyancy(1.5, scale_height=2.0, base=0.1), 3),
+    ("wind", lambda: slodpy.Wind((1.0, 0.0, 0.0), k=0.4, gust_amplitude=0.5), 3),
+]
+
+
+@pytest.mark.parametrize("name, make, d", FORCES, ids=[f[0] for f in FORCES])
+def test_analytic_jacobians_match_finite_differences(name, make, d, rng):
+    force = make()
+    pos = rng.normal(size=(300, d))
+    if name.startswith("vortex"):
+        pos[0] = force.center + 1e-5 * rng.normal(size=d)  # near the axis
+    vel = rng.normal(size=(300, d))
+    jx, jv = force.jacobian(pos, vel, np.ones(300), 0.7)
+    assert jx.shape == (300, d, d) and jv is None
+    np.testing.assert_allclose(jx, _fd_jacobian(force, pos, vel, 0.7), atol=2e-6, rtol=1e-6)
+    if name.startswith("turbulence"):
+        np.testing.assert_allclose(np.trace(jx, axis1=1, axis2=2), 0.0, atol=1e-9)
+
+
+def test_quadratic_drag_velocity_jacobian(rng):
+    force = slodpy.Drag(0.3, quadratic=True, air_velocity=(0.5, 0.0, 0.0))
+    pos, vel = rng.normal(size=(200, 3)), rng.normal(size=(200, 3))
+    jx, jv = force.jacobian(pos, vel, np.ones(200), 0.0)
+    assert np.all(jx == 0)
+    np.testing.assert_allclose(jv, _fd_jacobian(force, pos, vel, 0.0, wrt="v"), atol=1e-6)
+
+
+def test_default_jacobian_is_central_differences(rng):
+    class Swirl(slodpy.Force):
+        has_general = True
+
+        def accumulate(self, pos, vel, mass, t, out):
+            out[:, 0] += np.sin(pos[:, 1]) * vel[:, 2]
+            out[:, 1] += pos[:, 0] ** 2
+            out[:, 2] -= vel[:, 0] * vel[:, 1]
+
+    pos, vel = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    jx, jv = Swirl().jacobian(pos, vel, np.ones(50), 0.0)
+    ex = np.zeros((50, 3, 3))
+    ex[:, 0, 1] = np.cos(pos[:, 1]) * vel[:, 2]
+    ex[:, 1, 0] = 2 * pos[:, 0]
+    ev = np.zeros((50, 3, 3))
+    ev[:, 0, 2] = np.sin(pos[:, 1])
+    ev[:, 2, 0] = -vel[:, 1]
+    ev[:, 2, 1] = -vel[:, 0]
+    np.testing.assert_allclose(jx, ex, atol=1e-7)
+    np.testing.assert_allclose(jv, ev, atol=1e-7)
+
+
+def test_turbulence_jacobian_independent_of_threads(rng):
+    pos = rng.normal(size=(40_000, 3))  # above the kernel's threading grain (8192)
+    one = slodpy.Turbulence(2.0, 1.5, seed=9, workers=1).jacobian(pos, pos, None, 0.3)[0]
+    two = slodpy.Turbulence(2.0, 1.5, seed=9, workers=2).jacobian(pos, pos, None, 0.3)[0]
+    assert np.array_equal(one, two)
+
+
+def test_engine_jacobian_sums_forces_and_reports_drag():
+    eng = slodpy.Engine([slodpy.Gravity(), slodpy.Drag(0.3), slodpy.Wind((1, 0, 0), k=0.2),
+                         slodpy.Attractor((0, 0, 0), 2.0, falloff="linear")])
+    pos = np.zeros((4, 3))
+    jx, jv, k = eng.jacobian(pos, pos, np.ones(4), 0.0)
+    assert k == pytest.approx(0.5)
+    assert jv is None
+    np.testing.assert_allclose(jx, np.broadcast_to(-2.0 * np.eye(3), (4, 3, 3)))
