@@ -8,11 +8,21 @@ as a mapping of arrays (``{"pos": (n, d), "ids": (n,), "vel": ..., "mass": ...,
 by ``step`` (only steps present in both are compared) and particles by ``ids``
 (only ids present in both), so a run can be judged after the fact.
 
+Array-level forms take the arrays themselves (``pos``, ``vel``, ``mass``),
+for callers that hold snapshots in memory: :func:`density_l1` and
+:func:`robust_extent`, :func:`lagrangian_radii`, :func:`nbody_energies`,
+:func:`virial_ratio`, :func:`galaxy_error`, :func:`plume_profile`,
+:func:`plume_error`, :func:`landed` and :func:`landing_error`. The
+definitions and equations are in ``docs/metrics.md``.
+
 Metrics (all in SI units of the scene: metres, m/s, kg):
 
 ==========================  =====================================================
 :func:`position_error`      per-particle Euclidean distance, RMS and maximum
 :func:`density_distance`    normalised L1 distance of binned densities, in [0, 2]
+:func:`robust_density_distance` the same at several scales on a robust box
+:func:`galaxy_distance`     Lagrangian radii, virial ratio, energy (relative)
+:func:`plume_distance`      a plume's height and width profile (relative)
 :func:`landing_distance`    distance between landing (splash) distributions
 :func:`com_trajectory_error` distance between the centres of mass over time
 :func:`momentum_drift`      relative error of the total momentum
@@ -36,17 +46,31 @@ __all__ = [
     "compare",
     "com_trajectory_error",
     "density_distance",
+    "density_l1",
     "energy_distance_nd",
     "energy_drift",
+    "galaxy_distance",
+    "galaxy_error",
+    "galaxy_labels",
+    "lagrangian_radii",
+    "landed",
     "landing_distance",
+    "landing_error",
     "match_ids",
     "merge_velocity_shifts",
     "momentum_drift",
+    "nbody_energies",
     "paired_snapshots",
+    "plume_distance",
+    "plume_error",
+    "plume_profile",
     "position_error",
+    "robust_density_distance",
+    "robust_extent",
     "speedup",
     "total_energy",
     "total_momentum",
+    "virial_ratio",
 ]
 
 
@@ -237,41 +261,207 @@ def position_error(ref, run):
 
 
 # -- density -------------------------------------------------------------------
-def _density_l1(pa, pb, wa, wb, bins, extent):
-    if len(pa) == 0 and len(pb) == 0:
-        return 0.0
-    if len(pa) == 0 or len(pb) == 0:
-        return 2.0
-    d = pa.shape[1]
-    if extent is None:
-        lo = np.minimum(pa.min(axis=0), pb.min(axis=0))
-        hi = np.maximum(pa.max(axis=0), pb.max(axis=0))
-    else:
-        lo, hi = extent
-    # a flat axis (all particles at one height) still needs a bin of width > 0
-    flat = hi - lo <= 0
-    lo = np.where(flat, lo - 0.5, lo)
-    hi = np.where(flat, hi + 0.5, hi)
-    rng = list(zip(lo.tolist(), hi.tolist(), strict=True))
-    ha, _ = np.histogramdd(pa, bins=[bins] * d, range=rng, weights=wa)
-    hb, _ = np.histogramdd(pb, bins=[bins] * d, range=rng, weights=wb)
-    sa, sb = ha.sum(), hb.sum()
-    # particles outside a user extent do not count; an empty grid is all mass lost
-    if sa == 0 or sb == 0:
-        return 0.0 if sa == sb else 2.0
-    return float(np.abs(ha / sa - hb / sb).sum())
+def _array_points(x, name, d=None):
+    """``x`` as a finite float64 array (n, d); a 1-D array is n points on a line."""
+    arr = V._as_float_array(x, name, copy=False)
+    if arr.ndim == 1:
+        arr = arr[:, None]
+    if arr.ndim != 2 or arr.shape[1] < 1:
+        raise ValueError(f"{name} must have shape (n, d), got {arr.shape}")
+    if d is not None and arr.shape[0] and arr.shape[1] != d:
+        raise ValueError(f"{name} must have {d} columns to match the reference, got "
+                         f"{arr.shape[1]}")
+    V.check_finite(arr, name)
+    return arr
 
 
-def _extent(extent, d):
-    if extent is None:
+def _array_weights(w, n, name):
+    if w is None:
         return None
-    ext = np.asarray(extent, dtype=np.float64)
+    arr = V._as_float_array(w, name, copy=False)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {arr.shape}")
+    V.check_finite(arr, name)
+    if n and np.any(arr < 0):
+        raise ValueError(f"{name} must be >= 0")
+    return arr
+
+
+def _quantile_pair(quantiles, name="quantiles"):
+    try:
+        lo_q, hi_q = (V.in_range(q, name, 0.0, 1.0) for q in quantiles)
+    except TypeError:
+        raise TypeError(f"{name} must be a pair (lo, hi) of numbers in [0, 1]") from None
+    except ValueError as exc:
+        if "unpack" in str(exc):
+            raise ValueError(f"{name} must be a pair (lo, hi) in [0, 1], got {quantiles!r}") \
+                from None
+        raise
+    if not hi_q > lo_q:
+        raise ValueError(f"{name} must satisfy lo < hi, got {quantiles!r}")
+    return lo_q, hi_q
+
+
+def robust_extent(pos, *, quantiles=(0.01, 0.99), pad=0.05):
+    """A box that holds the bulk of a point set, whatever its few outliers do.
+
+    On every axis the box spans the ``quantiles`` range of the coordinates,
+    widened on each side by ``pad`` times that range. A handful of stray
+    particles far away moves a quantile by at most their share of the mass,
+    whereas they stretch a bounding box arbitrarily.
+
+    Parameters
+    ----------
+    pos : array_like, shape (n, d)
+        Points (m), n >= 1, any d >= 1 (a 1-D array is points on a line).
+    quantiles : (float, float), default (0.01, 0.99)
+        Lower and upper quantile per axis, 0 <= lo < hi <= 1 ((0, 1) is the
+        bounding box).
+    pad : float, default 0.05
+        Relative padding, >= 0.
+
+    Returns
+    -------
+    ndarray, shape (2, d)
+        ``(lo, hi)`` corners in m. An axis on which the quantile range is
+        empty (all points at one coordinate) gets a width of 1 m around it
+        (or 1e-6 of the coordinate's size, if larger).
+    """
+    pos = _array_points(pos, "pos")
+    if len(pos) == 0:
+        raise ValueError("pos must hold at least one point to define an extent")
+    lo_q, hi_q = _quantile_pair(quantiles)
+    pad = V.positive(pad, "pad", allow_zero=True)
+    lo, hi = np.quantile(pos, [lo_q, hi_q], axis=0)
+    width = hi - lo
+    lo, hi = lo - pad * width, hi + pad * width
+    flat = ~(hi > lo)
+    half = np.maximum(0.5, 1e-6 * np.abs(lo))
+    lo = np.where(flat, lo - half, lo)
+    hi = np.where(flat, hi + half, hi)
+    return np.array([lo, hi])
+
+
+def _check_extent(extent, d):
+    ext = V._as_float_array(extent, "extent", copy=True)
     if ext.shape != (2, d):
         raise ValueError(f"extent must have shape (2, {d}) as (lo, hi), got {ext.shape}")
     V.check_finite(ext, "extent")
     if np.any(ext[1] <= ext[0]):
         raise ValueError(f"extent hi must exceed lo on every axis, got {ext.tolist()}")
-    return ext[0], ext[1]
+    return ext
+
+
+def _scales(bins):
+    if np.ndim(bins) == 0:
+        bins = [bins]
+    out = [V.integer(b, "bins", minimum=1) for b in bins]
+    if not out:
+        raise ValueError("bins must name at least one scale (cells per axis)")
+    return out
+
+
+def _cell_histogram(pos, w, lo, hi, b):
+    """Weights per cell of a (b + 2)^d grid: b cells per axis inside, a border layer outside."""
+    d = pos.shape[1]
+    flat = np.zeros(len(pos), dtype=np.int64)
+    for k in range(d):  # d <= 3 axes, each a vectorised pass over the points
+        c = np.floor((pos[:, k] - lo[k]) * (b / (hi[k] - lo[k])))
+        c = np.clip(c, -1, b).astype(np.int64) + 1  # 0 and b + 1 are the border
+        flat = flat * (b + 2) + c
+    return np.bincount(flat, weights=w, minlength=(b + 2) ** d)
+
+
+def _border_mask(b, d):
+    inside = np.zeros((b + 2,) * d, dtype=bool)
+    inside[(slice(1, b + 1),) * d] = True
+    return ~inside.ravel()
+
+
+def density_l1(pos_ref, pos_run, *, bins=(8, 16, 32), extent=None, quantiles=(0.01, 0.99),
+               pad=0.05, mass_ref=None, mass_run=None):
+    """Normalised L1 distance between two point densities, at several scales, on a robust box.
+
+    Each point set is binned on a regular grid of ``b`` cells per axis over
+    the box ``extent``, plus one layer of *border* cells around it: a point
+    outside the box falls in the border cell it lies beyond (below, inside or
+    above the box on each axis), so mass that leaves the box is compared too,
+    by the direction it left in. With the weights ``p`` (reference) and
+    ``q`` (run) normalised by each set's *total* weight,
+
+    .. math:: L_1(b) = \\sum_{\\text{cells}} |p_c - q_c| \\in [0, 2],
+
+    0 for equal densities at that scale and 2 for densities with no cell in
+    common. Points are not matched, so this also judges runs whose particles
+    differ (another emitter seed).
+
+    Parameters
+    ----------
+    pos_ref, pos_run : array_like, shape (n, d), (m, d)
+        Positions (m) of the reference (full detail) and of the run, any
+        d >= 1 (binning costs (b + 2)^d cells: keep d <= 3).
+    bins : int or sequence of int, default (8, 16, 32)
+        Cells per axis, one scale per entry (>= 1 each). Coarse scales see
+        where the bulk went, fine scales see structure; a scale much finer
+        than ``(n / 10) ** (1 / d)`` mostly measures sampling noise.
+    extent : array_like, shape (2, d), optional
+        ``(lo, hi)`` corners of the box in m: the scene's own domain. By
+        default the reference's :func:`robust_extent` (``quantiles``, ``pad``).
+    quantiles, pad
+        See :func:`robust_extent`.
+    mass_ref, mass_run : array_like, shape (n,), (m,), optional
+        Weights (kg, >= 0) for a mass density; by default every point counts 1.
+
+    Returns
+    -------
+    dict
+        ``per_scale`` (ndarray, one L1 per entry of ``bins``), ``mean`` (their
+        mean), ``border_per_scale`` (the part of each L1 from the border
+        cells), ``bins`` (ndarray of int), ``extent`` (shape (2, d), m),
+        ``outside_ref`` and ``outside_run`` (fraction of each set's weight
+        outside the box).
+    """
+    pa = _array_points(pos_ref, "pos_ref")
+    pb = _array_points(pos_run, "pos_run", d=pa.shape[1] if len(pa) else None)
+    scales = _scales(bins)
+    wa = _array_weights(mass_ref, len(pa), "mass_ref")
+    wb = _array_weights(mass_run, len(pb), "mass_run")
+    d = pa.shape[1] if len(pa) else pb.shape[1]
+    if extent is not None:
+        ext = _check_extent(extent, d)
+    elif len(pa):
+        ext = robust_extent(pa, quantiles=quantiles, pad=pad)
+    elif len(pb):
+        ext = robust_extent(pb, quantiles=quantiles, pad=pad)
+    else:
+        ext = np.array([np.full(d, -0.5), np.full(d, 0.5)])
+    lo, hi = ext
+    sa = float(wa.sum()) if wa is not None else float(len(pa))
+    sb = float(wb.sum()) if wb is not None else float(len(pb))
+    out = {"bins": np.array(scales, dtype=np.int64), "extent": ext}
+    if sa == 0 or sb == 0:
+        # an empty set against a non-empty one: all mass differs
+        val = 0.0 if sa == sb else 2.0
+        out.update(per_scale=np.full(len(scales), val), border_per_scale=np.zeros(len(scales)),
+                   mean=val, outside_ref=np.nan if sa == 0 else 0.0,
+                   outside_run=np.nan if sb == 0 else 0.0)
+        return out
+    per, border = np.empty(len(scales)), np.empty(len(scales))
+    for j, b in enumerate(scales):
+        diff = np.abs(_cell_histogram(pa, wa, lo, hi, b) / sa
+                      - _cell_histogram(pb, wb, lo, hi, b) / sb)
+        per[j] = float(diff.sum())
+        border[j] = float(diff[_border_mask(b, d)].sum())
+    out.update(per_scale=per, border_per_scale=border, mean=float(per.mean()),
+               outside_ref=_outside(pa, wa, sa, lo, hi), outside_run=_outside(pb, wb, sb, lo, hi))
+    return out
+
+
+def _outside(p, w, total, lo, hi):
+    out = np.any((p < lo) | (p >= hi), axis=1)
+    return float((w[out].sum() if w is not None else out.sum()) / total)
 
 
 def _auto_bins(n, d):
@@ -279,14 +469,35 @@ def _auto_bins(n, d):
     return int(np.clip(np.floor((max(n, 1) / 10.0) ** (1.0 / d)), 4, 64))
 
 
-def density_distance(ref, run, *, bins=None, extent=None, weights="count"):
-    """Normalised L1 distance between the binned particle densities.
+def _density_extent(extent, d, pa, pb, quantiles, pad):
+    if isinstance(extent, str):
+        if extent == "robust":
+            return None  # density_l1 takes the reference's robust extent
+        if extent == "bbox":
+            pts = [p for p in (pa, pb) if len(p)]
+            if not pts:
+                return None
+            lo = np.min([p.min(axis=0) for p in pts], axis=0)
+            hi = np.max([p.max(axis=0) for p in pts], axis=0)
+            flat = hi - lo <= 0  # a flat axis (all at one height) still needs a width
+            # the top edge belongs to the box, as in numpy.histogramdd
+            return np.array([np.where(flat, lo - 0.5, lo),
+                             np.where(flat, hi + 0.5, np.nextafter(hi, np.inf))])
+        raise ValueError(f"extent must be 'robust', 'bbox' or an array (2, d), got {extent!r}")
+    return _check_extent(extent, d)
 
-    Both snapshots are histogrammed on the same regular grid of ``bins`` cells
-    per axis, each histogram is normalised to sum to 1, and the distance is
-    ``sum(|p - q|)``: 0 for identical densities, 2 for densities with no
-    occupied cell in common. Particles are not matched: this compares
-    distributions, so it also judges runs whose particles differ.
+
+def density_distance(ref, run, *, bins=None, extent=None, weights="count",
+                     quantiles=(0.01, 0.99), pad=0.05):
+    """Normalised L1 distance between the binned particle densities, at one scale.
+
+    Both snapshots are histogrammed on the same regular grid of ``bins``
+    cells per axis plus a border layer for the points outside it (see
+    :func:`density_l1`), each histogram is normalised by its total, and the
+    distance is ``sum(|p - q|)``: 0 for identical densities, 2 for
+    densities with no occupied cell in common. Particles are not matched:
+    this compares distributions, so it also judges runs whose particles
+    differ. :func:`robust_density_distance` gives several scales at once.
 
     Parameters
     ----------
@@ -296,12 +507,17 @@ def density_distance(ref, run, *, bins=None, extent=None, weights="count"):
         Cells per axis (>= 1). By default chosen per snapshot so that cells
         hold about 10 particles on average (4 to 64 per axis): finer grids
         measure mostly the sampling noise of a finite particle count.
-    extent : array_like, shape (2, d), optional
-        ``(lo, hi)`` corners of the grid in m; by default, per snapshot, the
-        bounding box of both snapshots' particles. Particles outside a given
-        extent are ignored.
+    extent : None, "robust", "bbox" or array_like, shape (2, d)
+        The grid's box in m. ``None`` or ``"robust"`` (the default): per
+        snapshot, the reference's :func:`robust_extent`. ``"bbox"``: the
+        bounding box of both snapshots' particles (what this function did
+        before the robust extent; a few outliers make its cells huge). An
+        array ``(lo, hi)``: the scene's own domain. Particles outside the
+        box count in the border cells.
     weights : {"count", "mass"}
         Number density, or mass density (uses the snapshots' ``mass``).
+    quantiles, pad
+        Of the robust extent, see :func:`robust_extent`.
 
     Returns
     -------
@@ -321,17 +537,74 @@ def density_distance(ref, run, *, bins=None, extent=None, weights="count"):
         pb = _points(b, "pos", "run")
         _check_dims(pa, pb, a.step)
         d = pa.shape[1] if len(pa) else pb.shape[1]
-        ext = _extent(extent, d)
+        ext = _density_extent(extent, d, pa, pb, quantiles, pad) if extent is not None else None
         wa = _mass(a, len(pa), "ref") if weights == "mass" else None
         wb = _mass(b, len(pb), "run") if weights == "mass" else None
         nb = _auto_bins(max(len(pa), len(pb)), d) if bins is None else bins
-        out[j] = _density_l1(pa, pb, wa, wb, nb, ext)
+        out[j] = density_l1(pa, pb, bins=nb, extent=ext, quantiles=quantiles, pad=pad,
+                            mass_ref=wa, mass_run=wb)["mean"]
     return {
         "mean": float(out.mean()),
         "final": float(out[-1]),
         "steps": np.array([a.step for a, _ in pairs], dtype=np.int64),
         "time": np.array([a.time for a, _ in pairs]),
         "per_snapshot": out,
+    }
+
+
+def robust_density_distance(ref, run, *, bins=(8, 16, 32), extent=None, weights="count",
+                            quantiles=(0.01, 0.99), pad=0.05):
+    """Multi-scale density L1 (:func:`density_l1`) of every paired snapshot.
+
+    Parameters
+    ----------
+    ref, run : Log, path, mapping or list of mappings
+        See the module docstring.
+    bins : int or sequence of int, default (8, 16, 32)
+        Cells per axis of each scale.
+    extent : None, "robust", "bbox" or array_like, shape (2, d)
+        See :func:`density_distance` (default: the reference's robust extent,
+        per snapshot).
+    weights : {"count", "mass"}
+    quantiles, pad
+        See :func:`robust_extent`.
+
+    Returns
+    -------
+    dict
+        ``mean`` (mean over snapshots of the mean over scales), ``final``
+        (mean over scales at the last snapshot), ``per_scale_mean`` and
+        ``per_scale_final`` (one per scale), ``border_final`` (border part
+        per scale at the last snapshot), ``bins``, and per-snapshot arrays
+        ``steps``, ``time`` (s), ``per_snapshot`` (shape (k, scales)).
+    """
+    scales = _scales(bins)
+    if weights not in ("count", "mass"):
+        raise ValueError(f"weights must be 'count' or 'mass', got {weights!r}")
+    pairs = paired_snapshots(ref, run)
+    per = np.empty((len(pairs), len(scales)))
+    border = np.empty_like(per)
+    for j, (a, b) in enumerate(pairs):
+        pa = _points(a, "pos", "ref")
+        pb = _points(b, "pos", "run")
+        _check_dims(pa, pb, a.step)
+        d = pa.shape[1] if len(pa) else pb.shape[1]
+        ext = _density_extent(extent, d, pa, pb, quantiles, pad) if extent is not None else None
+        wa = _mass(a, len(pa), "ref") if weights == "mass" else None
+        wb = _mass(b, len(pb), "run") if weights == "mass" else None
+        r = density_l1(pa, pb, bins=scales, extent=ext, quantiles=quantiles, pad=pad,
+                       mass_ref=wa, mass_run=wb)
+        per[j], border[j] = r["per_scale"], r["border_per_scale"]
+    return {
+        "mean": float(per.mean()),
+        "final": float(per[-1].mean()),
+        "per_scale_mean": per.mean(axis=0),
+        "per_scale_final": per[-1].copy(),
+        "border_final": border[-1].copy(),
+        "bins": np.array(scales, dtype=np.int64),
+        "steps": np.array([a.step for a, _ in pairs], dtype=np.int64),
+        "time": np.array([a.time for a, _ in pairs]),
+        "per_snapshot": per,
     }
 
 
@@ -393,7 +666,7 @@ def _landing_sample(snaps, name, axis, ground, tol, select):
             continue
         up = axis % p.shape[1]
         if select == "ground":
-            p = p[np.abs(p[:, up] - ground) <= tol]
+            p = p[landed(p, ground=ground, tol=tol, up=up)]
             p = np.delete(p, up, axis=1)
         pts.append(p)
     if not pts:
@@ -424,8 +697,10 @@ def landing_distance(ref, run, *, select="ground", ground=0.0, tol=0.05, axis=-1
     ref, run : Log, path, mapping or list of mappings
         See the module docstring.
     select : {"ground", "all"}
-    ground : float
-        Ground height in m along ``axis``.
+    ground : float or callable
+        Ground height in m along ``axis``, or a function of the horizontal
+        positions ``(n, d - 1) -> (n,)`` (the fountain's terrain:
+        ``sim.colliders[0].height``); see :func:`landed`.
     tol : float
         Half-thickness in m of the layer counted as landed (> 0).
     axis : int
@@ -446,7 +721,8 @@ def landing_distance(ref, run, *, select="ground", ground=0.0, tol=0.05, axis=-1
 
     if select not in ("ground", "all"):
         raise ValueError(f"select must be 'ground' or 'all', got {select!r}")
-    ground = V.real(ground, "ground")
+    if not callable(ground):
+        ground = V.real(ground, "ground")
     tol = V.positive(tol, "tol")
     axis = V.integer(axis, "axis")
     pairs = paired_snapshots(ref, run)
@@ -788,7 +1064,10 @@ def compare(ref, run, *, g="auto", bins=None, landing="ground", ground=0.0, tol=
     dict of str to float
         ``speedup``, ``speedup_total``, ``entity_ratio`` (mean bodies
         stepped, reference over run), ``pos_rms``, ``pos_max`` (m),
-        ``matched_fraction``, ``density_l1``, ``density_l1_final``,
+        ``matched_fraction``, ``density_l1``, ``density_l1_final`` (one
+        automatic scale on the reference's robust extent),
+        ``density_l1_ms``, ``density_l1_ms_final`` (bins 8, 16, 32,
+        :func:`robust_density_distance`),
         ``landing_energy``, ``landing_wasserstein`` (m), ``com_max``,
         ``com_rms`` (m), ``momentum_drift``, ``energy_drift``
         (dimensionless, maximum over time), ``n_merges``, ``merge_dv_max``,
@@ -817,6 +1096,8 @@ def compare(ref, run, *, g="auto", bins=None, landing="ground", ground=0.0, tol=
     out.update(pos_rms=pe["rms"], pos_max=pe["max"], matched_fraction=pe["matched_fraction"])
     dd = density_distance(ref, run, bins=bins)
     out.update(density_l1=dd["mean"], density_l1_final=dd["final"])
+    ms = robust_density_distance(ref, run)
+    out.update(density_l1_ms=ms["mean"], density_l1_ms_final=ms["final"])
     ld = landing_distance(ref, run, select=landing, ground=ground, tol=tol)
     out.update(landing_energy=ld["energy"], landing_wasserstein=ld["wasserstein"])
     ce = com_trajectory_error(ref, run)
@@ -829,4 +1110,602 @@ def compare(ref, run, *, g="auto", bins=None, landing="ground", ground=0.0, tol=
                    merge_dv_mean=mv["dv_mean"])
     else:
         out.update(n_merges=np.nan, merge_dv_max=np.nan, merge_dv_mean=np.nan)
+    return out
+
+
+# -- galaxy: Lagrangian radii, virial ratio, energy ---------------------------------
+def _labels_array(labels, n):
+    lab = np.asarray(labels)
+    if lab.shape != (n,):
+        raise ValueError(f"labels must have shape ({n},), one per point, got {lab.shape}")
+    if lab.dtype.kind not in "iub":
+        raise TypeError(f"labels must be integers, got dtype {lab.dtype}")
+    return lab
+
+
+def _groups(labels, n):
+    """(unique labels, list of row index arrays), one group per label (all rows if None)."""
+    if labels is None:
+        return None, [np.arange(n)]
+    lab = _labels_array(labels, n)
+    uniq, inv = np.unique(lab, return_inverse=True)
+    order = np.argsort(inv, kind="stable")
+    cuts = np.searchsorted(inv[order], np.arange(1, len(uniq)))
+    return uniq, np.split(order, cuts)
+
+
+def _fractions(fractions):
+    f = V._as_float_array(fractions, "fractions", copy=True).ravel()
+    if f.size == 0:
+        raise ValueError("fractions must hold at least one mass fraction")
+    V.check_finite(f, "fractions")
+    if np.any((f <= 0) | (f >= 1)):
+        raise ValueError(f"fractions must lie in (0, 1), got {f.tolist()}")
+    return f
+
+
+def _radii_of(p, m, centre, f):
+    r = np.linalg.norm(p - centre, axis=1)
+    order = np.argsort(r, kind="stable")
+    r, m = r[order], m[order]
+    cum = np.cumsum(m)
+    # mass fraction at each sorted point: the midpoint of its own mass
+    frac = (cum - 0.5 * m) / cum[-1]
+    return np.interp(f, frac, r)
+
+
+def lagrangian_radii(pos, mass=None, *, fractions=(0.1, 0.5, 0.9), center=None, labels=None):
+    """Radii enclosing given fractions of the mass (Lagrangian radii).
+
+    The particles are sorted by distance ``r`` from the centre; the mass
+    fraction at a particle is the mass of those closer plus half its own,
+    over the total, and the radius of fraction ``f`` is interpolated
+    linearly in that fraction. For a uniform ball of radius ``R`` it is
+    ``R f^(1/3)``; for a Plummer sphere of scale ``a``,
+    ``a / sqrt(f^(-2/3) - 1)``.
+
+    Parameters
+    ----------
+    pos : array_like, shape (n, d)
+        Positions (length units), n >= 1.
+    mass : array_like, shape (n,), optional
+        Masses (> 0); equal masses by default.
+    fractions : sequence of float, default (0.1, 0.5, 0.9)
+        Mass fractions in (0, 1).
+    center : array_like, shape (d,) or (g, d), optional
+        Centre of the spheres; by default the centre of mass (of each group
+        when ``labels`` is given). A (g, d) array gives one centre per group.
+    labels : array_like of int, shape (n,), optional
+        Group of each particle (e.g. which galaxy it came from): the radii
+        are then computed for each group about its own centre.
+
+    Returns
+    -------
+    ndarray, shape (k,) or (g, k)
+        Radii (length units) per fraction; with ``labels``, one row per
+        group in the order of ``numpy.unique(labels)``.
+    """
+    pos = _array_points(pos, "pos")
+    n, d = pos.shape
+    if n == 0:
+        raise ValueError("pos must hold at least one point")
+    mass = np.ones(n) if mass is None else V.as_masses(mass, "mass", n)
+    f = _fractions(fractions)
+    uniq, groups = _groups(labels, n)
+    if center is not None:
+        c = V._as_float_array(center, "center", copy=True)
+        V.check_finite(c, "center")
+        if c.shape == (d,):
+            c = np.broadcast_to(c, (len(groups), d))
+        elif c.shape != (len(groups), d):
+            raise ValueError(f"center must have shape ({d},) or ({len(groups)}, {d}), got "
+                             f"{c.shape}")
+    out = np.empty((len(groups), len(f)))
+    for g, rows in enumerate(groups):  # one pass per group (galaxies), not per particle
+        p, m = pos[rows], mass[rows]
+        centre = (m @ p) / m.sum() if center is None else c[g]
+        out[g] = _radii_of(p, m, centre, f)
+    return out[0] if uniq is None else out
+
+
+def nbody_energies(pos, vel, mass, *, G=1.0, softening=0.0, method="auto", theta=0.7,
+                   labels=None):
+    """Kinetic and potential energy and virial ratio of a self-gravitating set.
+
+    ``K = sum m |v|^2 / 2`` (in the frame given), ``W = sum m phi / 2`` with
+    the potential ``phi`` from :func:`slodpy.nbody.potential` (each pair
+    once), ``E = K + W``, and the virial ratio ``2 K_com / |W|`` with the
+    kinetic energy ``K_com`` in the centre-of-mass frame (1 in equilibrium).
+
+    Parameters
+    ----------
+    pos, vel : array_like, shape (n, d)
+        Positions and velocities (N-body units, or SI with ``G`` in SI).
+    mass : array_like, shape (n,), or float
+        Masses, > 0.
+    G, softening, method, theta :
+        Of :func:`slodpy.nbody.potential` (gravitational constant, Plummer
+        softening length, ``"auto"``/``"direct"``/``"barnes-hut"``, opening
+        angle). Use the softening the simulation used.
+    labels : array_like of int, shape (n,), optional
+        Also the virial ratio of each group on its own (its own potential,
+        its own centre-of-mass frame), in the order of ``numpy.unique``.
+
+    Returns
+    -------
+    dict
+        ``kinetic``, ``potential``, ``energy`` (energy units), ``virial_ratio``
+        (dimensionless; NaN when ``W`` is 0), and with ``labels``
+        ``virial_ratio_per_label`` (ndarray, shape (g,)).
+    """
+    from slodpy.nbody import potential
+
+    pos = V.as_points(pos, "pos")
+    n, d = pos.shape
+    vel = V.as_points(vel, "vel", d=d, n=n)
+    mass = V.as_masses(mass, "mass", n)
+
+    def parts(p, v, m):
+        kin = 0.5 * float(m @ np.einsum("ij,ij->i", v, v))
+        if len(p) < 2:
+            return kin, kin, 0.0
+        v_com = (m @ v) / m.sum()
+        u = v - v_com
+        kin_com = 0.5 * float(m @ np.einsum("ij,ij->i", u, u))
+        phi = potential(p, m, method=method, theta=theta, softening=softening, G=G)
+        return kin, kin_com, 0.5 * float(m @ phi)
+
+    kin, kin_com, pot = parts(pos, vel, mass)
+    out = {"kinetic": kin, "potential": pot, "energy": kin + pot,
+           "virial_ratio": 2.0 * kin_com / abs(pot) if pot != 0 else np.nan}
+    if labels is not None:
+        _, groups = _groups(labels, n)
+        q = np.empty(len(groups))
+        for g, rows in enumerate(groups):
+            _, kc, w = parts(pos[rows], vel[rows], mass[rows])
+            q[g] = 2.0 * kc / abs(w) if w != 0 else np.nan
+        out["virial_ratio_per_label"] = q
+    return out
+
+
+def virial_ratio(pos, vel, mass, *, G=1.0, softening=0.0, method="auto", theta=0.7):
+    """Virial ratio ``2 K / |W|`` in the centre-of-mass frame (1 in equilibrium).
+
+    See :func:`nbody_energies` for the definitions and parameters.
+
+    Returns
+    -------
+    float
+    """
+    return nbody_energies(pos, vel, mass, G=G, softening=softening, method=method,
+                          theta=theta)["virial_ratio"]
+
+
+def _rel(run, ref):
+    run, ref = np.asarray(run, dtype=np.float64), np.asarray(ref, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(ref != 0, np.abs(run - ref) / np.abs(ref),
+                        np.where(run == ref, 0.0, np.inf))
+
+
+def galaxy_error(ref_state, run_state, *, fractions=(0.1, 0.5, 0.9), labels_ref=None,
+                 labels_run=None, G=1.0, softening=0.0, method="auto", theta=0.7):
+    """Relative differences of a galaxy's global quantities, run against reference.
+
+    The quantities are the Lagrangian radii (:func:`lagrangian_radii`, of all
+    stars about their centre of mass, and of each group about its own when
+    labels are given), the virial ratio and the total energy
+    (:func:`nbody_energies`); each difference is ``|x_run - x_ref| / |x_ref|``.
+    Particles need not be matched: these are properties of the whole set.
+
+    Parameters
+    ----------
+    ref_state, run_state : tuple (pos, vel, mass)
+        Arrays of shape (n, d), (n, d), (n,) (and (m, d), (m, d), (m,)).
+    fractions : sequence of float
+        Mass fractions of the Lagrangian radii.
+    labels_ref, labels_run : array_like of int, optional
+        Group of each star of each state (both or neither), for example
+        ``ids >= n // 2`` for the galaxy scene's two spheres.
+    G, softening, method, theta :
+        See :func:`nbody_energies`.
+
+    Returns
+    -------
+    dict
+        ``lagrangian_rel`` (ndarray (k,), per fraction, all stars),
+        ``lagrangian_rel_per_label`` ((g, k), with labels),
+        ``lagrangian_rel_max`` (largest of all of those), ``virial_rel``,
+        ``energy_rel`` (dimensionless), and the values themselves:
+        ``lagrangian_ref``, ``lagrangian_run``, ``virial_ref``, ``virial_run``,
+        ``energy_ref``, ``energy_run``.
+    """
+    if (labels_ref is None) != (labels_run is None):
+        raise ValueError("give labels_ref and labels_run both, or neither")
+    f = _fractions(fractions)
+    out = {}
+    vals = {}
+    for key, state, lab in (("ref", ref_state, labels_ref), ("run", run_state, labels_run)):
+        try:
+            pos, vel, mass = state
+        except (TypeError, ValueError):
+            raise TypeError(f"{key}_state must be a tuple (pos, vel, mass)") from None
+        e = nbody_energies(pos, vel, mass, G=G, softening=softening, method=method, theta=theta)
+        r = lagrangian_radii(pos, mass, fractions=f)
+        rl = None if lab is None else lagrangian_radii(pos, mass, fractions=f, labels=lab)
+        vals[key] = (r, rl, e)
+    (ra, rla, ea), (rb, rlb, eb) = vals["ref"], vals["run"]
+    out["lagrangian_rel"] = _rel(rb, ra)
+    worst = float(out["lagrangian_rel"].max())
+    if rla is not None:
+        if rla.shape != rlb.shape:
+            raise ValueError(f"ref and run have different groups: {rla.shape[0]} and "
+                             f"{rlb.shape[0]}")
+        out["lagrangian_rel_per_label"] = _rel(rlb, rla)
+        worst = max(worst, float(out["lagrangian_rel_per_label"].max()))
+    out["lagrangian_rel_max"] = worst
+    out["virial_rel"] = float(_rel(eb["virial_ratio"], ea["virial_ratio"]))
+    out["energy_rel"] = float(_rel(eb["energy"], ea["energy"]))
+    out.update(lagrangian_ref=ra, lagrangian_run=rb, virial_ref=ea["virial_ratio"],
+               virial_run=eb["virial_ratio"], energy_ref=ea["energy"], energy_run=eb["energy"])
+    return out
+
+
+def _labels_for(labels, ids, name):
+    """Labels of the rows of a snapshot: ``labels(ids)`` or ``labels[ids]``."""
+    if labels is None:
+        return None
+    lab = labels(ids) if callable(labels) else np.asarray(labels)[ids]
+    return _labels_array(lab, len(ids))
+
+
+def galaxy_distance(ref, run, *, fractions=(0.1, 0.5, 0.9), labels=None, G=1.0,
+                    softening=0.0, method="auto", theta=0.7):
+    """:func:`galaxy_error` at every paired snapshot of two runs.
+
+    Parameters
+    ----------
+    ref, run : Log, path, mapping or list of mappings
+        See the module docstring (``pos``, ``vel``, ``mass``; ``ids`` for labels).
+    fractions : sequence of float
+    labels : callable or array_like of int, optional
+        The group of each particle by id: ``labels(ids)`` or ``labels[ids]``.
+        :func:`galaxy_labels` gives the galaxy scene's two spheres.
+    G, softening, method, theta :
+        See :func:`nbody_energies` (the scene's ``softening``).
+
+    Returns
+    -------
+    dict
+        ``lagrangian_rel_max`` (largest over snapshots, fractions and groups),
+        ``lagrangian_rel_final`` (largest over fractions and groups at the last
+        snapshot), ``lagrangian_rel_per_fraction_final`` (all stars, (k,)),
+        ``virial_rel_max``, ``virial_rel_final``, ``energy_rel_max``,
+        ``energy_rel_final``, and per-snapshot ``steps``, ``time``,
+        ``lagrangian_rel`` ((s, k), all stars), ``lagrangian_worst`` (s,),
+        ``lagrangian_ref``, ``lagrangian_run`` ((s, k)), ``virial_ref``,
+        ``virial_run``, ``energy_ref``, ``energy_run``, ``virial_rel``,
+        ``energy_rel`` ((s,)).
+    """
+    pairs = paired_snapshots(ref, run)
+    rows = []
+    for a, b in pairs:
+        state = []
+        for s, name in ((a, "ref"), (b, "run")):
+            p = _points(s, "pos", name)
+            v = _points(s, "vel", name)
+            state.append((p, v, _mass(s, len(p), name), _ids(s, len(p), name)))
+        (pa, va, ma, ia), (pb, vb, mb, ib) = state
+        _check_dims(pa, pb, a.step)
+        rows.append(galaxy_error((pa, va, ma), (pb, vb, mb), fractions=fractions,
+                                 labels_ref=_labels_for(labels, ia, "ref"),
+                                 labels_run=_labels_for(labels, ib, "run"), G=G,
+                                 softening=softening, method=method, theta=theta))
+    worst = np.array([r["lagrangian_rel_max"] for r in rows])
+    virial = np.array([r["virial_rel"] for r in rows])
+    energy = np.array([r["energy_rel"] for r in rows])
+    return {
+        "lagrangian_rel_max": float(worst.max()),
+        "lagrangian_rel_final": float(worst[-1]),
+        "lagrangian_rel_per_fraction_final": rows[-1]["lagrangian_rel"],
+        "virial_rel_max": float(virial.max()), "virial_rel_final": float(virial[-1]),
+        "energy_rel_max": float(energy.max()), "energy_rel_final": float(energy[-1]),
+        "steps": np.array([a.step for a, _ in pairs], dtype=np.int64),
+        "time": np.array([a.time for a, _ in pairs]),
+        "lagrangian_rel": np.array([r["lagrangian_rel"] for r in rows]),
+        "lagrangian_worst": worst,
+        "lagrangian_ref": np.array([r["lagrangian_ref"] for r in rows]),
+        "lagrangian_run": np.array([r["lagrangian_run"] for r in rows]),
+        "virial_ref": np.array([r["virial_ref"] for r in rows]),
+        "virial_run": np.array([r["virial_run"] for r in rows]),
+        "energy_ref": np.array([r["energy_ref"] for r in rows]),
+        "energy_run": np.array([r["energy_run"] for r in rows]),
+        "virial_rel": virial, "energy_rel": energy,
+    }
+
+
+def galaxy_labels(n):
+    """Labels by id of the galaxy scene's colliding pair: 0 for the first ``n // 2`` stars, else 1.
+
+    Parameters
+    ----------
+    n : int
+        Stars in the scene (``scenes.galaxy(n=...)``).
+
+    Returns
+    -------
+    callable
+        ``labels(ids) -> ndarray of int``, for :func:`galaxy_distance`.
+    """
+    half = V.integer(n, "n", minimum=0) // 2
+
+    def labels(ids):
+        return (np.asarray(ids) >= half).astype(np.int64)
+
+    return labels
+
+
+# -- smoke: height and width profile of a plume ----------------------------------------
+def _height_quantiles(q):
+    q = V._as_float_array(q, "height_quantiles", copy=True).ravel()
+    if q.size == 0 or np.any((q < 0) | (q > 1)) or not np.all(np.isfinite(q)):
+        raise ValueError(f"height_quantiles must be numbers in [0, 1], got {q.tolist()}")
+    return q
+
+
+def plume_profile(pos, *, height_quantiles=(0.1, 0.25, 0.5, 0.75, 0.9), height_edges=None,
+                  n_bins=10, min_count=10, up=-1):
+    """Height and width profile of a plume.
+
+    The *height profile* is the given quantiles of the particles' height
+    (coordinate ``up``). The *width profile* is, in each height bin, the
+    median horizontal distance of its particles from their horizontal
+    median point: the radius holding half the bin's particles, robust to a
+    few strays (for particles uniform in a disk of radius ``R`` it is
+    ``R / sqrt(2)``).
+
+    Parameters
+    ----------
+    pos : array_like, shape (n, d)
+        Positions (m), d = 2 or 3, n >= 1.
+    height_quantiles : sequence of float in [0, 1]
+    height_edges : array_like, shape (b + 1,), optional
+        Increasing edges (m) of the height bins. By default ``n_bins`` equal
+        bins over this sample's 1 % to 99 % height range.
+    n_bins : int, default 10
+        Height bins when ``height_edges`` is not given.
+    min_count : int, default 10
+        Bins with fewer particles get a NaN width.
+    up : int, default -1
+        The vertical axis.
+
+    Returns
+    -------
+    dict
+        ``heights`` (m, per quantile), ``quantiles``, ``edges`` (m),
+        ``width`` (m, per bin), ``count`` (particles per bin),
+        ``center`` (m, horizontal median per bin, shape (b, d - 1)).
+    """
+    pos = V.as_points(pos, "pos")
+    n, d = pos.shape
+    if n == 0:
+        raise ValueError("pos must hold at least one particle")
+    up = V.integer(up, "up")
+    if not -d <= up < d:
+        raise ValueError(f"up must be an axis of the {d}-D positions, got {up}")
+    up %= d
+    q = _height_quantiles(height_quantiles)
+    min_count = V.integer(min_count, "min_count", minimum=1)
+    z = pos[:, up]
+    horiz = np.delete(pos, up, axis=1)
+    if height_edges is None:
+        n_bins = V.integer(n_bins, "n_bins", minimum=1)
+        lo, hi = np.quantile(z, [0.01, 0.99])
+        if not hi > lo:
+            lo, hi = lo - 0.5, hi + 0.5
+        edges = np.linspace(lo, hi, n_bins + 1)
+    else:
+        edges = V._as_float_array(height_edges, "height_edges", copy=True).ravel()
+        V.check_finite(edges, "height_edges")
+        if edges.size < 2 or np.any(np.diff(edges) <= 0):
+            raise ValueError("height_edges must be at least two increasing heights")
+    nb = len(edges) - 1
+    b = np.searchsorted(edges, z, side="right") - 1
+    inside = (b >= 0) & (b < nb)
+    b, hz = b[inside], horiz[inside]
+    order = np.argsort(b, kind="stable")
+    b, hz = b[order], hz[order]
+    cuts = np.searchsorted(b, np.arange(nb + 1))
+    width = np.full(nb, np.nan)
+    center = np.full((nb, d - 1), np.nan)
+    count = np.diff(cuts)
+    for k in range(nb):  # one pass per height bin, over that bin's particles
+        if count[k] < min_count:
+            continue
+        h = hz[cuts[k]:cuts[k + 1]]
+        c = np.median(h, axis=0)
+        center[k] = c
+        width[k] = float(np.median(np.linalg.norm(h - c, axis=1)))
+    return {"heights": np.quantile(z, q), "quantiles": q, "edges": edges, "width": width,
+            "count": count, "center": center}
+
+
+def plume_error(pos_ref, pos_run, *, height_quantiles=(0.1, 0.25, 0.5, 0.75, 0.9), n_bins=10,
+                min_count=10, up=-1):
+    """Differences of a run's plume profile from the reference's (:func:`plume_profile`).
+
+    Both profiles use the reference's height bins. The height error of
+    quantile ``q`` is ``|h_q(run) - h_q(ref)| / H``, with ``H`` the
+    reference's 1 % to 99 % height range; the width error is the relative
+    difference ``|w(run) - w(ref)| / w(ref)`` per bin, averaged over the bins
+    with a width in both, weighted by the reference's particles per bin.
+
+    Parameters
+    ----------
+    pos_ref, pos_run : array_like, shape (n, d), (m, d)
+        Positions (m).
+    height_quantiles, n_bins, min_count, up
+        See :func:`plume_profile`.
+
+    Returns
+    -------
+    dict
+        ``height_rel`` (per quantile), ``height_rel_max``, ``width_rel``
+        (per bin, NaN where missing), ``width_rel_mean`` (weighted mean),
+        ``width_rel_max``, and the two profiles ``profile_ref``,
+        ``profile_run``.
+    """
+    a = plume_profile(pos_ref, height_quantiles=height_quantiles, n_bins=n_bins,
+                      min_count=min_count, up=up)
+    d = a["center"].shape[1] + 1
+    pb = V.as_points(pos_run, "pos_run", d=d)
+    if len(pb) == 0:
+        nb = len(a["width"])
+        return {"height_rel": np.full(len(a["heights"]), np.inf), "height_rel_max": np.inf,
+                "width_rel": np.full(nb, np.nan), "width_rel_mean": np.nan,
+                "width_rel_max": np.nan, "profile_ref": a, "profile_run": None}
+    b = plume_profile(pb, height_quantiles=height_quantiles, height_edges=a["edges"],
+                      min_count=min_count, up=up)
+    span = float(a["edges"][-1] - a["edges"][0])
+    height_rel = np.abs(b["heights"] - a["heights"]) / span
+    w_rel = np.abs(b["width"] - a["width"]) / a["width"]
+    ok = np.isfinite(w_rel)
+    w_mean = float(np.average(w_rel[ok], weights=a["count"][ok])) if ok.any() else np.nan
+    return {"height_rel": height_rel, "height_rel_max": float(height_rel.max()),
+            "width_rel": w_rel, "width_rel_mean": w_mean,
+            "width_rel_max": float(w_rel[ok].max()) if ok.any() else np.nan,
+            "profile_ref": a, "profile_run": b}
+
+
+def plume_distance(ref, run, *, height_quantiles=(0.1, 0.25, 0.5, 0.75, 0.9), n_bins=10,
+                   min_count=10, up=-1):
+    """:func:`plume_error` at every paired snapshot of two runs.
+
+    Parameters
+    ----------
+    ref, run : Log, path, mapping or list of mappings
+        See the module docstring.
+    height_quantiles, n_bins, min_count, up
+        See :func:`plume_profile`.
+
+    Returns
+    -------
+    dict
+        ``height_rel_max``, ``height_rel_final`` (largest over quantiles,
+        over the snapshots and at the last), ``width_rel_mean`` (mean over
+        snapshots), ``width_rel_final``, and per-snapshot ``steps``,
+        ``time``, ``height_rel`` ((s, k)), ``width_rel_per_snapshot`` (s,).
+    """
+    pairs = paired_snapshots(ref, run)
+    h, w, steps, times = [], [], [], []
+    for a, b in pairs:
+        pa = _points(a, "pos", "ref")
+        pb = _points(b, "pos", "run")
+        if len(pa) == 0:
+            continue  # nothing to profile yet (an emitting scene's first steps)
+        _check_dims(pa, pb, a.step)
+        r = plume_error(pa, pb, height_quantiles=height_quantiles, n_bins=n_bins,
+                        min_count=min_count, up=up)
+        h.append(r["height_rel"])
+        w.append(r["width_rel_mean"])
+        steps.append(a.step)
+        times.append(a.time)
+    if not h:
+        raise ValueError("the reference has no particles at any paired snapshot")
+    h, w = np.array(h), np.array(w)
+    hm = h.max(axis=1)
+    return {"height_rel_max": float(hm.max()), "height_rel_final": float(hm[-1]),
+            "width_rel_mean": float(np.nanmean(w)) if np.isfinite(w).any() else np.nan,
+            "width_rel_final": float(w[-1]),
+            "steps": np.array(steps, dtype=np.int64), "time": np.array(times),
+            "height_rel": h, "width_rel_per_snapshot": w}
+
+
+# -- fountain: where the drops land ------------------------------------------------------
+def landed(pos, *, ground=0.0, tol=0.05, up=-1):
+    """Which particles lie on the ground (within ``tol`` of its height).
+
+    Parameters
+    ----------
+    pos : array_like, shape (n, d)
+        Positions (m).
+    ground : float or callable
+        Ground height (m), or a function of the horizontal positions
+        ``(n, d - 1) -> (n,)`` such as :meth:`slodpy.HeightField.height`.
+    tol : float
+        Half-thickness (m) of the layer counted as landed, > 0.
+    up : int
+        The vertical axis.
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+    """
+    pos = _array_points(pos, "pos")
+    tol = V.positive(tol, "tol")
+    n, d = pos.shape
+    up = V.integer(up, "up") % d
+    if n == 0:
+        return np.zeros(0, dtype=bool)
+    if callable(ground):
+        h = np.asarray(ground(np.delete(pos, up, axis=1)), dtype=np.float64)
+        if h.shape != (n,):
+            raise ValueError(f"ground(horiz) must return shape ({n},), got {h.shape}")
+    else:
+        h = V.real(ground, "ground")
+    return np.abs(pos[:, up] - h) <= tol
+
+
+def landing_error(pos_ref, pos_run, *, ground=0.0, tol=0.05, up=-1, bins=(8, 16, 32),
+                  quantiles=(0.01, 0.99), max_samples=2000, seed=0):
+    """Distance between the landing (splash) patterns of two particle sets.
+
+    The landed particles of each set (:func:`landed`) give a sample of
+    horizontal positions. Three distances between the samples are returned:
+    the multi-scale density L1 on the reference sample's robust extent
+    (:func:`density_l1`; bounded, and blind to a few far outliers), the
+    energy distance (:func:`energy_distance_nd`) and the mean 1-D
+    Wasserstein-1 distance of the marginals; plus the fraction of the
+    particles that landed in each set (a run whose drops fall through the
+    ground lands fewer).
+
+    Parameters
+    ----------
+    pos_ref, pos_run : array_like, shape (n, d), (m, d)
+        Positions (m), d = 2 or 3.
+    ground, tol, up
+        See :func:`landed`.
+    bins, quantiles
+        Of the density L1 (:func:`density_l1`).
+    max_samples, seed
+        See :func:`energy_distance_nd`.
+
+    Returns
+    -------
+    dict
+        ``density_l1`` (mean over scales, in [0, 2]), ``density_l1_per_scale``,
+        ``energy`` (m), ``wasserstein`` (m), ``wasserstein_per_axis`` (m),
+        ``n_ref``, ``n_run`` (landed counts), ``landed_fraction_ref``,
+        ``landed_fraction_run``. Distances are NaN when either sample is
+        empty (the density L1 is then 2 if only one is empty).
+    """
+    from scipy.stats import wasserstein_distance
+
+    pa = V.as_points(pos_ref, "pos_ref")
+    pb = V.as_points(pos_run, "pos_run", d=pa.shape[1])
+    d = pa.shape[1]
+    up = V.integer(up, "up") % d
+    xa = np.delete(pa[landed(pa, ground=ground, tol=tol, up=up)], up, axis=1)
+    xb = np.delete(pb[landed(pb, ground=ground, tol=tol, up=up)], up, axis=1)
+    out = {"n_ref": len(xa), "n_run": len(xb),
+           "landed_fraction_ref": len(xa) / len(pa) if len(pa) else np.nan,
+           "landed_fraction_run": len(xb) / len(pb) if len(pb) else np.nan}
+    dl = density_l1(xa, xb, bins=bins, quantiles=quantiles)
+    out.update(density_l1=dl["mean"], density_l1_per_scale=dl["per_scale"])
+    if len(xa) == 0 or len(xb) == 0:
+        out.update(energy=np.nan, wasserstein=np.nan, wasserstein_per_axis=np.full(d - 1, np.nan))
+        return out
+    per_axis = np.array([wasserstein_distance(xa[:, i], xb[:, i]) for i in range(d - 1)])
+    out.update(energy=energy_distance_nd(xa, xb, max_samples=max_samples, seed=seed),
+               wasserstein=float(per_axis.mean()), wasserstein_per_axis=per_axis)
     return out

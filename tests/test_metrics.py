@@ -39,7 +39,8 @@ def _shifted(snaps, shift, dv=None):
 def test_identical_runs_give_zero_everywhere(rng):
     a = _cloud(rng)
     c = M.compare(a, [dict(s) for s in a], g=9.81)
-    for key in ("pos_rms", "pos_max", "density_l1", "density_l1_final", "landing_energy",
+    for key in ("pos_rms", "pos_max", "density_l1", "density_l1_final", "density_l1_ms",
+                "density_l1_ms_final", "landing_energy",
                 "landing_wasserstein", "com_max", "com_rms", "momentum_drift", "energy_drift"):
         assert c[key] == 0.0, key
     assert c["matched_fraction"] == 1.0
@@ -254,3 +255,317 @@ def test_default_density_grid_does_not_measure_sampling_noise(rng):
     b = _snap(rng.normal(size=(2000, 3)), ids=np.arange(2000) + 5000)
     assert M.density_distance(a, b)["mean"] < 0.5
     assert M.density_distance(a, b, bins=64)["mean"] > 1.5  # a grid too fine for n
+
+
+# == robust, multi-scale density ==================================================
+def _quantile_points(n):
+    """n deterministic points whose empirical CDF follows the standard normal to 1/n."""
+    from scipy.stats import norm
+
+    return norm.ppf((np.arange(n) + 0.5) / n)
+
+
+def _binned_gaussian_l1(edges, shift):
+    """Exact L1 of N(0, 1) against N(shift, 1) binned on ``edges``, border cells included."""
+    from scipy.stats import norm
+
+    cdf_a = np.concatenate([[0.0], norm.cdf(edges), [1.0]])
+    cdf_b = np.concatenate([[0.0], norm.cdf(edges - shift), [1.0]])
+    return float(np.abs(np.diff(cdf_a) - np.diff(cdf_b)).sum())
+
+
+def test_density_l1_of_identical_and_disjoint_sets(rng):
+    a = rng.normal(size=(3000, 3))
+    r = M.density_l1(a, a[rng.permutation(3000)])
+    np.testing.assert_array_equal(r["per_scale"], 0.0)
+    assert r["mean"] == 0.0 and len(r["per_scale"]) == 3
+    # disjoint inside the box, and a run that left the box entirely (border cells)
+    b = rng.uniform(0, 1, size=(2000, 3))
+    ext = [[0, 0, 0], [2, 1, 1]]
+    r = M.density_l1(b, b + [1.0, 0, 0], bins=(2, 4, 8), extent=ext)
+    np.testing.assert_allclose(r["per_scale"], 2.0)
+    r = M.density_l1(a, a + 100.0)
+    np.testing.assert_allclose(r["per_scale"], 2.0)
+    np.testing.assert_allclose(r["border_per_scale"], 1.0 + r["outside_ref"])
+    assert r["outside_run"] == 1.0
+
+
+def test_density_l1_of_a_shifted_gaussian_matches_the_analytic_value():
+    x = _quantile_points(100_000)
+    for shift in (0.25, 0.5, 1.5):
+        r = M.density_l1(x, x + shift, bins=(8, 32, 256))
+        lo, hi = r["extent"][:, 0]
+        for b, val in zip(r["bins"], r["per_scale"], strict=True):
+            # the quasi-sample's counts are within one of n times the exact bin mass
+            want = _binned_gaussian_l1(np.linspace(lo, hi, b + 1), shift)
+            assert val == pytest.approx(want, abs=2 * (b + 2) / len(x))
+        # fine bins converge to the continuous L1 of two unit Gaussians, 2 erf(s / 2 sqrt 2)
+        from scipy.special import erf
+
+        assert r["per_scale"][-1] == pytest.approx(2 * erf(shift / (2 * np.sqrt(2))), rel=0.01)
+
+
+def test_density_l1_in_3d_factorises_over_a_shift_along_one_axis():
+    # a product grid of quantile points: histograms are products, so the 3-D L1 of a
+    # shift along x is the 1-D L1 of the x marginal
+    x = _quantile_points(4000)
+    yz = _quantile_points(6)
+    grid = np.stack(np.meshgrid(x, yz, yz, indexing="ij"), axis=-1).reshape(-1, 3)
+    r = M.density_l1(grid, grid + [0.5, 0, 0], bins=(8, 16))
+    lo, hi = r["extent"][:, 0]
+    for b, val in zip(r["bins"], r["per_scale"], strict=True):
+        want = _binned_gaussian_l1(np.linspace(lo, hi, b + 1), 0.5)
+        assert val == pytest.approx(want, abs=2 * (b + 2) / len(x))
+
+
+def test_robust_extent_ignores_a_few_outliers(rng):
+    a = rng.normal(size=(20_000, 3))
+    strays = np.vstack([a, np.full((20, 3), 1e6), np.full((20, 3), -3e5)])
+    # 0.2 % strays move each quantile by 0.2 % of the mass: a few hundredths of a sigma
+    # at the 1 % tail, where the bounding box moves by 1e6
+    np.testing.assert_allclose(M.robust_extent(strays), M.robust_extent(a), atol=0.1)
+    # the bounding box grows to the strays and the old density distance goes blind to a
+    # real shift; the robust extent still sees it
+    run = strays + [0.5, 0, 0]
+    blind = M.density_distance(_snap(strays), _snap(run), bins=8, extent="bbox")["mean"]
+    seen = M.density_distance(_snap(strays), _snap(run), bins=8)["mean"]
+    assert blind < 0.02 < 0.25 < seen
+    assert M.density_l1(strays, run, bins=8)["mean"] == pytest.approx(seen)
+
+
+def test_mass_leaving_the_box_is_counted_in_the_border(rng):
+    a = rng.uniform(-1, 1, size=(10_000, 3))
+    b = a.copy()
+    b[:1000] = 50.0  # a tenth of the mass flies far away, in one direction
+    r = M.density_l1(a, b)
+    np.testing.assert_allclose(r["per_scale"], 0.2, atol=1e-12)
+    np.testing.assert_allclose(r["border_per_scale"], 0.1, atol=1e-12)
+    assert r["outside_ref"] == 0.0 and r["outside_run"] == pytest.approx(0.1)
+    # the scene's own domain given by the caller
+    r = M.density_l1(a, b, bins=4, extent=[[-2, -2, -2], [2, 2, 2]])
+    assert r["per_scale"][0] == pytest.approx(0.2)
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**31), st.integers(-4, 4), st.floats(0.0, 2.0))
+def test_density_l1_is_bounded_and_scale_free(seed, k, shift):
+    r = np.random.default_rng(seed)
+    a = r.normal(size=(500, 3))
+    b = r.normal(size=(400, 3)) + [shift, 0, 0]
+    base = M.density_l1(a, b, bins=(4, 8))
+    assert np.all((base["per_scale"] >= 0) & (base["per_scale"] <= 2 + 1e-12))
+    # scaling both sets by a power of two is exact, and the robust box scales with them
+    scaled = M.density_l1(a * 2.0**k, b * 2.0**k, bins=(4, 8))
+    np.testing.assert_array_equal(scaled["per_scale"], base["per_scale"])
+
+
+def test_robust_density_distance_of_logs(rng):
+    a = _cloud(rng, n=2000)
+    r = M.robust_density_distance(a, _shifted(a, 0.0))
+    assert r["mean"] == 0.0 and r["final"] == 0.0
+    r = M.robust_density_distance(a, _shifted(a, [0.5, 0, 0]), bins=(4, 8))
+    assert r["per_snapshot"].shape == (3, 2)
+    want = [M.density_l1(s["pos"], s["pos"] + [0.5, 0, 0], bins=(4, 8))["per_scale"] for s in a]
+    np.testing.assert_allclose(r["per_snapshot"], want)
+    assert r["final"] == pytest.approx(np.mean(want[-1]))
+
+
+# == galaxy ============================================================================
+def _uniform_ball(n, radius, rng):
+    """n points whose radii are exactly R ((i + 1/2) / n)^(1/3), mirrored so the CoM is 0."""
+    half = n // 2
+    r = radius * ((np.arange(n) + 0.5) / n) ** (1 / 3)
+    u = rng.normal(size=(half, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    u = np.vstack([u, -u])
+    order = np.concatenate([np.arange(0, n, 2), np.arange(1, n, 2)])
+    pos = np.empty((n, 3))
+    pos[order] = u * r[order][:, None]
+    return pos
+
+
+def test_lagrangian_radii_of_a_uniform_ball(rng):
+    pos = _uniform_ball(4000, 2.0, rng)
+    f = np.array([0.1, 0.5, 0.9])
+    np.testing.assert_allclose(M.lagrangian_radii(pos, fractions=f), 2.0 * f ** (1 / 3),
+                               rtol=1e-3)
+    # two balls far apart, labelled: each about its own centre
+    other = _uniform_ball(2000, 0.5, rng) + [100.0, 0, 0]
+    both = np.vstack([pos, other])
+    lab = np.r_[np.zeros(4000, int), np.ones(2000, int)]
+    radii = M.lagrangian_radii(both, fractions=f, labels=lab)
+    np.testing.assert_allclose(radii, [2.0 * f ** (1 / 3), 0.5 * f ** (1 / 3)], rtol=2e-3)
+    # a particle of mass 2 counts as two coincident particles of mass 1
+    m = np.ones(4000)
+    m[::2] = 2.0
+    doubled = np.vstack([pos, pos[::2]])
+    np.testing.assert_allclose(M.lagrangian_radii(pos, m, fractions=f),
+                               M.lagrangian_radii(doubled, fractions=f), rtol=1e-3)
+
+
+def test_lagrangian_radii_of_a_plummer_sphere():
+    # analytic: r = a / sqrt(x^(-2/3) - 1), x = 0.999 f (the sampler cuts the outer 0.1 %)
+    pos, _, mass = slodpy.nbody.plummer_sphere(20_000, a=1.0, seed=3)
+    f = np.array([0.1, 0.5, 0.9])
+    x = 0.999 * f
+    want = 1.0 / np.sqrt(x ** (-2 / 3) - 1)
+    np.testing.assert_allclose(M.lagrangian_radii(pos, mass, fractions=f), want, rtol=0.03)
+
+
+def test_virial_ratio_of_a_plummer_sample_is_near_one():
+    pos, vel, mass = slodpy.nbody.plummer_sphere(3000, seed=5)
+    e = M.nbody_energies(pos, vel, mass, method="direct")
+    assert e["virial_ratio"] == pytest.approx(1.0, abs=0.06)
+    assert e["energy"] == pytest.approx(slodpy.nbody.total_energy(pos, vel, mass), rel=1e-12)
+    # a bulk velocity adds kinetic energy but not to the virial ratio (CoM frame)
+    moving = M.nbody_energies(pos, vel + [3.0, 0, 0], mass, method="direct")
+    assert moving["virial_ratio"] == pytest.approx(e["virial_ratio"], rel=1e-10)
+    assert moving["kinetic"] == pytest.approx(e["kinetic"] + 0.5 * 9.0, rel=1e-10)
+
+
+def test_virial_ratio_of_two_bodies():
+    pos = [[-1.0, 0, 0], [1.0, 0, 0]]
+    vel = [[0, 0.3, 0], [0, -0.3, 0]]
+    # K = 2 * 0.3^2 / 2 = 0.09, W = -G m m / r = -0.5 (G = 1, r = 2)
+    e = M.nbody_energies(pos, vel, [1.0, 1.0], G=1.0, method="direct", labels=[0, 1])
+    assert e["virial_ratio"] == pytest.approx(2 * 0.09 / 0.5)
+    assert e["energy"] == pytest.approx(0.09 - 0.5)
+    assert np.all(np.isnan(e["virial_ratio_per_label"]))  # a lone body has no potential
+    soft = M.virial_ratio(pos, vel, [1.0, 1.0], softening=1.0, method="direct")
+    assert soft == pytest.approx(2 * 0.09 / (1 / np.sqrt(5.0)))
+
+
+def test_galaxy_error_of_a_known_expansion():
+    pos, vel, mass = slodpy.nbody.plummer_sphere(2000, seed=2)
+    same = M.galaxy_error((pos, vel, mass), (pos, vel, mass), method="direct")
+    assert same["lagrangian_rel_max"] == 0 and same["virial_rel"] == 0
+    assert same["energy_rel"] == 0
+    # every star 1 % further out: radii +1 %, |W| / 1.01 (no softening), K unchanged
+    r = M.galaxy_error((pos, vel, mass), (pos * 1.01, vel, mass), method="direct")
+    np.testing.assert_allclose(r["lagrangian_rel"], 0.01, rtol=1e-9)
+    assert r["virial_rel"] == pytest.approx(0.01, rel=1e-9)
+    e = M.nbody_energies(pos, vel, mass, method="direct")
+    want = abs(e["potential"] / 1.01 - e["potential"]) / abs(e["energy"])
+    assert r["energy_rel"] == pytest.approx(want, rel=1e-9)
+    with pytest.raises(ValueError, match="both, or neither"):
+        M.galaxy_error((pos, vel, mass), (pos, vel, mass), labels_ref=np.zeros(2000, int))
+
+
+def test_galaxy_distance_by_label_from_snapshots():
+    sim = slodpy.scenes.build("galaxy", n=600, method="direct")
+    p = sim.particles
+    ref = [_snap(p.pos.copy(), p.vel.copy(), p.ids.copy(), p.mass.copy(), step=0)]
+    run = [_snap(p.pos[::-1] * 1.0, p.vel[::-1], p.ids[::-1], p.mass[::-1], step=0)]
+    lab = M.galaxy_labels(600)
+    r = M.galaxy_distance(ref, run, labels=lab, softening=0.05, method="direct")
+    assert r["lagrangian_rel_max"] == pytest.approx(0, abs=1e-12)
+    assert r["energy_rel_max"] == pytest.approx(0, abs=1e-12)
+    # the second galaxy puffed up by 2 % about its centre: its radii move by 2 %, the first's not
+    run2 = dict(ref[0])
+    pos = run2["pos"].copy()
+    second = lab(run2["ids"]) == 1
+    c = pos[second].mean(axis=0)
+    pos[second] = c + 1.02 * (pos[second] - c)
+    run2["pos"] = pos
+    r = M.galaxy_distance(ref, [run2], labels=lab, softening=0.05, method="direct")
+    per = M.galaxy_error((ref[0]["pos"], ref[0]["vel"], ref[0]["mass"]),
+                         (pos, run2["vel"], run2["mass"]), labels_ref=lab(ref[0]["ids"]),
+                         labels_run=lab(run2["ids"]), softening=0.05, method="direct")
+    np.testing.assert_allclose(per["lagrangian_rel_per_label"][1], 0.02, rtol=1e-9)
+    np.testing.assert_allclose(per["lagrangian_rel_per_label"][0], 0.0, atol=1e-12)
+    assert r["lagrangian_rel_max"] == pytest.approx(0.02, rel=1e-9)
+
+
+# == smoke plume =======================================================================
+def _cylinder(n, radius, height, rng):
+    r = radius * np.sqrt(rng.uniform(size=n))
+    phi = rng.uniform(0, 2 * np.pi, n)
+    return np.column_stack([r * np.cos(phi), r * np.sin(phi), rng.uniform(0, height, n)])
+
+
+def test_plume_profile_of_a_uniform_cylinder(rng):
+    pos = _cylinder(40_000, 0.8, 5.0, rng)
+    prof = M.plume_profile(pos, n_bins=5)
+    np.testing.assert_allclose(prof["heights"], 5.0 * prof["quantiles"], atol=0.05)
+    np.testing.assert_allclose(prof["width"], 0.8 / np.sqrt(2), rtol=0.03)
+    assert prof["count"].sum() == pytest.approx(0.98 * 40_000, rel=0.01)
+
+
+def test_plume_error_of_known_changes(rng):
+    pos = _cylinder(20_000, 0.8, 5.0, rng)
+    same = M.plume_error(pos, pos[::-1])
+    assert same["height_rel_max"] == 0.0 and same["width_rel_mean"] == 0.0
+    wide = pos * [2.0, 2.0, 1.0]  # twice as wide, same heights
+    r = M.plume_error(pos, wide)
+    np.testing.assert_allclose(r["width_rel"], 1.0, rtol=1e-12)
+    assert r["height_rel_max"] == 0.0
+    up = pos + [0, 0, 0.3]
+    r = M.plume_error(pos, up)
+    span = r["profile_ref"]["edges"][-1] - r["profile_ref"]["edges"][0]
+    np.testing.assert_allclose(r["height_rel"], 0.3 / span, rtol=1e-9)
+    d = M.plume_distance([_snap(pos, step=3)], [_snap(wide, step=3)])
+    assert d["width_rel_final"] == pytest.approx(1.0) and d["height_rel_final"] == 0.0
+
+
+# == fountain landing ==================================================================
+def test_landing_error_on_uneven_ground(rng):
+    def ground(xy):
+        return 0.1 * np.sin(xy[:, 0])
+
+    xy = rng.normal(size=(3000, 2))
+    on = np.column_stack([xy, ground(xy)])
+    air = rng.normal(size=(1000, 3)) + [0, 0, 3]
+    a = np.vstack([on, air])
+    b = np.vstack([np.column_stack([xy + [0.4, 0], ground(xy + [0.4, 0])]), air])
+    r = M.landing_error(a, b, ground=ground, tol=1e-6)
+    assert r["n_ref"] == r["n_run"] == 3000 and r["landed_fraction_ref"] == 0.75
+    np.testing.assert_allclose(r["wasserstein_per_axis"], [0.4, 0.0], atol=1e-12)
+    assert r["density_l1"] > 0.1
+    # the log-level form accepts the same callable ground
+    ld = M.landing_distance(_snap(a), _snap(b), ground=ground, tol=1e-6)
+    np.testing.assert_allclose(ld["wasserstein_per_axis"], [0.4, 0.0], atol=1e-12)
+    # a few far strays on the ground barely move the robust density distance
+    strays = np.vstack([on, [[500.0, 0, ground(np.array([[500.0, 0]]))[0]]] * 10])
+    r = M.landing_error(on, strays, ground=ground, tol=1e-6)
+    assert r["density_l1"] < 0.01
+    # drops that fell through the ground (no collider) are not landed
+    r = M.landing_error(a, a - [0, 0, 1.0], ground=ground, tol=1e-6)
+    assert r["n_run"] == 0 and np.isnan(r["energy"]) and r["density_l1"] == 2.0
+
+
+def test_new_metrics_name_bad_input(rng):
+    a = rng.normal(size=(50, 3))
+    with pytest.raises(ValueError, match="quantiles"):
+        M.robust_extent(a, quantiles=(0.9, 0.1))
+    with pytest.raises(ValueError, match="pad"):
+        M.robust_extent(a, pad=-1)
+    with pytest.raises(ValueError, match="at least one point"):
+        M.robust_extent(np.zeros((0, 3)))
+    with pytest.raises(ValueError, match="bins"):
+        M.density_l1(a, a, bins=(8, 0))
+    with pytest.raises(ValueError, match="pos_run"):
+        M.density_l1(a, a[:, :2])
+    with pytest.raises(ValueError, match="must be finite"):
+        M.density_l1(a, np.full((3, 3), np.nan))
+    with pytest.raises(ValueError, match="extent"):
+        M.density_distance(_snap(a), _snap(a), extent="sky")
+    with pytest.raises(ValueError, match="fractions"):
+        M.lagrangian_radii(a, fractions=(0.5, 1.0))
+    with pytest.raises(ValueError, match="labels"):
+        M.lagrangian_radii(a, labels=np.zeros(3, int))
+    with pytest.raises(ValueError, match="center"):
+        M.lagrangian_radii(a, center=[0, 0])
+    with pytest.raises(ValueError, match="mass"):
+        M.nbody_energies(a, a, -1.0)
+    with pytest.raises(TypeError, match="ref_state"):
+        M.galaxy_error(a, (a, a, 1.0))
+    with pytest.raises(ValueError, match="height_quantiles"):
+        M.plume_profile(a, height_quantiles=(0.5, 2.0))
+    with pytest.raises(ValueError, match="height_edges"):
+        M.plume_profile(a, height_edges=[1.0, 0.0])
+    with pytest.raises(ValueError, match="up"):
+        M.plume_profile(a, up=3)
+    with pytest.raises(ValueError, match="ground"):
+        M.landed(a, ground=lambda xy: np.zeros(2))
+    with pytest.raises(ValueError, match="tol"):
+        M.landing_error(a, a, tol=0)
