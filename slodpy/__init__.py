@@ -6,7 +6,7 @@ physically based hybrid subdivision, the dynamics engine steps only the
 clusters' centres of mass, and every member follows its cluster.
 """
 
-from slodpy import figures, metrics, nbody, scenes, slod
+from slodpy import baselines, figures, metrics, nbody, scenes, slod
 from slodpy.camera import Camera, CameraPath
 from slodpy.colliders import Collider, Cone, HeightField, Plane, Sphere
 from slodpy.emitters import BoxEmitter, ConeEmitter, DiskEmitter, Emitter, PointEmitter
@@ -54,6 +54,7 @@ __all__ = [
     "Vortex",
     "Wind",
     "__version__",
+    "baselines",
     "figures",
     "metrics",
     "nbody",

@@ -3,6 +3,7 @@ py.install_sources(
     '__init__.py',
     '__main__.py',
     '_validate.py',
+    'baselines.py',
     'camera.py',
     'cli.py',
     'colliders.py',
