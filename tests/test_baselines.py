@@ -161,3 +161,15 @@ def test_bad_input_is_named():
         B.table(ref, {"a": ref}, metrics=["beauty"])
     with pytest.raises(TypeError, match="runs"):
         B.table(ref, [])
+
+
+def test_baselines_do_not_depend_on_the_thread_count():
+    # above the threading grain (2 x 32768 bodies), so a second thread really runs
+    kw = {"n": 70_000, "prefill": True}
+    for kind in ("ballistic", "frozen"):
+        one = B.run("fountain", kind, 3, [3], workers=1, **kw)[0]
+        two = B.run("fountain", kind, 3, [3], workers=2, **kw)[0]
+        assert len(one["ids"]) > 65_536
+        np.testing.assert_array_equal(one["ids"], two["ids"])
+        np.testing.assert_array_equal(one["pos"], two["pos"])
+        np.testing.assert_array_equal(one["vel"], two["vel"])

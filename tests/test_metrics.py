@@ -569,3 +569,18 @@ def test_new_metrics_name_bad_input(rng):
         M.landed(a, ground=lambda xy: np.zeros(2))
     with pytest.raises(ValueError, match="tol"):
         M.landing_error(a, a, tol=0)
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**31), st.floats(-10, 10), st.floats(0, 2 * np.pi))
+def test_lagrangian_radii_are_invariant_and_ordered(seed, shift, angle):
+    r = np.random.default_rng(seed)
+    pos = r.normal(size=(300, 3))
+    mass = r.uniform(0.5, 2.0, 300)
+    f = (0.1, 0.25, 0.5, 0.75, 0.9)
+    base = M.lagrangian_radii(pos, mass, fractions=f)
+    assert np.all(np.diff(base) >= 0)
+    c, s = np.cos(angle), np.sin(angle)
+    rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    moved = pos @ rot.T + shift
+    np.testing.assert_allclose(M.lagrangian_radii(moved, mass, fractions=f), base, rtol=1e-9)
