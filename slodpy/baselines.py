@@ -336,8 +336,12 @@ def _m_galaxy(ref, run, opts):
                           labels=opts.get("labels"), G=opts.get("G", 1.0),
                           softening=opts.get("softening", 0.0),
                           method=opts.get("method", "auto"), theta=opts.get("theta", 0.7))
+    per_label = r["lagrangian_rel_per_label_final"]
     return {"lagrangian_rel": r["lagrangian_rel_final"],
             "lagrangian_rel_max": r["lagrangian_rel_max"],
+            "lagrangian_rel_all": float(np.max(r["lagrangian_rel_per_fraction_final"])),
+            "lagrangian_rel_galaxies": math.nan if per_label is None
+            else float(np.max(per_label)),
             "virial_rel": r["virial_rel_final"], "energy_rel": r["energy_rel_final"]}
 
 
@@ -470,7 +474,10 @@ def table(reference, runs, metrics=None, *, scene=None, options=None, progress=N
         floor); ``density_l1`` (at the last snapshot, mean over scales),
         ``density_l1_mean`` (over snapshots), ``density_l1_b<bins>``;
         ``lagrangian_rel`` (worst over fractions and galaxies, last
-        snapshot), ``lagrangian_rel_max`` (over time), ``virial_rel``,
+        snapshot), ``lagrangian_rel_max`` (the same, worst over time),
+        ``lagrangian_rel_all`` (all stars about their common centre, last
+        snapshot), ``lagrangian_rel_galaxies`` (each galaxy about its own
+        centre, last snapshot; NaN without labels), ``virial_rel``,
         ``energy_rel``; ``plume_height_rel``, ``plume_width_rel``;
         ``landing_l1``, ``landing_wasserstein`` (m), ``landed_fraction_diff``.
     """

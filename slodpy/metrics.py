@@ -1379,7 +1379,9 @@ def galaxy_distance(ref, run, *, fractions=(0.1, 0.5, 0.9), labels=None, G=1.0,
     dict
         ``lagrangian_rel_max`` (largest over snapshots, fractions and groups),
         ``lagrangian_rel_final`` (largest over fractions and groups at the last
-        snapshot), ``lagrangian_rel_per_fraction_final`` (all stars, (k,)),
+        snapshot), ``lagrangian_rel_per_fraction_final`` (all stars about
+        their common centre, (k,)), ``lagrangian_rel_per_label_final``
+        ((g, k), each group about its own centre; None without labels),
         ``virial_rel_max``, ``virial_rel_final``, ``energy_rel_max``,
         ``energy_rel_final``, and per-snapshot ``steps``, ``time``,
         ``lagrangian_rel`` ((s, k), all stars), ``lagrangian_worst`` (s,),
@@ -1408,6 +1410,7 @@ def galaxy_distance(ref, run, *, fractions=(0.1, 0.5, 0.9), labels=None, G=1.0,
         "lagrangian_rel_max": float(worst.max()),
         "lagrangian_rel_final": float(worst[-1]),
         "lagrangian_rel_per_fraction_final": rows[-1]["lagrangian_rel"],
+        "lagrangian_rel_per_label_final": rows[-1].get("lagrangian_rel_per_label"),
         "virial_rel_max": float(virial.max()), "virial_rel_final": float(virial[-1]),
         "energy_rel_max": float(energy.max()), "energy_rel_final": float(energy[-1]),
         "steps": np.array([a.step for a, _ in pairs], dtype=np.int64),

@@ -115,9 +115,13 @@ def test_table_of_the_reference_against_itself_is_zero_and_ranks_baselines():
     runs = {"self": ref, "frozen": B.run("galaxy", "frozen", 30, 15, **kw),
             "ballistic": B.run("galaxy", "ballistic", 30, 15, **kw)}
     rows = B.table(ref, runs, scene="galaxy", options=B.metric_options("galaxy", **kw))
-    for col in ("pos_rms", "density_l1", "lagrangian_rel", "virial_rel", "energy_rel"):
+    for col in ("pos_rms", "density_l1", "lagrangian_rel", "lagrangian_rel_all",
+                "lagrangian_rel_galaxies", "virial_rel", "energy_rel"):
         assert rows["self"][col] == 0.0, col
     assert rows["frozen"]["pos_rms"] > rows["ballistic"]["pos_rms"] > 0
+    # without gravity each galaxy spreads: its own radii see it more than the pair's
+    ball = rows["ballistic"]
+    assert ball["lagrangian_rel"] == ball["lagrangian_rel_galaxies"] > ball["lagrangian_rel_all"]
     text = B.format_table(rows, ["pos_rms", "lagrangian_rel"])
     assert text.splitlines()[0] == "| run | pos_rms | lagrangian_rel |"
     assert "| self | 0 | 0 |" in text
