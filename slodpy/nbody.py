@@ -183,26 +183,44 @@ def _choose(p, m):
     return "direct" if n <= AUTO_DIRECT_MAX or m * n <= AUTO_DIRECT_MAX ** 2 else "barnes-hut"
 
 
-def _evaluate(p, want_pot):
+def _evaluate(p, want_pot, want_tidal=False):
     tx, ty, tz, te2, tself = _targets_soa(p)
     m = tx.shape[0]
     method = _choose(p, m)
     G = p["G"]
+    tid = None
     if m == 0:
         out = np.zeros((0,) if want_pot else (0, 3))
+        tid = np.zeros((0, 6))
     elif method == "direct":
         x, y, z, mass, e2 = p["src"]
         out = _nbody.direct(x, y, z, mass, e2, np.ascontiguousarray(tx),
                             np.ascontiguousarray(ty), np.ascontiguousarray(tz),
                             np.ascontiguousarray(te2), np.ascontiguousarray(tself),
-                            want_pot, G, p["nthreads"])
+                            want_pot, G, p["nthreads"], want_tidal)
     else:
-        out = _barnes_hut(p, tx, ty, tz, te2, tself, want_pot)
-    if not np.isfinite(out).all():
+        out = _barnes_hut(p, tx, ty, tz, te2, tself, want_pot, want_tidal)
+    if want_tidal and m:
+        out, tid = out
+    if not np.isfinite(out).all() or (want_tidal and not np.isfinite(tid).all()):
         # only reachable by bodies ~1e-100 apart (relative to G m) without softening
         raise ValueError("pos has bodies so close that the unsoftened field overflows "
                          "double precision; pass softening > 0")
-    return out if want_pot else np.ascontiguousarray(out[:, :p["d"]])
+    if want_pot:
+        return out
+    acc = np.ascontiguousarray(out[:, :p["d"]])
+    if not want_tidal:
+        return acc
+    return acc, _tidal_matrix(tid, p["d"])
+
+
+# (row, column) -> column of the packed (m, 6) tidal array: xx, yy, zz, xy, xz, yz
+_TIDAL_SLOTS = np.array([[0, 3, 4], [3, 1, 5], [4, 5, 2]])
+
+
+def _tidal_matrix(tid, d):
+    """Packed six components per target -> symmetric (m, d, d) matrices."""
+    return np.ascontiguousarray(tid[:, _TIDAL_SLOTS[:d, :d]])
 
 
 def _box(x, y, z):
@@ -229,17 +247,25 @@ def _build_tree(p):
     return tree, order, lo, scale
 
 
-def _barnes_hut(p, tx, ty, tz, te2, tself, want_pot):
+def _unsort(res, order):
+    """Results in sorted order (an array, or a pair of arrays) back to the input order."""
+    if isinstance(res, tuple):
+        return tuple(_unsort(r, order) for r in res)
+    out = np.empty_like(res)
+    out[order] = res
+    return out
+
+
+def _barnes_hut(p, tx, ty, tz, te2, tself, want_pot, want_tidal=False):
     tree, order, lo, scale = _build_tree(p)
     n = p["n"]
     if p["tidx"] is None and p["tpos"] is None:
         # every body is a target: the tree's own Morton order groups them
         tsorted = np.arange(n, dtype=np.int64)
         res = _nbody.tree_eval(tree, tree.x, tree.y, tree.z, tree.e2, tsorted, p["theta"],
-                               p["quad"], want_pot, _GROUP_SIZE, p["G"], p["nthreads"])
-        out = np.empty_like(res)
-        out[order] = res
-        return out
+                               p["quad"], want_pot, _GROUP_SIZE, p["G"], p["nthreads"],
+                               want_tidal)
+        return _unsort(res, order)
     # a subset, or free points: sort them into Morton order of the same grid
     tkeys = _nbody.morton_keys(np.ascontiguousarray(tx), np.ascontiguousarray(ty),
                                np.ascontiguousarray(tz), lo[0], lo[1], lo[2], scale,
@@ -252,10 +278,9 @@ def _barnes_hut(p, tx, ty, tz, te2, tself, want_pot):
     res = _nbody.tree_eval(tree, np.ascontiguousarray(tx[torder]),
                            np.ascontiguousarray(ty[torder]), np.ascontiguousarray(tz[torder]),
                            np.ascontiguousarray(te2[torder]), np.ascontiguousarray(own),
-                           p["theta"], p["quad"], want_pot, _GROUP_SIZE, p["G"], p["nthreads"])
-    out = np.empty_like(res)
-    out[torder] = res
-    return out
+                           p["theta"], p["quad"], want_pot, _GROUP_SIZE, p["G"], p["nthreads"],
+                           want_tidal)
+    return _unsort(res, torder)
 
 
 # ---------------------------------------------------------------------------
@@ -297,9 +322,11 @@ _COMMON_DOC = """
 
 
 def accelerations(pos, mass, *, method="auto", theta=0.7, softening=0.0, G=1.0,
-                  quadrupole=False, targets=None, workers=None) -> np.ndarray:
+                  quadrupole=False, targets=None, workers=None, tidal=False):
     p = _prepare(pos, mass, method, theta, softening, G, quadrupole, targets, workers)
-    return _evaluate(p, want_pot=False)
+    if not isinstance(tidal, bool | np.bool_):
+        raise TypeError(f"tidal must be a bool, got {type(tidal).__name__}")
+    return _evaluate(p, want_pot=False, want_tidal=bool(tidal))
 
 
 def potential(pos, mass, *, method="auto", theta=0.7, softening=0.0, G=1.0,
@@ -313,12 +340,26 @@ accelerations.__doc__ = """Gravitational acceleration of each target, from all b
     Self-interaction is excluded; a pair at zero softened distance
     (coincident bodies without softening) contributes nothing, so the
     result is always finite.
-    """ + _COMMON_DOC + """
+    """ + _COMMON_DOC + """    tidal : bool, default False
+        Also return the tidal tensor ``T = d a / d x`` at each target, the
+        Jacobian of its acceleration with respect to its own position, from
+        the same sums (the same Barnes-Hut interaction lists) as ``acc``. For
+        a softened pair ``T = G m [3 r r^T / (r^2 + eps^2)^{5/2} - I / (r^2 +
+        eps^2)^{3/2}]``, ``r = x_j - x_i``; the target's own term is excluded,
+        as in ``acc``. Barnes-Hut cells add their monopole and, with
+        ``quadrupole=True``, the exact derivative of their quadrupole term,
+        so ``T`` is the Jacobian of the approximated field itself. Costs
+        about one more pass over the interaction lists (portable kernels),
+        and nothing when False; ``acc`` is bit-identical either way.
+
     Returns
     -------
     acc : ndarray, shape (m, d)
         Accelerations (length / time^2 in the units of ``G``); m = number of
         targets (n by default).
+    tidal : ndarray, shape (m, d, d)
+        Only with ``tidal=True``: symmetric tidal tensors (1 / time^2). In
+        2-D the in-plane block (the Jacobian of the in-plane acceleration).
 
     Examples
     --------
@@ -520,13 +561,85 @@ class NBodyGravity(Force):
         self.quadrupole = bool(quadrupole)
         self.workers = None if workers is None else V.threads(workers)
 
-    def accumulate(self, pos, vel, mass, t, out):
-        """Add the gravitational acceleration of every body to ``out`` (n, d), in place."""
+    def _softening_for(self, n, body_softening):
+        """The scalar softening, or a validated per-body (n,) array in its place."""
+        if body_softening is None:
+            return self.softening
+        eps = np.asarray(body_softening)
+        if eps.dtype == bool or not np.issubdtype(eps.dtype, np.number):
+            raise TypeError(f"body_softening must be a float array, got dtype {eps.dtype}")
+        eps = eps.astype(np.float64, copy=False)
+        if eps.shape != (n,):
+            raise ValueError(f"body_softening must have shape ({n},), got shape {eps.shape}")
+        if not np.isfinite(eps).all():
+            raise ValueError("body_softening must be finite")
+        if n and eps.min() < 0:
+            raise ValueError(f"body_softening must be >= 0, got {eps.min()!r}")
+        return eps
+
+    def accumulate(self, pos, vel, mass, t, out, *, body_softening=None):
+        """Add the gravitational acceleration of every body to ``out``, in place.
+
+        Parameters
+        ----------
+        pos, vel : ndarray, shape (n, d)
+            Body positions and velocities (``vel`` is not read).
+        mass : ndarray, shape (n,)
+            Body masses.
+        t : float
+            Time (not read: gravity is static).
+        out : ndarray, shape (n, d)
+            Accumulator (length / time^2), modified in place.
+        body_softening : array_like of shape (n,), optional
+            Per-body Plummer softening lengths (>= 0, length units) used
+            instead of the scalar ``softening`` (a pair uses the larger of
+            its two); under SLOD, each cluster's own softening.
+        """
         if pos.shape[0] < 2:
             return
+        eps = self._softening_for(pos.shape[0], body_softening)
         out += accelerations(pos, mass, method=self.method, theta=self.theta,
-                             softening=self.softening, G=self.G, quadrupole=self.quadrupole,
+                             softening=eps, G=self.G, quadrupole=self.quadrupole,
                              workers=self.workers)
+
+    def jacobian(self, pos, vel, mass, t, *, body_softening=None):
+        """Jacobians of each body's gravitational acceleration: the tidal tensor.
+
+        ``J_x[i] = d a_i / d x_i``, the tidal tensor of the field of all the
+        other bodies at body ``i`` (its own term excluded), from the same
+        tree walk as :meth:`accumulate` (see ``tidal`` in
+        :func:`accelerations`: monopole, plus the quadrupole's derivative
+        when ``quadrupole=True``). Under SLOD the bodies are cluster centres,
+        and ``J_x`` linearises the field across a cluster.
+
+        Parameters
+        ----------
+        pos, vel : ndarray, shape (n, d)
+            Body positions and velocities (``vel`` is not read).
+        mass : ndarray, shape (n,)
+            Body masses.
+        t : float
+            Time (not read).
+        body_softening : array_like of shape (n,), optional
+            Per-body softening lengths used instead of the scalar
+            ``softening``, as in :meth:`accumulate`.
+
+        Returns
+        -------
+        J_x : ndarray, shape (n, d, d)
+            Symmetric tidal tensors (1 / time^2); zeros for fewer than two bodies.
+        J_v : float
+            ``0.0``: gravity does not depend on velocity.
+        """
+        pos = V.as_points(pos, "pos")
+        n, d = pos.shape
+        eps = self._softening_for(n, body_softening)
+        if n < 2:
+            return np.zeros((n, d, d)), 0.0
+        _, tid = accelerations(pos, mass, method=self.method, theta=self.theta,
+                               softening=eps, G=self.G, quadrupole=self.quadrupole,
+                               workers=self.workers, tidal=True)
+        return tid, 0.0
 
     def energy(self, pos, vel, mass) -> float:
         """Total kinetic + potential energy of the bodies (direct summation)."""

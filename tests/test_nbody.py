@@ -503,3 +503,206 @@ def test_verlet_evaluates_gravity_once_per_step():
                             integrator="verlet", dt=0.01)
     sim.run(10, progress=False)
     assert len(calls) == 11  # one to start, then one closing evaluation per step
+
+
+# ---------------------------------------------------------------------------
+# tidal tensor (the Jacobian of the acceleration at each body)
+# ---------------------------------------------------------------------------
+
+def fd_tidal(pos, mass, i, h, **kw):
+    """d a_i / d x_i by central differences of direct accelerations, body i moved alone."""
+    d = pos.shape[1]
+    jac = np.empty((d, d))
+    for k in range(d):
+        col = []
+        for s in (1.0, -1.0):
+            moved = pos.copy()
+            moved[i, k] += s * h
+            col.append(accelerations(moved, mass, method="direct", targets=[i], **kw)[0])
+        jac[:, k] = (col[0] - col[1]) / (2 * h)
+    return jac
+
+
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("soft", ["none", "scalar", "per-body"])
+def test_direct_tidal_is_the_finite_difference_jacobian(d, soft):
+    rng = np.random.default_rng(40 + d)
+    n = 300
+    pos = rng.normal(size=(n, d))
+    mass = rng.uniform(0.5, 2.0, n)
+    eps = {"none": 0.0, "scalar": 0.05, "per-body": rng.uniform(0.02, 0.1, n)}[soft]
+    acc, tid = accelerations(pos, mass, method="direct", softening=eps, G=1.7, tidal=True)
+    assert tid.shape == (n, d, d)
+    assert np.array_equal(acc, accelerations(pos, mass, method="direct", softening=eps, G=1.7))
+    assert np.array_equal(tid, np.swapaxes(tid, 1, 2))
+    for i in rng.choice(n, 6, replace=False):
+        ref = fd_tidal(pos, mass, i, 1e-5, softening=eps, G=1.7)
+        assert np.abs(tid[i] - ref).max() < 1e-6 * np.abs(ref).max(), (i, tid[i], ref)
+
+
+def test_tidal_is_traceless_without_softening_and_matches_pair_formula():
+    """Laplace: the trace vanishes in empty space; and one pair is G m [3 r r^T / r^5 - I / r^3]."""
+    pos, _, mass = plummer_sphere(2000, seed=41)
+    _, tid = accelerations(pos, mass, method="direct", tidal=True)
+    scale = np.abs(tid).max(axis=(1, 2))
+    assert np.all(np.abs(np.trace(tid, axis1=1, axis2=2)) < 1e-10 * scale)
+    two = np.array([[0.0, 0.0, 0.0], [1.0, 2.0, -0.5]])
+    _, t2 = accelerations(two, [3.0, 0.5], method="direct", softening=0.3, G=2.0, tidal=True)
+    r = two[1] - two[0]
+    s2 = r @ r + 0.09
+    ref = 2.0 * 0.5 * (3 * np.outer(r, r) / s2 ** 2.5 - np.eye(3) / s2 ** 1.5)
+    assert np.allclose(t2[0], ref, rtol=1e-13, atol=0)
+    assert np.allclose(t2[1], 3.0 / 0.5 * ref, rtol=1e-13, atol=0)
+
+
+@pytest.mark.parametrize("quad", [False, True])
+def test_barnes_hut_tidal_converges_to_direct_with_theta(quad):
+    pos, _, mass = plummer_sphere(6000, seed=42)
+    _, exact = accelerations(pos, mass, method="direct", softening=0.01, tidal=True)
+    norm = np.linalg.norm(exact, axis=(1, 2))
+    p99 = []
+    for theta in (1.0, 0.7, 0.4, 0.2):
+        acc, tid = accelerations(pos, mass, method="barnes-hut", theta=theta, softening=0.01,
+                                 quadrupole=quad, tidal=True)
+        assert np.array_equal(acc, accelerations(pos, mass, method="barnes-hut", theta=theta,
+                                                 softening=0.01, quadrupole=quad))
+        p99.append(np.percentile(np.linalg.norm(tid - exact, axis=(1, 2)) / norm, 99))
+    assert all(np.diff(p99) < 0), p99
+    assert p99[-1] < (2e-4 if quad else 2e-3), p99
+
+
+def test_quadrupole_tidal_is_the_jacobian_of_the_quadrupole_field():
+    """A far point sees the whole system as one cell: the tidal tensor of the
+    quadrupole expansion is the finite-difference Jacobian of its acceleration."""
+    rng = np.random.default_rng(43)
+    pos = rng.normal(size=(500, 3)) * [1.0, 0.5, 0.2]
+    mass = rng.uniform(0.5, 1.5, 500)
+    pt = np.array([[30.0, -20.0, 10.0]])
+    kw = dict(method="barnes-hut", theta=0.7, quadrupole=True)
+    _, tid = accelerations(pos, mass, targets=pt, tidal=True, **kw)
+    h = 1e-3
+    ref = np.empty((3, 3))
+    for k in range(3):
+        e = np.zeros((1, 3))
+        e[0, k] = h
+        ref[:, k] = (accelerations(pos, mass, targets=pt + e, **kw)[0]
+                     - accelerations(pos, mass, targets=pt - e, **kw)[0]) / (2 * h)
+    assert np.abs(tid[0] - ref).max() < 1e-7 * np.abs(ref).max()
+    # and the quadrupole brings it closer to the exact tensor than the monopole
+    _, exact = accelerations(pos, mass, targets=pt, method="direct", tidal=True)
+    _, mono = accelerations(pos, mass, targets=pt, method="barnes-hut", theta=0.7, tidal=True)
+    assert np.abs(tid - exact).max() < 0.1 * np.abs(mono - exact).max()
+
+
+@pytest.mark.parametrize("method", ["direct", "barnes-hut"])
+def test_tidal_two_dimensional_is_the_planar_block(method):
+    pos2, _, mass = plummer_sphere(3000, seed=44, d=2)
+    pos3 = np.column_stack([pos2, np.zeros(3000)])
+    kw = dict(method=method, quadrupole=True, theta=0.5, softening=0.01, tidal=True)
+    _, t2 = accelerations(pos2, mass, **kw)
+    _, t3 = accelerations(pos3, mass, **kw)
+    assert t2.shape == (3000, 2, 2)
+    assert np.array_equal(t2, t3[:, :2, :2])
+    if method == "direct":
+        for i in (0, 1234):
+            ref = fd_tidal(pos2, mass, i, 1e-5, softening=0.01)
+            assert np.abs(t2[i] - ref).max() < 1e-6 * np.abs(ref).max()
+
+
+@pytest.mark.skipif(not _nbody.use_simd(True), reason="no AVX-512 on this CPU: one kernel only")
+@pytest.mark.parametrize("method", ["direct", "barnes-hut"])
+def test_tidal_simd_and_portable_kernels_agree(method, portable_and_simd):
+    pos, _, mass = plummer_sphere(3000, seed=48)
+    out = {}
+    for simd in (True, False):
+        _nbody.use_simd(simd)
+        out[simd] = accelerations(pos, mass, method=method, quadrupole=True, softening=0.01,
+                                  tidal=True)[1]
+    scale = np.abs(out[False]).max(axis=(1, 2))[:, None, None]
+    assert np.abs(out[True] - out[False]).max() > 0  # two kernels were compared
+    assert np.all(np.abs(out[True] - out[False]) < 1e-12 * scale)
+
+
+@pytest.mark.parametrize("method", ["direct", "barnes-hut"])
+@pytest.mark.parametrize("quad", [False, True])
+def test_tidal_does_not_depend_on_thread_count(method, quad):
+    # 5000 targets: 157 walk groups (160 direct tiles), so both threads work
+    pos, _, mass = plummer_sphere(5000, seed=45)
+    kw = dict(method=method, quadrupole=quad, softening=0.01, tidal=True)
+    a1, t1 = accelerations(pos, mass, workers=1, **kw)
+    a2, t2 = accelerations(pos, mass, workers=2, **kw)
+    assert np.array_equal(a1, a2) and np.array_equal(t1, t2)
+
+
+@pytest.mark.parametrize("method", ["direct", "barnes-hut"])
+def test_tidal_at_targets_and_edge_cases(method):
+    pos, _, mass = plummer_sphere(3000, seed=46)
+    kw = dict(method=method, softening=0.02, theta=0.3, quadrupole=True, tidal=True)
+    _, full = accelerations(pos, mass, **kw)
+    idx = np.array([7, 2999, 7])
+    a, t = accelerations(pos, mass, targets=idx, **kw)
+    assert t.shape == (3, 3, 3)
+    if method == "direct":
+        assert np.array_equal(t, full[idx])
+    else:
+        assert np.allclose(t, full[idx], rtol=1e-2, atol=1e-2 * np.abs(full[idx]).max())
+    for n in (0, 1):
+        a, t = accelerations(np.ones((n, 3)), np.ones(n), method=method, tidal=True,
+                             softening=0.1)
+        assert a.shape == (n, 3) and np.array_equal(t, np.zeros((n, 3, 3)))
+    with pytest.raises(TypeError, match="tidal"):
+        accelerations(pos, mass, tidal="yes")
+
+
+def test_nbody_gravity_jacobian_and_body_softening():
+    pos, vel, mass = plummer_sphere(4000, seed=47)
+    eps = np.random.default_rng(47).uniform(0.0, 0.05, 4000)
+    f = NBodyGravity(G=2.0, softening=0.02, theta=0.5, method="barnes-hut", quadrupole=True)
+    jx, jv = f.jacobian(pos, vel, mass, 0.0)
+    assert jv == 0.0 and jx.shape == (4000, 3, 3)
+    _, ref = accelerations(pos, mass, G=2.0, softening=0.02, theta=0.5, method="barnes-hut",
+                           quadrupole=True, tidal=True)
+    assert np.array_equal(jx, ref)
+    jx2, _ = f.jacobian(pos, vel, mass, 0.0, body_softening=eps)
+    acc2, ref2 = accelerations(pos, mass, G=2.0, softening=eps, theta=0.5,
+                               method="barnes-hut", quadrupole=True, tidal=True)
+    assert np.array_equal(jx2, ref2)
+    out = np.zeros_like(pos)
+    f.accumulate(pos, vel, mass, 0.0, out, body_softening=eps)
+    assert np.array_equal(out, acc2)
+    out0 = np.zeros_like(pos)
+    f.accumulate(pos, vel, mass, 0.0, out0)
+    assert np.array_equal(out0, accelerations(pos, mass, G=2.0, softening=0.02, theta=0.5,
+                                              method="barnes-hut", quadrupole=True))
+    # direct jacobian matches finite differences of the force itself
+    fd = NBodyGravity(softening=0.05, method="direct")
+    small = pos[:200]
+    jd, _ = fd.jacobian(small, vel[:200], mass[:200], 0.0)
+    ref = fd_tidal(small, mass[:200], 3, 1e-5, softening=0.05)
+    assert np.abs(jd[3] - ref).max() < 1e-6 * np.abs(ref).max()
+    j1, _ = f.jacobian(pos[:1], vel[:1], mass[:1], 0.0)
+    assert np.array_equal(j1, np.zeros((1, 3, 3)))
+    for bad, exc in ((eps[:10], ValueError), (-eps - 1, ValueError),
+                     (np.r_[eps[:-1], np.nan], ValueError), (eps > 0, TypeError)):
+        with pytest.raises(exc, match="body_softening"):
+            f.jacobian(pos, vel, mass, 0.0, body_softening=bad)
+        with pytest.raises(exc, match="body_softening"):
+            f.accumulate(pos, vel, mass, 0.0, np.zeros_like(pos), body_softening=bad)
+
+
+@settings(max_examples=25, deadline=None)
+@given(n=st.integers(2, 60), seed=st.integers(0, 2 ** 31), d=st.sampled_from([2, 3]),
+       eps=st.one_of(st.just(0.0), st.floats(1e-3, 0.5)))
+def test_tidal_properties(n, seed, d, eps):
+    """Symmetric; a(x) is homogeneous of degree -2, so T scales as s^-3 (softening
+    scaled with it); traceless (Laplace) without softening."""
+    rng = np.random.default_rng(seed)
+    pos = rng.normal(size=(n, d))
+    mass = rng.uniform(0.1, 1.0, n)
+    _, t = accelerations(pos, mass, method="direct", softening=eps, tidal=True)
+    assert np.isfinite(t).all() and np.array_equal(t, np.swapaxes(t, 1, 2))
+    _, ts = accelerations(3.0 * pos, mass, method="direct", softening=3.0 * eps, tidal=True)
+    assert np.allclose(ts * 27.0, t, rtol=1e-10, atol=1e-12 * np.abs(t).max())
+    if eps == 0.0 and d == 3:
+        tr = np.trace(t, axis1=1, axis2=2)
+        assert np.all(np.abs(tr) <= 1e-9 * np.abs(t).max(axis=(1, 2)))

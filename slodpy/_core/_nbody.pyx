@@ -269,6 +269,117 @@ cdef extern from *:
         _mm512_storeu_pd(lanes + 8, ay);
         _mm512_storeu_pd(lanes + 16, az);
     }
+    /* tidal kernels: the same sums as pp_tid_c / cq_tid_c, 8 sources at a time */
+    __attribute__((target("avx512f")))
+    static void pp_tid_v(const double *x, const double *y, const double *z,
+                         const double *m, const double *e2, const int64_t *idx,
+                         int64_t skip, int64_t n,
+                         double xi, double yi, double zi, double e2i, double *lanes) {
+        __m512d txx = _mm512_loadu_pd(lanes), tyy = _mm512_loadu_pd(lanes + 8),
+                tzz = _mm512_loadu_pd(lanes + 16), txy = _mm512_loadu_pd(lanes + 24),
+                txz = _mm512_loadu_pd(lanes + 32), tyz = _mm512_loadu_pd(lanes + 40);
+        const __m512d X = _mm512_set1_pd(xi), Y = _mm512_set1_pd(yi),
+                      Z = _mm512_set1_pd(zi), E = _mm512_set1_pd(e2i),
+                      zero = _mm512_setzero_pd(), three = _mm512_set1_pd(3.0);
+        const __m512i S = _mm512_set1_epi64(skip);
+        for (int64_t j = 0; j < n; j += 8) {
+            __mmask8 tail = (n - j >= 8) ? (__mmask8)0xFF : (__mmask8)((1u << (n - j)) - 1u);
+            __m512d dx = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, x + j), X);
+            __m512d dy = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, y + j), Y);
+            __m512d dz = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, z + j), Z);
+            __m512d s = _mm512_max_pd(_mm512_maskz_loadu_pd(tail, e2 + j), E);
+            __m512d r2 = _mm512_fmadd_pd(dx, dx, _mm512_fmadd_pd(dy, dy,
+                         _mm512_fmadd_pd(dz, dz, s)));
+            __mmask8 ok = _mm512_mask_cmp_pd_mask(tail, r2, zero, _CMP_GT_OQ);
+            if (idx != NULL)
+                ok &= _mm512_mask_cmpneq_epi64_mask(tail, _mm512_maskz_loadu_epi64(tail, idx + j), S);
+            /* masked at the root: 1/sqrt(0) = inf must not reach any product */
+            __m512d inv = _mm512_maskz_mov_pd(ok, slod_rsqrt(r2));
+            __m512d i2 = _mm512_mul_pd(inv, inv);
+            __m512d i3 = _mm512_mul_pd(_mm512_maskz_loadu_pd(tail, m + j), _mm512_mul_pd(inv, i2));
+            __m512d i5 = _mm512_mul_pd(three, _mm512_mul_pd(i3, i2));
+            __m512d ux = _mm512_mul_pd(i5, dx), uy = _mm512_mul_pd(i5, dy);
+            txx = _mm512_add_pd(txx, _mm512_fmsub_pd(ux, dx, i3));
+            tyy = _mm512_add_pd(tyy, _mm512_fmsub_pd(uy, dy, i3));
+            tzz = _mm512_add_pd(tzz, _mm512_fmsub_pd(_mm512_mul_pd(i5, dz), dz, i3));
+            txy = _mm512_fmadd_pd(ux, dy, txy);
+            txz = _mm512_fmadd_pd(ux, dz, txz);
+            tyz = _mm512_fmadd_pd(uy, dz, tyz);
+        }
+        _mm512_storeu_pd(lanes, txx);
+        _mm512_storeu_pd(lanes + 8, tyy);
+        _mm512_storeu_pd(lanes + 16, tzz);
+        _mm512_storeu_pd(lanes + 24, txy);
+        _mm512_storeu_pd(lanes + 32, txz);
+        _mm512_storeu_pd(lanes + 40, tyz);
+    }
+    __attribute__((target("avx512f")))
+    static void cq_tid_v(const double *x, const double *y, const double *z,
+                         const double *m, const double *e2, const double *q,
+                         int64_t n, int64_t qs,
+                         double xi, double yi, double zi, double e2i, double *lanes) {
+        __m512d txx = _mm512_loadu_pd(lanes), tyy = _mm512_loadu_pd(lanes + 8),
+                tzz = _mm512_loadu_pd(lanes + 16), txy = _mm512_loadu_pd(lanes + 24),
+                txz = _mm512_loadu_pd(lanes + 32), tyz = _mm512_loadu_pd(lanes + 40);
+        const __m512d X = _mm512_set1_pd(xi), Y = _mm512_set1_pd(yi),
+                      Z = _mm512_set1_pd(zi), E = _mm512_set1_pd(e2i),
+                      zero = _mm512_setzero_pd(), three = _mm512_set1_pd(3.0),
+                      c175 = _mm512_set1_pd(17.5), c25 = _mm512_set1_pd(2.5),
+                      five = _mm512_set1_pd(5.0);
+        for (int64_t j = 0; j < n; j += 8) {
+            __mmask8 tail = (n - j >= 8) ? (__mmask8)0xFF : (__mmask8)((1u << (n - j)) - 1u);
+            __m512d dx = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, x + j), X);
+            __m512d dy = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, y + j), Y);
+            __m512d dz = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, z + j), Z);
+            __m512d s = _mm512_max_pd(_mm512_maskz_loadu_pd(tail, e2 + j), E);
+            __m512d r2 = _mm512_fmadd_pd(dx, dx, _mm512_fmadd_pd(dy, dy,
+                         _mm512_fmadd_pd(dz, dz, s)));
+            __mmask8 ok = _mm512_mask_cmp_pd_mask(tail, r2, zero, _CMP_GT_OQ);
+            __m512d qxx = _mm512_maskz_loadu_pd(tail, q + j);
+            __m512d qyy = _mm512_maskz_loadu_pd(tail, q + qs + j);
+            __m512d qzz = _mm512_maskz_loadu_pd(tail, q + 2 * qs + j);
+            __m512d qxy = _mm512_maskz_loadu_pd(tail, q + 3 * qs + j);
+            __m512d qxz = _mm512_maskz_loadu_pd(tail, q + 4 * qs + j);
+            __m512d qyz = _mm512_maskz_loadu_pd(tail, q + 5 * qs + j);
+            __m512d qx = _mm512_fmadd_pd(qxx, dx, _mm512_fmadd_pd(qxy, dy, _mm512_mul_pd(qxz, dz)));
+            __m512d qy = _mm512_fmadd_pd(qxy, dx, _mm512_fmadd_pd(qyy, dy, _mm512_mul_pd(qyz, dz)));
+            __m512d qz = _mm512_fmadd_pd(qxz, dx, _mm512_fmadd_pd(qyz, dy, _mm512_mul_pd(qzz, dz)));
+            __m512d A = _mm512_fmadd_pd(dx, qx, _mm512_fmadd_pd(dy, qy, _mm512_mul_pd(dz, qz)));
+            __m512d inv = _mm512_maskz_mov_pd(ok, slod_rsqrt(r2));
+            __m512d i2 = _mm512_mul_pd(inv, inv);
+            __m512d i3 = _mm512_mul_pd(inv, i2);
+            __m512d i5 = _mm512_mul_pd(i3, i2);
+            __m512d i7 = _mm512_mul_pd(i5, i2);
+            __m512d mj = _mm512_maskz_loadu_pd(tail, m + j);
+            __m512d c3 = _mm512_fmadd_pd(_mm512_mul_pd(c175, A), _mm512_mul_pd(i7, i2),
+                                         _mm512_mul_pd(_mm512_mul_pd(three, mj), i5));
+            __m512d ci = _mm512_fmadd_pd(_mm512_mul_pd(c25, A), i7, _mm512_mul_pd(mj, i3));
+            __m512d c5 = _mm512_mul_pd(five, i7);
+            __m512d c5x = _mm512_mul_pd(c5, qx), c5y = _mm512_mul_pd(c5, qy),
+                    c5z = _mm512_mul_pd(c5, qz);
+            __m512d cx = _mm512_mul_pd(c3, dx), cy = _mm512_mul_pd(c3, dy);
+            /* diagonal: c3 d_a^2 - ci + Q_aa i5 - 2 c5 q_a d_a */
+            txx = _mm512_add_pd(txx, _mm512_fmadd_pd(qxx, i5, _mm512_fmsub_pd(cx, dx,
+                  _mm512_fmadd_pd(_mm512_add_pd(c5x, c5x), dx, ci))));
+            tyy = _mm512_add_pd(tyy, _mm512_fmadd_pd(qyy, i5, _mm512_fmsub_pd(cy, dy,
+                  _mm512_fmadd_pd(_mm512_add_pd(c5y, c5y), dy, ci))));
+            tzz = _mm512_add_pd(tzz, _mm512_fmadd_pd(qzz, i5, _mm512_fmsub_pd(_mm512_mul_pd(c3, dz), dz,
+                  _mm512_fmadd_pd(_mm512_add_pd(c5z, c5z), dz, ci))));
+            /* off-diagonal: c3 d_a d_b + Q_ab i5 - c5 (q_a d_b + d_a q_b) */
+            txy = _mm512_add_pd(txy, _mm512_fmadd_pd(qxy, i5, _mm512_fmsub_pd(cx, dy,
+                  _mm512_fmadd_pd(c5x, dy, _mm512_mul_pd(c5y, dx)))));
+            txz = _mm512_add_pd(txz, _mm512_fmadd_pd(qxz, i5, _mm512_fmsub_pd(cx, dz,
+                  _mm512_fmadd_pd(c5x, dz, _mm512_mul_pd(c5z, dx)))));
+            tyz = _mm512_add_pd(tyz, _mm512_fmadd_pd(qyz, i5, _mm512_fmsub_pd(cy, dz,
+                  _mm512_fmadd_pd(c5y, dz, _mm512_mul_pd(c5z, dy)))));
+        }
+        _mm512_storeu_pd(lanes, txx);
+        _mm512_storeu_pd(lanes + 8, tyy);
+        _mm512_storeu_pd(lanes + 16, tzz);
+        _mm512_storeu_pd(lanes + 24, txy);
+        _mm512_storeu_pd(lanes + 32, txz);
+        _mm512_storeu_pd(lanes + 40, tyz);
+    }
     #endif
 
     static void slod_pp_acc(const double *x, const double *y, const double *z,
@@ -307,6 +418,97 @@ cdef extern from *:
         cq_pot_c(x, y, z, e2, q, n, qs, xi, yi, zi, e2i, lanes);
     }
 
+    /* ---------- tidal tensor kernels (portable; only run when asked) ----------
+       T += m [3 d d^T / r^5 - I / r^3], r^2 = |d|^2 + eps^2, six components
+       (xx, yy, zz, xy, xz, yz) striped over the lanes like the others: lanes
+       [c * SLOD_L + k]. A source whose index equals ``skip`` (the target
+       itself) is left out: with softening its own term would not vanish.
+       ``idx`` may be NULL (cells: never the target). */
+    static void pp_tid_c(const double *x, const double *y, const double *z,
+                         const double *m, const double *e2, const int64_t *idx,
+                         int64_t skip, int64_t n,
+                         double xi, double yi, double zi, double e2i, double *lanes) {
+        for (int64_t j = 0; j < n; j++) {
+            int k = (int)(j & (SLOD_L - 1));
+            double dx = x[j] - xi, dy = y[j] - yi, dz = z[j] - zi;
+            double s = e2[j] > e2i ? e2[j] : e2i;
+            double r2 = dx * dx + dy * dy + dz * dz + s;
+            if (r2 > 0.0 && (idx == NULL || idx[j] != skip)) {
+                double inv = 1.0 / sqrt(r2);
+                double i2 = inv * inv;
+                double i3 = m[j] * inv * i2;
+                double i5 = 3.0 * i3 * i2;
+                lanes[k] += i5 * dx * dx - i3;
+                lanes[SLOD_L + k] += i5 * dy * dy - i3;
+                lanes[2 * SLOD_L + k] += i5 * dz * dz - i3;
+                lanes[3 * SLOD_L + k] += i5 * dx * dy;
+                lanes[4 * SLOD_L + k] += i5 * dx * dz;
+                lanes[5 * SLOD_L + k] += i5 * dy * dz;
+            }
+        }
+    }
+    /* cells: monopole + quadrupole. With q = Q d, A = d.q (d = com - x):
+       T = m [3 d d^T / r^5 - I / r^3] + Q / r^5 - 5 (q d^T + d q^T) / r^7
+           - 2.5 A I / r^7 + 17.5 A d d^T / r^9,
+       the exact Jacobian of cq_acc_c's acceleration (traceless when eps = 0). */
+    static void cq_tid_c(const double *x, const double *y, const double *z,
+                         const double *m, const double *e2, const double *q,
+                         int64_t n, int64_t qs,
+                         double xi, double yi, double zi, double e2i, double *lanes) {
+        for (int64_t j = 0; j < n; j++) {
+            int k = (int)(j & (SLOD_L - 1));
+            double dx = x[j] - xi, dy = y[j] - yi, dz = z[j] - zi;
+            double s = e2[j] > e2i ? e2[j] : e2i;
+            double r2 = dx * dx + dy * dy + dz * dz + s;
+            if (r2 > 0.0) {
+                const double *Q = q + j;
+                double Qxx = Q[0], Qyy = Q[qs], Qzz = Q[2 * qs];
+                double Qxy = Q[3 * qs], Qxz = Q[4 * qs], Qyz = Q[5 * qs];
+                double qx = Qxx * dx + Qxy * dy + Qxz * dz;
+                double qy = Qxy * dx + Qyy * dy + Qyz * dz;
+                double qz = Qxz * dx + Qyz * dy + Qzz * dz;
+                double A = dx * qx + dy * qy + dz * qz;
+                double inv = 1.0 / sqrt(r2);
+                double i2 = inv * inv;
+                double i3 = inv * i2;
+                double i5 = i3 * i2;
+                double i7 = i5 * i2;
+                double c3 = 3.0 * m[j] * i5 + 17.5 * A * i7 * i2;  /* d d^T */
+                double ci = m[j] * i3 + 2.5 * A * i7;               /* I */
+                double c5 = 5.0 * i7;                               /* q d^T + d q^T */
+                lanes[k] += c3 * dx * dx - ci + Qxx * i5 - 2.0 * c5 * qx * dx;
+                lanes[SLOD_L + k] += c3 * dy * dy - ci + Qyy * i5 - 2.0 * c5 * qy * dy;
+                lanes[2 * SLOD_L + k] += c3 * dz * dz - ci + Qzz * i5 - 2.0 * c5 * qz * dz;
+                lanes[3 * SLOD_L + k] += c3 * dx * dy + Qxy * i5 - c5 * (qx * dy + dx * qy);
+                lanes[4 * SLOD_L + k] += c3 * dx * dz + Qxz * i5 - c5 * (qx * dz + dx * qz);
+                lanes[5 * SLOD_L + k] += c3 * dy * dz + Qyz * i5 - c5 * (qy * dz + dy * qz);
+            }
+        }
+    }
+
+    static void slod_pp_tid(const double *x, const double *y, const double *z,
+                            const double *m, const double *e2, const int64_t *idx,
+                            int64_t skip, int64_t n,
+                            double xi, double yi, double zi, double e2i, double *lanes) {
+    #if SLOD_X86
+        if (slod_simd == 1) {
+            pp_tid_v(x, y, z, m, e2, idx, skip, n, xi, yi, zi, e2i, lanes); return;
+        }
+    #endif
+        pp_tid_c(x, y, z, m, e2, idx, skip, n, xi, yi, zi, e2i, lanes);
+    }
+    static void slod_cq_tid(const double *x, const double *y, const double *z,
+                            const double *m, const double *e2, const double *q,
+                            int64_t n, int64_t qs,
+                            double xi, double yi, double zi, double e2i, double *lanes) {
+    #if SLOD_X86
+        if (slod_simd == 1) {
+            cq_tid_v(x, y, z, m, e2, q, n, qs, xi, yi, zi, e2i, lanes); return;
+        }
+    #endif
+        cq_tid_c(x, y, z, m, e2, q, n, qs, xi, yi, zi, e2i, lanes);
+    }
+
     /* Add the 8 lanes in a fixed tree. */
     static inline double slod_lanesum(const double *l) {
         return ((l[0] + l[1]) + (l[2] + l[3])) + ((l[4] + l[5]) + (l[6] + l[7]));
@@ -340,6 +542,12 @@ cdef extern from *:
                      const double *q, int64_t n, int64_t qs, double xi, double yi, double zi,
                      double e2i, double *lanes) noexcept nogil
     double slod_lanesum(const double *l) noexcept nogil
+    void slod_pp_tid(const double *x, const double *y, const double *z, const double *m,
+                  const double *e2, const int64_t *idx, int64_t skip, int64_t n,
+                  double xi, double yi, double zi, double e2i, double *lanes) noexcept nogil
+    void slod_cq_tid(const double *x, const double *y, const double *z, const double *m,
+                  const double *e2, const double *q, int64_t n, int64_t qs,
+                  double xi, double yi, double zi, double e2i, double *lanes) noexcept nogil
     uint64_t slod_spread3(uint64_t v) noexcept nogil
     int slod_clz64(uint64_t v) noexcept nogil
 
@@ -383,17 +591,23 @@ cdef void _direct_tile(const double *sx, const double *sy, const double *sz,
                        const double *sm, const double *se2, const int64_t *sidx,
                        int64_t n, const double *tx, const double *ty, const double *tz,
                        const double *te2, const int64_t *tself, int64_t t0, int64_t t1,
-                       bint want_pot, double G, double *out) noexcept nogil:
+                       bint want_pot, double G, double *out, double *tid) noexcept nogil:
     """Targets [t0, t1) against all sources, sources swept block by block.
 
     Each target keeps its lane sums across blocks, so its summation order is
     the same as one unblocked sweep (and the same for any tile or thread).
+    ``tid`` (NULL unless asked) receives the six tidal components per target.
     """
     cdef double lanes[TILE * 3 * LANES]
+    cdef double tlanes[TILE * 6 * LANES]
     cdef int64_t t, b0, nb, k
+    cdef int c
     cdef double *L
     for k in range(TILE * 3 * LANES):
         lanes[k] = 0.0
+    if tid != NULL:
+        for k in range(TILE * 6 * LANES):
+            tlanes[k] = 0.0
     b0 = 0
     while b0 < n:
         nb = min(BLOCK, n - b0)
@@ -405,6 +619,10 @@ cdef void _direct_tile(const double *sx, const double *sy, const double *sz,
             else:
                 slod_pp_acc(sx + b0, sy + b0, sz + b0, sm + b0, se2 + b0, nb,
                             tx[t], ty[t], tz[t], te2[t], L)
+                if tid != NULL:
+                    slod_pp_tid(sx + b0, sy + b0, sz + b0, sm + b0, se2 + b0, sidx + b0,
+                             tself[t], nb, tx[t], ty[t], tz[t], te2[t],
+                             &tlanes[(t - t0) * 6 * LANES])
         b0 += nb
     for t in range(t0, t1):
         L = &lanes[(t - t0) * 3 * LANES]
@@ -414,28 +632,39 @@ cdef void _direct_tile(const double *sx, const double *sy, const double *sz,
             out[3 * t] = G * slod_lanesum(L)
             out[3 * t + 1] = G * slod_lanesum(L + LANES)
             out[3 * t + 2] = G * slod_lanesum(L + 2 * LANES)
+            if tid != NULL:
+                L = &tlanes[(t - t0) * 6 * LANES]
+                for c in range(6):
+                    tid[6 * t + c] = G * slod_lanesum(L + c * LANES)
 
 
 def direct(const double[::1] sx, const double[::1] sy, const double[::1] sz,
            const double[::1] sm, const double[::1] se2,
            const double[::1] tx, const double[::1] ty, const double[::1] tz,
            const double[::1] te2, const int64_t[::1] tself,
-           bint want_pot, double G, int nthreads):
+           bint want_pot, double G, int nthreads, bint want_tidal=False):
     """Direct summation of every source on every target.
 
     ``tself[t]`` is the source index of target ``t`` itself (skipped in the
-    potential), or -1 for a target that is not a source. Returns an array of
-    shape (m, 3) (acceleration) or (m,) (potential), already times ``G``.
+    potential and the tidal tensor), or -1 for a target that is not a source.
+    Returns an array of shape (m, 3) (acceleration) or (m,) (potential),
+    already times ``G``; with ``want_tidal`` (accelerations only) a pair
+    ``(acc, tidal)``, tidal of shape (m, 6): xx, yy, zz, xy, xz, yz.
     """
     cdef int64_t n = sx.shape[0], m = tx.shape[0], ntiles, it, t0, t1
+    want_tidal = want_tidal and not want_pot
     out_arr = _alloc_out(m, want_pot)
-    if m == 0:
-        return out_arr
+    tid_arr = np.zeros((m, 6)) if want_tidal else None
+    if m == 0 or n == 0:
+        return (out_arr, tid_arr) if want_tidal else out_arr
     cdef double[::1] out = out_arr.reshape(-1)
+    cdef double[::1] tidv
+    cdef double *tid = NULL
+    if want_tidal:
+        tidv = tid_arr.reshape(-1)
+        tid = &tidv[0]
     sidx_arr = np.arange(n, dtype=np.int64)
     cdef const int64_t[::1] sidx = sidx_arr
-    if n == 0:
-        return out_arr
     ntiles = (m + TILE - 1) // TILE
     with nogil:
         slod_get_simd()
@@ -444,8 +673,8 @@ def direct(const double[::1] sx, const double[::1] sy, const double[::1] sz,
             t1 = min(t0 + TILE, m)
             _direct_tile(&sx[0], &sy[0], &sz[0], &sm[0], &se2[0], &sidx[0], n,
                          &tx[0], &ty[0], &tz[0], &te2[0], &tself[0], t0, t1,
-                         want_pot, G, &out[0])
-    return out_arr
+                         want_pot, G, &out[0], tid)
+    return (out_arr, tid_arr) if want_tidal else out_arr
 
 
 # --------------------------------------------------------------------------
@@ -792,18 +1021,21 @@ cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
                       const double *sx, const double *sy, const double *sz,
                       const double *sm, const double *se2,
                       bint check_overlap, bint quad, bint want_pot, double G,
-                      double *out) noexcept nogil:
+                      double *out, double *tid) noexcept nogil:
     """Targets [g0, g1) share one walk: build their interaction lists, then sum.
 
     ``wn`` holds one record of WN doubles per node: centre of mass (3), the
     squared opening radius ``(size / theta + delta)^2``, box lo (3), box hi
-    (3), mass, largest squared softening.
+    (3), mass, largest squared softening. ``tid`` (NULL unless asked, and
+    only with accelerations) receives six tidal components per target from
+    the same interaction lists.
     """
     cdef double glo0, glo1, glo2, ghi0, ghi1, ghi2, gx, gy, gz, r2
     cdef const double *nd
     cdef bint accept
     cdef int64_t t, k, i, a, b, cnt, c
     cdef double lanes[3 * LANES]
+    cdef double tlanes[6 * LANES]
     cdef double *cq
     cdef int j
     glo0 = tx[g0]
@@ -893,6 +1125,19 @@ cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
             out[3 * t] = G * slod_lanesum(lanes)
             out[3 * t + 1] = G * slod_lanesum(lanes + LANES)
             out[3 * t + 2] = G * slod_lanesum(lanes + 2 * LANES)
+            if tid != NULL:
+                for j in range(6 * LANES):
+                    tlanes[j] = 0.0
+                slod_pp_tid(w.px, w.py, w.pz, w.pm, w.pe, w.pidx, tself[t], w.pn,
+                         tx[t], ty[t], tz[t], te2[t], tlanes)
+                if quad:
+                    slod_cq_tid(w.cx, w.cy, w.cz, w.cm, w.ce, cq, w.cn, w.ccap,
+                             tx[t], ty[t], tz[t], te2[t], tlanes)
+                else:
+                    slod_pp_tid(w.cx, w.cy, w.cz, w.cm, w.ce, NULL, -1, w.cn,
+                             tx[t], ty[t], tz[t], te2[t], tlanes)
+                for j in range(6):
+                    tid[6 * t + j] = G * slod_lanesum(tlanes + j * LANES)
 
 
 cdef void _cell_pot_mono(Work *w, double xi, double yi, double zi, double e2i,
@@ -912,19 +1157,29 @@ cdef void _cell_pot_mono(Work *w, double xi, double yi, double zi, double e2i,
 
 def tree_eval(Tree tree, const double[::1] tx, const double[::1] ty, const double[::1] tz,
               const double[::1] te2, const int64_t[::1] tself, double theta,
-              bint quad, bint want_pot, int64_t group_size, double G, int nthreads):
+              bint quad, bint want_pot, int64_t group_size, double G, int nthreads,
+              bint want_tidal=False):
     """Barnes-Hut field of ``tree`` at the targets, in the targets' order.
 
     The targets should be in Morton order (consecutive runs of
     ``group_size`` share one walk, so they should be close together).
     ``tself[t]`` is target ``t``'s index in the tree's sorted bodies, or -1.
-    Returns (m, 3) accelerations or (m,) potentials, times ``G``.
+    Returns (m, 3) accelerations or (m,) potentials, times ``G``; with
+    ``want_tidal`` (accelerations only) a pair ``(acc, tidal)``, tidal of
+    shape (m, 6): xx, yy, zz, xy, xz, yz, from the same interaction lists.
     """
     cdef int64_t m = tx.shape[0], ngroups, gi, g0, g1
+    want_tidal = want_tidal and not want_pot
     out_arr = _alloc_out(m, want_pot)
+    tid_arr = np.zeros((m, 6)) if want_tidal else None
     if m == 0 or tree.n_nodes == 0:
-        return out_arr
+        return (out_arr, tid_arr) if want_tidal else out_arr
     cdef double[::1] out = out_arr.reshape(-1)
+    cdef double[::1] tidv
+    cdef double *tid = NULL
+    if want_tidal:
+        tidv = tid_arr.reshape(-1)
+        tid = &tidv[0]
     cdef const int64_t[::1] nstart = tree.start, nend = tree.end, nnext = tree.next
     cdef const unsigned char[::1] nleaf = tree.leaf
     cdef const double[:, ::1] nquad = tree.quad
@@ -955,7 +1210,7 @@ def tree_eval(Tree tree, const double[::1] tx, const double[::1] ty, const doubl
                                 nn, &nstart[0], &nend[0], &nnext[0], &nleaf[0],
                                 &wn[0, 0], &nquad[0, 0],
                                 &sx[0], &sy[0], &sz[0], &sm[0], &se2[0],
-                                check_overlap, quad, want_pot, G, &out[0])
+                                check_overlap, quad, want_pot, G, &out[0], tid)
                     if w.err:
                         err |= 1
                     npp += w.pn * (g1 - g0)
@@ -967,7 +1222,7 @@ def tree_eval(Tree tree, const double[::1] tx, const double[::1] ty, const doubl
         raise MemoryError("out of memory building Barnes-Hut interaction lists")
     global last_interactions
     last_interactions = (npp, ncell)
-    return out_arr
+    return (out_arr, tid_arr) if want_tidal else out_arr
 
 
 #: (body-body, body-cell) interactions of the last :func:`tree_eval` call, summed over targets
