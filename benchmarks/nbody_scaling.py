@@ -15,6 +15,7 @@ Usage::
     python benchmarks/nbody_scaling.py                 # N = 1e4, 1e5, 1e6
     python benchmarks/nbody_scaling.py --sizes 1e4 1e5 --repeats 5
     python benchmarks/nbody_scaling.py --plot-only     # redraw from the JSON
+    python benchmarks/nbody_scaling.py --tidal-cost    # cost of tidal=True (JSON only)
 
 Writes ``benchmarks/results/nbody.json`` and ``docs/img/nbody_scaling.png``
 and prints a markdown table.
@@ -34,6 +35,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 JSON_PATH = ROOT / "benchmarks" / "results" / "nbody.json"
+TIDAL_JSON = ROOT / "benchmarks" / "results" / "nbody_tidal.json"
 PNG_PATH = ROOT / "docs" / "img" / "nbody_scaling.png"
 
 #: slodpy's theta grid (monopole, quadrupole) and pytreegrav's (its default first)
@@ -254,6 +256,60 @@ def _slope_name(key):
             "pytreegrav_brute": "pytreegrav brute force"}[key]
 
 
+def provenance(threads: int) -> dict:
+    """Commit, date, machine load and thread count, for every results file."""
+    import datetime
+
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                            cwd=ROOT).stdout.strip()
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                           capture_output=True, text=True, cwd=ROOT).stdout.strip()
+    return {"commit": commit + ("-dirty" if dirty else ""),
+            "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+            "loadavg": list(os.getloadavg()), "threads": threads,
+            "machine": {"cpu": platform.processor() or platform.machine(),
+                        "cores": os.cpu_count(), "python": platform.python_version()}}
+
+
+def tidal_cost(sizes, threads, repeats, seed=2024):
+    """Time of accelerations with and without ``tidal=True``, arms interleaved.
+
+    Also the tidal tensor's error against direct summation's on N_CHECK bodies
+    (relative Frobenius norm), at theta = 0.7 and 0.5.
+    """
+    import numpy as np
+
+    import slodpy.nbody as nb
+
+    rows = []
+    for n in sizes:
+        pos, _, mass = nb.plummer_sphere(n, seed=seed)
+        idx = np.sort(np.random.default_rng(1).choice(n, min(n, N_CHECK), replace=False))
+        _, exact = nb.accelerations(pos, mass, method="direct", targets=idx, tidal=True,
+                                    workers=threads)
+        norm = np.linalg.norm(exact, axis=(1, 2))
+        for theta in (0.7, 0.5):
+            for quad in (False, True):
+                kw = dict(method="barnes-hut", theta=theta, quadrupole=quad, workers=threads)
+                best = {False: np.inf, True: np.inf}
+                for _ in range(repeats):
+                    for tidal in (False, True):   # ABAB: both arms share the noise
+                        t0 = time.perf_counter()
+                        res = nb.accelerations(pos, mass, tidal=tidal, **kw)
+                        best[tidal] = min(best[tidal], time.perf_counter() - t0)
+                e = np.linalg.norm(res[1][idx] - exact, axis=(1, 2)) / norm
+                row = {"n": n, "theta": theta, "quadrupole": quad, "time_acc_s": best[False],
+                       "time_acc_tidal_s": best[True], "ratio": best[True] / best[False],
+                       "tidal_median_err": float(np.median(e)),
+                       "tidal_p99_err": float(np.percentile(e, 99))}
+                rows.append(row)
+                print(f"  N={n:>8d} theta={theta} quad={quad}: acc {best[False]:.3f} s, "
+                      f"acc+tidal {best[True]:.3f} s ({row['ratio']:.2f}x); tidal error "
+                      f"median {row['tidal_median_err']:.1e} p99 {row['tidal_p99_err']:.1e}",
+                      flush=True)
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=float, nargs="+", default=[1e4, 1e5, 1e6])
@@ -262,7 +318,21 @@ def main(argv=None):
     ap.add_argument("--json", type=Path, default=JSON_PATH)
     ap.add_argument("--png", type=Path, default=PNG_PATH)
     ap.add_argument("--plot-only", action="store_true", help="redraw from the JSON")
+    ap.add_argument("--tidal-cost", action="store_true",
+                    help="time tidal=True against plain accelerations; writes nbody_tidal.json")
     args = ap.parse_args(argv)
+    cmd = "python benchmarks/nbody_scaling.py " + " ".join(
+        argv if argv is not None else sys.argv[1:])
+    if args.tidal_cost:
+        os.environ.update({k: v for k, v in thread_env(args.threads).items()
+                           if k in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS")})
+        sizes = [int(s) for s in args.sizes]
+        result = {**provenance(args.threads), "command": cmd, "repeats": args.repeats,
+                  "runs": tidal_cost(sizes, args.threads, args.repeats)}
+        TIDAL_JSON.parent.mkdir(parents=True, exist_ok=True)
+        TIDAL_JSON.write_text(json.dumps(result, indent=1))
+        print(f"wrote {TIDAL_JSON}")
+        return
     if args.plot_only:
         result = json.loads(args.json.read_text())
     else:
