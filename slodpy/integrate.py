@@ -97,7 +97,7 @@ class Engine:
             else:
                 fx, fv = f.jacobian(pos, vel, mass, t)
             jx += fx
-            if fv is not None:
+            if fv is not None and np.ndim(fv) == 3:  # None or 0.0: no velocity dependence
                 jv = fv.copy() if jv is None else jv + fv
         return jx, jv, k
 

@@ -539,6 +539,21 @@ class NBodyGravity(Force):
         Quadrupole moments in the Barnes-Hut cells.
     workers : int, optional
         Threads (all by default).
+    cluster_softening : float, optional
+        Treat bodies as extended (under SLOD a body is a cluster of stars, not a
+        point): a body of size ``s`` (the ``body_size`` SLOD passes, a cluster's
+        half breadth; 0 for a single star) is softened by
+        ``sqrt(softening^2 + (cluster_softening * s)^2)``. A cluster's field is
+        then that of a mass spread over its extent, and two heavy clusters
+        passing close do not scatter each other as point masses would. None
+        (default): every body is softened by ``softening``.
+
+    Notes
+    -----
+    :meth:`jacobian` leaves out each body's own term: adding the pull of a
+    cluster's own mass spread as a Plummer sphere of its softening,
+    ``-G m / eps^3 I``, made the galaxy's affine SLOD 4x less accurate at
+    K=512, B=1 (the harmonic term is stiff for small clusters).
     """
 
     has_general = True
@@ -547,8 +562,14 @@ class NBodyGravity(Force):
     velocity_dependent = False
 
     def __init__(self, G=1.0, softening=0.0, theta=0.7, method="auto", quadrupole=False,
-                 workers=None):
+                 workers=None, cluster_softening=None):
         self.G = V.positive(G, "G", allow_zero=True)
+        self.cluster_softening = (None if cluster_softening is None else
+                                  V.positive(cluster_softening, "cluster_softening",
+                                             allow_zero=True))
+        #: bodies are extended when cluster_softening is set (see Force.sized_bodies)
+        self.sized_bodies = self.cluster_softening is not None
+
         if not isinstance(softening, numbers.Real) or isinstance(softening, bool):
             raise TypeError("softening must be a real number (one length for every body)")
         self.softening = V.positive(softening, "softening", allow_zero=True)
@@ -561,8 +582,13 @@ class NBodyGravity(Force):
         self.quadrupole = bool(quadrupole)
         self.workers = None if workers is None else V.threads(workers)
 
-    def _softening_for(self, n, body_softening):
+    def _softening_for(self, n, body_softening, body_size=None):
         """The scalar softening, or a validated per-body (n,) array in its place."""
+        if body_size is not None and self.cluster_softening is not None:
+            size = np.asarray(body_size, dtype=np.float64)
+            if size.shape != (n,):
+                raise ValueError(f"body_size must have shape ({n},), got shape {size.shape}")
+            body_softening = np.sqrt(self.softening ** 2 + (self.cluster_softening * size) ** 2)
         if body_softening is None:
             return self.softening
         eps = np.asarray(body_softening)
@@ -577,7 +603,7 @@ class NBodyGravity(Force):
             raise ValueError(f"body_softening must be >= 0, got {eps.min()!r}")
         return eps
 
-    def accumulate(self, pos, vel, mass, t, out, *, body_softening=None):
+    def accumulate(self, pos, vel, mass, t, out, *, body_softening=None, body_size=None):
         """Add the gravitational acceleration of every body to ``out``, in place.
 
         Parameters
@@ -594,15 +620,18 @@ class NBodyGravity(Force):
             Per-body Plummer softening lengths (>= 0, length units) used
             instead of the scalar ``softening`` (a pair uses the larger of
             its two); under SLOD, each cluster's own softening.
+        body_size : array_like of shape (n,), optional
+            Size of each body (length units), with ``cluster_softening`` set:
+            see the class. SLOD passes each cluster's half breadth.
         """
         if pos.shape[0] < 2:
             return
-        eps = self._softening_for(pos.shape[0], body_softening)
+        eps = self._softening_for(pos.shape[0], body_softening, body_size)
         out += accelerations(pos, mass, method=self.method, theta=self.theta,
                              softening=eps, G=self.G, quadrupole=self.quadrupole,
                              workers=self.workers)
 
-    def jacobian(self, pos, vel, mass, t, *, body_softening=None):
+    def jacobian(self, pos, vel, mass, t, *, body_softening=None, body_size=None):
         """Jacobians of each body's gravitational acceleration: the tidal tensor.
 
         ``J_x[i] = d a_i / d x_i``, the tidal tensor of the field of all the
@@ -623,6 +652,8 @@ class NBodyGravity(Force):
         body_softening : array_like of shape (n,), optional
             Per-body softening lengths used instead of the scalar
             ``softening``, as in :meth:`accumulate`.
+        body_size : array_like of shape (n,), optional
+            Size of each body, with ``cluster_softening``, as in :meth:`accumulate`.
 
         Returns
         -------
@@ -633,7 +664,7 @@ class NBodyGravity(Force):
         """
         pos = V.as_points(pos, "pos")
         n, d = pos.shape
-        eps = self._softening_for(n, body_softening)
+        eps = self._softening_for(n, body_softening, body_size)
         if n < 2:
             return np.zeros((n, d, d)), 0.0
         _, tid = accelerations(pos, mass, method=self.method, theta=self.theta,
@@ -647,4 +678,5 @@ class NBodyGravity(Force):
 
     def __repr__(self):
         return (f"NBodyGravity(G={self.G}, softening={self.softening}, theta={self.theta}, "
-                f"method={self.method!r}, quadrupole={self.quadrupole})")
+                f"method={self.method!r}, quadrupole={self.quadrupole}, "
+                f"cluster_softening={self.cluster_softening})")

@@ -237,7 +237,7 @@ def smoke(*, n=20_000, seed=0, dt=1 / 30, lifetime=6.0, turbulence=2.0, wind=(0.
 
 
 def galaxy(*, n=20_000, seed=0, dt=0.01, collide=True, theta=0.7, softening=0.05,
-           method="auto"):
+           method="auto", cluster_softening=0.5):
     """A galaxy: one Plummer sphere in equilibrium, or two colliding ones (N-body units).
 
     Parameters
@@ -253,6 +253,10 @@ def galaxy(*, n=20_000, seed=0, dt=0.01, collide=True, theta=0.7, softening=0.05
     theta, softening, method :
         Of :class:`slodpy.NBodyGravity` (Barnes-Hut opening angle, Plummer
         softening length, ``"auto"`` / ``"direct"`` / ``"barnes-hut"``).
+    cluster_softening : float or None, default 0.5
+        Under SLOD a cluster is softened by this fraction of its half breadth
+        (:class:`slodpy.NBodyGravity`), so it pulls as an extended mass; no
+        effect at full detail. None: clusters are point masses.
     """
     from slodpy.nbody import NBodyGravity, plummer_sphere
 
@@ -270,11 +274,11 @@ def galaxy(*, n=20_000, seed=0, dt=0.01, collide=True, theta=0.7, softening=0.05
     particles = ParticleSet(pos, vel, mass) if n else ParticleSet.empty(3)
     sim = Simulation(particles,
                      forces=[NBodyGravity(G=1.0, softening=softening, theta=theta,
-                                          method=method)],
+                                          method=method, cluster_softening=cluster_softening)],
                      integrator="verlet", dt=dt)
     sim.meta = {"scene": "galaxy", "steps": 200, "seed": seed, "n": n, "dt": dt,
                 "collide": bool(collide), "theta": theta, "softening": softening,
-                "method": method}
+                "method": method, "cluster_softening": cluster_softening}
     return sim
 
 

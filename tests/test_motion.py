@@ -39,9 +39,9 @@ def test_motion_is_validated_and_documented_defaults():
         SLODParams(4, 0.5, hold_steps=-1)
     rigid = SLODParams(4, 0.5)
     assert rigid.motion == "rigid" and rigid.merge_breadth == 0.5 and rigid.hold == 0
-    drift = SLODParams(4, 0.5, motion="drift")
+    drift = SLODParams(4, 0.5, motion="drift", merge_fraction=0.7, hold_steps=8)
     assert drift.merge_breadth == pytest.approx(0.35) and drift.hold == 8
-    assert SLODParams(4, 0.5, motion="affine", merge_fraction=1.0, hold_steps=0).hold == 0
+    assert SLODParams(4, 0.5, motion="affine").hold == 0
 
 
 @pytest.mark.parametrize("k, dt", [(0.0, 0.1), (1e-9, 0.1), (0.7, 1 / 30), (50.0, 0.1),
@@ -323,3 +323,52 @@ def test_engine_jacobian_sums_forces_and_reports_drag():
     assert k == pytest.approx(0.5)
     assert jv is None
     np.testing.assert_allclose(jx, np.broadcast_to(-2.0 * np.eye(3), (4, 3, 3)))
+
+
+# -- clusters as extended bodies ------------------------------------------------------
+def test_cluster_softening_softens_by_body_size(rng):
+    from slodpy.nbody import NBodyGravity, accelerations
+
+    pos = rng.normal(size=(200, 3))
+    mass = rng.uniform(0.5, 1.0, 200)
+    size = rng.uniform(0.0, 0.4, 200)
+    f = NBodyGravity(softening=0.05, cluster_softening=0.5, method="direct")
+    assert f.sized_bodies and not NBodyGravity().sized_bodies
+    out = np.zeros((200, 3))
+    f.accumulate(pos, pos, mass, 0.0, out, body_size=size)
+    ref = accelerations(pos, mass, softening=np.sqrt(0.05 ** 2 + (0.5 * size) ** 2),
+                        method="direct")
+    np.testing.assert_allclose(out, ref, rtol=1e-13)
+    plain = np.zeros((200, 3))
+    f.accumulate(pos, pos, mass, 0.0, plain)          # particles: the scalar softening
+    np.testing.assert_allclose(plain, accelerations(pos, mass, softening=0.05,
+                                                    method="direct"), rtol=1e-13)
+    with pytest.raises(ValueError, match="body_size"):
+        f.accumulate(pos, pos, mass, 0.0, out, body_size=size[:5])
+    with pytest.raises(ValueError, match="cluster_softening"):
+        NBodyGravity(cluster_softening=-1.0)
+
+
+def test_layer_passes_half_breadth_to_sized_forces(rng):
+    seen = {}
+
+    class Probe(slodpy.Force):
+        has_general = True
+        velocity_dependent = False
+        sized_bodies = True
+
+        def accumulate(self, pos, vel, mass, t, out, body_size=None):
+            seen["size"] = None if body_size is None else body_size.copy()
+            seen["n"] = len(pos)
+
+    p = _cloud(rng, n=2000)
+    sim = slodpy.Simulation(p, forces=[Probe()], dt=0.01,
+                            slod=SLODParams(64, 1.0, velocity_ratio=0.01, relative_angle=180,
+                                            motion="drift"))
+    lo, hi = sim.clusters.bounds
+    sim.step()
+    np.testing.assert_allclose(seen["size"], 0.5 * (hi - lo).max(axis=1))
+    assert seen["n"] == len(lo)
+    full = slodpy.Simulation(_cloud(rng, n=50), forces=[Probe()], dt=0.01)
+    full.step()
+    assert seen["size"] is None  # particles at full detail are points

@@ -117,17 +117,13 @@ class SLODParams:
 
     @property
     def hold(self) -> int:
-        """The hold in steps in force (:attr:`hold_steps`, or its motion's default)."""
-        if self.hold_steps is not None:
-            return self.hold_steps
-        return 0 if self.motion == "rigid" else 8
+        """The hold in steps in force (:attr:`hold_steps`, 0 by default)."""
+        return 0 if self.hold_steps is None else self.hold_steps
 
     @property
     def merge_breadth(self) -> float:
         """Largest breadth (m) a merge may make: ``merge_fraction * max_breadth``."""
-        f = self.merge_fraction
-        if f is None:
-            f = 1.0 if self.motion == "rigid" else 0.7
+        f = 1.0 if self.merge_fraction is None else self.merge_fraction
         return f * self.max_breadth
 
     @property
