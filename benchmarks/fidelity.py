@@ -130,6 +130,7 @@ def interleaved(scene, n, steps, arms, *, seed=0, snapshot_every=0, progress=Tru
     """
     from tqdm.auto import tqdm
 
+    progress = progress and not os.environ.get("SLODPY_NO_PROGRESS")
     sims = {"full": _build(scene, n, seed)}
     out = {"full": {"setup": 0.0}}
     for label, params in arms:

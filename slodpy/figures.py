@@ -740,7 +740,20 @@ def pareto(result, error="pos_rms", *, annotate=True, ax=None, out=None):
         raise ValueError("the sweep has no rows to draw")
     s, e = res.column("speedup"), res.column(error)
     ok = np.isfinite(s) & np.isfinite(e)
-    ax.plot(s[ok], e[ok], "o", color=PALETTE["fixed"], ms=5, alpha=0.8, label="SLOD settings")
+    motion = [r.get("motion") or "rigid" for r in res.rows]
+    modes = [m for m in ("rigid", "drift", "affine") if any(
+        mm == m and k for mm, k in zip(motion, ok, strict=True))]
+    if "motion" in res.param_names and len(modes) > 1:
+        for m, marker in zip(modes, "osD", strict=False):
+            sel = ok & np.array([mm == m for mm in motion])
+            ax.plot(s[sel], e[sel], marker, ms=5, alpha=0.8, label=f"SLOD, {m} motion")
+    else:
+        ax.plot(s[ok], e[ok], "o", color=PALETTE["fixed"], ms=5, alpha=0.8,
+                label="SLOD settings")
+    # the baselines say what an error is worth: reference lines, not points
+    for (name, val), ls in zip(res.baselines(error).items(), ("--", "-.", ":"), strict=False):
+        if np.isfinite(val):
+            ax.axhline(val, color="0.45", ls=ls, lw=1.0, label=f"{name} baseline")
     front = res.pareto_front(error=error)
     if front:
         ax.plot(s[front], e[front], "-", color="0.2", lw=1.2, label="Pareto front")

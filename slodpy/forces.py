@@ -378,6 +378,15 @@ class Turbulence(Force):
     workers : int, optional
         Threads of the compiled kernel (all by default). The result does not
         depend on it.
+    extended_bodies : bool, default True
+        Under SLOD a cluster of half breadth R (``body_size``) feels the field's
+        mean over a ball of radius R, each mode weighted by
+        ``F(|k| R) = 3 (sin y - y cos y) / y^3``, ``y = |k| R`` (and its
+        :meth:`jacobian` is the slope of the least-squares linear fit over the
+        ball): eddies smaller than a cluster, which push its members every
+        which way, do not push the cluster as a whole. Point bodies (particles,
+        singletons) get the point value, bit for bit. False: clusters feel the
+        field at their centre of mass, as in the paper.
 
     Notes
     -----
@@ -390,7 +399,7 @@ class Turbulence(Force):
     velocity_dependent = False
 
     def __init__(self, amplitude, scale, octaves=3, *, seed=0, time_scale=1.0, modes=8,
-                 lacunarity=2.0, gain=0.5, workers=None):
+                 lacunarity=2.0, gain=0.5, workers=None, extended_bodies=True):
         self.amplitude = V.positive(amplitude, "amplitude", allow_zero=True)
         self.scale = V.positive(scale, "scale")
         self.octaves = V.integer(octaves, "octaves", minimum=1)
@@ -402,6 +411,10 @@ class Turbulence(Force):
             raise ValueError(f"lacunarity must be > 1, got {self.lacunarity!r}")
         self.gain = V.positive(gain, "gain")
         self._nthreads = V.threads(workers)
+        if not isinstance(extended_bodies, bool | np.bool_):
+            raise TypeError(f"extended_bodies must be a bool, got {type(extended_bodies)}")
+        self.extended_bodies = bool(extended_bodies)
+        self.sized_bodies = self.extended_bodies
         self._tables = {}
 
 
@@ -457,12 +470,41 @@ class Turbulence(Force):
     def _phase(self, table, t):
         return table[4] + table[5] * t
 
-    def accumulate(self, pos, vel, mass, t, out):
+    def _split_sizes(self, pos, body_size):
+        """Rows of point bodies and of extended ones (radius > 0), or None if all points."""
+        if body_size is None or not self.extended_bodies:
+            return None
+        size = np.asarray(body_size, dtype=np.float64)
+        if size.shape != (pos.shape[0],):
+            raise ValueError(f"body_size must have shape ({pos.shape[0]},), got {size.shape}")
+        ext = size > 0
+        if not ext.any():
+            return None
+        return np.flatnonzero(~ext), np.flatnonzero(ext), size
+
+    def accumulate(self, pos, vel, mass, t, out, body_size=None):
         from slodpy._core import _fields
 
         wavevec_t, coef_t, _, _, _, _ = table = self._modes(pos.shape[1])
         pos = np.ascontiguousarray(pos, dtype=np.float64)
         theta = self._phase(table, t)
+        split = self._split_sizes(pos, body_size)
+        if split is not None:
+            # points get the point value (the same kernel, bit for bit), extended
+            # bodies the field's mean over their ball
+            point, ext, size = split
+            kmag = np.sqrt((wavevec_t ** 2).sum(axis=0))
+            acc = np.zeros((ext.size, pos.shape[1]))
+            _fields.add_cos_modes_ball(np.ascontiguousarray(pos[ext]),
+                                       np.ascontiguousarray(size[ext]), kmag, wavevec_t,
+                                       coef_t, theta, acc, self._threads(pos))
+            out[ext] += acc
+            if point.size:
+                acc = np.zeros((point.size, pos.shape[1]))
+                pp = np.ascontiguousarray(pos[point])
+                _fields.add_cos_modes(pp, wavevec_t, coef_t, theta, acc, self._threads(pp))
+                out[point] += acc
+            return
         if out.flags.c_contiguous and out.dtype == np.float64:
             _fields.add_cos_modes(pos, wavevec_t, coef_t, theta, out, self._threads(pos))
         else:
@@ -470,17 +512,29 @@ class Turbulence(Force):
             _fields.add_cos_modes(pos, wavevec_t, coef_t, theta, tmp, self._threads(pos))
             out += tmp
 
-    def jacobian(self, pos, vel, mass, t):
+    def jacobian(self, pos, vel, mass, t, body_size=None):
         """Analytic: ``d a / d x = -sum_q B_q k_q^T sin(k_q . x + omega_q t + phi_q)``
         (1/s^2, (n, d, d), traceless since the field is divergence-free); none in
-        velocity."""
+        velocity. For an extended body of radius R (``body_size``, with
+        ``extended_bodies``) each mode's term is weighted by
+        ``G(|k_q| R) = (45 (sin y - y cos y) - 15 y^2 sin y) / y^5``: the slope of
+        the field's least-squares linear fit over the ball."""
         from slodpy._core import _fields
 
         wavevec_t, coef_t, _, _, _, _ = table = self._modes(pos.shape[1])
         pos = np.ascontiguousarray(pos, dtype=np.float64)
-        jx = np.zeros((pos.shape[0], pos.shape[1], pos.shape[1]))
-        _fields.add_cos_modes_jacobian(pos, wavevec_t, coef_t, self._phase(table, t), jx,
-                                       self._threads(pos))
+        d = pos.shape[1]
+        jx = np.zeros((pos.shape[0], d, d))
+        theta = self._phase(table, t)
+        split = self._split_sizes(pos, body_size)
+        if split is None:
+            _fields.add_cos_modes_jacobian(pos, wavevec_t, coef_t, theta, jx,
+                                           self._threads(pos))
+            return jx, None
+        radius = np.where(split[2] > 0, split[2], 0.0)
+        kmag = np.sqrt((wavevec_t ** 2).sum(axis=0))
+        _fields.add_cos_modes_ball_jacobian(pos, np.ascontiguousarray(radius), kmag,
+                                            wavevec_t, coef_t, theta, jx, self._threads(pos))
         return jx, None
 
     def potential(self, pos, t=0.0) -> np.ndarray:

@@ -215,7 +215,9 @@ def _maintenance(out, sz, progress, notes):
 def _sweep(out, sz, progress, notes):
     from slodpy.sweep import SerialExecutor, sweep
 
-    grid = {"max_cluster_size": [2, 4, 8, 16, 32], "max_breadth": [0.5]}
+    # every motion mode at the same limits, beside the frozen, ballistic and floor baselines
+    grid = {"max_cluster_size": [4, 16, 64], "max_breadth": [0.5],
+            "motion": ["rigid", "drift", "affine"]}
     res = sweep("smoke", grid, steps=sz["sweep_steps"], n=sz["sweep_n"], seed=0,
                 executor=SerialExecutor(), out=os.path.join(out, "sweep_smoke.h5"),
                 progress=progress)
@@ -342,7 +344,11 @@ def _write_report(out, notes, paths, quick):
         f"{g.get('ctrl_median_ratio', float('nan')):.2f}x the target and p95 "
         f"{g.get('ctrl_p95_ratio', float('nan')):.2f}x, with {g.get('ctrl_clusters')} clusters.",
         "",
-        "## Speed against error (smoke, sweep of max cluster size)", "",
+        "## Speed against error (smoke, sweep of max cluster size and motion)", "",
+        "Each setting beside the baselines that say what its error is worth: *frozen* "
+        "(nothing moves), *ballistic* (straight lines, no force) and the resolution *floor* "
+        "(full detail from another emitter seed: the error no viewer could call wrong; its "
+        "pos_rms is nan because other particles carry the same ids).", "",
         notes.get("sweep", ""), "",
         "## Figures", "",
     ]

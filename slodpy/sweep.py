@@ -235,6 +235,30 @@ def run_case(task: dict) -> dict:
             "n_particles_final": int(sim.particles.n)}
 
 
+def baseline_case(task: dict) -> dict:
+    """Run one baseline (frozen, ballistic or floor) of a sweep and write its log (a task).
+
+    Parameters
+    ----------
+    task : dict
+        ``scene`` (a scene name), ``kind``, ``seed``, ``n``, ``steps``,
+        ``snapshot_every``, ``log`` (path to write).
+
+    Returns
+    -------
+    dict
+        ``log``, ``kind``.
+    """
+    from slodpy import baselines
+
+    kw = {"seed": task["seed"]}
+    if task["n"] is not None:
+        kw["n"] = task["n"]
+    baselines.run(task["scene"], task["kind"], task["steps"], task["snapshot_every"],
+                  path=task["log"], progress=False, **kw)
+    return {"log": task["log"], "kind": task["kind"]}
+
+
 def compare_case(ref_log: str, run_log: str, metric_kw: dict) -> dict:
     """Compare one run's log with the reference's (a task; see :func:`sweep`)."""
     from slodpy.metrics import compare
@@ -259,7 +283,9 @@ class SweepResult:
         median step wall time over the run's), ``speedup_total``,
         ``wall_time_median``, ``wall_time_total`` (s), ``mean_entities``,
         ``n_particles_final``, every metric of :func:`slodpy.metrics.compare`,
-        and ``log`` (the run's log path, "" if the logs were not kept).
+        and ``log`` (the run's log path, "" if the logs were not kept). With
+        baselines, a ``baseline`` column names them ("" for a setting); a
+        baseline row has no parameters and NaN timing columns.
     param_names : list of str
         The parameter columns, in order.
     reference : dict
@@ -293,6 +319,11 @@ class SweepResult:
         except (TypeError, ValueError):
             return np.array(vals, dtype=object)
 
+    def baselines(self, error="pos_rms") -> dict:
+        """``{baseline name: its value of column error}`` for the baseline rows."""
+        return {r["baseline"]: float(r.get(error, np.nan)) for r in self.rows
+                if r.get("baseline")}
+
     def pareto_front(self, error="pos_rms", speed="speedup") -> list[int]:
         """Indices of the rows no other row beats on both speed and error.
 
@@ -320,11 +351,13 @@ class SweepResult:
             Significant digits of floats.
         """
         if columns is None:
-            columns = self.param_names + [c for c in DEFAULT_MARKDOWN_METRICS
-                                          if c in self.columns]
+            columns = (["baseline"] if "baseline" in self.columns else []) + self.param_names \
+                + [c for c in DEFAULT_MARKDOWN_METRICS if c in self.columns]
 
         def fmt(v):
             v = _py(v)
+            if v is None:
+                return ""
             if isinstance(v, float):
                 return "nan" if np.isnan(v) else f"{v:.{digits}g}"
             return str(v)
@@ -412,7 +445,8 @@ def _result(fut, what):
 
 
 def sweep(scene, grid, *, steps, n=None, seed=0, executor=None, out=None, progress=None,
-          snapshot_every=None, workdir=None, apply=None, clock=None, metrics=None):
+          snapshot_every=None, workdir=None, apply=None, clock=None, metrics=None,
+          baselines=None):
     """Run a grid of settings and the full-detail reference; tabulate speedup against error.
 
     Parameters
@@ -454,6 +488,11 @@ def sweep(scene, grid, *, steps, n=None, seed=0, executor=None, out=None, progre
     metrics : dict, optional
         Keyword arguments of :func:`slodpy.metrics.compare` (``g``, ``bins``,
         ``landing``, ``ground``, ``tol``, ``skip``).
+    baselines : sequence of str, optional
+        Baselines to run beside the settings and judge by the same metrics
+        (:mod:`slodpy.baselines`: ``"frozen"``, ``"ballistic"``, ``"floor"``),
+        as rows whose ``baseline`` column names them (empty for a setting).
+        By default all three for a built-in scene and none for a callable.
 
     Returns
     -------
@@ -478,6 +517,16 @@ def sweep(scene, grid, *, steps, n=None, seed=0, executor=None, out=None, progre
     if clock is not None and not callable(clock):
         raise TypeError("clock must be a callable returning a clock")
     metric_kw = dict(metrics or {})
+    from slodpy.baselines import KINDS
+
+    if baselines is None:
+        baselines = ("frozen", "ballistic", "floor") if isinstance(scene, str) else ()
+    baselines = tuple(baselines)
+    for b in baselines:
+        if b not in KINDS or b == "full":
+            raise ValueError(f"baselines must be among 'frozen', 'ballistic', 'floor', got {b!r}")
+    if baselines and not isinstance(scene, str):
+        raise ValueError("baselines need a built-in scene name (the baselines rebuild it)")
     if executor is not None and not isinstance(executor, cf.Executor):
         raise TypeError(f"executor must be a concurrent.futures.Executor, "
                         f"got {type(executor).__name__}")
@@ -498,21 +547,28 @@ def sweep(scene, grid, *, steps, n=None, seed=0, executor=None, out=None, progre
     ref_task = dict(base, params=None, log=os.path.join(workdir, "reference.h5"))
     tasks = [dict(base, params=p, log=os.path.join(workdir, f"case_{i:03d}.h5"))
              for i, p in enumerate(settings)]
+    btasks = [{"scene": scene, "kind": b, "seed": seed, "n": n, "steps": steps,
+               "snapshot_every": snapshot_every, "log": os.path.join(workdir, f"{b}.h5")}
+              for b in baselines]
 
     own = executor is None
     ex = _default_executor() if own else executor
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=1 + 2 * len(tasks), disable=not progress, unit="task", desc="sweep")
+    bar = tqdm(total=1 + 2 * (len(tasks) + len(btasks)), disable=not progress, unit="task",
+               desc="sweep")
+    nset = len(tasks)
+    labels = list(settings) + [f"baseline {b}" for b in baselines]
     try:
         runs = {ex.submit(run_case, ref_task): -1}
         runs.update({ex.submit(run_case, t): i for i, t in enumerate(tasks)})
+        runs.update({ex.submit(baseline_case, t): nset + j for j, t in enumerate(btasks)})
         ref = None
         done = {}
         compares = {}
         for fut in cf.as_completed(runs):
             i = runs[fut]
-            res = _result(fut, "reference run" if i < 0 else f"run {settings[i]}")
+            res = _result(fut, "reference run" if i < 0 else f"run {labels[i]}")
             bar.update(1)
             if i < 0:
                 ref = res
@@ -525,7 +581,7 @@ def sweep(scene, grid, *, steps, n=None, seed=0, executor=None, out=None, progre
         errors = {}
         for fut in cf.as_completed(compares):
             i = compares[fut]
-            errors[i] = _result(fut, f"compare {settings[i]}")
+            errors[i] = _result(fut, f"compare {labels[i]}")
             bar.update(1)
     finally:
         bar.close()
@@ -544,6 +600,20 @@ def sweep(scene, grid, *, steps, n=None, seed=0, executor=None, out=None, progre
                    mean_entities=r["mean_entities"], n_particles_final=r["n_particles_final"])
         row.update({k: _py(v) for k, v in m.items()})
         row["log"] = "" if tmp is not None else r["log"]
+        if baselines:
+            row["baseline"] = ""
+        rows.append(row)
+    for j, b in enumerate(baselines):
+        m = dict(errors[nset + j])
+        row = {k: None for k in param_names}
+        # a baseline's speed is not a measurement of SLOD: no timing columns
+        m.pop("speedup", None)
+        m.pop("speedup_total", None)
+        row.update(speedup=np.nan, speedup_total=np.nan, wall_time_median=np.nan,
+                   wall_time_total=np.nan, mean_entities=np.nan, n_particles_final=-1)
+        row.update({k: _py(v) for k, v in m.items()})
+        row["log"] = "" if tmp is not None else done[nset + j]["log"]
+        row["baseline"] = b
         rows.append(row)
     reference = dict(ref)
     if tmp is not None:

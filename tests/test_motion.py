@@ -372,3 +372,48 @@ def test_layer_passes_half_breadth_to_sized_forces(rng):
     full = slodpy.Simulation(_cloud(rng, n=50), forces=[Probe()], dt=0.01)
     full.step()
     assert seen["size"] is None  # particles at full detail are points
+
+
+def _ball_samples(rng, centre, radius, n=200_000):
+    d = len(centre)
+    x = rng.normal(size=(n, d))
+    x /= np.linalg.norm(x, axis=1)[:, None]
+    return centre + x * radius * rng.uniform(0, 1, (n, 1)) ** (1 / d)
+
+
+@pytest.mark.parametrize("radius", [0.05, 0.3, 0.8])
+def test_turbulence_on_an_extended_body_is_the_ball_mean_and_linear_fit(rng, radius):
+    turb = slodpy.Turbulence(2.0, 1.5, octaves=3, seed=2)
+    centre = np.array([0.3, -0.2, 1.1])
+    pts = _ball_samples(rng, centre, radius)
+    field = turb.acceleration(pts, np.zeros_like(pts), t=0.4)
+    out = np.zeros((1, 3))
+    turb.accumulate(centre[None], centre[None], np.ones(1), 0.4, out,
+                    body_size=np.array([radius]))
+    se = field.std(axis=0).max() / np.sqrt(len(pts))
+    np.testing.assert_allclose(out[0], field.mean(axis=0), atol=6 * se + 1e-12)
+    # least-squares linear fit of the field over the ball: a ~ c + J (x - centre)
+    X = np.column_stack([np.ones(len(pts)), pts - centre])
+    coef, *_ = np.linalg.lstsq(X, field, rcond=None)
+    J_fit = coef[1:].T
+    jx, _ = turb.jacobian(centre[None], centre[None], np.ones(1), 0.4,
+                          body_size=np.array([radius]))
+    scale = np.abs(J_fit).max()
+    np.testing.assert_allclose(jx[0], J_fit, atol=0.03 * scale + 40 * se / radius)
+
+
+def test_turbulence_point_bodies_are_bit_for_bit_the_point_field(rng):
+    turb = slodpy.Turbulence(2.0, 1.5, seed=2)
+    pos = rng.normal(size=(500, 3))
+    size = np.where(rng.uniform(size=500) < 0.5, 0.0, 0.4)
+    a = np.zeros((500, 3))
+    b = np.zeros((500, 3))
+    turb.accumulate(pos, pos, None, 0.1, a)
+    turb.accumulate(pos, pos, None, 0.1, b, body_size=size)
+    point = size == 0
+    assert np.array_equal(a[point], b[point])
+    assert not np.allclose(a[~point], b[~point])  # extended bodies are filtered
+    off = slodpy.Turbulence(2.0, 1.5, seed=2, extended_bodies=False)
+    c = np.zeros((500, 3))
+    off.accumulate(pos, pos, None, 0.1, c, body_size=size)
+    assert np.array_equal(a, c) and not off.sized_bodies

@@ -145,3 +145,24 @@ def test_slod_settings_sweep(tmp_path):
     assert eight["entity_ratio"] > 1.0 and eight["speedup"] > 1.0  # fewer bodies stepped
     assert eight["matched_fraction"] == 1.0 and eight["pos_rms"] > 0
     assert eight["n_merges"] > 0
+
+
+def test_sweep_reports_baselines_beside_the_settings(tmp_path):
+    grid = [{"max_cluster_size": 8, "max_breadth": 0.5, "motion": m} for m in ("rigid", "drift")]
+    res = sweep("galaxy", grid, steps=6, n=400, seed=1, executor=SerialExecutor(),
+                out=tmp_path / "g.h5", snapshot_every=3)
+    assert [r["baseline"] for r in res.rows] == ["", "", "frozen", "ballistic", "floor"]
+    base = res.baselines("pos_rms")
+    assert set(base) == {"frozen", "ballistic", "floor"}
+    # what the baselines mean: the floor is ~0, a galaxy moves, and frozen is worst
+    assert base["floor"] < 1e-6 < base["ballistic"] < base["frozen"]
+    assert all(i < 2 for i in res.pareto_front())       # baselines have no speed
+    md = res.to_markdown()
+    assert "| frozen |" in md and "| ballistic |" in md
+    back = read_sweep(tmp_path / "g.h5")
+    assert back.baselines("pos_rms") == pytest.approx(base)
+    fig = slodpy.figures.pareto(res)
+    labels = [ln.get_label() for ln in fig.axes[0].lines]
+    assert "frozen baseline" in labels and "SLOD, drift motion" in labels
+    with pytest.raises(ValueError, match="baselines"):
+        sweep("galaxy", grid, steps=2, n=50, baselines=("wobbly",), executor=SerialExecutor())

@@ -7,7 +7,7 @@ is computed independently of the others, in a fixed order of the modes, so
 the result does not depend on the number of threads.
 """
 from cython.parallel cimport parallel, prange
-from libc.math cimport fabs, sin
+from libc.math cimport cos, fabs, sin
 from libc.stdlib cimport free, malloc
 
 
@@ -133,6 +133,111 @@ def add_cos_modes_jacobian(const double[:, ::1] pos, const double[:, ::1] waveve
                     for b in range(d):
                         arg = arg + wavevec_t[b, q] * pos[i, b]
                     buf[q] = _cos(arg - 1.5707963267948966)
+                for a in range(d):
+                    for b in range(d):
+                        acc = 0.0
+                        for q in range(m):
+                            acc = acc + coef_t[a, q] * wavevec_t[b, q] * buf[q]
+                        out[i, a, b] -= acc
+            free(buf)
+
+
+cdef inline double _ball_mean(double y) noexcept nogil:
+    """Mean of ``cos(k . x + phase)`` over a ball of radius R about its centre, relative
+    to its value at the centre: ``F(y) = 3 (sin y - y cos y) / y^3``, ``y = |k| R``
+    (``1`` exactly at ``y = 0``; its series below ``y = 1e-2``, where the closed form
+    cancels)."""
+    cdef double y2
+    if y == 0.0:
+        return 1.0
+    if y < 1e-2:
+        y2 = y * y
+        return 1.0 - y2 / 10.0 + y2 * y2 / 280.0
+    return 3.0 * (sin(y) - y * cos(y)) / (y * y * y)
+
+
+cdef inline double _ball_slope(double y) noexcept nogil:
+    """Gradient of the least-squares linear fit of ``cos(k . x + phase)`` over a ball of
+    radius R, relative to its gradient at the centre:
+    ``G(y) = (45 (sin y - y cos y) - 15 y^2 sin y) / y^5`` (``1`` at ``y = 0``)."""
+    cdef double y2
+    if y == 0.0:
+        return 1.0
+    if y < 2e-2:
+        y2 = y * y
+        return 1.0 - y2 / 14.0 + y2 * y2 / 504.0
+    y2 = y * y
+    return (45.0 * (sin(y) - y * cos(y)) - 15.0 * y2 * sin(y)) / (y2 * y2 * y)
+
+
+def add_cos_modes_ball(const double[:, ::1] pos, const double[::1] radius,
+                       const double[::1] kmag, const double[:, ::1] wavevec_t,
+                       const double[:, ::1] coef_t, const double[::1] phase,
+                       double[:, ::1] out, int nthreads):
+    """:func:`add_cos_modes` averaged over a ball of ``radius[i]`` about each body.
+
+    Each mode is weighted by ``F(|k_q| R_i)`` (:func:`_ball_mean`): the mean of the
+    field over an extended body (under SLOD a cluster, whose members fill it)
+    instead of its value at the centre. A body of radius 0 gets the point value,
+    the point value (to rounding: the Python layer sends bodies of radius 0 to
+    :func:`add_cos_modes`, so they are bit for bit the point run). ``kmag``: (m,)
+    wavenumbers ``|k_q|``.
+    """
+    cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], m = phase.shape[0]
+    cdef Py_ssize_t i, q, j
+    cdef double arg, c, acc
+    cdef double *buf
+    if n == 0 or m == 0:
+        return
+    with nogil, parallel(num_threads=nthreads):
+        buf = <double *> malloc(m * sizeof(double))
+        if buf != NULL:
+            for i in prange(n, schedule='static'):
+                for q in range(m):
+                    arg = phase[q]
+                    for j in range(d):
+                        arg = arg + wavevec_t[j, q] * pos[i, j]
+                    c = _cos(arg)
+                    if radius[i] > 0.0:
+                        c = c * _ball_mean(kmag[q] * radius[i])
+                    buf[q] = c
+                for j in range(d):
+                    acc = 0.0
+                    for q in range(m):
+                        acc = acc + coef_t[j, q] * buf[q]
+                    out[i, j] += acc
+            free(buf)
+
+
+def add_cos_modes_ball_jacobian(const double[:, ::1] pos, const double[::1] radius,
+                                const double[::1] kmag, const double[:, ::1] wavevec_t,
+                                const double[:, ::1] coef_t, const double[::1] phase,
+                                double[:, :, ::1] out, int nthreads):
+    """:func:`add_cos_modes_jacobian` of the least-squares linear fit over a ball.
+
+    Each mode's gradient is weighted by ``G(|k_q| R_i)`` (:func:`_ball_slope`): the
+    slope of the best linear model of the field over an extended body, so modes
+    shorter than the body (which no linear model follows) fade instead of
+    swinging its members about.
+    """
+    cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], m = phase.shape[0]
+    cdef Py_ssize_t i, q, a, b
+    cdef double arg, acc, s
+    cdef double *buf
+    if n == 0 or m == 0:
+        return
+    with nogil, parallel(num_threads=nthreads):
+        buf = <double *> malloc(m * sizeof(double))
+        if buf != NULL:
+            for i in prange(n, schedule='static'):
+                for q in range(m):
+                    arg = phase[q]
+                    for b in range(d):
+                        arg = arg + wavevec_t[b, q] * pos[i, b]
+                    s = _cos(arg - 1.5707963267948966)
+                    if radius[i] > 0.0:
+                        s = s * _ball_slope(kmag[q] * radius[i])
+                    buf[q] = s
                 for a in range(d):
                     for b in range(d):
                         acc = 0.0
