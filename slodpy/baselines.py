@@ -335,7 +335,8 @@ def _m_galaxy(ref, run, opts):
     r = M.galaxy_distance(ref, run, fractions=opts.get("fractions", (0.1, 0.5, 0.9)),
                           labels=opts.get("labels"), G=opts.get("G", 1.0),
                           softening=opts.get("softening", 0.0),
-                          method=opts.get("method", "auto"), theta=opts.get("theta", 0.7))
+                          method=opts.get("method", "auto"), theta=opts.get("theta", 0.7),
+                          cache=opts.get("_galaxy_cache"))
     per_label = r["lagrangian_rel_per_label_final"]
     return {"lagrangian_rel": r["lagrangian_rel_final"],
             "lagrangian_rel_max": r["lagrangian_rel_max"],
@@ -488,6 +489,7 @@ def table(reference, runs, metrics=None, *, scene=None, options=None, progress=N
     if bad:
         raise ValueError(f"unknown metric {bad[0]!r}; choose from {', '.join(METRICS)}")
     opts = dict(options or {})
+    opts["_galaxy_cache"] = {}  # the reference's potentials, once for every run
     if progress is None:
         progress = sys.stderr.isatty()
     progress = bool(progress) and not os.environ.get("SLODPY_NO_PROGRESS")

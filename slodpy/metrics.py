@@ -326,8 +326,8 @@ def robust_extent(pos, *, quantiles=(0.01, 0.99), pad=0.05):
     -------
     ndarray, shape (2, d)
         ``(lo, hi)`` corners in m. An axis on which the quantile range is
-        empty (all points at one coordinate) gets a width of 1 m around it
-        (or 1e-6 of the coordinate's size, if larger).
+        empty (all points at one coordinate ``x``) gets the range
+        ``x -/+ max(0.5 m, 1e-6 |x|)``.
     """
     pos = _array_points(pos, "pos")
     if len(pos) == 0:
@@ -1323,19 +1323,26 @@ def galaxy_error(ref_state, run_state, *, fractions=(0.1, 0.5, 0.9), labels_ref=
     if (labels_ref is None) != (labels_run is None):
         raise ValueError("give labels_ref and labels_run both, or neither")
     f = _fractions(fractions)
-    out = {}
     vals = {}
     for key, state, lab in (("ref", ref_state, labels_ref), ("run", run_state, labels_run)):
-        try:
-            pos, vel, mass = state
-        except (TypeError, ValueError):
-            raise TypeError(f"{key}_state must be a tuple (pos, vel, mass)") from None
-        e = nbody_energies(pos, vel, mass, G=G, softening=softening, method=method, theta=theta)
-        r = lagrangian_radii(pos, mass, fractions=f)
-        rl = None if lab is None else lagrangian_radii(pos, mass, fractions=f, labels=lab)
-        vals[key] = (r, rl, e)
-    (ra, rla, ea), (rb, rlb, eb) = vals["ref"], vals["run"]
-    out["lagrangian_rel"] = _rel(rb, ra)
+        vals[key] = _galaxy_values(state, lab, f, G, softening, method, theta, key)
+    return _galaxy_compare(vals["ref"], vals["run"])
+
+
+def _galaxy_values(state, lab, f, G, softening, method, theta, key):
+    try:
+        pos, vel, mass = state
+    except (TypeError, ValueError):
+        raise TypeError(f"{key}_state must be a tuple (pos, vel, mass)") from None
+    e = nbody_energies(pos, vel, mass, G=G, softening=softening, method=method, theta=theta)
+    r = lagrangian_radii(pos, mass, fractions=f)
+    rl = None if lab is None else lagrangian_radii(pos, mass, fractions=f, labels=lab)
+    return r, rl, e
+
+
+def _galaxy_compare(ref_vals, run_vals):
+    (ra, rla, ea), (rb, rlb, eb) = ref_vals, run_vals
+    out = {"lagrangian_rel": _rel(rb, ra)}
     worst = float(out["lagrangian_rel"].max())
     if rla is not None:
         if rla.shape != rlb.shape:
@@ -1360,7 +1367,7 @@ def _labels_for(labels, ids, name):
 
 
 def galaxy_distance(ref, run, *, fractions=(0.1, 0.5, 0.9), labels=None, G=1.0,
-                    softening=0.0, method="auto", theta=0.7):
+                    softening=0.0, method="auto", theta=0.7, cache=None):
     """:func:`galaxy_error` at every paired snapshot of two runs.
 
     Parameters
@@ -1373,6 +1380,10 @@ def galaxy_distance(ref, run, *, fractions=(0.1, 0.5, 0.9), labels=None, G=1.0,
         :func:`galaxy_labels` gives the galaxy scene's two spheres.
     G, softening, method, theta :
         See :func:`nbody_energies` (the scene's ``softening``).
+    cache : dict, optional
+        Pass the same (initially empty) dict to every call that judges a
+        run against the same reference with the same options: the
+        reference's values (a potential per snapshot) are then computed once.
 
     Returns
     -------
@@ -1389,6 +1400,9 @@ def galaxy_distance(ref, run, *, fractions=(0.1, 0.5, 0.9), labels=None, G=1.0,
         ``virial_run``, ``energy_ref``, ``energy_run``, ``virial_rel``,
         ``energy_rel`` ((s,)).
     """
+    f = _fractions(fractions)
+    if cache is not None and not isinstance(cache, dict):
+        raise TypeError(f"cache must be a dict, got {type(cache).__name__}")
     pairs = paired_snapshots(ref, run)
     rows = []
     for a, b in pairs:
@@ -1399,10 +1413,17 @@ def galaxy_distance(ref, run, *, fractions=(0.1, 0.5, 0.9), labels=None, G=1.0,
             state.append((p, v, _mass(s, len(p), name), _ids(s, len(p), name)))
         (pa, va, ma, ia), (pb, vb, mb, ib) = state
         _check_dims(pa, pb, a.step)
-        rows.append(galaxy_error((pa, va, ma), (pb, vb, mb), fractions=fractions,
-                                 labels_ref=_labels_for(labels, ia, "ref"),
-                                 labels_run=_labels_for(labels, ib, "run"), G=G,
-                                 softening=softening, method=method, theta=theta))
+        key = (a.step, len(pa))
+        if cache is not None and key in cache:
+            ref_vals = cache[key]
+        else:
+            ref_vals = _galaxy_values((pa, va, ma), _labels_for(labels, ia, "ref"), f, G,
+                                      softening, method, theta, "ref")
+            if cache is not None:
+                cache[key] = ref_vals
+        lab_b = _labels_for(labels, ib, "run")
+        rows.append(_galaxy_compare(ref_vals, _galaxy_values((pb, vb, mb), lab_b, f, G,
+                                                             softening, method, theta, "run")))
     worst = np.array([r["lagrangian_rel_max"] for r in rows])
     virial = np.array([r["virial_rel"] for r in rows])
     energy = np.array([r["energy_rel"] for r in rows])

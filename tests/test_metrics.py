@@ -474,6 +474,13 @@ def test_galaxy_distance_by_label_from_snapshots():
     np.testing.assert_allclose(per["lagrangian_rel_per_label"][1], 0.02, rtol=1e-9)
     np.testing.assert_allclose(per["lagrangian_rel_per_label"][0], 0.0, atol=1e-12)
     assert r["lagrangian_rel_max"] == pytest.approx(0.02, rel=1e-9)
+    # a cache of the reference's values changes nothing, and is filled once per snapshot
+    cache = {}
+    for _ in range(2):
+        c = M.galaxy_distance(ref, [run2], labels=lab, softening=0.05, method="direct",
+                              cache=cache)
+        assert c["lagrangian_rel_max"] == r["lagrangian_rel_max"]
+        assert c["energy_rel_max"] == r["energy_rel_max"] and len(cache) == 1
 
 
 # == smoke plume =======================================================================
