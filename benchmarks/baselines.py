@@ -6,7 +6,9 @@ are taken every ``--every`` steps, and :func:`slodpy.baselines.table`
 computes every metric of the scene against full detail (``docs/metrics.md``
 defines them). The smoke and the fountain get both floors (another emitter
 seed, the default for scenes that emit, and a perturbed start), to show why
-the seed route is the right one there.
+the seed route is the right one there; the galaxy gets both too (its default
+is the perturbed start; another seed is another sample of the same spheres,
+the sampling noise of its distribution metrics).
 
 No timing is measured (errors only), so the arms need not be interleaved.
 
@@ -69,11 +71,10 @@ def run_case(scene, case, progress):
 
     ref = timed("full", "full")
     runs = {"frozen": timed("frozen", "frozen"), "ballistic": timed("ballistic", "ballistic")}
-    if scene == "galaxy":
-        runs["floor (perturbed 1e-9)"] = timed("floor", "floor")
-    else:
-        runs["floor (emitter seed)"] = timed("floor seed", "floor", floor="seed")
-        runs["floor (perturbed 1e-9)"] = timed("floor perturb", "floor", floor="perturb")
+    # both floors everywhere: the galaxy's default is the perturbed start, the emitting
+    # scenes' another seed (for the galaxy, another sample of the same two spheres)
+    runs["floor (perturbed 1e-9)"] = timed("floor perturb", "floor", floor="perturb")
+    runs["floor (other seed)"] = timed("floor seed", "floor", floor="seed")
     opts = B.metric_options(scene, **kw)
     t0 = time.perf_counter()
     rows = B.table(ref, runs, scene=scene, options=opts, progress=progress)
