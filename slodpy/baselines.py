@@ -26,7 +26,8 @@ same step loop with its emission, ageing and deaths):
     are other particles under the same ids, so metrics that match particles
     by id (position RMS) are NaN for it in :func:`table`.
 
-``full`` runs the reference itself. :func:`run` returns snapshots as
+``full`` runs the scene as its builder made it: the reference for a plain
+scene, or a SLOD run when the builder switched SLOD on. :func:`run` returns snapshots as
 mappings of arrays (the in-memory form every :mod:`slodpy.metrics`
 function accepts) and can write an HDF5 log too; :func:`table` computes the
 metrics of many runs (baselines and SLOD settings alike) against one
@@ -217,7 +218,7 @@ def run(scene, kind, steps, snapshot_steps=None, *, floor="auto", perturbation=1
         ``builder(**scene_overrides) -> Simulation`` (it must accept ``seed``
         for the seed floor).
     kind : {"full", "frozen", "ballistic", "floor"}
-        See the module docstring.
+        See the module docstring (``"full"``: the simulation as built).
     steps : int
         Steps to take, >= 0.
     snapshot_steps : int or sequence of int, optional

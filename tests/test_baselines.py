@@ -177,3 +177,18 @@ def test_baselines_do_not_depend_on_the_thread_count():
         np.testing.assert_array_equal(one["ids"], two["ids"])
         np.testing.assert_array_equal(one["pos"], two["pos"])
         np.testing.assert_array_equal(one["vel"], two["vel"])
+
+
+def test_a_slod_run_goes_through_the_same_door():
+    # kind="full" runs the scene as its builder made it: here with SLOD switched on
+    def slod_galaxy(**kw):
+        sim = slodpy.scenes.build("galaxy", **kw)
+        sim.slod = slodpy.SLODParams(1, 1.0)  # singletons: the full-detail run, bit for bit
+        return sim
+
+    kw = {"n": 300, "method": "direct"}
+    ref = B.run("galaxy", "full", 10, [5, 10], **kw)
+    slod = B.run(slod_galaxy, "full", 10, [5, 10], **kw)
+    rows = B.table(ref, {"slod K=1": slod}, scene="galaxy",
+                   options=B.metric_options("galaxy", **kw))
+    assert rows["slod K=1"]["pos_rms"] == 0.0 and rows["slod K=1"]["lagrangian_rel"] == 0.0
