@@ -26,7 +26,8 @@ same step loop with its emission, ageing and deaths):
     are other particles under the same ids, so metrics that match particles
     by id (position RMS) are NaN for it in :func:`table`.
 
-``full`` runs the reference itself. :func:`run` returns snapshots as
+``full`` runs the scene as its builder made it: the reference for a plain
+scene, or a SLOD run when the builder switched SLOD on. :func:`run` returns snapshots as
 mappings of arrays (the in-memory form every :mod:`slodpy.metrics`
 function accepts) and can write an HDF5 log too; :func:`table` computes the
 metrics of many runs (baselines and SLOD settings alike) against one
@@ -217,7 +218,7 @@ def run(scene, kind, steps, snapshot_steps=None, *, floor="auto", perturbation=1
         ``builder(**scene_overrides) -> Simulation`` (it must accept ``seed``
         for the seed floor).
     kind : {"full", "frozen", "ballistic", "floor"}
-        See the module docstring.
+        See the module docstring (``"full"``: the simulation as built).
     steps : int
         Steps to take, >= 0.
     snapshot_steps : int or sequence of int, optional
@@ -335,7 +336,8 @@ def _m_galaxy(ref, run, opts):
     r = M.galaxy_distance(ref, run, fractions=opts.get("fractions", (0.1, 0.5, 0.9)),
                           labels=opts.get("labels"), G=opts.get("G", 1.0),
                           softening=opts.get("softening", 0.0),
-                          method=opts.get("method", "auto"), theta=opts.get("theta", 0.7))
+                          method=opts.get("method", "auto"), theta=opts.get("theta", 0.7),
+                          cache=opts.get("_galaxy_cache"))
     per_label = r["lagrangian_rel_per_label_final"]
     return {"lagrangian_rel": r["lagrangian_rel_final"],
             "lagrangian_rel_max": r["lagrangian_rel_max"],
@@ -488,6 +490,7 @@ def table(reference, runs, metrics=None, *, scene=None, options=None, progress=N
     if bad:
         raise ValueError(f"unknown metric {bad[0]!r}; choose from {', '.join(METRICS)}")
     opts = dict(options or {})
+    opts["_galaxy_cache"] = {}  # the reference's potentials, once for every run
     if progress is None:
         progress = sys.stderr.isatty()
     progress = bool(progress) and not os.environ.get("SLODPY_NO_PROGRESS")
