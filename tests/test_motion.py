@@ -37,8 +37,9 @@ def test_motion_is_validated_and_documented_defaults():
         SLODParams(4, 0.5, merge_fraction=1.5)
     with pytest.raises(ValueError, match="hold_steps"):
         SLODParams(4, 0.5, hold_steps=-1)
-    rigid = SLODParams(4, 0.5)
-    assert rigid.motion == "rigid" and rigid.merge_breadth == 0.5 and rigid.hold == 0
+    assert SLODParams(4, 0.5).motion == "affine"  # the most accurate mode is the default
+    rigid = SLODParams(4, 0.5, motion="rigid")
+    assert rigid.merge_breadth == 0.5 and rigid.hold == 0
     drift = SLODParams(4, 0.5, motion="drift", merge_fraction=0.7, hold_steps=8)
     assert drift.merge_breadth == pytest.approx(0.35) and drift.hold == 8
     assert SLODParams(4, 0.5, motion="affine").hold == 0
@@ -115,7 +116,7 @@ def test_drift_without_forces_is_exactly_ballistic(rng):
     # the rigid paper update is not: members move as blocks
     q = _cloud(np.random.default_rng(12345), n=2000)
     rigid = slodpy.Simulation(q, dt=0.05, slod=SLODParams(128, 2.0, velocity_ratio=0.01,
-                                                          relative_angle=180))
+                                                          relative_angle=180, motion="rigid"))
     rigid.run(40, progress=False)
     o = np.argsort(q.ids)
     assert np.sqrt(((q.pos[o] - exact) ** 2).sum(1).mean()) > 0.1

@@ -217,6 +217,12 @@ class SLODLayer:
     def step(self, engine, t, dt) -> dict:
         """One SLOD step: CoM reduce, engine step of the clusters, scatter, colliders, maintenance.
 
+        The members follow their cluster as ``SLODParams.motion`` says (rigid,
+        drift, affine; with affine the Jacobians at the centres of mass of the
+        clusters with more than one member are taken before the engine
+        step). Forces that model extended bodies (``Force.sized_bodies``) get
+        each cluster's half breadth as its ``body_size``.
+
         Colliders act twice. The engine applies them to the clusters as
         bodies (a cluster's CoM bounces, resting clusters stay at rest on a
         surface), and after the scatter every collider corrects the

@@ -58,6 +58,56 @@ class SLODParams:
         every change of a cluster's members or of their state recomputes or
         updates it, and the scatter moves the members by exactly the change
         of their centre. The refresh bounds the rounding drift.
+    motion : {"rigid", "drift", "affine"}, default "affine"
+        How members follow their cluster over a step ``dt``, with ``X, V``
+        the cluster's centre of mass and velocity before the step, ``X', V'``
+        after it, and member ``i`` at offset ``r = x_i - X`` with relative
+        velocity ``u = v_i - V``:
+
+        * ``"rigid"`` (the paper): ``x_i' = x_i + (X' - X)``,
+          ``v_i' = v_i + (V' - V)``. The cluster moves as a block; its
+          members' own velocities never move them. Cost: one add per
+          coordinate.
+        * ``"drift"``: ``x_i' = X' + r + u dt``, ``v_i' = V' + u``. Each member
+          keeps moving with its own velocity relative to the cluster; the
+          force acting on it is the cluster's. Cost: the rigid update plus
+          the cluster's box recomputed from its moved members (measured 1.7x
+          the rigid scatter), and the splits of clusters that spread.
+        * ``"affine"``: the forces are linearised about the centre of mass,
+          so the member feels ``a(X) + J_x r + J_v u`` (``J_x``, ``J_v`` the
+          Jacobians of the general forces at ``X``, from
+          :meth:`slodpy.Engine.jacobian`: analytic where the force has them,
+          central differences otherwise) and the folded linear drag ``-k u``
+          exactly: with ``g = J_x r + J_v u``, ``e = exp(-k dt)``,
+          ``f1 = (1 - e) / k``, ``f2 = (dt - f1) / k`` (``dt`` and ``dt^2/2`` at
+          ``k = 0``): ``u' = e u + f1 g``, ``r' = r + f1 u + f2 g``. Cost: one
+          Jacobian per cluster (not per member) and ``2 d^2`` multiply-adds per
+          member; stable for any ``k dt``.
+
+        In every mode the mass-weighted offsets and relative velocities of a
+        cluster sum to zero before and after the step (the map is linear in
+        ``(r, u)``), so the cluster's mass, centre of mass and momentum are
+        those the engine computed; singletons are assigned the engine's state,
+        so ``max_cluster_size=1`` is bit for bit the full-detail run. With
+        regions, the background's (region 0's) motion applies to every
+        cluster. The default is the most accurate mode on the built-in scenes
+        (``docs/benchmarks.md``).
+    merge_fraction : float in (0, 1], optional
+        A merge may make a cluster at most ``merge_fraction * max_breadth``
+        across (:attr:`merge_breadth`), and a split cuts a cluster into
+        pieces no broader than that, while a cluster is split only once it is
+        over ``max_breadth``: a hysteresis that gives clusters whose members
+        spread (drift, affine) room before the next split. Default 1 (the
+        paper's test): on the built-in scenes a hysteresis made more, smaller
+        clusters and no smaller error.
+    hold_steps : int >= 0, optional
+        Two clusters merge only if the merged box stays within
+        :attr:`merge_breadth` for ``hold_steps`` steps while the two parts drift
+        apart at the difference of their velocities: per axis,
+        ``extent + |v_a - v_b| * hold_steps * dt <= merge_breadth``. Fewer
+        merges are undone by a split a few steps later. Default 0 (no hold):
+        on the built-in scenes a hold cut the splits but made more clusters.
+        With regions, the background's value applies.
 
     Notes
     -----
@@ -83,7 +133,7 @@ class SLODParams:
     cell_size: float | None = None
     leaf_size: int = 8
     com_refresh: int = 16
-    motion: str = "rigid"
+    motion: str = "affine"
     merge_fraction: float | None = None
     hold_steps: int | None = None
 
