@@ -41,13 +41,17 @@ import slodpy
 from slodpy.slod import ClusterIndex, SLODParams
 
 #: SLOD parameters per scene (chosen for ~1e2 particles per cluster where the flow allows).
+#: The paper's rigid update: this measures the bookkeeping floor of the index; the motion
+#: modes are timed against full detail, with their error, by fidelity.py.
 PARAMS = {
-    "fountain": SLODParams(64, 0.25, velocity_ratio=0.5, relative_angle=30.0, rest_speed=0.05),
-    "smoke": SLODParams(128, 0.6, velocity_ratio=0.3, relative_angle=60.0, rest_speed=0.1),
-    # the headline setting of speed_error.py: the stars' velocities are too dispersed for
-    # the velocity tests (clusters are then held together by gravity, not by shared motion)
+    "fountain": SLODParams(64, 0.25, velocity_ratio=0.5, relative_angle=30.0, rest_speed=0.05,
+                           motion="rigid"),
+    "smoke": SLODParams(128, 0.6, velocity_ratio=0.3, relative_angle=60.0, rest_speed=0.1,
+                        motion="rigid"),
+    # the stars' velocities are too dispersed for the velocity tests (clusters are then
+    # held together by gravity, not by shared motion)
     "galaxy": SLODParams(512, 1.0, velocity_ratio=0.01, relative_angle=180.0,
-                         mass_ratio=float("inf")),
+                         mass_ratio=float("inf"), motion="rigid"),
 }
 
 
