@@ -418,3 +418,31 @@ def test_turbulence_point_bodies_are_bit_for_bit_the_point_field(rng):
     c = np.zeros((500, 3))
     off.accumulate(pos, pos, None, 0.1, c, body_size=size)
     assert np.array_equal(a, c) and not off.sized_bodies
+
+
+@pytest.mark.parametrize("motion", ("drift", "affine"))
+def test_two_dimensional_bodies(rng, motion):
+    """The generic (2-D) member loops: K=1 bit-exact, momentum, limits."""
+    def build(slod):
+        p = slodpy.ParticleSet(rng.normal(size=(1500, 2)), rng.normal(size=(1500, 2)))
+        forces = [slodpy.Vortex((0.0, 0.0), 2.0), slodpy.Drag(0.4),
+                  slodpy.Turbulence(1.0, 2.0, octaves=2)]
+        return slodpy.Simulation(p, forces=forces, dt=0.02, slod=slod)
+    state = rng.bit_generator.state
+    full = build(None)
+    rng.bit_generator.state = state
+    one = build(SLODParams(1, 0.5, motion=motion))
+    rng.bit_generator.state = state
+    many = build(SLODParams(32, 0.8, velocity_ratio=0.1, relative_angle=90, motion=motion))
+    for _ in range(20):
+        full.step()
+        one.step()
+        many.step()
+    assert np.array_equal(full.particles.pos, one.particles.pos)
+    assert np.array_equal(full.particles.vel, one.particles.vel)
+    p, idx = many.particles, many.clusters
+    mom = (p.mass[:, None] * p.vel).sum(axis=0)
+    np.testing.assert_allclose(mom, (idx.mass[:, None] * idx.com_vel).sum(axis=0),
+                               atol=1e-12 * (p.mass[:, None] * np.abs(p.vel)).sum())
+    idx.check(p.pos, p.vel, p.mass)
+    assert idx.n_clusters < p.n
