@@ -24,10 +24,13 @@ Run (the tables in ``docs/benchmarks.md`` come from these)::
     python benchmarks/fidelity.py galaxy --n 50000 --steps 100 --speed-n 1000000 \\
         --out benchmarks/results/fidelity_galaxy.json
     python benchmarks/fidelity.py smoke --n 100000 --steps 120 --speed-n 1000000 \\
-        --out benchmarks/results/fidelity_smoke.json
+        --errors-at-speed --out benchmarks/results/fidelity_smoke.json
 
-The JSON carries the commit, date, machine load and thread count; the markdown
-table is printed.
+With ``--errors-at-speed`` the speed run is judged too (errors and baselines at
+that size). The JSON carries the commit, date, machine load and thread count; the
+markdown table is printed. ``python benchmarks/fidelity.py --headline FILE...``
+prints the headline table of ``README.md`` and ``docs/benchmarks.md`` from the
+results files.
 """
 
 from __future__ import annotations
@@ -176,7 +179,55 @@ def speedups(timed):
     return res
 
 
+def _errors(args, timed, arms, n, steps):
+    """Every arm and the three baselines against the full-detail arm, by the scene's metrics."""
+    snap_steps = [s["step"] for s in timed["full"]["snapshots"]]
+    runs = {kind: baselines.run(args.scene, kind, steps, snap_steps, progress=False,
+                                n=n, seed=args.seed, **SCENE_KW.get(args.scene, {}))
+            for kind in ("frozen", "ballistic", "floor")}
+    runs.update({label: timed[label]["snapshots"] for label, _ in arms})
+    opts = baselines.metric_options(args.scene, n=n, seed=args.seed,
+                                    **SCENE_KW.get(args.scene, {}))
+    return baselines.table(timed["full"]["snapshots"], runs, scene=args.scene, options=opts,
+                           progress=False)
+
+
+#: The headline metric of each scene, and the metric columns the headline table shows.
+HEADLINE = {"galaxy": ("pos_rms", "lagrangian_rel_all"), "smoke": ("density_l1",),
+            "fountain": ("density_l1", "landing_l1")}
+
+
+def headline(paths):
+    """The README's table: per results file, each arm's speed-ups and error beside the
+    baselines' errors (frozen, ballistic, floor), read from the JSON only."""
+    lines = ["| scene | run | speed-up per step | end to end | bodies | error | frozen | "
+             "ballistic | floor |", "|---|---|---|---|---|---|---|---|---|"]
+    for path in paths:
+        with open(path) as fh:
+            res = json.load(fh)
+        scene = res["meta"]["scene"]
+        speed = res.get("speed_run", res["error_run"])
+        err = res["errors"]
+        for metric in HEADLINE[scene]:
+            base = [err[b].get(metric, float("nan")) for b in ("frozen", "ballistic", "floor")]
+            for label, s in speed["arms"].items():
+                if label == "full":
+                    continue
+                e = err[label].get(metric, float("nan"))
+                lines.append(
+                    f"| {scene} (n={speed['n']:.0e}; error at n={res['error_run']['n']:.0e}) "
+                    f"| {label} | {s['speedup_step']:.1f}x | {s['speedup_e2e']:.1f}x "
+                    f"| {s['n_bodies']} | {metric} {e:.3g} | "
+                    + " | ".join(f"{b:.3g}" for b in base) + " |")
+    return "\n".join(lines)
+
+
 def main(argv=None):
+    if argv is None:
+        argv = sys.argv[1:]
+    if argv and argv[0] == "--headline":
+        print(headline(argv[1:]))
+        return 0
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scene", choices=sorted(GRIDS))
     ap.add_argument("--n", type=float, default=5e4, help="particles of the error run")
@@ -187,6 +238,8 @@ def main(argv=None):
                     help="also time the arms interleaved at this size")
     ap.add_argument("--speed-steps", type=int, default=None,
                     help="steps of the speed run (--steps by default)")
+    ap.add_argument("--errors-at-speed", action="store_true",
+                    help="also measure the errors (and baselines) of the speed run")
     ap.add_argument("--only", nargs="*", default=None,
                     help="labels (or label prefixes) of the arms to run")
     ap.add_argument("--seed", type=int, default=0)
@@ -200,26 +253,26 @@ def main(argv=None):
     meta = _meta(args)
     timed = interleaved(args.scene, n, args.steps, arms, seed=args.seed, snapshot_every=every)
     speed = {"n": n, "steps": args.steps, "arms": speedups(timed)}
-    snap_steps = [s["step"] for s in timed["full"]["snapshots"]]
-    base = {kind: baselines.run(args.scene, kind, args.steps, snap_steps, progress=False,
-                                n=n, seed=args.seed, **SCENE_KW.get(args.scene, {}))
-            for kind in ("frozen", "ballistic", "floor")}
-    runs = dict(base)
-    runs.update({label: timed[label]["snapshots"] for label, _ in arms})
-    opts = baselines.metric_options(args.scene, n=n, seed=args.seed,
-                                    **SCENE_KW.get(args.scene, {}))
-    rows = baselines.table(timed["full"]["snapshots"], runs, scene=args.scene, options=opts,
-                           progress=False)
+    rows = _errors(args, timed, arms, n, args.steps)
+    for r in timed.values():
+        r.pop("snapshots", None)
     result = {"meta": meta, "error_run": speed,
               "settings": {label: {k: v for k, v in vars(p).items()} for label, p in arms},
               "errors": rows}
     if args.speed_n:
         ns = int(args.speed_n)
-        t2 = interleaved(args.scene, ns, args.speed_steps or args.steps, arms, seed=args.seed)
-        result["speed_run"] = {"n": ns, "steps": args.speed_steps or args.steps,
-                               "arms": speedups(t2)}
+        steps2 = args.speed_steps or args.steps
+        every2 = max(1, steps2 // 4) if args.errors_at_speed else 0
+        t2 = interleaved(args.scene, ns, steps2, arms, seed=args.seed, snapshot_every=every2)
+        result["speed_run"] = {"n": ns, "steps": steps2, "arms": speedups(t2)}
+        if args.errors_at_speed:
+            result["speed_errors"] = _errors(args, t2, arms, ns, steps2)
+        del t2
     meta["load_after"] = list(os.getloadavg())
     print(format_markdown(result))
+    if "speed_errors" in result:
+        print(format_markdown(dict(result, errors=result["speed_errors"],
+                                   error_run=result["speed_run"])))
     if args.out:
         with open(args.out, "w") as fh:
             json.dump(result, fh, indent=1, default=float)
