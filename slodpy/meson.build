@@ -35,4 +35,13 @@ py.install_sources(
   subdir: 'slodpy/slod',
 )
 
+py.install_sources(
+  [
+    'culling/__init__.py',
+    'culling/_bench.py',
+    'culling/tiltawhirl.py',
+  ],
+  subdir: 'slodpy/culling',
+)
+
 subdir('_core')
