@@ -39,6 +39,10 @@ py.install_sources(
   [
     'culling/__init__.py',
     'culling/_bench.py',
+    'culling/_progress.py',
+    'culling/distribution.py',
+    'culling/lyapunov.py',
+    'culling/reentry.py',
     'culling/tiltawhirl.py',
   ],
   subdir: 'slodpy/culling',
