@@ -117,7 +117,7 @@ def test_within_horizon_forward_integration_equals_uninterrupted(dist):
     culled = TiltAWhirl(3, TiltParams(), sched, t0=t0, phi=phi)
     for _ in range(300):                    # 10 s in view, one frame at a time
         full.advance(1, 1 / 30, threads=1)
-    model = ReentryModel(dist, horizon=17.0, h=1 / 30)
+    model = ReentryModel(dist, horizon=17.0, h=1 / 30, decay_energies=[0.1])
     counts, cost = model.reenter(culled, np.arange(3), full.t, rng)
     assert counts["forward"] == 3 and cost == 3 * 7 * 300
     np.testing.assert_array_equal(culled.phi, full.phi)
@@ -158,8 +158,13 @@ def test_reentry_bad_input(dist):
         ReentryModel(dist, horizon=-1.0, h=0.1)
     with pytest.raises(TypeError, match="dist"):
         ReentryModel("nope", horizon=1.0, h=0.1)
+    with pytest.raises(ValueError, match="decay"):
+        ReentryModel(dist, horizon=5.0, h=0.1).reenter(TiltAWhirl(1), [0], 100.0,
+                                                        np.random.default_rng(0))
     r = TiltAWhirl(2, P1, Schedule.run_only(), t0=10.0)
     model = ReentryModel(dist, horizon=5.0, h=0.1)
+    with pytest.raises(ValueError, match="rows"):
+        model.reenter(r, [5], 20.0, np.random.default_rng(0))
     with pytest.raises(ValueError, match="before"):
         model.reenter(r, [0, 1], 5.0, np.random.default_rng(0))
     with pytest.raises(ValueError, match="t_now"):

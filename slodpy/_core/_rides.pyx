@@ -21,7 +21,7 @@ stationary phase the cars are held at rest at the equilibrium angle
 The Python layer checks shapes, dtypes and ranges; this file trusts them.
 """
 from cython.parallel cimport prange
-from libc.math cimport sin, cos, floor, sqrt, atan2, M_PI
+from libc.math cimport sin, cos, floor, sqrt, atan2, exp, acos, M_PI
 from libc.stdint cimport int64_t
 
 cdef struct Params:
@@ -210,3 +210,142 @@ def schedule(const double[::1] t, const double[::1] params, double[::1] th, doub
     with nogil:
         for i in range(t.shape[0]):
             phase[i] = _sched(&p, t[i], &th[i], &thd[i], &thdd[i])
+
+
+cdef inline void _rest_angle(const Params* p, double x3, double* phi_eq,
+                             double* kappa) noexcept nogil:
+    """Rest angle and stiffness of a car whose track angle times 3 is ``x3``."""
+    cdef double alpha = p.alpha0 - p.alpha1 * cos(x3)
+    cdef double beta = 3.0 * p.alpha1 * sin(x3)
+    phi_eq[0] = _wrap(atan2(beta, alpha) + M_PI)
+    kappa[0] = p.g / p.r2 * sqrt(alpha * alpha + beta * beta)
+
+
+cdef inline void _sample_cell(const double* cdf, int nc, int n_x, int n_v, double dphi_cell,
+                              double dv_cell, double v_max, double x3, double u0, double u1,
+                              double u2, double* phi, double* dphi) noexcept nogil:
+    """A state from the conditional distribution of hill-phase bin of ``x3``."""
+    cdef double xw = x3 - 2.0 * M_PI * floor(x3 / (2.0 * M_PI))
+    cdef int ix = <int>(xw / (2.0 * M_PI) * n_x)
+    cdef int lo = 0, hi = nc - 1, mid
+    if ix >= n_x:
+        ix = n_x - 1
+    if ix < 0:
+        ix = 0
+    cdf = cdf + ix * nc
+    while lo < hi:                      # first k with cdf[k] > u0
+        mid = (lo + hi) // 2
+        if cdf[mid] > u0:
+            hi = mid
+        else:
+            lo = mid + 1
+    phi[0] = -M_PI + ((lo // n_v) + u1) * dphi_cell
+    dphi[0] = -v_max + ((lo % n_v) + u2) * dv_cell
+
+
+def reenter(double[:, ::1] phi, double[:, ::1] dphi, double[::1] t, const int64_t[::1] rows,
+            const double[::1] t_now, const double[::1] params, const double[::1] car_offset,
+            const double[:, ::1] cdf, int n_phi, int n_v, double v_max, double horizon,
+            double h, const double[::1] decay_e, const double[:, :, ::1] u,
+            int64_t[::1] nsteps, int64_t[::1] method):
+    """Set the state of re-entering rides ``rows`` and the steps still to integrate.
+
+    Methods (codes into ``method``): 0 forward from the observation, 1 from
+    rest at the cycle start, 2 sampled run state, 3 sampled at the stop's
+    start, 4 decay energy model, 5 stationary rest. ``cdf`` (n_x, n_phi*n_v):
+    each hill-phase bin's cumulative cell probabilities; ``u`` (k, n_cars, 3):
+    uniform random numbers in [0, 1). Writes ``nsteps[j]``, ``method[j]`` for
+    row ``j``; the caller integrates ``nsteps`` afterwards.
+    """
+    cdef Params p
+    cdef Py_ssize_t j, r, k = rows.shape[0]
+    cdef int c, nc = phi.shape[1], ph, n_x = cdf.shape[0], ncell = cdf.shape[1]
+    cdef int ne = decay_e.shape[0], ie
+    cdef double cycle, cs, tn, absence, th, thd, thdd, ts, x3, peq, kap, e, amp, pot, uu
+    cdef double damp, b2, b3
+    cdef double dphi_cell = 2.0 * M_PI / n_phi, dv_cell = 2.0 * v_max / n_v
+    cdef int64_t n
+    p.r1 = params[0]
+    p.r2 = params[1]
+    p.g = params[2]
+    p.alpha0 = params[3]
+    p.alpha1 = params[4]
+    p.q0 = params[5]
+    p.omega = params[6]
+    p.t_start = params[7]
+    p.t_run = params[8]
+    p.t_stop = params[9]
+    p.t_decay = params[10]
+    p.t_stat = params[11]
+    cycle = p.t_start + p.t_run + p.t_stop + p.t_decay + p.t_stat
+    b2 = p.t_start + p.t_run
+    b3 = b2 + p.t_stop
+    damp = sqrt(p.g / p.r2) / p.q0
+    with nogil:
+        for j in range(k):
+            r = rows[j]
+            tn = t_now[j]
+            absence = tn - t[r]
+            nsteps[j] = 0
+            if absence <= horizon:
+                n = <int64_t>(absence / h + 0.5)
+                nsteps[j] = n
+                method[j] = 0
+                continue
+            cs = floor(tn / cycle) * cycle
+            ph = _sched(&p, tn, &th, &thd, &thdd)
+            if p.t_run < 1e299 and ph != 4 and (tn - cs <= horizon or ph == 0):
+                n = <int64_t>floor((tn - cs) / h)
+                ts = tn - n * h
+                _sched(&p, ts, &th, &thd, &thdd)
+                for c in range(nc):
+                    _rest_angle(&p, 3.0 * (th + car_offset[c]), &peq, &kap)
+                    phi[r, c] = peq
+                    dphi[r, c] = 0.0
+                t[r] = ts
+                nsteps[j] = n
+                method[j] = 1
+            elif ph == 1 or ph == 2:
+                ts = tn
+                n = 0
+                if ph == 2:
+                    n = <int64_t>floor((tn - (cs + b2)) / h)
+                    ts = tn - n * h
+                    _sched(&p, ts, &th, &thd, &thdd)
+                for c in range(nc):
+                    _sample_cell(&cdf[0, 0], ncell, n_x, n_v, dphi_cell, dv_cell, v_max,
+                                 3.0 * (th + car_offset[c]), u[j, c, 0], u[j, c, 1],
+                                 u[j, c, 2], &phi[r, c], &dphi[r, c])
+                t[r] = ts
+                nsteps[j] = n
+                method[j] = 2 if ph == 1 else 3
+            elif ph == 3:
+                for c in range(nc):
+                    _rest_angle(&p, 3.0 * (th + car_offset[c]), &peq, &kap)
+                    ie = <int>(u[j, c, 0] * ne)
+                    if ie >= ne:
+                        ie = ne - 1
+                    e = decay_e[ie] * exp(-damp * (tn - (cs + b3)))
+                    uu = 2.0 * M_PI * u[j, c, 1]
+                    if e < 2.0 * kap:
+                        # harmonic ellipse of the amplitude that energy gives
+                        x3 = 1.0 - e / kap
+                        amp = acos(x3 if x3 > -1.0 else -1.0)
+                        phi[r, c] = _wrap(peq + amp * cos(uu))
+                        dphi[r, c] = -amp * sqrt(kap) * sin(uu)
+                    else:
+                        pot = kap * (1.0 - cos(uu - peq))
+                        phi[r, c] = _wrap(uu)
+                        e = 2.0 * (e - pot)
+                        dphi[r, c] = sqrt(e if e > 0.0 else 0.0)
+                        if u[j, c, 2] < 0.5:
+                            dphi[r, c] = -dphi[r, c]
+                t[r] = tn
+                method[j] = 4
+            else:
+                for c in range(nc):
+                    _rest_angle(&p, 3.0 * (th + car_offset[c]), &peq, &kap)
+                    phi[r, c] = peq
+                    dphi[r, c] = 0.0
+                t[r] = tn
+                method[j] = 5

@@ -44,6 +44,8 @@ class StateDistribution:
         Rate range of the cells, rad/s (``phi'`` in [-v_max, v_max]).
     meta : dict, optional
         How it was built (parameters, duration, seed).
+    extras : dict of str to ndarray, optional
+        Further arrays stored with it (e.g. decay-start energies).
 
     Attributes
     ----------
@@ -53,7 +55,7 @@ class StateDistribution:
         ``counts / counts.sum()``.
     """
 
-    def __init__(self, chunks, v_max: float, meta: dict | None = None):
+    def __init__(self, chunks, v_max: float, meta: dict | None = None, extras=None):
         c = np.asarray(chunks, dtype=np.float64)
         if c.ndim != 4:
             raise ValueError(f"chunks must have shape (n_chunks, n_x, n_phi, n_v), got {c.shape}")
@@ -63,6 +65,7 @@ class StateDistribution:
         self.chunks = c
         self.v_max = V.positive(v_max, "v_max")
         self.meta = dict(meta or {})
+        self.extras = {str(k): np.asarray(v) for k, v in (extras or {}).items()}
         self.counts = c.sum(axis=0)
         self.P = self.counts / self.counts.sum()
         n_x, n_phi, n_v = self.counts.shape
@@ -76,6 +79,8 @@ class StateDistribution:
         cond = np.where(tot > 0, row / np.where(tot > 0, tot, 1.0), marg[None, :])
         cdf = np.cumsum(cond, axis=1)
         cdf[:, -1] = 1.0
+        #: each hill-phase bin's cumulative cell probabilities, (n_x, n_phi * n_v)
+        self.cdf_rows = np.ascontiguousarray(cdf)
         self._cdf = (cdf + np.arange(n_x)[:, None]).ravel()
 
     @property
@@ -149,6 +154,8 @@ class StateDistribution:
             fr, l1 = self.convergence()
             f.create_dataset("convergence_fraction", data=fr)
             f.create_dataset("convergence_l1", data=l1)
+            for k, v in self.extras.items():
+                f.create_dataset(f"extras/{k}", data=v)
 
     @classmethod
     def load(cls, path) -> StateDistribution:
@@ -156,7 +163,9 @@ class StateDistribution:
         with h5py.File(os.fspath(path), "r") as f:
             if f.attrs.get("kind") != "slodpy.culling.distribution":
                 raise ValueError(f"{os.fspath(path)} is not a slodpy culling distribution file")
-            return cls(f["chunks"][...], float(f.attrs["v_max"]), json.loads(f.attrs["meta"]))
+            extras = {k: v[...] for k, v in f["extras"].items()} if "extras" in f else {}
+            return cls(f["chunks"][...], float(f.attrs["v_max"]), json.loads(f.attrs["meta"]),
+                       extras)
 
 
 def build_distribution(params: TiltParams | None = None, *, n_rides: int = 64,

@@ -28,6 +28,7 @@ import math
 import numpy as np
 
 from slodpy import _validate as V
+from slodpy._core import _rides
 from slodpy.culling.distribution import StateDistribution
 from slodpy.culling.tiltawhirl import Schedule, TiltAWhirl, TiltParams, equilibrium
 
@@ -35,10 +36,6 @@ __all__ = ["ReentryModel", "decay_start_energies", "METHODS"]
 
 #: Names of the re-entry methods, in the order of the ``counts`` a re-entry returns.
 METHODS = ("forward", "from_rest", "sampled", "sampled_stop", "decay_energy", "stationary")
-
-
-def _wrap(x):
-    return x - 2 * np.pi * np.floor((x + np.pi) / (2 * np.pi))
 
 
 def decay_start_energies(dist: StateDistribution, params: TiltParams, schedule: Schedule, *,
@@ -121,103 +118,42 @@ class ReentryModel:
         car_steps : int
             Integrator car-steps spent (the re-entry's cost).
         """
-        rows = np.asarray(rows, dtype=np.int64)
+        rows = np.ascontiguousarray(rows, dtype=np.int64)
         k = rows.size
         counts = dict.fromkeys(METHODS, 0)
         if k == 0:
             return counts, 0
-        t_now = np.broadcast_to(np.asarray(t_now, dtype=np.float64), (k,)).copy()
+        if rows.min() < 0 or rows.max() >= rides.n_rides:
+            raise ValueError(f"rows must be ride indices in [0, {rides.n_rides})")
+        t_now = np.ascontiguousarray(np.broadcast_to(np.asarray(t_now, dtype=np.float64), (k,)))
         V.check_finite(t_now, "t_now")
-        t_obs = rides.t[rows]
-        absence = t_now - t_obs
-        if np.any(absence < -1e-9):
+        if np.any(t_now < rides.t[rows] - 1e-9):
             raise ValueError("t_now must not be before the last observation")
-        p, s, h = rides.params, rides.schedule, self.h
-        offs = p.car_offsets[None, :]
-        nsteps = np.zeros(rides.n_rides, dtype=np.int64)
-        method = np.full(k, -1)
-        fwd = absence <= self.horizon
-        method[fwd] = 0
-        nsteps[rows[fwd]] = np.rint(absence[fwd] / h).astype(np.int64)
-        if math.isinf(s.cycle):
-            cs = np.zeros(k)
-            ph = np.ones(k, dtype=np.int64)
-        else:
-            cs = np.floor(t_now / s.cycle) * s.cycle
-            ph = rides.phase(t_now)
-        b = s.bounds()
-        rest = ~fwd & (t_now - cs <= self.horizon) & (ph != 4) & np.isfinite(s.cycle)
-        stat = ~fwd & (ph == 4)
-        run = ~fwd & ~rest & (ph == 1)
-        stop = ~fwd & ~rest & (ph == 2)
-        dec = ~fwd & ~rest & (ph == 3)
-        start = ~fwd & ~rest & (ph == 0)   # only if start > horizon: integrate from rest
-        rest |= start
-        # from rest at the cycle start (cars at rest at equilibrium, known exactly)
-        if rest.any():
-            r = rows[rest]
-            # start on the step grid that ends at t_now, within one step after the cycle start
-            n_r = np.floor((t_now[rest] - cs[rest]) / h).astype(np.int64)
-            t_r = t_now[rest] - n_r * h
-            rides.t[r] = t_r
-            th = rides.theta(t_r)[:, None] + offs
-            rides.phi[r] = equilibrium(th, p)[0]
-            rides.dphi[r] = 0.0
-            nsteps[r] = n_r
-            method[rest] = 1
-        if run.any():
-            r = rows[run]
-            x = 3.0 * (rides.theta(t_now[run])[:, None] + offs)
-            rides.phi[r], rides.dphi[r] = self.dist.sample(x, rng)
-            rides.t[r] = t_now[run]
-            method[run] = 2
-        if stop.any():
-            r = rows[stop]
-            n_s = np.floor((t_now[stop] - (cs[stop] + b[2])) / h).astype(np.int64)
-            ts = t_now[stop] - n_s * h
-            x = 3.0 * (rides.theta(ts)[:, None] + offs)
-            rides.phi[r], rides.dphi[r] = self.dist.sample(x, rng)
-            rides.t[r] = ts
-            nsteps[r] = n_s
-            method[stop] = 3
-        if dec.any():
-            if self.decay_energies is None:
-                raise ValueError("this schedule has a decay phase: give decay_energies")
-            r = rows[dec]
-            td = cs[dec] + b[3]
-            th = rides.theta(t_now[dec])[:, None] + offs
-            phi_eq, kappa = equilibrium(th, p)
-            e0 = rng.choice(self.decay_energies, size=phi_eq.shape)
-            e = e0 * np.exp(-p.damping * (t_now[dec] - td))[:, None]
-            rides.phi[r], rides.dphi[r] = _on_energy_contour(e, phi_eq, kappa, rng)
-            rides.t[r] = t_now[dec]
-            method[dec] = 4
-        if stat.any():
-            r = rows[stat]
-            th = rides.theta(t_now[stat])[:, None] + offs
-            rides.phi[r] = equilibrium(th, p)[0]
-            rides.dphi[r] = 0.0
-            rides.t[r] = t_now[stat]
-            method[stat] = 5
-        cost = rides.advance(nsteps, h, threads=threads) if nsteps.any() else 0
+        nsteps, method = self.prepare(rides, rows, t_now, rng)
+        ns = np.zeros(rides.n_rides, dtype=np.int64)
+        ns[rows] = nsteps
+        cost = rides.advance(ns, self.h, threads=threads) if nsteps.any() else 0
         for i, name in enumerate(METHODS):
             counts[name] = int(np.count_nonzero(method == i))
         return counts, int(cost)
 
+    def prepare(self, rides: TiltAWhirl, rows, t_now, rng):
+        """Set the re-entry state of ``rows`` without integrating (trusted, compiled).
 
-def _on_energy_contour(e, phi_eq, kappa, rng):
-    """A state of energy ``e`` of the pendulum ``phi'' = -kappa sin(phi - phi_eq)``.
-
-    Oscillating cars (``e < 2 kappa``) get a uniform oscillation phase on the
-    harmonic ellipse of that energy's amplitude; rotating cars a uniform angle
-    and the rate their energy leaves there.
-    """
-    u = rng.uniform(0, 2 * np.pi, e.shape)
-    osc = e < 2 * kappa
-    amp = np.arccos(np.clip(1 - e / kappa, -1.0, 1.0))
-    phi = np.where(osc, phi_eq + amp * np.cos(u), u)
-    v_osc = -amp * np.sqrt(kappa) * np.sin(u)
-    pot = kappa * (1 - np.cos(u - phi_eq))
-    sign = np.where(rng.random(e.shape) < 0.5, -1.0, 1.0)
-    v_rot = sign * np.sqrt(np.maximum(2 * (e - pot), 0.0))
-    return _wrap(phi), np.where(osc, v_osc, v_rot)
+        ``rows`` (k,) int64 and ``t_now`` (k,) float64, contiguous and checked
+        by the caller. Returns ``nsteps`` (k,), the steps each row still has to
+        integrate to reach ``t_now``, and ``method`` (k,), codes into :data:`METHODS`.
+        """
+        k = rows.shape[0]
+        s = rides.schedule
+        if self.decay_energies is None and not math.isinf(s.run) and s.decay > 0:
+            raise ValueError("this schedule has a decay phase: give decay_energies")
+        de = self.decay_energies if self.decay_energies is not None else np.zeros(1)
+        u = rng.random((k, rides.params.n_cars, 3))
+        nsteps = np.empty(k, dtype=np.int64)
+        method = np.empty(k, dtype=np.int64)
+        d = self.dist
+        _rides.reenter(rides.phi, rides.dphi, rides.t, rows, t_now, rides._kparams,
+                       rides._offsets, d.cdf_rows, d.shape[1], d.shape[2], d.v_max,
+                       self.horizon, self.h, de, u, nsteps, method)
+        return nsteps, method
