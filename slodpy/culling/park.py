@@ -1,0 +1,335 @@
+"""The ``park`` scene: many rides on a ground plane, a camera path, four culling modes.
+
+Modes (what happens to a ride out of view):
+
+``off``
+    everything is simulated every frame (the reference);
+``pause``
+    out-of-view rides freeze and resume where they stopped (the common
+    game-engine choice: the ride's clock falls behind);
+``catchup``
+    frozen out of view, and on re-entry the missed time is re-simulated at
+    once (Unity's PauseAndCatchup): the re-entry frame grows with the absence;
+``statistical``
+    Chenney & Forsyth: on re-entry the state comes from the phase schedule,
+    forward integration within the predictability horizon, or a sample of
+    the long-run state distribution beyond it
+    (:class:`slodpy.culling.reentry.ReentryModel`).
+
+In ``statistical`` mode a ride is taken back a little before it becomes
+visible: a ride whose bounding sphere grown by ``guard_margin`` metres
+meets the frustum is in the *guard* volume; a ride entering it is re-entered
+there, and the forward integration a re-entry needs is spread over the
+frames it spends in the guard volume (at most ``catchup_budget`` extra steps
+per ride per frame), so no single frame pays for a whole catch-up; a ride
+that becomes visible before it is caught up finishes at once (counted in
+``n_forced``).
+
+Per-step statistics (a dict, logged by :class:`slodpy.log.Recorder`):
+``t``, ``n_systems``, ``n_in_view``, ``n_simulated`` (rides stepped this
+frame), ``n_reentries``, ``reentry_cost`` (car-steps spent on re-entries),
+``car_steps`` (all car-steps), ``n_forced``, ``n_sampled``, ``wall_time``
+(seconds spent in the step).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+
+import numpy as np
+
+from slodpy import _validate as V
+from slodpy.camera import Camera, CameraPath
+from slodpy.culling.distribution import StateDistribution, build_distribution
+from slodpy.culling.lyapunov import horizon as horizon_from
+from slodpy.culling.lyapunov import largest_lyapunov
+from slodpy.culling.reentry import METHODS, ReentryModel, decay_start_energies
+from slodpy.culling.tiltawhirl import Schedule, TiltAWhirl, TiltParams, _threads
+
+__all__ = ["Park", "MODES", "culling_model", "default_camera_path"]
+
+MODES = ("off", "pause", "catchup", "statistical")
+
+#: Bounding-sphere radius of a tilt-a-whirl (track radius + car + margin), m.
+RIDE_RADIUS = 6.0
+#: Height of a ride's bounding sphere centre above the ground, m.
+RIDE_HEIGHT = 1.5
+
+
+def culling_model(path=None, params: TiltParams | None = None,
+                  schedule: Schedule | None = None, h: float = 1 / 30, *,
+                  n_rides: int = 64, duration: float = 3000.0, delta_obs: float = 0.05,
+                  delta_max: float = 1.0, seed: int = 0,
+                  progress: bool | None = None) -> ReentryModel:
+    """The re-entry model of a tilt-a-whirl: distribution, horizon, decay energies.
+
+    Built once (about 20 s) and stored in ``path`` (HDF5); loaded from there
+    afterwards. With ``path=None`` it is built and not stored.
+
+    Parameters
+    ----------
+    path : str or os.PathLike, optional
+    params, schedule : TiltParams, Schedule
+        The rides' (the distribution depends on ``params``; decay energies on
+        ``schedule``).
+    h : float
+        The rides' integrator step, s.
+    n_rides, duration, seed
+        Size of the distribution run (see :func:`build_distribution`).
+    delta_obs, delta_max : float
+        Horizon parameters (rad), see :func:`slodpy.culling.lyapunov.horizon`.
+    """
+    params = params if params is not None else TiltParams()
+    schedule = schedule if schedule is not None else Schedule()
+    dist = None
+    if path is not None and os.path.exists(os.fspath(path)):
+        d = StateDistribution.load(path)
+        if (d.meta.get("params") == params.__dict__ and "lambda" in d.extras
+                and d.meta.get("schedule") == list(schedule.as_array())):
+            dist = d
+    if dist is None:
+        dist = build_distribution(params, n_rides=n_rides, duration=duration, v_max=4.5,
+                                  bins=(24, 36, 36), seed=seed, progress=progress)
+        lyap = largest_lyapunov(params, n_pairs=8, duration=1000.0, seed=seed)
+        dist.meta["schedule"] = list(schedule.as_array())
+        dist.extras["lambda"] = np.array([lyap["lambda"], lyap["stderr"]])
+        if not math.isinf(schedule.run):
+            dist.extras["decay_energies"] = decay_start_energies(dist, params, schedule,
+                                                                 n=4096, h=h, seed=seed)
+        if path is not None:
+            dist.save(path)
+    lam = float(dist.extras["lambda"][0])
+    return ReentryModel(dist, horizon_from(lam, delta_obs, delta_max), h,
+                        decay_energies=dist.extras.get("decay_energies"))
+
+
+def _grid_layout(n, spacing):
+    side = max(1, math.ceil(math.sqrt(n)))
+    i = np.arange(n)
+    x = (i % side) * spacing
+    y = (i // side) * spacing
+    return np.stack([x, y, np.full(n, RIDE_HEIGHT)], axis=1), side
+
+
+def default_camera_path(n_rides: int, spacing: float = 20.0, period: float = 120.0,
+                        **camera) -> CameraPath:
+    """A camera circling the park's centre at mid-radius, looking outward-forward.
+
+    The camera walks a circle of half the park's half-width at 8 m height
+    and looks along its direction of travel, tilted slightly outward, so rides
+    keep leaving view behind it and coming back ``period`` seconds later.
+    """
+    side = max(1, math.ceil(math.sqrt(n_rides)))
+    half = 0.5 * (side - 1) * spacing
+    c = np.array([half, half, 0.0])
+    rad = max(0.5 * half, spacing)
+    k = 48
+    ang = np.linspace(0, 2 * np.pi, k + 1)
+    pos = c + np.stack([rad * np.cos(ang), rad * np.sin(ang), np.full(k + 1, 8.0)], axis=1)
+    ahead = ang + np.pi / 2 - 0.35
+    tgt = pos + np.stack([30 * np.cos(ahead), 30 * np.sin(ahead), np.full(k + 1, -6.0)],
+                         axis=1)
+    kw = {"fov": 60.0, "far": 200.0, "near": 0.5}
+    kw.update(camera)
+    path = CameraPath(ang / (2 * np.pi) * period, pos, tgt, interpolation="smooth", **kw)
+    path._period = period
+    return path
+
+
+class Park:
+    """A park of tilt-a-whirls culled by view, stepped frame by frame.
+
+    Parameters
+    ----------
+    n_rides : int
+        Systems in the park (>= 1).
+    mode : {"off", "pause", "catchup", "statistical"}
+    dt : float, default 1/30
+        Frame time and integrator step, s.
+    seed : int, default 0
+        Seeds the ride clocks (rides are desynchronised) and the sampling.
+    spacing : float, default 20
+        Distance between neighbouring rides on the grid, m.
+    camera_path : CameraPath, optional
+        Default :func:`default_camera_path`.
+    model : ReentryModel, optional
+        Needed by ``statistical`` (see :func:`culling_model`).
+    params, schedule : TiltParams, Schedule, optional
+    guard_margin : float, default 20
+        The guard volume holds rides whose bounding sphere grown by this many
+        metres may be in view (statistical mode; 0: re-enter on visibility).
+    catchup_budget : int, default 8
+        Extra catch-up steps a ride in the guard volume gets per frame.
+    block : int, default 5
+        Rides per side of a culling block (blocks are tested first).
+    threads : int, optional
+    """
+
+    def __init__(self, n_rides, mode="statistical", *, dt=1 / 30, seed=0, spacing=20.0,
+                 camera_path=None, model=None, params=None, schedule=None, guard_margin=20.0,
+                 catchup_budget=8, block=5, threads=None):
+        if isinstance(n_rides, bool) or not isinstance(n_rides, int | np.integer):
+            raise TypeError(f"n_rides must be an integer, got {n_rides!r}")
+        if n_rides < 1:
+            raise ValueError(f"n_rides must be >= 1 (an empty park has nothing to cull), "
+                             f"got {n_rides}")
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+        self.mode = mode
+        self.dt = V.positive(dt, "dt")
+        self.spacing = V.positive(spacing, "spacing")
+        self.guard_margin = V.positive(guard_margin, "guard_margin", allow_zero=True)
+        self.catchup_budget = V.integer(catchup_budget, "catchup_budget", minimum=1)
+        block = V.integer(block, "block", minimum=1)
+        if mode == "statistical" and not isinstance(model, ReentryModel):
+            raise ValueError("mode 'statistical' needs model=ReentryModel (see culling_model)")
+        if mode == "statistical" and abs(model.h - self.dt) > 1e-12 * self.dt:
+            raise ValueError(f"model.h ({model.h}) must equal dt ({self.dt})")
+        self.model = model
+        self.rng = np.random.default_rng(seed)
+        self.seed = seed
+        n = int(n_rides)
+        self.centers, side = _grid_layout(n, self.spacing)
+        self.radius = np.full(n, RIDE_RADIUS)
+        sched = schedule if schedule is not None else Schedule()
+        self.t0 = self.rng.uniform(0.0, sched.cycle if math.isfinite(sched.cycle) else 100.0, n)
+        self.rides = TiltAWhirl(n, params, sched, t0=self.t0)
+        self.camera_path = camera_path if camera_path is not None else default_camera_path(
+            n, self.spacing)
+        # culling blocks of block x block rides, tested before their rides
+        bx = (np.arange(n) % side) // block
+        by = (np.arange(n) // side) // block
+        bid = by * (side // block + 1) + bx
+        order = np.argsort(bid, kind="stable")
+        ub, start = np.unique(bid[order], return_index=True)
+        self._block_rides = np.split(order, start[1:])
+        lo = np.array([self.centers[r].min(axis=0) for r in self._block_rides]) - RIDE_RADIUS
+        hi = np.array([self.centers[r].max(axis=0) for r in self._block_rides]) + RIDE_RADIUS
+        self._block_lo, self._block_hi = lo, hi
+        self.frame = 0
+        self.in_view = np.zeros(n, dtype=bool)
+        self.active = np.zeros(n, dtype=bool)       # in the guard volume (statistical)
+        self.pending = np.zeros(n, dtype=np.int64)  # catch-up steps still owed
+        self._nsteps = np.zeros(n, dtype=np.int64)
+        self.threads = threads
+        self._hp = self.rides._kparams
+
+    @property
+    def n_systems(self) -> int:
+        """Systems in the park."""
+        return self.rides.n_rides
+
+    @property
+    def t(self) -> float:
+        """Park time, s."""
+        return self.frame * self.dt
+
+    def _visible(self, cam: Camera, margin: float = 0.0):
+        """In-view mask and guard mask (spheres grown by ``margin`` m), blocks first.
+
+        The sphere test is :meth:`Camera.sphere_in_view`'s (a sphere is out
+        only when wholly outside one frustum plane), done once for both radii.
+        """
+        g = self.guard_margin if margin else 0.0
+        bvis = np.flatnonzero(cam.box_in_view(self._block_lo - g, self._block_hi + g))
+        vis = np.zeros(self.n_systems, dtype=bool)
+        guard = np.zeros(self.n_systems, dtype=bool)
+        if bvis.size:
+            cand = np.concatenate([self._block_rides[b] for b in bvis])
+            pl = cam.planes()
+            smin = (self.centers[cand] @ pl[:, :3].T + pl[:, 3]).min(axis=1)
+            vis[cand[smin >= -self.radius[cand]]] = True
+            guard[cand[smin >= -(self.radius[cand] + g)]] = True
+        return vis, guard
+
+    def step(self, camera: Camera | None = None) -> dict:
+        """Advance one frame; returns its statistics.
+
+        Parameters
+        ----------
+        camera : Camera, optional
+            The viewer this frame (default: the camera path at the new time).
+        """
+        w0 = time.perf_counter()
+        self.frame += 1
+        cam = camera if camera is not None else self.camera_path.at(self.t)
+        vis, guard = self._visible(cam, self.guard_margin if self.mode == "statistical" else 0.0)
+        n_re = n_forced = n_sampled = 0
+        re_cost = 0
+        ns = self._nsteps
+        ns[:] = 0
+        mode = self.mode
+        if mode == "off":
+            ns[:] = 1
+        elif mode == "pause":
+            ns[vis] = 1
+            n_re = int(np.count_nonzero(vis & ~self.in_view))
+        elif mode == "catchup":
+            ns[vis] = 1
+            enter = np.flatnonzero(vis & ~self.in_view)
+            n_re = enter.size
+            if n_re:
+                # the state is where it was left: steps missed since then, plus this frame
+                behind = np.rint((self.t0[enter] + self.t - self.rides.t[enter])
+                                 / self.dt).astype(np.int64)
+                ns[enter] = behind
+                re_cost = int(behind.sum() - n_re) * self.rides.params.n_cars
+        else:
+            act = guard | vis
+            enter = np.flatnonzero(act & ~self.active)
+            n_re = enter.size
+            self.pending[self.active & act] += 1      # one more frame owed by those staying
+            if n_re:
+                t_now = self.t0[enter] + self.t
+                nst, meth = self.model.prepare(self.rides, enter, t_now, self.rng)
+                self.pending[enter] = nst
+                n_sampled = int(np.count_nonzero((meth >= 2) & (meth <= 4)))
+            idx = np.flatnonzero(act)
+            owed = self.pending[idx]
+            cap = np.where(vis[idx], owed, np.minimum(owed, self.catchup_budget + 1))
+            ns[idx] = cap
+            self.pending[idx] = owed - cap
+            n_forced = int(np.count_nonzero(vis[idx] & (owed > self.catchup_budget + 1)))
+            re_cost = int((cap.sum() - np.count_nonzero(cap)) * self.rides.params.n_cars)
+            self.active = act
+        total = self._advance(ns)
+        self.in_view = vis
+        wall = time.perf_counter() - w0
+        return {"t": self.t, "n_systems": self.n_systems, "n_in_view": int(vis.sum()),
+                "n_simulated": int(np.count_nonzero(ns)), "n_reentries": int(n_re),
+                "reentry_cost": int(re_cost), "car_steps": int(total), "n_forced": n_forced,
+                "n_sampled": n_sampled, "wall_time": wall}
+
+    def _advance(self, ns) -> int:
+        from slodpy._core import _rides
+
+        r = self.rides
+        nt = _threads(self.threads, int(ns.sum()))
+        return int(_rides.advance(r.phi, r.dphi, r.t, ns, self._hp, r._offsets, self.dt, nt))
+
+    def run(self, steps: int, *, recorder=None, progress: bool | None = None) -> list[dict]:
+        """Take ``steps`` frames; each frame's stats go to ``recorder.record`` if given."""
+        from slodpy.culling._progress import bar
+
+        steps = V.integer(steps, "steps", minimum=0)
+        out = []
+        with bar(steps, f"park ({self.mode})", progress) as pb:
+            for _ in range(steps):
+                s = self.step()
+                out.append(s)
+                if recorder is not None:
+                    recorder.record(s)
+                pb.update(1)
+        return out
+
+    def meta(self) -> dict:
+        """Parameters of the scene (for a log's attributes)."""
+        s = self.rides.schedule
+        return {"scene": "park", "mode": self.mode, "n_rides": self.n_systems, "dt": self.dt,
+                "seed": self.seed, "spacing": self.spacing, "guard_margin": self.guard_margin,
+                "catchup_budget": self.catchup_budget,
+                "schedule": list(s.as_array()), "horizon": (self.model.horizon if self.model
+                                                            else None),
+                "methods": list(METHODS)}
