@@ -169,3 +169,30 @@ def test_reentry_bad_input(dist):
         model.reenter(r, [0, 1], 5.0, np.random.default_rng(0))
     with pytest.raises(ValueError, match="t_now"):
         model.reenter(r, [0, 1], np.nan, np.random.default_rng(0))
+
+
+def test_cycle_tables_match_full_simulation_from_rest(dist):
+    from slodpy.culling.reentry import cycle_tables
+
+    params, sched, h = TiltParams(), Schedule(), 1 / 30
+    assert sched.returns_to_start(params)
+    assert not Schedule(run=100.0).returns_to_start(params)
+    tab = cycle_tables(dist, params, sched, 17.0, h=h, n_members=8)
+    model = ReentryModel(dist, 17.0, h, decay_energies=tab["decay"], tables=tab)
+    # a ride last seen at rest in the 3rd cycle's stationary phase, back 12 s into the 4th cycle
+    t_obs = 3 * sched.cycle - 25.0
+    full = TiltAWhirl(1, params, sched, t0=t_obs)
+    full.advance(1, h, threads=1)   # to rest (stationary snap)
+    culled = TiltAWhirl(1, params, sched, t0=full.t.copy(), phi=full.phi, dphi=full.dphi)
+    full.advance(int(round(37.0 / h)) - 1, h, threads=1)
+    counts, cost = model.reenter(culled, [0], full.t, np.random.default_rng(0))
+    assert counts["from_rest"] == 1 and cost == 0
+    np.testing.assert_allclose(culled.phi, full.phi, atol=1e-9)
+    np.testing.assert_allclose(culled.dphi, full.dphi, atol=1e-9)
+    # a stop re-entry is one of the precomputed stops at that time
+    r = TiltAWhirl(1, params, sched, t0=0.0)
+    t_stop = 2 * sched.cycle + sched.bounds()[2] + 4.0
+    counts, _ = model.reenter(r, [0], t_stop, np.random.default_rng(1))
+    assert counts["sampled_stop"] == 1
+    k = int(round(4.0 / h))
+    assert np.any(np.all(tab["stop"][:, k, :, 0] == r.phi[0], axis=1))

@@ -247,15 +247,20 @@ def reenter(double[:, ::1] phi, double[:, ::1] dphi, double[::1] t, const int64_
             const double[::1] t_now, const double[::1] params, const double[::1] car_offset,
             const double[:, ::1] cdf, int n_phi, int n_v, double v_max, double horizon,
             double h, const double[::1] decay_e, const double[:, :, ::1] u,
-            int64_t[::1] nsteps, int64_t[::1] method):
+            const double[:, :, ::1] rest_tab, const double[:, :, :, ::1] stop_tab,
+            bint use_tabs, int64_t[::1] nsteps, int64_t[::1] method):
     """Set the state of re-entering rides ``rows`` and the steps still to integrate.
 
     Methods (codes into ``method``): 0 forward from the observation, 1 from
     rest at the cycle start, 2 sampled run state, 3 sampled at the stop's
     start, 4 decay energy model, 5 stationary rest. ``cdf`` (n_x, n_phi*n_v):
     each hill-phase bin's cumulative cell probabilities; ``u`` (k, n_cars, 3):
-    uniform random numbers in [0, 1). Writes ``nsteps[j]``, ``method[j]`` for
-    row ``j``; the caller integrates ``nsteps`` afterwards.
+    uniform random numbers in [0, 1). With ``use_tabs`` (a schedule whose
+    cycles all start at the same place), from-rest states are read from
+    ``rest_tab`` (frames since the cycle start, n_cars, 2) and stop states
+    from ``stop_tab`` (members, frames since the stop's start, n_cars, 2)
+    instead of integrated. Writes ``nsteps[j]``, ``method[j]`` for row ``j``;
+    the caller integrates ``nsteps`` afterwards.
     """
     cdef Params p
     cdef Py_ssize_t j, r, k = rows.shape[0]
@@ -265,6 +270,8 @@ def reenter(double[:, ::1] phi, double[:, ::1] dphi, double[::1] t, const int64_
     cdef double damp, b2, b3
     cdef double dphi_cell = 2.0 * M_PI / n_phi, dv_cell = 2.0 * v_max / n_v
     cdef int64_t n
+    cdef Py_ssize_t n_rest = rest_tab.shape[0], n_mem = stop_tab.shape[0]
+    cdef Py_ssize_t n_stop = stop_tab.shape[1], im
     p.r1 = params[0]
     p.r2 = params[1]
     p.g = params[2]
@@ -295,6 +302,14 @@ def reenter(double[:, ::1] phi, double[:, ::1] dphi, double[::1] t, const int64_
             cs = floor(tn / cycle) * cycle
             ph = _sched(&p, tn, &th, &thd, &thdd)
             if p.t_run < 1e299 and ph != 4 and (tn - cs <= horizon or ph == 0):
+                n = <int64_t>((tn - cs) / h + 0.5)
+                if use_tabs and n < n_rest:
+                    for c in range(nc):
+                        phi[r, c] = rest_tab[n, c, 0]
+                        dphi[r, c] = rest_tab[n, c, 1]
+                    t[r] = tn
+                    method[j] = 1
+                    continue
                 n = <int64_t>floor((tn - cs) / h)
                 ts = tn - n * h
                 _sched(&p, ts, &th, &thd, &thdd)
@@ -305,6 +320,18 @@ def reenter(double[:, ::1] phi, double[:, ::1] dphi, double[::1] t, const int64_
                 t[r] = ts
                 nsteps[j] = n
                 method[j] = 1
+            elif ph == 2 and use_tabs:
+                n = <int64_t>((tn - (cs + b2)) / h + 0.5)
+                if n >= n_stop:
+                    n = n_stop - 1
+                im = <Py_ssize_t>(u[j, 0, 0] * n_mem)
+                if im >= n_mem:
+                    im = n_mem - 1
+                for c in range(nc):
+                    phi[r, c] = stop_tab[im, n, c, 0]
+                    dphi[r, c] = stop_tab[im, n, c, 1]
+                t[r] = tn
+                method[j] = 3
             elif ph == 1 or ph == 2:
                 ts = tn
                 n = 0

@@ -45,7 +45,7 @@ from slodpy.camera import Camera, CameraPath
 from slodpy.culling.distribution import StateDistribution, build_distribution
 from slodpy.culling.lyapunov import horizon as horizon_from
 from slodpy.culling.lyapunov import largest_lyapunov
-from slodpy.culling.reentry import METHODS, ReentryModel, decay_start_energies
+from slodpy.culling.reentry import METHODS, ReentryModel, cycle_tables, decay_start_energies
 from slodpy.culling.tiltawhirl import Schedule, TiltAWhirl, TiltParams, _threads
 
 __all__ = ["Park", "MODES", "culling_model", "default_camera_path"]
@@ -87,7 +87,8 @@ def culling_model(path=None, params: TiltParams | None = None,
     if path is not None and os.path.exists(os.fspath(path)):
         d = StateDistribution.load(path)
         if (d.meta.get("params") == params.__dict__ and "lambda" in d.extras
-                and d.meta.get("schedule") == list(schedule.as_array())):
+                and d.meta.get("schedule") == list(schedule.as_array())
+                and d.meta.get("h") == h and d.meta.get("delta") == [delta_obs, delta_max]):
             dist = d
     if dist is None:
         dist = build_distribution(params, n_rides=n_rides, duration=duration, v_max=4.5,
@@ -95,14 +96,25 @@ def culling_model(path=None, params: TiltParams | None = None,
         lyap = largest_lyapunov(params, n_pairs=8, duration=1000.0, seed=seed)
         dist.meta["schedule"] = list(schedule.as_array())
         dist.extras["lambda"] = np.array([lyap["lambda"], lyap["stderr"]])
-        if not math.isinf(schedule.run):
+        lam = float(dist.extras["lambda"][0])
+        if schedule.returns_to_start(params):
+            tab = cycle_tables(dist, params, schedule, horizon_from(lam, delta_obs, delta_max),
+                               h=h, seed=seed)
+            dist.extras["rest_table"] = tab["rest"]
+            dist.extras["stop_table"] = tab["stop"]
+            dist.extras["decay_energies"] = tab["decay"]
+        elif not math.isinf(schedule.run):
             dist.extras["decay_energies"] = decay_start_energies(dist, params, schedule,
                                                                  n=4096, h=h, seed=seed)
+        dist.meta["h"] = h
+        dist.meta["delta"] = [delta_obs, delta_max]
         if path is not None:
             dist.save(path)
     lam = float(dist.extras["lambda"][0])
+    tables = ({"rest": dist.extras["rest_table"], "stop": dist.extras["stop_table"]}
+              if "rest_table" in dist.extras else None)
     return ReentryModel(dist, horizon_from(lam, delta_obs, delta_max), h,
-                        decay_energies=dist.extras.get("decay_energies"))
+                        decay_energies=dist.extras.get("decay_energies"), tables=tables)
 
 
 def _grid_layout(n, spacing):
@@ -194,7 +206,9 @@ class Park:
         self.centers, side = _grid_layout(n, self.spacing)
         self.radius = np.full(n, RIDE_RADIUS)
         sched = schedule if schedule is not None else Schedule()
-        self.t0 = self.rng.uniform(0.0, sched.cycle if math.isfinite(sched.cycle) else 100.0, n)
+        # ride clocks on the frame grid, so a cycle's start falls on a frame
+        span = sched.cycle if math.isfinite(sched.cycle) else 100.0
+        self.t0 = self.rng.integers(0, int(span / self.dt), n) * self.dt
         self.rides = TiltAWhirl(n, params, sched, t0=self.t0)
         self.camera_path = camera_path if camera_path is not None else default_camera_path(
             n, self.spacing)
@@ -244,18 +258,28 @@ class Park:
             guard[cand[smin >= -(self.radius[cand] + g)]] = True
         return vis, guard
 
-    def step(self, camera: Camera | None = None) -> dict:
+    def step(self, camera: Camera | None = None, *, hidden=None) -> dict:
         """Advance one frame; returns its statistics.
 
         Parameters
         ----------
         camera : Camera, optional
             The viewer this frame (default: the camera path at the new time).
+        hidden : array_like of bool, shape (n_systems,), optional
+            Rides occluded this frame (out of view and out of the guard
+            volume whatever the frustum says): an occluder, or a scripted
+            experiment.
         """
         w0 = time.perf_counter()
         self.frame += 1
         cam = camera if camera is not None else self.camera_path.at(self.t)
         vis, guard = self._visible(cam, self.guard_margin if self.mode == "statistical" else 0.0)
+        if hidden is not None:
+            hid = np.asarray(hidden, dtype=bool)
+            if hid.shape != (self.n_systems,):
+                raise ValueError(f"hidden must have shape ({self.n_systems},), got {hid.shape}")
+            vis &= ~hid
+            guard &= ~hid
         n_re = n_forced = n_sampled = 0
         re_cost = 0
         ns = self._nsteps

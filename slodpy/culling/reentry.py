@@ -32,7 +32,7 @@ from slodpy._core import _rides
 from slodpy.culling.distribution import StateDistribution
 from slodpy.culling.tiltawhirl import Schedule, TiltAWhirl, TiltParams, equilibrium
 
-__all__ = ["ReentryModel", "decay_start_energies", "METHODS"]
+__all__ = ["ReentryModel", "decay_start_energies", "cycle_tables", "METHODS"]
 
 #: Names of the re-entry methods, in the order of the ``counts`` a re-entry returns.
 METHODS = ("forward", "from_rest", "sampled", "sampled_stop", "decay_energy", "stationary")
@@ -64,6 +64,47 @@ def decay_start_energies(dist: StateDistribution, params: TiltParams, schedule: 
     return e.ravel()[:n]
 
 
+def cycle_tables(dist: StateDistribution, params: TiltParams, schedule: Schedule,
+                 horizon: float, *, h: float = 1 / 30, n_members: int = 128, seed: int = 0,
+                 threads: int | None = None) -> dict:
+    """Precomputed start and stop of a schedule whose cycles all begin at the same place.
+
+    ``rest`` (frames, n_cars, 2): the cars' ``(phi, phi')`` every frame from
+    rest at a cycle's start through ``max(start, horizon)`` (one trajectory:
+    the start is the same every cycle). ``stop`` (n_members, frames, n_cars,
+    2): ``n_members`` stops from run states sampled at the stop's start, every
+    frame through the stop. ``decay`` (n_members * n_cars,): their energies
+    at the start of decay, rad^2/s^2.
+    """
+    if not schedule.returns_to_start(params):
+        raise ValueError("cycle tables need a schedule that returns to its start on the hills "
+                         "(Schedule.returns_to_start)")
+    n_members = V.integer(n_members, "n_members", minimum=1)
+    rng = np.random.default_rng(seed)
+    b = schedule.bounds()
+    n_rest = int(math.ceil(max(schedule.start, horizon) / h)) + 2
+    one = TiltAWhirl(1, params, schedule, t0=0.0)
+    rest = np.empty((n_rest, params.n_cars, 2))
+    for k in range(n_rest):
+        rest[k, :, 0], rest[k, :, 1] = one.phi[0], one.dphi[0]
+        one.advance(1, h, threads=1)
+    n_stop = int(math.ceil(schedule.stop / h)) + 2
+    mem = TiltAWhirl(n_members, params, schedule, t0=b[2])
+    x = 3.0 * (mem.theta()[:, None] + params.car_offsets[None, :])
+    mem.phi[:], mem.dphi[:] = dist.sample(x, rng)
+    stop = np.empty((n_members, n_stop, params.n_cars, 2))
+    for k in range(n_stop):
+        stop[:, k, :, 0], stop[:, k, :, 1] = mem.phi, mem.dphi
+        mem.advance(1, h, threads=threads)
+    mem2 = TiltAWhirl(n_members, params, schedule, t0=b[2], phi=stop[:, 0, :, 0],
+                      dphi=stop[:, 0, :, 1])
+    mem2.advance(int(round(schedule.stop / h)), h, threads=threads)
+    th = mem2.theta()[:, None] + params.car_offsets[None, :]
+    phi_eq, kappa = equilibrium(th, params)
+    e = 0.5 * mem2.dphi ** 2 + kappa * (1 - np.cos(mem2.phi - phi_eq))
+    return {"rest": rest, "stop": stop, "decay": e.ravel()}
+
+
 class ReentryModel:
     """How a tilt-a-whirl out of view gets its state back.
 
@@ -78,10 +119,15 @@ class ReentryModel:
     decay_energies : array_like, optional
         Energies at the start of decay (:func:`decay_start_energies`), rad^2/s^2;
         needed only for schedules with a decay phase.
+    tables : dict, optional
+        ``rest`` (frames, n_cars, 2) and ``stop`` (members, frames, n_cars, 2)
+        from :func:`cycle_tables`, for a schedule that returns to its start
+        (:meth:`Schedule.returns_to_start`): re-entries from rest and in the
+        stop are then looked up instead of integrated.
     """
 
     def __init__(self, dist: StateDistribution, horizon: float, h: float,
-                 decay_energies=None):
+                 decay_energies=None, tables=None):
         if not isinstance(dist, StateDistribution):
             raise TypeError(f"dist must be a StateDistribution, got {type(dist).__name__}")
         self.dist = dist
@@ -93,6 +139,16 @@ class ReentryModel:
             V.check_finite(self.decay_energies, "decay_energies")
             if self.decay_energies.size == 0 or np.any(self.decay_energies < 0):
                 raise ValueError("decay_energies must be a non-empty array of energies >= 0")
+        self.tables = None
+        if tables is not None:
+            rest = np.ascontiguousarray(tables["rest"], dtype=np.float64)
+            stop = np.ascontiguousarray(tables["stop"], dtype=np.float64)
+            if rest.ndim != 3 or stop.ndim != 4 or rest.shape[2] != 2 or stop.shape[3] != 2:
+                raise ValueError("tables must hold 'rest' (frames, n_cars, 2) and 'stop' "
+                                 "(members, frames, n_cars, 2)")
+            V.check_finite(rest, "tables['rest']")
+            V.check_finite(stop, "tables['stop']")
+            self.tables = {"rest": rest, "stop": stop}
 
     def max_steps(self, schedule: Schedule) -> int:
         """Most integrator steps one re-entry can take (whatever the absence)."""
@@ -150,10 +206,15 @@ class ReentryModel:
             raise ValueError("this schedule has a decay phase: give decay_energies")
         de = self.decay_energies if self.decay_energies is not None else np.zeros(1)
         u = rng.random((k, rides.params.n_cars, 3))
+        m = rides.params.n_cars
+        use = (self.tables is not None and self.tables["rest"].shape[1] == m
+               and s.returns_to_start(rides.params))
+        rest = self.tables["rest"] if use else np.zeros((1, m, 2))
+        stop = self.tables["stop"] if use else np.zeros((1, 1, m, 2))
         nsteps = np.empty(k, dtype=np.int64)
         method = np.empty(k, dtype=np.int64)
         d = self.dist
         _rides.reenter(rides.phi, rides.dphi, rides.t, rows, t_now, rides._kparams,
                        rides._offsets, d.cdf_rows, d.shape[1], d.shape[2], d.v_max,
-                       self.horizon, self.h, de, u, nsteps, method)
+                       self.horizon, self.h, de, u, rest, stop, use, nsteps, method)
         return nsteps, method

@@ -36,6 +36,10 @@ beta^2)``).
 
 Phase schedule
 --------------
+The default cycle (10 s start, 110 s run, 10 s stop, 60 s decay, 30 s
+stationary) turns the beam exactly 13 times, so the ride stops at its
+loading position and every cycle starts from the same place on the hills.
+
 ``start`` (speed ramps up as ``omega (1 - cos(pi s/T))/2``, so the platform
 acceleration is continuous and zero at both ends), ``run`` (constant
 ``omega``), ``stop`` (the mirror ramp), ``decay`` (platforms still, cars swing
@@ -136,15 +140,15 @@ class Schedule:
 
     Examples
     --------
-    >>> Schedule.from_boundaries([0, 10, 130, 140, 200, 220]).run
-    120.0
+    >>> Schedule.from_boundaries([0, 10, 120, 130, 190, 220]).run
+    110.0
     """
 
     start: float = 10.0
-    run: float = 120.0
+    run: float = 110.0
     stop: float = 10.0
     decay: float = 60.0
-    stationary: float = 20.0
+    stationary: float = 30.0
 
     def __post_init__(self):
         for name in ("start", "stop", "decay", "stationary"):
@@ -182,6 +186,19 @@ class Schedule:
             raise ValueError(f"the phase schedule overlaps itself: phase {PHASES[i]!r} ends at "
                              f"{b[i + 1]} s, before it starts at {b[i]} s")
         return cls(*(float(x) for x in d))
+
+    def returns_to_start(self, params: TiltParams, tol: float = 1e-9) -> bool:
+        """Does every cycle end where it began on the hills (``3 dtheta = 0 mod 2 pi``)?
+
+        True for the defaults (13 turns at 6.5 rpm): the ride stops at its
+        loading position, so every cycle's start and stop follow the same
+        platform motion.
+        """
+        if math.isinf(self.run):
+            return False
+        d = 3.0 * params.omega * (0.5 * self.start + self.run + 0.5 * self.stop)
+        r = math.fmod(d, 2 * math.pi)
+        return min(r, 2 * math.pi - r) < tol * max(1.0, d)
 
     @property
     def cycle(self) -> float:
