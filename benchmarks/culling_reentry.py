@@ -8,8 +8,9 @@ A park of 1000 tilt-a-whirls and a still camera that sees about 150 of them
 (the stage, simulated every frame). Eight of the rides in view are probes:
 occluded (``Park.step(hidden=...)``) from the first frame for the absence
 ``A`` of simulated time, then revealed one every 10 frames, so each probe's
-re-entry has a frame of its own. For each absence (1 s .. 1 h) the two modes
-(``catchup``, ``statistical``) are run alternately in one process,
+re-entry has a frame of its own. For each absence (1 s .. 1 h) the arms
+(``catchup``, ``statistical`` and ``statistical+bg``: statistical with a
+background budget of 16 ride-steps per frame) are run alternately in one process,
 ``--repeats`` times each; the runs are deterministic, so each frame's wall
 time is its minimum over the repeats (removing pre-emption spikes of the
 shared machine). Reported per mode and absence: the median frame, the worst
@@ -33,7 +34,10 @@ GAP = 10
 
 
 def run_once(mode, model, absence, seed=0):
-    park = Park(1000, mode, model=model, seed=seed)
+    background = 0
+    if mode == "statistical+bg":
+        mode, background = "statistical", 16
+    park = Park(1000, mode, model=model, seed=seed, background_budget=background)
     cam = Camera.look_at((-40.0, 310.0, 25.0), (120.0, 310.0, 0.0), fov=60.0, far=260.0)
     vis, _ = park._visible(cam)
     rng = np.random.default_rng(seed)
@@ -64,7 +68,7 @@ def main(argv=None):
     res.update({"benchmark": "re-entry frame against absence", "n_rides": 1000,
                 "horizon": model.horizon, "repeats": args.repeats, "results": []})
     for a in (float(x) for x in args.absences.split(",")):
-        runs = {"catchup": [], "statistical": []}
+        runs = {"catchup": [], "statistical": [], "statistical+bg": []}
         for _ in range(args.repeats):
             for mode in runs:                     # arms interleaved
                 runs[mode].append(run_once(mode, model, a))

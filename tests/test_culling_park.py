@@ -117,3 +117,21 @@ def test_cli_writes_a_log(tmp_path, capsys, model):
     assert cli.main(["run", "park", "--culling", "maybe"]) == 2
     err = capsys.readouterr().err
     assert "error" in err and err.count("\n") <= 3
+
+
+def test_background_budget_keeps_occluded_rides_current(model):
+    cam = Camera.look_at((-60, 90, 30), (90, 90, 0), far=400.0)
+    off = Park(100, "off", model=model, seed=6)
+    bg = Park(100, "statistical", model=model, seed=6, background_budget=8)
+    vis, _ = bg._visible(cam)
+    probes = np.flatnonzero(vis)[:3]
+    hidden = np.zeros(100, dtype=bool)
+    for k in range(200):                       # hidden for 5 s (within the horizon)
+        hidden[probes] = k < 150
+        off.step(cam)
+        s = bg.step(cam, hidden=hidden)
+        if k == 150:
+            assert s["n_reentries"] == 3 and s["reentry_cost"] == 0
+    np.testing.assert_array_equal(bg.rides.phi[probes], off.rides.phi[probes])
+    with pytest.raises(ValueError, match="hidden"):
+        bg.step(cam, hidden=np.zeros(5, dtype=bool))

@@ -172,6 +172,12 @@ class Park:
     guard_margin : float, default 20
         The guard volume holds rides whose bounding sphere grown by this many
         metres may be in view (statistical mode; 0: re-enter on visibility).
+    background_budget : int, default 0
+        Statistical mode: ride-steps per frame spent keeping rides that left
+        the guard volume less than a horizon ago up to date (so an occlusion
+        that ends within the horizon needs no catch-up); 0 is Chenney &
+        Forsyth's pure scheme. The cost per frame is at most this, whatever
+        the number of rides out of view.
     catchup_budget : int, default 8
         Extra catch-up steps a ride in the guard volume gets per frame.
     block : int, default 5
@@ -181,7 +187,7 @@ class Park:
 
     def __init__(self, n_rides, mode="statistical", *, dt=1 / 30, seed=0, spacing=20.0,
                  camera_path=None, model=None, params=None, schedule=None, guard_margin=20.0,
-                 catchup_budget=8, block=5, threads=None):
+                 catchup_budget=8, background_budget=0, block=5, threads=None):
         if isinstance(n_rides, bool) or not isinstance(n_rides, int | np.integer):
             raise TypeError(f"n_rides must be an integer, got {n_rides!r}")
         if n_rides < 1:
@@ -194,6 +200,7 @@ class Park:
         self.spacing = V.positive(spacing, "spacing")
         self.guard_margin = V.positive(guard_margin, "guard_margin", allow_zero=True)
         self.catchup_budget = V.integer(catchup_budget, "catchup_budget", minimum=1)
+        self.background_budget = V.integer(background_budget, "background_budget", minimum=0)
         block = V.integer(block, "block", minimum=1)
         if mode == "statistical" and not isinstance(model, ReentryModel):
             raise ValueError("mode 'statistical' needs model=ReentryModel (see culling_model)")
@@ -226,6 +233,7 @@ class Park:
         self.in_view = np.zeros(n, dtype=bool)
         self.active = np.zeros(n, dtype=bool)       # in the guard volume (statistical)
         self.pending = np.zeros(n, dtype=np.int64)  # catch-up steps still owed
+        self.t_seen = np.full(n, -np.inf)           # park time of the last observation
         self._nsteps = np.zeros(n, dtype=np.int64)
         self.threads = threads
         self._hp = self.rides._kparams
@@ -317,6 +325,9 @@ class Park:
             self.pending[idx] = owed - cap
             n_forced = int(np.count_nonzero(vis[idx] & (owed > self.catchup_budget + 1)))
             re_cost = int((cap.sum() - np.count_nonzero(cap)) * self.rides.params.n_cars)
+            self.t_seen[idx] = self.t
+            if self.background_budget:
+                self._background(act, ns)
             self.active = act
         total = self._advance(ns)
         self.in_view = vis
@@ -325,6 +336,24 @@ class Park:
                 "n_simulated": int(np.count_nonzero(ns)), "n_reentries": int(n_re),
                 "reentry_cost": int(re_cost), "car_steps": int(total), "n_forced": n_forced,
                 "n_sampled": n_sampled, "wall_time": wall}
+
+    def _background(self, act, ns):
+        """Spend up to ``background_budget`` ride-steps on rides seen within the horizon."""
+        warm = np.flatnonzero(~act & (self.t - self.t_seen <= self.model.horizon))
+        if not warm.size:
+            return
+        owed = np.rint((self.t0[warm] + self.t - self.rides.t[warm]) / self.dt).astype(np.int64)
+        keep = owed > 0
+        warm, owed = warm[keep], owed[keep]
+        b = self.background_budget
+        if not warm.size:
+            return
+        if warm.size > b:                 # rotate through them, one step each
+            start = (self.frame * b) % warm.size
+            pick = np.arange(start, start + b) % warm.size
+            ns[warm[pick]] = 1
+        else:
+            ns[warm] = np.minimum(owed, b // warm.size)
 
     def _advance(self, ns) -> int:
         from slodpy._core import _rides
@@ -354,6 +383,7 @@ class Park:
         return {"scene": "park", "mode": self.mode, "n_rides": self.n_systems, "dt": self.dt,
                 "seed": self.seed, "spacing": self.spacing, "guard_margin": self.guard_margin,
                 "catchup_budget": self.catchup_budget,
+                "background_budget": self.background_budget,
                 "schedule": list(s.as_array()), "horizon": (self.model.horizon if self.model
                                                             else None),
                 "methods": list(METHODS)}
