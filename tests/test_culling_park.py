@@ -126,11 +126,11 @@ def test_background_budget_keeps_occluded_rides_current(model):
     vis, _ = bg._visible(cam)
     probes = np.flatnonzero(vis)[:3]
     hidden = np.zeros(100, dtype=bool)
-    for k in range(200):                       # hidden for 5 s (within the horizon)
-        hidden[probes] = k < 150
+    for k in range(200):                       # seen, then hidden for 5 s (within the horizon)
+        hidden[probes] = 10 <= k < 160
         off.step(cam)
         s = bg.step(cam, hidden=hidden)
-        if k == 150:
+        if k == 160:
             assert s["n_reentries"] == 3 and s["reentry_cost"] == 0
     np.testing.assert_array_equal(bg.rides.phi[probes], off.rides.phi[probes])
     with pytest.raises(ValueError, match="hidden"):
