@@ -6,7 +6,7 @@ Run::
 
 A park of 1000 tilt-a-whirls and a still camera that sees about 150 of them
 (the stage, simulated every frame). Eight of the rides in view are probes:
-occluded (``Park.step(hidden=...)``) from the first frame for the absence
+seen for 10 frames, then occluded (``Park.step(hidden=...)``) for the absence
 ``A`` of simulated time, then revealed one every 10 frames, so each probe's
 re-entry has a frame of its own. For each absence (1 s .. 1 h) the arms
 (``catchup``, ``statistical`` and ``statistical+bg``: statistical with a
@@ -43,14 +43,14 @@ def run_once(mode, model, absence, seed=0):
     rng = np.random.default_rng(seed)
     probes = rng.choice(np.flatnonzero(vis), N_PROBES, replace=False)
     hide_frames = int(round(absence / park.dt))
-    reveal = hide_frames + GAP * np.arange(N_PROBES)
+    reveal = GAP + hide_frames + GAP * np.arange(N_PROBES)
     n = int(reveal[-1] + 3 * GAP)
     wall = np.empty(n)
     steps = np.empty(n, dtype=np.int64)
     nre = np.zeros(n, dtype=np.int64)
     hidden = np.zeros(1000, dtype=bool)
     for k in range(n):
-        hidden[probes] = k < reveal
+        hidden[probes] = (k >= GAP) & (k < reveal)
         s = park.step(cam, hidden=hidden)
         wall[k], steps[k], nre[k] = s["wall_time"], s["car_steps"], s["n_reentries"]
     return wall, steps, nre, reveal, int(vis.sum())

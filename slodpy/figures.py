@@ -953,7 +953,9 @@ def draw_all(paths, out_dir) -> list[str]:
         - ``region_<log>`` (last snapshot) and ``maintenance_<log>``: each log
           with snapshots (the sequence needs two or more);
         - ``pareto_<sweep>``: each sweep table;
-        - ``nbody_accuracy``: all JSON files together.
+        - ``nbody_accuracy``: all JSON files together;
+        - the culling figures (:func:`slodpy.culling.figures.take`): park logs,
+          state distributions and ``benchmarks/culling_*`` results.
     """
     from slodpy.sweep import SweepResult, read_sweep
 
@@ -961,6 +963,10 @@ def draw_all(paths, out_dir) -> list[str]:
         paths = [paths]
     out_dir = os.fspath(out_dir)
     os.makedirs(out_dir, exist_ok=True)
+    from slodpy.culling import figures as culling_figures
+
+    # park logs, state distributions and culling results are drawn by slodpy.culling
+    paths, culling_written = culling_figures.take(paths, out_dir)
     logs, sweeps, jsons = [], [], []
     for p in paths:
         if isinstance(p, SweepResult):
@@ -976,7 +982,7 @@ def draw_all(paths, out_dir) -> list[str]:
                 sweeps.append((name, read_sweep(p)))
             else:
                 jsons.append(p)
-    written = []
+    written = list(culling_written)
 
     def emit(fig, name):
         written.extend(save(fig, os.path.join(out_dir, name)))

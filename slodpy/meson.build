@@ -42,6 +42,7 @@ py.install_sources(
     'culling/_progress.py',
     'culling/cli.py',
     'culling/distribution.py',
+    'culling/figures.py',
     'culling/lyapunov.py',
     'culling/park.py',
     'culling/reentry.py',
