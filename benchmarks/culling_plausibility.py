@@ -17,10 +17,11 @@ Run::
    0.05 rad/s: ``delta_obs`` of the horizon) against 1000 re-entry samples:
    KS two-sample p-value and Wasserstein-1 distance for phi and phi', against
    the Wasserstein distance between two halves of the ensemble (mean and
-   standard deviation over 50 random splits).
+   standard deviation over 50 random splits), and the mixing time (the
+   absence from which samples are plausible from 4 observed starts).
 4. Within the horizon: the forward-integrated re-entry state against the
    uninterrupted simulation (largest absolute difference) for absences of
-   1, 5, 10 and 16 s, and the RK4 integrator's own error at that step
+   1 s to 55 s (the model integrates forward up to max(horizon, mixing time)), and the RK4 integrator's own error at that step
    (against solve_ivp DOP853 at rtol = atol = 1e-12) over the same times.
 """
 
@@ -28,13 +29,13 @@ import argparse
 import json
 
 import numpy as np
-from scipy import stats
 from scipy.integrate import solve_ivp
 
 from slodpy.culling import Schedule, TiltAWhirl, TiltParams
 from slodpy.culling._bench import meta
 from slodpy.culling.distribution import build_distribution
 from slodpy.culling.lyapunov import divergence, horizon, largest_lyapunov
+from slodpy.culling.plausibility import compare, mixing_time
 from slodpy.culling.reentry import ReentryModel
 from slodpy.culling.tiltawhirl import car_rhs
 
@@ -59,7 +60,7 @@ def plausibility_part(dist, lam):
     p1 = TiltParams(n_cars=1)
     n, t0, phi0, dphi0 = 1000, 37.0, 0.5, 0.2
     rng = np.random.default_rng(7)
-    model = ReentryModel(dist, horizon(lam), H)
+    model = ReentryModel(dist, 1.0, H)       # always sample: the comparison is the point
     out = []
     for absence in (30.0, 60.0, 120.0, 200.0, 600.0):
         ens = TiltAWhirl(n, p1, Schedule.run_only(), t0=t0,
@@ -72,16 +73,8 @@ def plausibility_part(dist, lam):
         row = {"absence_s": absence, "n": n, "methods": counts}
         for name, a, b in (("phi", np.angle(np.exp(1j * ens.phi[:, 0])), smp.phi[:, 0]),
                            ("dphi", ens.dphi[:, 0], smp.dphi[:, 0])):
-            halves, cross = [], []
-            for _ in range(50):
-                p, q = rng.permutation(n), rng.permutation(n)
-                halves.append(stats.wasserstein_distance(a[p[: n // 2]], a[p[n // 2:]]))
-                cross.append(stats.wasserstein_distance(b[q[: n // 2]], a[p[n // 2:]]))
-            row[name] = {"ks_p": float(stats.ks_2samp(a, b).pvalue),
-                         "w_sample_vs_ensemble": float(np.mean(cross)),
-                         "w_halves_mean": float(np.mean(halves)),
-                         "w_halves_std": float(np.std(halves)),
-                         "ensemble": a.tolist(), "samples": b.tolist()}
+            row[name] = compare(a, b, rng, splits=50)
+            row[name].update({"ensemble": a.tolist(), "samples": b.tolist()})
             print(f"A = {absence:4.0f} s {name:4s}: KS p = {row[name]['ks_p']:.3f}, "
                   f"W(sample, ens) = {row[name]['w_sample_vs_ensemble']:.4f}, W(halves) = "
                   f"{row[name]['w_halves_mean']:.4f} +- {row[name]['w_halves_std']:.4f}",
@@ -92,10 +85,10 @@ def plausibility_part(dist, lam):
 
 def within_part(dist, lam):
     params, sched = TiltParams(), Schedule()
-    model = ReentryModel(dist, horizon(lam), H, decay_energies=[0.1])
+    model = ReentryModel(dist, max(horizon(lam), 60.0), H, decay_energies=[0.1])
     rng = np.random.default_rng(3)
     rows = []
-    for absence in (1.0, 5.0, 10.0, 16.0):
+    for absence in (1.0, 5.0, 10.0, 16.0, 30.0, 55.0):
         t0 = np.array([12.0, 40.0, 80.0])
         phi = rng.uniform(-3, 3, (3, 7))
         full = TiltAWhirl(3, params, sched, t0=t0, phi=phi)
@@ -130,9 +123,12 @@ def main(argv=None):
     dist.save(args.distribution)
     fr, l1 = dist.convergence()
     print(f"distribution: L1(first half, second half) = {l1[-1]:.4f}")
+    mix = mixing_time(dist, n_starts=4)
+    print(f"mixing time {mix['mixing_time']:.0f} s (converged: {mix['converged']})")
     res = meta()
     res.update({"benchmark": "re-entry plausibility", "lambda": ly["lambda"],
                 "horizon_s": ly["horizon_s"], "l1_halves": float(l1[-1]),
+                "mixing_time_s": mix["mixing_time"], "mixing_rows": mix["rows"],
                 "beyond_horizon": plausibility_part(dist, ly["lambda"]),
                 "within_horizon": within_part(dist, ly["lambda"])})
     with open(args.out, "w") as f:

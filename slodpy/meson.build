@@ -45,6 +45,7 @@ py.install_sources(
     'culling/figures.py',
     'culling/lyapunov.py',
     'culling/park.py',
+    'culling/plausibility.py',
     'culling/reentry.py',
     'culling/tiltawhirl.py',
   ],

@@ -196,3 +196,21 @@ def test_cycle_tables_match_full_simulation_from_rest(dist):
     assert counts["sampled_stop"] == 1
     k = int(round(4.0 / h))
     assert np.any(np.all(tab["stop"][:, k, :, 0] == r.phi[0], axis=1))
+
+
+def test_compare_tells_shifted_from_same_distribution():
+    from slodpy.culling.plausibility import compare
+
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=600)
+    assert compare(a, rng.normal(size=600), rng)["plausible"]
+    assert not compare(a, rng.normal(0.5, 1.0, size=600), rng)["plausible"]
+
+
+def test_mixing_time_is_beyond_the_lyapunov_horizon(dist):
+    from slodpy.culling.plausibility import mixing_time
+
+    r = mixing_time(dist, absences=(10.0, 120.0, 150.0), n=200, n_starts=1)
+    assert r["converged"] and r["mixing_time"] >= 120.0   # 10 s: still remembers the start
+    with pytest.raises(ValueError, match="absences"):
+        mixing_time(dist, absences=(30.0, 20.0))

@@ -45,6 +45,7 @@ from slodpy.camera import Camera, CameraPath
 from slodpy.culling.distribution import StateDistribution, build_distribution
 from slodpy.culling.lyapunov import horizon as horizon_from
 from slodpy.culling.lyapunov import largest_lyapunov
+from slodpy.culling.plausibility import mixing_time
 from slodpy.culling.reentry import METHODS, ReentryModel, cycle_tables, decay_start_energies
 from slodpy.culling.tiltawhirl import Schedule, TiltAWhirl, TiltParams, _threads
 
@@ -66,7 +67,13 @@ def culling_model(path=None, params: TiltParams | None = None,
     """The re-entry model of a tilt-a-whirl: distribution, horizon, decay energies.
 
     Built once (about 20 s) and stored in ``path`` (HDF5); loaded from there
-    afterwards. With ``path=None`` it is built and not stored.
+    afterwards. With ``path=None`` it is built and not stored. Re-entries
+    sample the distribution only beyond ``max(Lyapunov horizon, mixing
+    time)`` (:func:`slodpy.culling.plausibility.mixing_time`): within the
+    Lyapunov horizon a viewer predicts the state itself, and until the mixing
+    time the states a viewer could expect still remember the observation.
+    The model carries ``lyapunov`` (1/s), ``lyapunov_horizon`` and
+    ``mixing_time`` (s) as attributes.
 
     Parameters
     ----------
@@ -86,7 +93,7 @@ def culling_model(path=None, params: TiltParams | None = None,
     dist = None
     if path is not None and os.path.exists(os.fspath(path)):
         d = StateDistribution.load(path)
-        if (d.meta.get("params") == params.__dict__ and "lambda" in d.extras
+        if (d.meta.get("params") == params.__dict__ and "mixing_time" in d.extras
                 and d.meta.get("schedule") == list(schedule.as_array())
                 and d.meta.get("h") == h and d.meta.get("delta") == [delta_obs, delta_max]):
             dist = d
@@ -96,10 +103,12 @@ def culling_model(path=None, params: TiltParams | None = None,
         lyap = largest_lyapunov(params, n_pairs=8, duration=1000.0, seed=seed)
         dist.meta["schedule"] = list(schedule.as_array())
         dist.extras["lambda"] = np.array([lyap["lambda"], lyap["stderr"]])
+        mix = mixing_time(dist, params, delta_obs=delta_obs, n_starts=4, h=h, seed=seed)
+        dist.extras["mixing_time"] = np.array([mix["mixing_time"]])
         lam = float(dist.extras["lambda"][0])
+        switch = max(horizon_from(lam, delta_obs, delta_max), mix["mixing_time"])
         if schedule.returns_to_start(params):
-            tab = cycle_tables(dist, params, schedule, horizon_from(lam, delta_obs, delta_max),
-                               h=h, seed=seed)
+            tab = cycle_tables(dist, params, schedule, switch, h=h, seed=seed)
             dist.extras["rest_table"] = tab["rest"]
             dist.extras["stop_table"] = tab["stop"]
             dist.extras["decay_energies"] = tab["decay"]
@@ -113,8 +122,12 @@ def culling_model(path=None, params: TiltParams | None = None,
     lam = float(dist.extras["lambda"][0])
     tables = ({"rest": dist.extras["rest_table"], "stop": dist.extras["stop_table"]}
               if "rest_table" in dist.extras else None)
-    return ReentryModel(dist, horizon_from(lam, delta_obs, delta_max), h,
-                        decay_energies=dist.extras.get("decay_energies"), tables=tables)
+    t_lyap = horizon_from(lam, delta_obs, delta_max)
+    t_mix = float(dist.extras["mixing_time"][0])
+    model = ReentryModel(dist, max(t_lyap, t_mix), h,
+                         decay_energies=dist.extras.get("decay_energies"), tables=tables)
+    model.lyapunov_horizon, model.mixing_time, model.lyapunov = t_lyap, t_mix, lam
+    return model
 
 
 def _grid_layout(n, spacing):
@@ -384,6 +397,8 @@ class Park:
                 "seed": self.seed, "spacing": self.spacing, "guard_margin": self.guard_margin,
                 "catchup_budget": self.catchup_budget,
                 "background_budget": self.background_budget,
-                "schedule": list(s.as_array()), "horizon": (self.model.horizon if self.model
-                                                            else None),
+                "schedule": list(s.as_array()),
+                "horizon": self.model.horizon if self.model else None,
+                "lyapunov_horizon": getattr(self.model, "lyapunov_horizon", None),
+                "mixing_time": getattr(self.model, "mixing_time", None),
                 "methods": list(METHODS)}
