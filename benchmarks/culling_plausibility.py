@@ -21,8 +21,9 @@ Run::
    absence from which samples are plausible from 4 observed starts).
 4. Within the horizon: the forward-integrated re-entry state against the
    uninterrupted simulation (largest absolute difference) for absences of
-   1 s to 55 s (the model integrates forward up to max(horizon, mixing time)), and the RK4 integrator's own error at that step
-   (against solve_ivp DOP853 at rtol = atol = 1e-12) over the same times.
+   1 s to 55 s (the model integrates forward up to max(horizon, mixing
+   time)), and the RK4 integrator's own error at that step (against
+   solve_ivp DOP853 at rtol = atol = 1e-12) over the same times.
 """
 
 import argparse
