@@ -36,4 +36,21 @@ py.install_sources(
   subdir: 'slodpy/slod',
 )
 
+py.install_sources(
+  [
+    'culling/__init__.py',
+    'culling/_bench.py',
+    'culling/_progress.py',
+    'culling/cli.py',
+    'culling/distribution.py',
+    'culling/figures.py',
+    'culling/lyapunov.py',
+    'culling/park.py',
+    'culling/plausibility.py',
+    'culling/reentry.py',
+    'culling/tiltawhirl.py',
+  ],
+  subdir: 'slodpy/culling',
+)
+
 subdir('_core')
