@@ -35,4 +35,17 @@ py.install_sources(
   subdir: 'slodpy/slod',
 )
 
+py.install_sources(
+  [
+    'prairie/__init__.py',
+    'prairie/blade.py',
+    'prairie/experiments.py',
+    'prairie/field.py',
+    'prairie/posture.py',
+    'prairie/scene.py',
+    'prairie/wind.py',
+  ],
+  subdir: 'slodpy/prairie',
+)
+
 subdir('_core')
