@@ -94,11 +94,11 @@ def step_blades(const double[:, ::1] v0, const double[::1] height, const double[
     gravity and coupling per unit height (1/s^2 and 1/(m s)).
     """
     cdef Py_ssize_t n = v0.shape[0], i
-    cdef int sub
+    cdef int _sub
     if n == 0:
         return
     for i in prange(n, nogil=True, schedule="static", num_threads=nthreads):
-        for sub in range(substeps):
+        for _sub in range(substeps):
             _blade_substep(&v0[i, 0], height[i], stiffness[i], &v1[i, 0], &v2[i, 0],
                            &vel[i, 0], &wind[i, 0], damping, gravity, coupling, dt)
 
