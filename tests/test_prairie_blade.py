@@ -90,7 +90,7 @@ def test_calm_blade_stays_upright_and_motion_scales_with_height(rng):
 
 
 def test_small_deflection_is_a_damped_oscillator():
-    """Weak wind, no gravity: lean(t) = x_eq (1 - e^{-zeta w t}(cos wd t + zeta w / wd sin wd t))."""
+    """Weak wind, no gravity: x_eq (1 - e^{-zeta w t} (cos wd t + zeta w / wd sin wd t))."""
     s, c, kw, u = 64.0, 2.0, 6.0, 0.05
     p = B.BladeParams(damping=c, gravity=0.0, coupling=kw, substeps=16)
     v0 = np.zeros((1, 3))

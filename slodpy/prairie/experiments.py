@@ -144,8 +144,8 @@ def tip_rms(wind="gust", *, size=8.0, blades_per_patch=40, duration=6.0, dt=1 / 
     for i in range(steps):            # frames; each vectorised over blades
         near.step(cam, dt)
         medium.step(cam, dt)
-        a = near.blade_curves(ids, cam)
-        b = medium.blade_curves(ids, cam)
+        a = near.blade_curves(ids)
+        b = medium.blade_curves(ids)
         err = np.linalg.norm(a["lines"][:, -1] - b["lines"][:, -1], axis=1) / a["height"]
         rms[i] = np.sqrt(np.mean(err * err))
         worst = max(worst, float(err.max()))

@@ -221,17 +221,37 @@ class Prairie:
     near_band, far_band : float, optional
         Widths (m) of the near-to-medium blend and of the medium-to-far
         growth band; by default a quarter of ``near`` and of ``medium``.
+    min_rate : float, default 0.25
+        Pace of a transition in calm air, 1/s (> 0): a blend or growth
+        changes by ``min_rate dt`` per frame when nothing moves; in wind, as
+        fast as the wind moves the grass (see *Transitions*).
+    memory : float, default 2.0
+        Time (s, > 0) over which the pace forgets the largest move the wind made.
+    calm_speed : float, default 0.02
+        Tip speed (m/s, > 0) below which the air counts as calm.
     blade : BladeParams, optional
     table : PostureTable, optional
         Built from ``blade`` and ``stiffness`` when omitted.
     seed : int, default 0
     workers : int, optional
         Threads of the blade kernels (all by default); results do not depend on it.
+
+    Notes
+    -----
+    *Transitions.* The blend ``alpha`` of a near blade and the growth of a
+    strip follow their distance-given targets at a bounded pace: per frame a
+    vertex in a transition moves (wind and transition together) by at most
+    the largest move the wind gave a blade away from transitions in the last
+    ``memory`` seconds (exponentially forgotten); in calm air it advances by
+    ``min_rate dt`` per frame. A patch keeps its
+    level until its transition is over and becomes near only once its strips
+    have grown, so a transition is never cut short by a pop.
     """
 
     def __init__(self, terrain, *, quality="high", wind=None, patch_size=1.0, strips_per_patch=4,
                  height=(0.3, 0.6), width=(0.005, 0.01), stiffness=60.0, stiffness_spread=0.1,
-                 near_band=None, far_band=None, blade=None, table=None, seed=0, workers=None):
+                 near_band=None, far_band=None, min_rate=0.25, memory=2.0, calm_speed=0.02,
+                 blade=None, table=None, seed=0, workers=None):
         if not isinstance(terrain, HeightField) or terrain.d != 3:
             raise TypeError("terrain must be a 3-D slodpy.HeightField")
         self.terrain = terrain
@@ -251,6 +271,9 @@ class Prairie:
                           else V.positive(near_band, "near_band", allow_zero=True))
         self.far_band = (0.25 * q.medium if far_band is None
                          else V.positive(far_band, "far_band", allow_zero=True))
+        self.min_rate = V.positive(min_rate, "min_rate")
+        self.memory = V.positive(memory, "memory")
+        self.calm_speed = V.positive(calm_speed, "calm_speed")
         if self.near_band > q.near:
             raise ValueError(f"near_band ({self.near_band}) must be <= near ({q.near})")
         if q.medium - self.far_band < q.near:
@@ -273,6 +296,9 @@ class Prairie:
         self._near = None
         self._q = np.zeros((0, self.strips_per_patch, 2))
         self._qdot = np.zeros((0, self.strips_per_patch, 2))
+        self._gr = np.zeros((0, self.strips_per_patch))
+        self._visible = np.zeros(0, dtype=np.int64)
+        self._wind_ref = 0.0
 
     @staticmethod
     def _range(x, name):
@@ -369,30 +395,14 @@ class Prairie:
         d = camera.distance(self.patch_center[visible])
         closest = np.maximum(d - self.patch_radius[visible], 0.0)
         q = self.quality
-        is_near = closest < q.near
-        has_strips = closest < q.medium
-        return visible, d, is_near, has_strips
+        return visible, d, closest < q.near, closest < q.medium
 
-    def _advance_strips(self, strip_ids, t, dt):
-        rows, fresh = _carry(self._strip_ids, strip_ids)
-        q = self._q[rows] if self._q.shape[0] else np.zeros((strip_ids.size,
-                                                             self.strips_per_patch, 2))
-        qdot = self._qdot[rows] if self._qdot.shape[0] else np.zeros_like(q)
-        s = self.strips_per_patch
-        w = self._wind_at(self.strip_center[strip_ids].reshape(-1, 3), t)[:, :2]
-        q = q.reshape(-1, 2)
-        qdot = qdot.reshape(-1, 2)
-        fresh_s = np.repeat(fresh, s)
-        q[fresh_s] = self.table.equilibrium(w[fresh_s])
-        qdot[fresh_s] = 0.0
-        self.table.respond(q, qdot, w, dt)
-        self._strip_ids = strip_ids
-        self._q = q.reshape(-1, s, 2)
-        self._qdot = qdot.reshape(-1, s, 2)
+    def _strip_rows(self, patches):
+        return np.searchsorted(self._strip_ids, patches)
 
     def _strip_q(self, patches, strips):
         """Posture index (n, 2) and rate of the strips ``(patch, strip)`` (patches with state)."""
-        rows = np.searchsorted(self._strip_ids, patches)
+        rows = self._strip_rows(patches)
         return self._q[rows, strips], self._qdot[rows, strips]
 
     def _table_targets(self, blades, q):
@@ -400,7 +410,37 @@ class Prairie:
         h = blades["height"][:, None]
         return blades["root"] + h * guide, blades["root"] + h * tip
 
+    def _advance_strips(self, strip_ids, was_visible, t, dt):
+        """Carry and advance the strips' posture; return each strip's tip move (blade heights)."""
+        rows, fresh = _carry(self._strip_ids, strip_ids)
+        s = self.strips_per_patch
+        if self._q.shape[0]:
+            q, qdot, grow = self._q[rows], self._qdot[rows], self._gr[rows]
+        else:
+            q = np.zeros((strip_ids.size, s, 2))
+            qdot, grow = np.zeros_like(q), np.zeros((strip_ids.size, s))
+        w = self._wind_at(self.strip_center[strip_ids].reshape(-1, 3), t)[:, :2]
+        q = q.reshape(-1, 2)
+        qdot = qdot.reshape(-1, 2)
+        fresh_s = np.repeat(fresh, s)
+        q[fresh_s] = self.table.equilibrium(w[fresh_s])
+        qdot[fresh_s] = 0.0
+        # a strip that comes out of the far level grows from the ground; one that
+        # comes into view starts as it should be (nobody saw it before)
+        grow = grow.reshape(-1)
+        grow[fresh_s] = np.where(np.repeat(was_visible[fresh], s), 0.0, -1.0)
+        before = self.table.pose(q)[1]
+        self.table.respond(q, qdot, w, dt)
+        moved = np.linalg.norm(self.table.pose(q)[1] - before, axis=1)
+        moved[fresh_s] = 0.0
+        self._strip_ids = strip_ids
+        self._q = q.reshape(-1, s, 2)
+        self._qdot = qdot.reshape(-1, s, 2)
+        self._gr = grow.reshape(-1, s)
+        return moved
+
     def _advance_near(self, near_ids, t, dt):
+        """Carry and step the near blades; return them and each one's largest control move (m)."""
         old = self._near
         rows, fresh = _carry(self._near_ids, near_ids)
         B = self.quality.blades_per_patch
@@ -409,12 +449,14 @@ class Prairie:
         v1 = np.empty((n, 3))
         v2 = np.empty((n, 3))
         vel = np.empty((n, 3))
+        alpha = np.ones(n)
         keep = np.repeat(~fresh, B)
         if old is not None and keep.any():
             src = (rows[~fresh][:, None] * B + np.arange(B)[None, :]).ravel()
             v1[keep] = old["v1"][src]
             v2[keep] = old["v2"][src]
             vel[keep] = old["vel"][src]
+            alpha[keep] = old["alpha"][src]
         new = ~keep
         if new.any():
             # start in the strip's posture, moving with it: the blade was drawn there already
@@ -425,12 +467,16 @@ class Prairie:
             v2[new] = t2
             vel[new] = 0.0
             vel[new, :2] = sub["height"][:, None] * qdot
+        before1, before2 = v1.copy(), v2.copy()
         wind = self._wind_at(blades["root"], t)
         blade_step(blades["root"], blades["height"], blades["stiffness"], v1, v2, vel, wind, dt,
                    self.blade, workers=self._workers)
+        moved = np.maximum(np.linalg.norm(v2 - before2, axis=1),
+                           np.linalg.norm(v1 - before1, axis=1))
+        moved[new] = 0.0
         self._near_ids = near_ids
-        self._near = {"v1": v1, "v2": v2, "vel": vel}
-        return blades
+        self._near = {"v1": v1, "v2": v2, "vel": vel, "alpha": alpha}
+        return blades, moved
 
     def _near_alpha(self, roots, camera):
         q = self.quality
@@ -444,6 +490,27 @@ class Prairie:
         if self.far_band == 0:
             return (d < q.medium).astype(np.float64)
         return 1.0 - _smoothstep((d - (q.medium - self.far_band)) / self.far_band)
+
+    def _pace(self, value, target, own, reach, wind_move, dt):
+        """Move ``value`` toward ``target`` no faster than the wind moves the grass.
+
+        ``reach`` (m) is how far a vertex moves for a unit change of the value
+        and ``own`` (m) how far the wind already moved it this frame: the
+        change is at most ``(wind_move - own) / reach``, so the vertex moves no
+        more than ``wind_move`` (the largest recent move the wind gave a blade
+        away from transitions). In calm air (``wind_move`` below ``calm_speed
+        dt``) nothing moves to hide a transition and it advances by
+        ``min_rate dt``.
+        """
+        gap = target - value
+        if not gap.size:
+            return value
+        if wind_move < self.calm_speed * dt:
+            allowed = self.min_rate * dt
+        else:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                allowed = np.where(reach > 0, np.maximum(wind_move - own, 0.0) / reach, np.inf)
+        return value + np.clip(gap, -allowed, allowed)
 
     def step(self, camera, dt) -> Frame:
         """Advance the prairie by ``dt`` seconds as seen from ``camera``; return the frame.
@@ -461,32 +528,91 @@ class Prairie:
         t = self.t
         q = self.quality
         B = q.blades_per_patch
+        s = self.strips_per_patch
         visible, d, is_near, has_strips = self._classify(camera)
-        strip_ids = visible[has_strips]
-        near_ids = visible[is_near]
-        self._advance_strips(strip_ids, t, dt)
-        blades = self._advance_near(near_ids, t, dt)
-        # near blades, blended toward their strips' posture across the band
-        alpha = self._near_alpha(blades["root"], camera)
+        # patches still in a transition keep their level until it is over
+        vis_old_near = np.intersect1d(self._near_ids, visible, assume_unique=True)
+        if vis_old_near.size:
+            a = self._near["alpha"].reshape(-1, B)[np.searchsorted(self._near_ids,
+                                                                    vis_old_near)]
+            vis_old_near = vis_old_near[(a < 1.0).any(axis=1)]
+        # a patch becomes near once its strips have grown (its blades start in their pose)
+        cand = np.setdiff1d(visible[is_near], self._near_ids, assume_unique=True)
+        if cand.size:
+            ok = np.isin(cand, self._strip_ids)
+            grown = np.zeros(cand.size, dtype=bool)
+            grown[ok] = (self._gr[self._strip_rows(cand[ok])] >= 1.0).all(axis=1)
+            unseen = ~np.isin(cand, self._visible)
+            cand = cand[grown | unseen]
+        stay = np.intersect1d(visible[is_near], self._near_ids, assume_unique=True)
+        near_ids = np.union1d(np.union1d(stay, cand), vis_old_near)
+        vis_old_strip = np.intersect1d(self._strip_ids, visible, assume_unique=True)
+        if vis_old_strip.size:
+            g = self._gr[self._strip_rows(vis_old_strip)]
+            vis_old_strip = vis_old_strip[(g > 0.0).any(axis=1)]
+        strip_ids = np.union1d(np.union1d(visible[has_strips], vis_old_strip), near_ids)
+        was_visible = np.isin(strip_ids, self._visible)
+        move_s = self._advance_strips(strip_ids, was_visible, t, dt)
+        fresh_near = ~np.isin(near_ids, np.intersect1d(self._near_ids, self._visible))
+        blades, move_n = self._advance_near(near_ids, t, dt)
+        nb = self._near
+        hmax = self.height[1]
+        # the largest move the wind gave a blade away from transitions this frame
+        near_strip = np.repeat(np.isin(strip_ids, near_ids), s)
+        steady_s = (self._gr.reshape(-1) >= 1.0) & ~near_strip
+        steady_n = nb["alpha"] <= 0.0
+        # (a strip's tallest blades, of height ~hmax, move by hmax times its tip's move)
+        wind_move = max(float(move_n[steady_n].max()) if steady_n.any() else 0.0,
+                        hmax * float(move_s[steady_s].max()) if steady_s.any() else 0.0)
+        # the pace follows the largest recent move, forgotten over ``memory`` seconds
+        self._wind_ref = max(wind_move, self._wind_ref * float(np.exp(-dt / self.memory)))
+        wind_move = self._wind_ref
+        # near blades, paced toward their strips' posture across the band
         qb, _ = self._strip_q(blades["patch"], blades["strip"])
         t1, t2 = self._table_targets(blades, qb)
-        near_lines = polylines(blades["root"], self._near["v1"], self._near["v2"], q.segments,
-                               t1=t1, t2=t2, alpha=alpha, workers=self._workers)
-        # medium strips (of the patches with strips that are not near), growing from the ground
-        med_ids = visible[has_strips & ~is_near]
-        rows = np.searchsorted(strip_ids, med_ids)
-        s = self.strips_per_patch
-        sq = self._q[rows].reshape(-1, 2)
-        centers = self.strip_center[med_ids].reshape(-1, 3)
-        grow = self._grow(camera.distance(centers)) if centers.shape[0] else np.zeros(0)
+        target = self._near_alpha(blades["root"], camera)
+        # blades of a patch nobody saw last frame start at their blend: nothing to hide
+        unseen_n = np.repeat(fresh_near & ~np.isin(near_ids, self._visible), B)
+        nb["alpha"][unseen_n] = target[unseen_n]
+        reach = np.maximum(np.linalg.norm(t2 - nb["v2"], axis=1),
+                           np.linalg.norm(t1 - nb["v1"], axis=1))
+        srow = self._strip_rows(blades["patch"]) * s + blades["strip"]
+        own = np.maximum(move_n, blades["height"] * move_s[srow])
+        nb["alpha"] = self._pace(nb["alpha"], target, own, reach, wind_move, dt)
+        near_lines = polylines(blades["root"], nb["v1"], nb["v2"], q.segments,
+                               t1=t1, t2=t2, alpha=nb["alpha"], workers=self._workers)
+        # strips: growth paced toward the distance's; -1 marks a strip new in view
+        centers = self.strip_center[strip_ids].reshape(-1, 3)
+        gtarget = self._grow(camera.distance(centers)) if centers.shape[0] else np.zeros(0)
+        gtarget[np.repeat(np.isin(strip_ids, near_ids), s)] = 1.0
+        grow = self._gr.reshape(-1)
+        unseen = grow < 0
+        grow[unseen] = gtarget[unseen]
+        reach = hmax * np.linalg.norm(self.table.pose(self._q.reshape(-1, 2))[1], axis=1)
+        own = hmax * move_s
+        seen = ~unseen
+        grow[seen] = self._pace(grow[seen], gtarget[seen], own[seen], reach[seen], wind_move, dt)
+        self._gr = grow.reshape(-1, s)
+        # medium strips: the patches with strips that are not near
+        med = ~np.isin(strip_ids, near_ids)
+        med_ids = strip_ids[med]
+        sel = np.repeat(med, s)
+        sq = self._q.reshape(-1, 2)[sel]
+        mgrow = grow[sel]
+        mcent = centers[sel]
         guide, tip = self.table.pose(sq)
-        hs = 0.5 * (self.height[0] + self.height[1]) * grow[:, None]
-        controls = np.stack([centers, centers + hs * guide, centers + hs * tip], axis=1)
-        # far patches: every visible patch not near, fading in behind the strips
-        far_sel = ~is_near & (d + self.patch_radius[visible] > q.medium - self.far_band)
+        hs = 0.5 * (self.height[0] + self.height[1]) * mgrow[:, None]
+        controls = np.stack([mcent, mcent + hs * guide, mcent + hs * tip], axis=1)
+        # far patches: visible, not near, not fully covered by grown strips
+        mean_grow = np.zeros(visible.size)
+        in_strip = np.isin(visible, med_ids)
+        mean_grow[in_strip] = self._gr[self._strip_rows(visible[in_strip])].mean(axis=1)
+        far_sel = ~np.isin(visible, near_ids) & (mean_grow < 1.0)
         far_ids = visible[far_sel]
-        far_alpha = 1.0 - self._grow(d[far_sel])
-        medium_label = ~is_near & (d < q.medium)
+        far_alpha = 1.0 - mean_grow[far_sel]
+        n_near = near_ids.size * B
+        n_medium = np.count_nonzero(in_strip & (mean_grow > 0)) * B
+        self._visible = visible
         self.t = t + dt
         self.frame_count += 1
         frame = Frame(
@@ -496,23 +622,24 @@ class Prairie:
             near_patches=near_ids,
             strip_controls=controls.astype(np.float32),
             strip_posture=sq.astype(np.float32),
-            strip_grow=grow.astype(np.float32),
+            strip_grow=mgrow.astype(np.float32),
             strip_patch=np.repeat(med_ids, s),
             strip_half_length=0.5 * self.patch_size,
             far_patches=far_ids,
             far_alpha=far_alpha.astype(np.float32),
             n_blades=int(visible.size * B),
-            n_near=int(near_ids.size * B),
-            n_medium=int(np.count_nonzero(medium_label) * B),
-            n_far=int(np.count_nonzero(~is_near & ~medium_label) * B),
+            n_near=int(n_near),
+            n_medium=int(n_medium),
+            n_far=int(visible.size * B - n_near - n_medium),
             n_patches=int(visible.size),
+            extra={"wind_move": wind_move},
         )
         frame.wall_time = time.perf_counter() - tic
         return frame
 
     # -- inspection ---------------------------------------------------------------------
-    def blade_curves(self, patch_ids, camera) -> dict:
-        """Every blade of ``patch_ids`` as it is drawn now (after the last step).
+    def blade_curves(self, patch_ids, *, alpha=None, grow=None) -> dict:
+        """Every blade of ``patch_ids`` as it is drawn after the last step.
 
         Near blades are their blended curves, blades of patches with strips
         take their strip's posture scaled by its growth, any other blade
@@ -522,8 +649,11 @@ class Prairie:
         Parameters
         ----------
         patch_ids : array_like of int, shape (k,)
-        camera : Camera
-            The camera of the last step.
+        alpha, grow : array_like, shape (n,), optional
+            Blends and growths to draw with instead of the current ones (as
+            returned by an earlier call): the blades as they would be had the
+            transitions not advanced, to tell a transition's own move from
+            the wind's.
 
         Returns
         -------
@@ -536,41 +666,42 @@ class Prairie:
         n = blades["root"].shape[0]
         B = self.quality.blades_per_patch
         level = np.full(n, 2, dtype=np.int64)
-        v1 = np.repeat(blades["root"][:, None, :], 1, axis=1)[:, 0].copy()
-        v2 = v1.copy()
-        alpha = np.ones(n)
-        grow = np.zeros(n)
+        v1 = blades["root"].copy()
+        v2 = blades["root"].copy()
+        out_alpha = np.ones(n)
+        out_grow = np.zeros(n)
         has_s = np.repeat(np.isin(ids, self._strip_ids), B)
         if has_s.any():
             sub = {k: v[has_s] for k, v in blades.items()}
             sq, _ = self._strip_q(sub["patch"], sub["strip"])
-            g = self._grow(camera.distance(self.strip_center[sub["patch"], sub["strip"]]))
+            g = (self._gr[self._strip_rows(sub["patch"]), sub["strip"]] if grow is None
+                 else np.asarray(grow, dtype=np.float64)[has_s])
             guide, tip = self.table.pose(sq)
             hg = (sub["height"] * g)[:, None]
             v1[has_s] = sub["root"] + hg * guide
             v2[has_s] = sub["root"] + hg * tip
-            grow[has_s] = g
+            out_grow[has_s] = g
             level[has_s] = 1
         is_n = np.repeat(np.isin(ids, self._near_ids), B)
         if is_n.any():
             sub = {k: v[is_n] for k, v in blades.items()}
             rows = np.searchsorted(self._near_ids, sub["patch"])
             src = rows * B + np.tile(np.arange(B), rows.size // B)
-            a = self._near_alpha(sub["root"], camera)
+            a = self._near["alpha"][src] if alpha is None else np.asarray(alpha)[is_n]
             sq, _ = self._strip_q(sub["patch"], sub["strip"])
             t1, t2 = self._table_targets(sub, sq)
             al = a[:, None]
             v1[is_n] = (1 - al) * self._near["v1"][src] + al * t1
             v2[is_n] = (1 - al) * self._near["v2"][src] + al * t2
-            alpha[is_n] = a
-            grow[is_n] = 1.0
+            out_alpha[is_n] = a
+            out_grow[is_n] = 1.0
             level[is_n] = 0
         m = self.quality.segments
         u = np.arange(m + 1) / m
         b0, b1, b2 = (1 - u) ** 2, 2 * u * (1 - u), u * u
         lines = (b0[None, :, None] * blades["root"][:, None] + b1[None, :, None] * v1[:, None]
                  + b2[None, :, None] * v2[:, None])
-        return {"lines": lines, "alpha": alpha, "grow": grow, "level": level,
+        return {"lines": lines, "alpha": out_alpha, "grow": out_grow, "level": level,
                 "height": blades["height"]}
 
     def __repr__(self):
