@@ -5,6 +5,7 @@ import pytest
 
 from slodpy import Camera, HeightField
 from slodpy.prairie import experiments as E
+from slodpy.prairie.blade import BLADE_GRAIN
 from slodpy.prairie import scene
 from slodpy.prairie.field import QUALITIES, Prairie, Quality
 from slodpy.prairie.wind import Breeze, WindField
@@ -93,12 +94,12 @@ def test_frames_are_deterministic_and_thread_independent(ground, table):
     path = scene.walk(ground, 2.0)
     runs = []
     for workers in (1, 2):
-        dense = Quality("dense", 1000, 3.0, 20.0, 8)
+        dense = Quality("dense", 2500, 3.0, 20.0, 4)
         p = Prairie(ground, quality=dense, wind=scene.make_wind("gust", ground.extent),
                     table=table, workers=workers)
-        frames = [p.step(path.at(k / 30), 1 / 30) for k in range(8)]
+        frames = [p.step(path.at(k / 30), 1 / 30) for k in range(4)]
         runs.append(frames)
-    assert runs[0][-1].n_near >= 2 * 4096              # above the threading grain
+    assert runs[0][-1].n_near >= 2 * BLADE_GRAIN       # above the threading grain
     for fa, fb in zip(*runs, strict=True):
         np.testing.assert_array_equal(fa.near_polylines, fb.near_polylines)
         np.testing.assert_array_equal(fa.strip_controls, fb.strip_controls)

@@ -37,8 +37,9 @@ from slodpy import _validate as V
 
 __all__ = ["BladeParams", "step", "step_numpy", "polylines", "polylines_numpy", "rest_pose"]
 
-#: Blades per thread below which the compiled kernels run on one thread.
-BLADE_GRAIN = 4096
+#: Blades per thread below which the compiled kernels run on one thread (about 1.5 ms of
+#: work: waking a second thread on a shared, busy 2-core machine costs more below it).
+BLADE_GRAIN = 16384
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,10 @@
 * :func:`tip_rms`: two prairies under the same wind, one drawn all near and
   one all medium; the RMS distance between the same blades' tips over a run,
   in blade heights.
+* :func:`transition_jumps`: a camera walks into the grass; the largest jump
+  of a blade vertex between two frames at a transition (the transition's own
+  part, and the whole) against the largest jump the wind causes away from
+  transitions.
 
 Figures read what :func:`write_results` stores; they never run these.
 """
@@ -24,10 +28,10 @@ from slodpy.prairie.blade import BladeParams, rest_pose
 from slodpy.prairie.blade import step as blade_step
 from slodpy.prairie.field import Prairie, Quality
 from slodpy.prairie.posture import PostureTable, step_response_metrics
-from slodpy.prairie.scene import terrain
+from slodpy.prairie.scene import terrain, walk
 from slodpy.prairie.wind import make_wind
 
-__all__ = ["step_response", "tip_rms", "write_results", "read_results"]
+__all__ = ["step_response", "tip_rms", "transition_jumps", "write_results", "read_results"]
 
 
 def step_response(wind_speed=5.0, *, table=None, params=None, stiffness=60.0,
@@ -153,7 +157,79 @@ def tip_rms(wind="gust", *, size=8.0, blades_per_patch=40, duration=6.0, dt=1 / 
             "rms_total": float(np.sqrt(np.mean(rms * rms))), "max": worst, "wind": name}
 
 
-def write_results(path, step=None, rms=None) -> str:
+def transition_jumps(wind="gust", *, quality=None, size=30.0, duration=4.0, fps=30,
+                     speed=1.5, seed=1, **prairie) -> dict:
+    """Vertex jumps between frames at transitions and away from them, for a walking camera.
+
+    Every blade of the field is drawn each frame (:meth:`Prairie.blade_curves`);
+    only blades in view in both frames count. A blade is *in transition*
+    when its level changes, its blend or growth moves, or it is drawn blended
+    (near, ``alpha > 0``) or part-grown (strip, ``grow < 1``). The
+    transition's own part of a jump is the distance to the same frame drawn
+    with the previous blends and growths (a change of level counts whole).
+
+    Parameters
+    ----------
+    wind : str or WindField
+    quality : Quality, optional
+        A sparse low preset (24 blades per patch, levels at 3 and 8 m, 3
+        segments) by default, so every blade can be drawn each frame.
+    size, duration, fps, speed, seed
+        Field side (m), run length (s), frames per second, walking speed (m/s), seed.
+    **prairie
+        Other keyword arguments of :class:`Prairie`.
+
+    Returns
+    -------
+    dict
+        ``own``, ``whole`` (m): the largest transition jump, its own part and
+        whole; ``wind`` (m): the largest jump away from transitions;
+        ``kinds``: the level changes seen, as ``"from->to"`` (0 near, 1 strip, 2 flat).
+    """
+    ground = terrain(size, seed=seed)
+    name = wind if isinstance(wind, str) else repr(wind)
+    if isinstance(wind, str):
+        wind = make_wind(wind, ground.extent, start=0.0)
+    quality = Quality("sparse-low", 24, 3.0, 8.0, 3) if quality is None else quality
+    p = Prairie(ground, quality=quality, wind=wind, seed=seed, **prairie)
+    path = walk(ground, duration, speed=speed)
+    ids = np.arange(p.n_patches)
+    B = quality.blades_per_patch
+    prev = vprev = None
+    own = whole = away = 0.0
+    kinds = set()
+    for k in range(int(round(duration * fps))):     # frames; each vectorised over blades
+        cam = path.at(k / fps)
+        p.step(cam, 1 / fps)
+        vis = np.repeat(cam.sphere_in_view(p.patch_center, p.patch_radius), B)
+        cur = p.blade_curves(ids)
+        if prev is not None:
+            both = vis & vprev
+            jump = np.linalg.norm(cur["lines"] - prev["lines"], axis=2).max(axis=1)
+            same = cur["level"] == prev["level"]
+            moving = (((cur["level"] == 0) & (cur["alpha"] != prev["alpha"]))
+                      | ((cur["level"] == 1) & (cur["grow"] != prev["grow"])))
+            drawn = (((cur["level"] == 0) & (cur["alpha"] > 0))
+                     | ((cur["level"] == 1) & (cur["grow"] < 1)))
+            trans = both & (~same | moving | drawn)
+            steady = both & ~trans & (cur["level"] < 2)
+            frozen = p.blade_curves(ids, alpha=prev["alpha"], grow=prev["grow"])
+            part = np.linalg.norm(cur["lines"] - frozen["lines"], axis=2).max(axis=1)
+            part = np.where(same, part, jump)
+            if trans.any():
+                own = max(own, float(part[trans].max()))
+                whole = max(whole, float(jump[trans].max()))
+            if steady.any():
+                away = max(away, float(jump[steady].max()))
+            kinds.update(f"{a}->{b}" for a, b in zip(prev["level"][trans & ~same].tolist(),
+                                                      cur["level"][trans & ~same].tolist(),
+                                                      strict=True))
+        prev, vprev = cur, vis
+    return {"wind_name": name, "own": own, "whole": whole, "wind": away,
+            "kinds": sorted(kinds)}
+
+
+def write_results(path, step=None, rms=None, jumps=None, extra_steps=None) -> str:
     """Store :func:`step_response` and :func:`tip_rms` results in an HDF5 file.
 
     Parameters
@@ -163,6 +239,10 @@ def write_results(path, step=None, rms=None) -> str:
         A :func:`step_response` result.
     rms : list of dict or None
         :func:`tip_rms` results, one per wind.
+    jumps : list of dict or None
+        :func:`transition_jumps` results, one per wind (stored as JSON).
+    extra_steps : list of dict or None
+        More :func:`step_response` results: only their metrics are kept.
     """
     import h5py
 
@@ -182,21 +262,30 @@ def write_results(path, step=None, rms=None) -> str:
             s.create_dataset("rms", data=r["rms"])
             s.attrs["rms_total"] = r["rms_total"]
             s.attrs["max"] = r["max"]
+        if jumps is not None:
+            g.attrs["transition_jumps"] = json.dumps(jumps)
+        if extra_steps is not None:
+            g.attrs["step_metrics"] = json.dumps([
+                {"wind_speed": e["wind_speed"], "physical": e["physical_metrics"],
+                 "medium": e["medium_metrics"]} for e in extra_steps])
     return path
 
 
 def read_results(path) -> dict:
     """Read what :func:`write_results` wrote.
 
-    Returns ``{"step_response": dict or None, "tip_rms": {wind: dict}}``.
+    Returns ``{"step_response": dict or None, "tip_rms": {wind: dict},
+    "transition_jumps": list, "step_metrics": list}``.
     """
     import h5py
 
-    out = {"step_response": None, "tip_rms": {}}
+    out = {"step_response": None, "tip_rms": {}, "transition_jumps": [], "step_metrics": []}
     with h5py.File(os.fspath(path), "r") as f:
         if "prairie_experiments" not in f:
             raise ValueError(f"{os.fspath(path)!r} holds no prairie experiments")
         g = f["prairie_experiments"]
+        out["transition_jumps"] = json.loads(g.attrs.get("transition_jumps", "[]"))
+        out["step_metrics"] = json.loads(g.attrs.get("step_metrics", "[]"))
         if "step_response" in g:
             s = g["step_response"]
             out["step_response"] = {k: s[k][()] for k in ("t", "physical", "medium")}
