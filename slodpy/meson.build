@@ -42,6 +42,7 @@ py.install_sources(
     'prairie/experiments.py',
     'prairie/field.py',
     'prairie/posture.py',
+    'prairie/preview.py',
     'prairie/scene.py',
     'prairie/wind.py',
   ],

@@ -340,6 +340,19 @@ class Prairie:
         sc[:, :, 2] = self.terrain.height(sc[:, :, :2].reshape(-1, 2)).reshape(self.n_patches, s)
         self.strip_center = sc
 
+    def patch_corners(self, patch_ids) -> np.ndarray:
+        """Ground corners of the given patches, (k, 4, 3) m, counter-clockwise from above."""
+        ids = np.asarray(patch_ids, dtype=np.int64).ravel()
+        a = self.patch_size
+        o = self.patch_origin[ids]
+        corners = np.empty((ids.size, 4, 3))
+        for j, (dx, dy) in enumerate(((0, 0), (a, 0), (a, a), (0, a))):   # four corners
+            corners[:, j, 0] = o[:, 0] + dx
+            corners[:, j, 1] = o[:, 1] + dy
+        if ids.size:
+            corners[:, :, 2] = self.terrain.height(corners[:, :, :2].reshape(-1, 2)).reshape(-1, 4)
+        return corners
+
     @property
     def n_blades_total(self) -> int:
         """Blades in the whole field."""
