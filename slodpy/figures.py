@@ -953,7 +953,9 @@ def draw_all(paths, out_dir) -> list[str]:
         - ``region_<log>`` (last snapshot) and ``maintenance_<log>``: each log
           with snapshots (the sequence needs two or more);
         - ``pareto_<sweep>``: each sweep table;
-        - ``nbody_accuracy``: all JSON files together.
+        - ``nbody_accuracy``: all JSON files together;
+        - ``prairie_*``: prairie logs, experiments files and ``prairie_speed.json``
+          (see :func:`slodpy.prairie.figures.draw_all`).
     """
     from slodpy.sweep import SweepResult, read_sweep
 
@@ -961,6 +963,12 @@ def draw_all(paths, out_dir) -> list[str]:
         paths = [paths]
     out_dir = os.fspath(out_dir)
     os.makedirs(out_dir, exist_ok=True)
+    # prairie logs, experiments and speed files: drawn by slodpy.prairie.figures
+    from slodpy.prairie import figures as prairie_figures
+
+    prairie_files = [p for p in paths if isinstance(p, str | os.PathLike)
+                     and prairie_figures.is_prairie_file(p)]
+    paths = [p for p in paths if not any(p is q for q in prairie_files)]
     logs, sweeps, jsons = [], [], []
     for p in paths:
         if isinstance(p, SweepResult):
@@ -1006,4 +1014,6 @@ def draw_all(paths, out_dir) -> list[str]:
             emit(pareto(res), f"pareto_{name}")
     if jsons:
         emit(nbody_accuracy(jsons), "nbody_accuracy")
+    if prairie_files:
+        written.extend(prairie_figures.draw_all(prairie_files, out_dir))
     return written

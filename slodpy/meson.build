@@ -39,7 +39,9 @@ py.install_sources(
   [
     'prairie/__init__.py',
     'prairie/blade.py',
+    'prairie/cli.py',
     'prairie/experiments.py',
+    'prairie/figures.py',
     'prairie/field.py',
     'prairie/posture.py',
     'prairie/preview.py',

@@ -5,8 +5,8 @@ import pytest
 
 from slodpy import Camera, HeightField
 from slodpy.prairie import experiments as E
-from slodpy.prairie.blade import BLADE_GRAIN
 from slodpy.prairie import scene
+from slodpy.prairie.blade import BLADE_GRAIN
 from slodpy.prairie.field import QUALITIES, Prairie, Quality
 from slodpy.prairie.wind import Breeze, WindField
 
