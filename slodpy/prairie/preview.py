@@ -21,7 +21,7 @@ from slodpy.camera import Camera
 __all__ = ["frame_geometry", "render", "camera_dict", "camera_from_dict", "write_gif"]
 
 #: Curves drawn per medium strip in a preview (spread over the strip's footprint).
-STRIP_CURVES = 8
+STRIP_CURVES = 16
 
 
 def camera_dict(camera: Camera) -> dict:
@@ -137,7 +137,7 @@ def render(geometry, camera, *, ax=None, title=None, width=6.4):
         colours[:, 3] = alpha[ok]
         ax.add_collection(PolyCollection(ndc[ok][order], facecolors=colours[order],
                                          edgecolors=colours[order], linewidths=0.3))
-    for key, colour, lw in (("strips", (0.33, 0.52, 0.20), 0.6), ("near", (0.18, 0.42, 0.12),
+    for key, colour, lw in (("strips", (0.22, 0.46, 0.15), 0.8), ("near", (0.18, 0.42, 0.12),
                                                                   0.8)):
         lines = geometry[key]
         if not lines.shape[0]:
