@@ -457,20 +457,26 @@ class Prairie:
         old = self._near
         rows, fresh = _carry(self._near_ids, near_ids)
         B = self.quality.blades_per_patch
-        blades = self.blades(near_ids)
-        n = blades["root"].shape[0]
+        n = near_ids.size * B
+        keep = np.repeat(~fresh, B)
+        new = ~keep
+        # blades of the patches that stay near are carried, only the new ones generated
+        made = self.blades(near_ids[fresh])
+        blades = {k: np.empty((n,) + v.shape[1:], dtype=v.dtype) for k, v in made.items()}
         v1 = np.empty((n, 3))
         v2 = np.empty((n, 3))
         vel = np.empty((n, 3))
         alpha = np.ones(n)
-        keep = np.repeat(~fresh, B)
         if old is not None and keep.any():
             src = (rows[~fresh][:, None] * B + np.arange(B)[None, :]).ravel()
+            for k in blades:
+                blades[k][keep] = old["blades"][k][src]
             v1[keep] = old["v1"][src]
             v2[keep] = old["v2"][src]
             vel[keep] = old["vel"][src]
             alpha[keep] = old["alpha"][src]
-        new = ~keep
+        for k in blades:
+            blades[k][new] = made[k]
         if new.any():
             # start in the strip's posture, moving with it: the blade was drawn there already
             q, qdot = self._strip_q(blades["patch"][new], blades["strip"][new])
@@ -488,7 +494,7 @@ class Prairie:
                            np.linalg.norm(v1 - before1, axis=1))
         moved[new] = 0.0
         self._near_ids = near_ids
-        self._near = {"v1": v1, "v2": v2, "vel": vel, "alpha": alpha}
+        self._near = {"v1": v1, "v2": v2, "vel": vel, "alpha": alpha, "blades": blades}
         return blades, moved
 
     def _near_alpha(self, roots, camera):
