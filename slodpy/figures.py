@@ -969,6 +969,8 @@ def draw_all(paths, out_dir) -> list[str]:
         - ``nbody_accuracy``: all JSON files together;
         - the culling figures (:func:`slodpy.culling.figures.take`): park logs,
           state distributions and ``benchmarks/culling_*`` results.
+        - ``prairie_*``: prairie logs, experiments files and ``prairie_speed.json``
+          (see :func:`slodpy.prairie.figures.draw_all`).
     """
     from slodpy.sweep import SweepResult, read_sweep
 
@@ -980,6 +982,12 @@ def draw_all(paths, out_dir) -> list[str]:
 
     # park logs, state distributions and culling results are drawn by slodpy.culling
     paths, culling_written = culling_figures.take(paths, out_dir)
+    # prairie logs, experiments and speed files: drawn by slodpy.prairie.figures
+    from slodpy.prairie import figures as prairie_figures
+
+    prairie_files = [p for p in paths if isinstance(p, str | os.PathLike)
+                     and prairie_figures.is_prairie_file(p)]
+    paths = [p for p in paths if not any(p is q for q in prairie_files)]
     logs, sweeps, jsons = [], [], []
     for p in paths:
         if isinstance(p, SweepResult):
@@ -1025,4 +1033,6 @@ def draw_all(paths, out_dir) -> list[str]:
             emit(pareto(res), f"pareto_{name}")
     if jsons:
         emit(nbody_accuracy(jsons), "nbody_accuracy")
+    if prairie_files:
+        written.extend(prairie_figures.draw_all(prairie_files, out_dir))
     return written

@@ -53,4 +53,20 @@ py.install_sources(
   subdir: 'slodpy/culling',
 )
 
+py.install_sources(
+  [
+    'prairie/__init__.py',
+    'prairie/blade.py',
+    'prairie/cli.py',
+    'prairie/experiments.py',
+    'prairie/figures.py',
+    'prairie/field.py',
+    'prairie/posture.py',
+    'prairie/preview.py',
+    'prairie/scene.py',
+    'prairie/wind.py',
+  ],
+  subdir: 'slodpy/prairie',
+)
+
 subdir('_core')
