@@ -258,8 +258,15 @@ def frame_time_vs_blades(speed_json, out=None):
 
 @_styled
 def preview_frames(logs, out=None):
-    """A stored frame (the last) of each prairie log, one panel per log."""
-    from slodpy.prairie.preview import camera_from_dict, render
+    """A stored frame of each prairie log: the view, and the strips' posture map.
+
+    The stored frame where the strips lean most (90th percentile) is shown.
+
+    One column per log (run one log per wind primitive to compare them): on
+    top the perspective preview, below the medium strips seen from above,
+    coloured by their lean with arrows along it.
+    """
+    from slodpy.prairie.preview import camera_from_dict, posture_map, render
 
     if isinstance(logs, str | os.PathLike):
         logs = [logs]
@@ -268,20 +275,35 @@ def preview_frames(logs, out=None):
     if not groups:
         raise ValueError("no stored frames in these logs (run with --previews K > 0)")
     n = len(groups)
-    ncols = min(n, 2)
-    nrows = (n + ncols - 1) // ncols
-    cam0 = groups[0]["frames"][max(groups[0]["frames"])][1]
-    w = 4.8
-    fig, axes = _figure((w * ncols, w / cam0["aspect"] * nrows + 0.1), nrows, ncols)
-    for i, g in enumerate(groups):
-        step = max(g["frames"])
-        geom, cam = g["frames"][step]
-        ax = axes[i // ncols, i % ncols]
+    def telling(g):
+        def lean90(k):
+            q = g["frames"][k][0].get("strip_posture")
+            return float(np.percentile(np.hypot(q[:, 0], q[:, 1]), 90)) if q is not None \
+                and len(q) else 0.0
+        return max(g["frames"], key=lean90)
+
+    shown = [telling(g) for g in groups]
+    last = [g["frames"][k] for g, k in zip(groups, shown, strict=True)]
+    vmax = max([float(np.hypot(*geom["strip_posture"].T).max()) for geom, _ in last
+                if "strip_posture" in geom and len(geom["strip_posture"])] or [1e-6])
+    aspect = last[0][1]["aspect"]
+    w = 3.6
+    fig, axes = _figure((w * n, w / aspect + w * 0.9 + 0.3), 2, n,
+                        height_ratios=[1.0 / aspect, 0.9])
+    sc = None
+    for i, (g, k, (geom, cam)) in enumerate(zip(groups, shown, last, strict=True)):
         m = g["meta"]
-        render(geom, camera_from_dict(cam), ax=ax,
-               title=f"{m['wind']}, {m['quality']}, frame {step}")
-    for j in range(n, nrows * ncols):
-        axes[j // ncols, j % ncols].set_visible(False)
+        camera = camera_from_dict(cam)
+        render(geom, camera, ax=axes[0, i], title=f"{m['wind']}, {m['quality']}, "
+                                                  f"t = {(k + 1) * m['dt']:.2f} s")
+        ax = axes[1, i]
+        sc = posture_map(geom, camera, ax=ax, vmax=vmax) or sc
+        ax.set_xlabel("x (m)")
+        if i == 0:
+            ax.set_ylabel("y (m)")
+        ax.grid(False)
+    if sc is not None:
+        fig.colorbar(sc, ax=list(axes[1]), label="strip lean (blade heights)", shrink=0.8)
     if out is not None:
         save(fig, out)
     return fig

@@ -18,7 +18,8 @@ import numpy as np
 
 from slodpy.camera import Camera
 
-__all__ = ["frame_geometry", "render", "camera_dict", "camera_from_dict", "write_gif"]
+__all__ = ["frame_geometry", "render", "posture_map", "camera_dict", "camera_from_dict",
+           "write_gif"]
 
 #: Curves drawn per medium strip in a preview (spread over the strip's footprint).
 STRIP_CURVES = 16
@@ -56,7 +57,8 @@ def frame_geometry(frame, prairie, *, max_near=20000, seed=0) -> dict:
         ``near`` float32 (n, m + 1, 3) blade polylines; ``strips`` float32
         (k, 5, 3) strip curves (``STRIP_CURVES`` per strip, sampled at 5
         points); ``ground`` float32 (g, 4, 3) the near and medium patches'
-        ground; ``far`` float32 (p, 4, 3) far quads and ``far_alpha`` (p,).
+        ground; ``far`` float32 (p, 4, 3) far quads and ``far_alpha`` (p,);
+        ``strip_root`` (k, 3) and ``strip_posture`` (k, 2) of the medium strips.
     """
     near = frame.near_polylines
     if near.shape[0] > max_near:
@@ -79,6 +81,8 @@ def frame_geometry(frame, prairie, *, max_near=20000, seed=0) -> dict:
     strips = strips.reshape(-1, 5, 3)
     ground_ids = np.union1d(frame.near_patches, frame.strip_patch)
     return {"near": near.astype(np.float32), "strips": strips.astype(np.float32),
+            "strip_root": c[:, 0].astype(np.float32),
+            "strip_posture": frame.strip_posture.astype(np.float32),
             "ground": prairie.patch_corners(ground_ids).astype(np.float32),
             "far": prairie.patch_corners(frame.far_patches).astype(np.float32),
             "far_alpha": frame.far_alpha.astype(np.float32)}
@@ -149,6 +153,38 @@ def render(geometry, camera, *, ax=None, title=None, width=6.4):
     if title:
         ax.text(-0.97, 0.92, title, fontsize=9, color="black")
     return fig
+
+
+def posture_map(geometry, camera, *, ax, vmax=None):
+    """Draw the medium strips' posture seen from above: lean as colour, direction as arrows.
+
+    Parameters
+    ----------
+    geometry : dict
+        With ``strip_root`` (k, 3) and ``strip_posture`` (k, 2) (:func:`frame_geometry`).
+    camera : Camera
+        Marked on the map.
+    ax : matplotlib Axes
+    vmax : float, optional
+        Top of the colour scale (blade heights); the largest lean by default.
+
+    Returns
+    -------
+    The scatter's mappable (for a colour bar), or None without strips.
+    """
+    root, q = geometry.get("strip_root"), geometry.get("strip_posture")
+    ax.set_aspect("equal")
+    ax.plot(camera.position[0], camera.position[1], "k^", ms=5)
+    if root is None or not len(root):
+        return None
+    lean = np.hypot(q[:, 0], q[:, 1])
+    sc = ax.scatter(root[:, 0], root[:, 1], c=lean, s=2.0, cmap="viridis", vmin=0.0,
+                    vmax=vmax if vmax is not None else max(float(lean.max()), 1e-6),
+                    linewidths=0)
+    step = max(1, len(root) // 400)
+    ax.quiver(root[::step, 0], root[::step, 1], q[::step, 0], q[::step, 1], color="black",
+              angles="xy", scale_units="xy", scale=0.12, width=0.004)
+    return sc
 
 
 def write_gif(frames, path, *, fps=15.0) -> str:
