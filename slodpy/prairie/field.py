@@ -455,8 +455,18 @@ class Prairie:
     def _advance_near(self, near_ids, t, dt):
         """Carry and step the near blades; return them and each one's largest control move (m)."""
         old = self._near
-        rows, fresh = _carry(self._near_ids, near_ids)
         B = self.quality.blades_per_patch
+        if old is not None and np.array_equal(near_ids, self._near_ids):
+            # the same near patches as last frame (most frames): step the state in place
+            blades, v1, v2, vel = old["blades"], old["v1"], old["v2"], old["vel"]
+            before1, before2 = v1.copy(), v2.copy()
+            wind = self._wind_at(blades["root"], t)
+            blade_step(blades["root"], blades["height"], blades["stiffness"], v1, v2, vel, wind,
+                       dt, self.blade, workers=self._workers)
+            moved = np.maximum(np.linalg.norm(v2 - before2, axis=1),
+                               np.linalg.norm(v1 - before1, axis=1))
+            return blades, moved
+        rows, fresh = _carry(self._near_ids, near_ids)
         n = near_ids.size * B
         keep = np.repeat(~fresh, B)
         new = ~keep
