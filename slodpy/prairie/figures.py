@@ -237,8 +237,7 @@ def frame_time_vs_blades(speed_json, out=None):
                       key=lambda r: r["blades_per_image"])
         if rows:
             ax.plot([r["blades_per_image"] for r in rows], [r["median_ms"] for r in rows],
-                    marker=marks[q], lw=1.2, label=f"slodpy, {q} (median, {d['threads']} "
-                                                   f"threads)")
+                    marker=marks[q], lw=1.2, label=f"slodpy, {q} quality (median frame)")
     src = np.array(SOURCE_SPEED, dtype=float)
     ax.plot(src[:, 0], 1e3 / src[:, 1], "k*", ms=9, ls=":",
             label="Perbet & Cani 2001, SGI Onyx 2, rendering included")
@@ -247,8 +246,8 @@ def frame_time_vs_blades(speed_json, out=None):
     ax.set_yscale("log")
     ax.set_xlabel("blades per image")
     ax.set_ylabel("frame time (ms)")
-    ax.set_title(f"animation of a frame (all levels, geometry filled); load "
-                 f"{d['loadavg_before'][0]:.1f}, commit {d['commit'][:8]}")
+    ax.set_title(f"animation of a frame (all levels, geometry filled); {d['threads']} cores, "
+                 f"load {d['loadavg_before'][0]:.1f}, commit {d['commit'][:8]}")
     ax.legend(loc="upper left")
     _style_axes(ax)
     if out is not None:
