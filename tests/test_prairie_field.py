@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from slodpy import Camera, HeightField
 from slodpy.prairie import experiments as E
@@ -204,3 +206,27 @@ def test_bad_input_gives_clear_errors(ground, table):
         Prairie(ground, quality="low", table=table).step(_camera(ground), 0.0)
     with pytest.raises(ValueError, match="patch_size"):
         Prairie(HeightField(np.zeros((3, 3)), (0, 1, 0, 1)), patch_size=2.0, table=table)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.floats(-11.0, 11.0), st.floats(-11.0, 11.0), st.floats(0.5, 6.0),
+       st.floats(0.0, 2 * np.pi), st.floats(20.0, 100.0))
+def test_any_camera_gives_a_consistent_frame(ground, table, x, y, height, heading, fov):
+    """Levels are disjoint, counts add up, nothing shown is culled, geometry is finite."""
+    p = Prairie(ground, quality=Quality("tiny", 12, 2.0, 6.0, 3), table=table,
+                wind=Breeze((1, 1), 4.0))
+    eye = np.array([x, y, float(ground.height([[x, y]])[0]) + height])
+    cam = Camera(eye, (np.cos(heading), np.sin(heading), -0.3), fov=fov, far=50.0)
+    for _ in range(3):
+        f = p.step(cam, 1 / 30)
+    near, strips, far = f.near_patches, np.unique(f.strip_patch), f.far_patches
+    assert not np.intersect1d(near, strips).size and not np.intersect1d(near, far).size
+    assert f.n_near + f.n_medium + f.n_far == f.n_blades == 12 * f.n_patches
+    visible = np.flatnonzero(cam.sphere_in_view(p.patch_center, p.patch_radius))
+    assert np.isin(np.concatenate([near, strips, far]), visible).all()
+    for arr in (f.near_polylines, f.strip_controls, f.far_alpha, f.strip_grow):
+        assert np.isfinite(arr).all()
+    # blade tips stay above their roots
+    if f.n_near:
+        lines = f.near_polylines.astype(np.float64)
+        assert np.all(lines[:, -1, 2] >= lines[:, 0, 2] - 1e-5)
