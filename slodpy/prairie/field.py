@@ -132,6 +132,9 @@ class Frame:
         Patches in view.
     wall_time : float
         Seconds of wall-clock time the frame took.
+    extra : dict
+        Diagnostics: ``wind_move``, the largest recent move (m) the wind gave
+        a blade away from transitions, which paces the transitions.
     """
 
     t: float
