@@ -50,8 +50,11 @@ def _parser(prog):
 
     p = _Parser(prog=prog, description="Animate a prairie (Perbet & Cani 2001): grass with "
                 "three levels of detail under a wind primitive, seen by a walking camera.")
-    p.add_argument("--quality", choices=("low", "medium", "high"), default="high")
-    p.add_argument("--wind", choices=PRIMITIVES, default="breeze")
+    p.add_argument("--quality", choices=("low", "medium", "high"), default="high",
+                   help="preset: blades per patch 160/320/500, medium range 3-8/2-12/3-20 m, "
+                        "segments 3/4/8 (default high)")
+    p.add_argument("--wind", choices=PRIMITIVES, default="breeze",
+                   help="wind primitive (default breeze)")
     p.add_argument("--strength", type=_number("--strength", float, 0.0, True), default=1.0,
                    help="scale of the wind's speeds (default 1)")
     p.add_argument("--steps", type=_number("--steps", int, 0, False), default=300,
@@ -60,7 +63,8 @@ def _parser(prog):
                    help="frame time in s (default 1/60)")
     p.add_argument("--size", type=_number("--size", float, 0.0, True), default=40.0,
                    help="side of the square field in m (default 40)")
-    p.add_argument("--seed", type=_number("--seed", int, 0, False), default=0)
+    p.add_argument("--seed", type=_number("--seed", int, 0, False), default=0,
+                   help="seed of the terrain and of every blade (default 0)")
     p.add_argument("--workers", type=_number("--workers", int, 1, False), default=None,
                    help="threads of the blade kernels (all by default)")
     p.add_argument("--log", metavar="FILE", default=None, help="write an HDF5 log here")
