@@ -74,7 +74,7 @@ MODES = ("rigid", "drift", "affine")
 #: are compared setting by setting and each mode has a speed-vs-error front.
 GRIDS = {
     "galaxy": [(f"{m} K={k} B={b}", _galaxy(k, b, m))
-               for k, b in ((128, 0.5), (512, 1.0), (2048, 2.0)) for m in MODES],
+               for k, b in ((128, 0.5), (512, 1.0), (2048, 2.0), (8192, 4.0)) for m in MODES],
     "smoke": [(f"{m} K={k} B={b}", _smoke(k, b, m))
               for k, b in ((64, 0.5), (512, 1.0), (2048, 2.0)) for m in MODES],
     "fountain": [(f"{m} K={k} B={b}", _fountain(k, b, m))
