@@ -193,7 +193,7 @@ def _errors(args, timed, arms, n, steps):
 
 
 #: The headline metric of each scene, and the metric columns the headline table shows.
-HEADLINE = {"galaxy": ("pos_rms", "lagrangian_rel_all"), "smoke": ("density_l1",),
+HEADLINE = {"galaxy": ("pos_rms_final", "lagrangian_rel_all"), "smoke": ("density_l1",),
             "fountain": ("density_l1", "landing_l1")}
 
 
