@@ -95,6 +95,9 @@ AUTO_DIRECT_MAX = 2500
 
 _LEAF_SIZE = 8      # bodies per tree leaf (unless they share one Morton key)
 _GROUP_SIZE = 32    # targets sharing one tree walk
+#: the opening criterion of :func:`slodpy._core._nbody.opening_radius`; False
+#: restores the plain ``size / theta + delta`` test (for benchmarks only)
+_ROBUST_OPENING = True
 
 
 # ---------------------------------------------------------------------------
@@ -264,7 +267,7 @@ def _barnes_hut(p, tx, ty, tz, te2, tself, want_pot, want_tidal=False):
         tsorted = np.arange(n, dtype=np.int64)
         res = _nbody.tree_eval(tree, tree.x, tree.y, tree.z, tree.e2, tsorted, p["theta"],
                                p["quad"], want_pot, _GROUP_SIZE, p["G"], p["nthreads"],
-                               want_tidal)
+                               want_tidal, _ROBUST_OPENING)
         return _unsort(res, order)
     # a subset, or free points: sort them into Morton order of the same grid
     tkeys = _nbody.morton_keys(np.ascontiguousarray(tx), np.ascontiguousarray(ty),
@@ -279,7 +282,7 @@ def _barnes_hut(p, tx, ty, tz, te2, tself, want_pot, want_tidal=False):
                            np.ascontiguousarray(ty[torder]), np.ascontiguousarray(tz[torder]),
                            np.ascontiguousarray(te2[torder]), np.ascontiguousarray(own),
                            p["theta"], p["quad"], want_pot, _GROUP_SIZE, p["G"], p["nthreads"],
-                           want_tidal)
+                           want_tidal, _ROBUST_OPENING)
     return _unsort(res, torder)
 
 

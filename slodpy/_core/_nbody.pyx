@@ -33,8 +33,9 @@ Tree invariants (flat arrays in depth-first preorder, as scikit-learn's trees):
   whole at bounded depth rather than split forever;
 * moments are about the centre of mass: ``mass``, ``com``, the tight bounding
   box ``lo, hi`` of its bodies, ``size = max(hi - lo)``, ``delta = |com -
-  centre of box|``, ``e2max`` (largest softening), and the traceless
-  quadrupole ``Q = sum m (3 u u^T - |u|^2 I)``, ``u = x - com``.
+  centre of box|``, ``bmax`` (>= the largest distance from ``com`` to a body
+  of the node: exact in leaves), ``e2max`` (largest softening), and the
+  traceless quadrupole ``Q = sum m (3 u u^T - |u|^2 I)``, ``u = x - com``.
 """
 from cython.parallel cimport prange, parallel
 from libc.stdint cimport int64_t, uint64_t
@@ -292,7 +293,8 @@ cdef extern from *:
                          _mm512_fmadd_pd(dz, dz, s)));
             __mmask8 ok = _mm512_mask_cmp_pd_mask(tail, r2, zero, _CMP_GT_OQ);
             if (idx != NULL)
-                ok &= _mm512_mask_cmpneq_epi64_mask(tail, _mm512_maskz_loadu_epi64(tail, idx + j), S);
+                ok &= _mm512_mask_cmpneq_epi64_mask(tail,
+                      _mm512_maskz_loadu_epi64(tail, idx + j), S);
             /* masked at the root: 1/sqrt(0) = inf must not reach any product */
             __m512d inv = _mm512_maskz_mov_pd(ok, slod_rsqrt(r2));
             __m512d i2 = _mm512_mul_pd(inv, inv);
@@ -363,7 +365,8 @@ cdef extern from *:
                   _mm512_fmadd_pd(_mm512_add_pd(c5x, c5x), dx, ci))));
             tyy = _mm512_add_pd(tyy, _mm512_fmadd_pd(qyy, i5, _mm512_fmsub_pd(cy, dy,
                   _mm512_fmadd_pd(_mm512_add_pd(c5y, c5y), dy, ci))));
-            tzz = _mm512_add_pd(tzz, _mm512_fmadd_pd(qzz, i5, _mm512_fmsub_pd(_mm512_mul_pd(c3, dz), dz,
+            tzz = _mm512_add_pd(tzz, _mm512_fmadd_pd(qzz, i5, _mm512_fmsub_pd(
+                  _mm512_mul_pd(c3, dz), dz,
                   _mm512_fmadd_pd(_mm512_add_pd(c5z, c5z), dz, ci))));
             /* off-diagonal: c3 d_a d_b + Q_ab i5 - c5 (q_a d_b + d_a q_b) */
             txy = _mm512_add_pd(txy, _mm512_fmadd_pd(qxy, i5, _mm512_fmsub_pd(cx, dy,
@@ -543,11 +546,11 @@ cdef extern from *:
                      double e2i, double *lanes) noexcept nogil
     double slod_lanesum(const double *l) noexcept nogil
     void slod_pp_tid(const double *x, const double *y, const double *z, const double *m,
-                  const double *e2, const int64_t *idx, int64_t skip, int64_t n,
-                  double xi, double yi, double zi, double e2i, double *lanes) noexcept nogil
+                     const double *e2, const int64_t *idx, int64_t skip, int64_t n,
+                     double xi, double yi, double zi, double e2i, double *lanes) noexcept nogil
     void slod_cq_tid(const double *x, const double *y, const double *z, const double *m,
-                  const double *e2, const double *q, int64_t n, int64_t qs,
-                  double xi, double yi, double zi, double e2i, double *lanes) noexcept nogil
+                     const double *e2, const double *q, int64_t n, int64_t qs,
+                     double xi, double yi, double zi, double e2i, double *lanes) noexcept nogil
     uint64_t slod_spread3(uint64_t v) noexcept nogil
     int slod_clz64(uint64_t v) noexcept nogil
 
@@ -621,8 +624,8 @@ cdef void _direct_tile(const double *sx, const double *sy, const double *sz,
                             tx[t], ty[t], tz[t], te2[t], L)
                 if tid != NULL:
                     slod_pp_tid(sx + b0, sy + b0, sz + b0, sm + b0, se2 + b0, sidx + b0,
-                             tself[t], nb, tx[t], ty[t], tz[t], te2[t],
-                             &tlanes[(t - t0) * 6 * LANES])
+                                tself[t], nb, tx[t], ty[t], tz[t], te2[t],
+                                &tlanes[(t - t0) * 6 * LANES])
         b0 += nb
     for t in range(t0, t1):
         L = &lanes[(t - t0) * 3 * LANES]
@@ -709,7 +712,7 @@ cdef class Tree:
     invariants tested from Python.
     """
     cdef public object x, y, z, m, e2, start, end, next, leaf
-    cdef public object mass, com, lo, hi, size, delta, e2max, quad
+    cdef public object mass, com, lo, hi, size, delta, bmax, e2max, quad
     cdef public int64_t n_nodes, leaf_size, depth
 
     # build state
@@ -788,14 +791,16 @@ cdef class Tree:
         self.hi = np.zeros((nn, 3))
         self.size = np.zeros(nn)
         self.delta = np.zeros(nn)
+        self.bmax = np.zeros(nn)
         self.e2max = np.zeros(nn)
         self.quad = np.zeros((6, nn))   # Q_xx, Q_yy, Q_zz, Q_xy, Q_xz, Q_yz
         cdef double[::1] M = self.mass, size = self.size, delta = self.delta
+        cdef double[::1] bmax = self.bmax
         cdef double[::1] e2max = self.e2max
         cdef double[:, ::1] com = self.com, lo = self.lo, hi = self.hi, Q = self.quad
         cdef const double[::1] x = self.x, y = self.y, z = self.z, m = self.m, e2 = self.e2
         cdef double S[6]
-        cdef double mt, cx, cy, cz, ux, uy, uz, tr, mc
+        cdef double mt, cx, cy, cz, ux, uy, uz, tr, mc, b, corner
         cdef int j
         with nogil:
             # reverse preorder: every child is done before its parent
@@ -889,6 +894,30 @@ cdef class Tree:
                 uy = cy - 0.5 * (lo[k, 1] + hi[k, 1])
                 uz = cz - 0.5 * (lo[k, 2] + hi[k, 2])
                 delta[k] = sqrt(ux * ux + uy * uy + uz * uz)
+                # b_max (Salmon & Warren 1994): the largest distance from the com
+                # to a body; exact in a leaf, above that the smaller of the
+                # children's bound and the farthest corner of the tight box
+                ux = max(cx - lo[k, 0], hi[k, 0] - cx)
+                uy = max(cy - lo[k, 1], hi[k, 1] - cy)
+                uz = max(cz - lo[k, 2], hi[k, 2] - cz)
+                corner = sqrt(ux * ux + uy * uy + uz * uz)
+                b = 0.0
+                if self._leaf[k]:
+                    for i in range(self._start[k], self._end[k]):
+                        ux = x[i] - cx
+                        uy = y[i] - cy
+                        uz = z[i] - cz
+                        b = max(b, ux * ux + uy * uy + uz * uz)
+                    b = sqrt(b)
+                else:
+                    c = k + 1
+                    while c < self._next[k]:
+                        ux = com[c, 0] - cx
+                        uy = com[c, 1] - cy
+                        uz = com[c, 2] - cz
+                        b = max(b, sqrt(ux * ux + uy * uy + uz * uz) + bmax[c])
+                        c = self._next[c]
+                bmax[k] = min(b, corner)
                 # keep the raw second moments for the parent, in the quad slots
                 # for now; converted to traceless Q after the whole sweep
                 for j in range(6):
@@ -1025,7 +1054,7 @@ cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
     """Targets [g0, g1) share one walk: build their interaction lists, then sum.
 
     ``wn`` holds one record of WN doubles per node: centre of mass (3), the
-    squared opening radius ``(size / theta + delta)^2``, box lo (3), box hi
+    squared opening radius (:func:`opening_radius`), box lo (3), box hi
     (3), mass, largest squared softening. ``tid`` (NULL unless asked, and
     only with accelerations) receives six tidal components per target from
     the same interaction lists.
@@ -1056,10 +1085,10 @@ cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
     k = 0
     while k < nn:
         # accepted when the distance from the node's centre of mass to the
-        # group's box exceeds size/theta + delta; a node whose box meets the
-        # group's box (one containing a target) is always opened. For
-        # theta <= 2/sqrt(3) acceptance already implies the boxes are apart
-        # (every point of the box is within sqrt(3)/2 size + delta of the com).
+        # group's box exceeds the node's opening radius (opening_radius);
+        # above theta = 1 a node whose box meets the group's box (one that
+        # may contain a target) is always opened. For theta <= 1 acceptance
+        # already implies r > b_max: no body of the node is in the group's box.
         nd = wn + WN * k
         gx = _gap(nd[0], glo0, ghi0)
         gy = _gap(nd[1], glo1, ghi1)
@@ -1129,13 +1158,13 @@ cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
                 for j in range(6 * LANES):
                     tlanes[j] = 0.0
                 slod_pp_tid(w.px, w.py, w.pz, w.pm, w.pe, w.pidx, tself[t], w.pn,
-                         tx[t], ty[t], tz[t], te2[t], tlanes)
+                            tx[t], ty[t], tz[t], te2[t], tlanes)
                 if quad:
                     slod_cq_tid(w.cx, w.cy, w.cz, w.cm, w.ce, cq, w.cn, w.ccap,
-                             tx[t], ty[t], tz[t], te2[t], tlanes)
+                                tx[t], ty[t], tz[t], te2[t], tlanes)
                 else:
                     slod_pp_tid(w.cx, w.cy, w.cz, w.cm, w.ce, NULL, -1, w.cn,
-                             tx[t], ty[t], tz[t], te2[t], tlanes)
+                                tx[t], ty[t], tz[t], te2[t], tlanes)
                 for j in range(6):
                     tid[6 * t + j] = G * slod_lanesum(tlanes + j * LANES)
 
@@ -1155,10 +1184,45 @@ cdef void _cell_pot_mono(Work *w, double xi, double yi, double zi, double e2i,
             lanes[j] -= w.cm[c] / sqrt(r2)
 
 
+def opening_radius(Tree tree, double theta, bint quad, bint robust=True):
+    """Distance from a node's centre of mass beyond which it is used as a multipole.
+
+    Three bounds, the largest wins (all per node, vectorised over the nodes):
+
+    * ``size / theta + delta`` (Barnes 1994): the tight box's size, plus the
+      offset of the centre of mass from the box centre;
+    * ``b_max / theta`` (Salmon & Warren 1994): ``b_max`` bounds the distance
+      from the centre of mass to any of the node's bodies, so a node whose
+      mass sits in one corner (a dense clump) is never accepted closer than
+      its farthest body allows;
+    * monopole only: ``2 sqrt(|Q|_F / M) / theta + delta``. The leading error
+      of a monopole is the node's quadrupole field, at most ``3.5 |Q| / r^4``
+      against its monopole ``M / r^2``, so this keeps that ratio below about
+      ``0.9 theta^2`` for every node. A cube of even density has ``Q ~ 0``
+      and is unaffected; a flat or elongated node (a thin disk, a filament,
+      two clumps) is opened until its quadrupole no longer matters.
+
+    Acceptance at distance ``r`` (from the targets' box) needs ``r > rcrit``;
+    for theta <= 1 that implies ``r > b_max``, so an accepted node never
+    contains a target. ``robust=False`` gives the first bound alone (the
+    criterion before issue 14, kept for benchmarks).
+    """
+    if not robust:
+        return tree.size / theta + tree.delta
+    rcrit = np.maximum(tree.size / theta + tree.delta, tree.bmax / theta)
+    if not quad:
+        Q = tree.quad
+        qnorm = np.sqrt(Q[0] ** 2 + Q[1] ** 2 + Q[2] ** 2
+                        + 2.0 * (Q[3] ** 2 + Q[4] ** 2 + Q[5] ** 2))
+        lq = 2.0 * np.sqrt(qnorm / np.maximum(tree.mass, np.finfo(float).tiny))
+        rcrit = np.maximum(rcrit, lq / theta + tree.delta)
+    return rcrit
+
+
 def tree_eval(Tree tree, const double[::1] tx, const double[::1] ty, const double[::1] tz,
               const double[::1] te2, const int64_t[::1] tself, double theta,
               bint quad, bint want_pot, int64_t group_size, double G, int nthreads,
-              bint want_tidal=False):
+              bint want_tidal=False, bint robust=True):
     """Barnes-Hut field of ``tree`` at the targets, in the targets' order.
 
     The targets should be in Morton order (consecutive runs of
@@ -1183,11 +1247,11 @@ def tree_eval(Tree tree, const double[::1] tx, const double[::1] ty, const doubl
     cdef const int64_t[::1] nstart = tree.start, nend = tree.end, nnext = tree.next
     cdef const unsigned char[::1] nleaf = tree.leaf
     cdef const double[:, ::1] nquad = tree.quad
-    rcrit = tree.size / theta + tree.delta
+    rcrit = opening_radius(tree, theta, quad, robust)
     wn_arr = np.column_stack([tree.com, rcrit * rcrit, tree.lo, tree.hi, tree.mass,
                               tree.e2max])
     cdef const double[:, ::1] wn = wn_arr
-    cdef bint check_overlap = theta > 1.1547
+    cdef bint check_overlap = theta > 1.0
     cdef const double[::1] sx = tree.x, sy = tree.y, sz = tree.z, sm = tree.m, se2 = tree.e2
     cdef int64_t nn = tree.n_nodes
     cdef Work *w
