@@ -16,6 +16,7 @@ Usage::
     python benchmarks/nbody_scaling.py --sizes 1e4 1e5 --repeats 5
     python benchmarks/nbody_scaling.py --plot-only     # redraw from the JSON
     python benchmarks/nbody_scaling.py --tidal-cost    # cost of tidal=True (JSON only)
+    python benchmarks/nbody_scaling.py --hard-cases    # clump, two spheres, thin disk
 
 Writes ``benchmarks/results/nbody.json`` and ``docs/img/nbody_scaling.png``
 and prints a markdown table.
@@ -36,6 +37,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 JSON_PATH = ROOT / "benchmarks" / "results" / "nbody.json"
 TIDAL_JSON = ROOT / "benchmarks" / "results" / "nbody_tidal.json"
+HARD_JSON = ROOT / "benchmarks" / "results" / "nbody_hard.json"
 PNG_PATH = ROOT / "docs" / "img" / "nbody_scaling.png"
 
 #: slodpy's theta grid (monopole, quadrupole) and pytreegrav's (its default first)
@@ -310,6 +312,185 @@ def tidal_cost(sizes, threads, repeats, seed=2024):
     return rows
 
 
+# ---------------------------------------------------------------------------
+# hard cases (issue 14): where a plain size/distance opening test fails
+# ---------------------------------------------------------------------------
+
+def off_centre_clump(n, seed=0):
+    """A Plummer sphere (a = 1, mass 1, 90 % of the bodies) and a dense Plummer
+    clump (a = 0.01, mass 0.5, 10 % of the bodies) 3 units off-centre."""
+    import numpy as np
+
+    import slodpy.nbody as nb
+
+    nc = n // 10
+    pos, _, m = nb.plummer_sphere(n - nc, seed=seed)
+    pc, _, mc = nb.plummer_sphere(nc, seed=seed + 1, a=0.01, mass=0.5)
+    return np.vstack([pos, pc + np.array([3.0, 0.4, -0.2])]), np.r_[m, mc]
+
+
+def two_spheres(n, seed=0):
+    """Two Plummer spheres of equal mass and body count, a = 1 and a = 0.02
+    (densities 1.25e5 apart), 5.2 units apart."""
+    import numpy as np
+
+    import slodpy.nbody as nb
+
+    h = n // 2
+    p1, _, m1 = nb.plummer_sphere(n - h, seed=seed, a=1.0)
+    p2, _, m2 = nb.plummer_sphere(h, seed=seed + 1, a=0.02)
+    return np.vstack([p1, p2 + np.array([5.0, 1.0, 0.5])]), np.r_[m1, m2]
+
+
+def thin_disk(n, seed=0):
+    """An exponential disk (surface density ~ exp(-R), scale length 1) with a
+    sech^2 vertical profile of scale height 0.01: aspect ratio 1:100."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    R = rng.gamma(2.0, 1.0, n)          # p(R) ~ R exp(-R): exponential surface density
+    phi = rng.uniform(0.0, 2.0 * np.pi, n)
+    z = 0.01 * np.arctanh(rng.uniform(-1.0, 1.0, n))
+    return np.column_stack([R * np.cos(phi), R * np.sin(phi), z]), np.full(n, 1.0 / n)
+
+
+def plain_plummer(n, seed=0):
+    """The reference: one Plummer sphere."""
+    import slodpy.nbody as nb
+
+    pos, _, m = nb.plummer_sphere(n, seed=seed)
+    return pos, m
+
+
+HARD_CASES = {"plummer": plain_plummer, "off-centre clump": off_centre_clump,
+              "two spheres": two_spheres, "thin disk": thin_disk}
+#: arms of the hard-case run: (code, theta, quadrupole)
+HARD_SLOD = [(t, False) for t in (0.3, 0.4, 0.5, 0.6, 0.7, 0.8)] + \
+            [(t, True) for t in (0.5, 0.6, 0.7, 0.8, 0.9)]
+HARD_PTG = (0.9, 0.7, 0.5, 0.4, 0.3)
+
+
+def hard_cases(n, threads, repeats, seed=2024, with_old=True):
+    """slodpy (robust and, for reference, the old opening test) against pytreegrav.
+
+    Every arm of a case runs once per round, the rounds interleave the codes;
+    time is the best round. Error: median, p99 and max of the relative
+    acceleration error on N_CHECK bodies against exact direct summation.
+    """
+    import numpy as np
+    import pytreegrav
+
+    import slodpy.nbody as nb
+
+    warm = np.random.default_rng(0).normal(size=(5000, 3))
+    pytreegrav.Accel(warm, np.ones(5000), np.zeros(5000), theta=0.7, parallel=True,
+                     method="tree")
+    runs = []
+    for name, make in HARD_CASES.items():
+        pos, mass = make(n, seed=seed)
+        h = np.zeros(n)
+        idx = np.sort(np.random.default_rng(1).choice(n, min(n, N_CHECK), replace=False))
+        exact = nb.accelerations(pos, mass, method="direct", targets=idx, workers=threads)
+        norm = np.linalg.norm(exact, axis=1)
+        jobs = {}
+        for th in HARD_PTG:
+            jobs["pytreegrav", th, False] = partial(pytreegrav.Accel, pos, mass, h, theta=th,
+                                                    parallel=True, method="tree")
+        for th, q in HARD_SLOD:
+            jobs["slodpy", th, q] = partial(nb.accelerations, pos, mass, method="barnes-hut",
+                                            theta=th, quadrupole=q, workers=threads)
+            if with_old:
+                jobs["slodpy-old", th, q] = partial(_old_opening, pos, mass, theta=th,
+                                                    quadrupole=q, workers=threads)
+        best = dict.fromkeys(jobs, np.inf)
+        errs = {}
+        for _ in range(repeats):
+            for key, fn in jobs.items():
+                time.sleep(0.05)  # let the other code's idle worker threads stop spinning
+                t0 = time.perf_counter()
+                a = fn()
+                best[key] = min(best[key], time.perf_counter() - t0)
+                if key not in errs:
+                    e = np.linalg.norm(a[idx] - exact, axis=1) / norm
+                    errs[key] = (float(np.median(e)), float(np.percentile(e, 99)),
+                                 float(e.max()))
+        for key in jobs:
+            r = {"case": name, "n": n, "code": key[0], "theta": key[1], "quadrupole": key[2],
+                 "time_s": best[key], "median_err": errs[key][0], "p99_err": errs[key][1],
+                 "max_err": errs[key][2]}
+            runs.append(r)
+            print(f"  {name:>16s} {key[0]:>10s} theta={key[1]} quad={key[2]:d}: "
+                  f"{r['time_s']:.3f} s  median {r['median_err']:.1e}  p99 {r['p99_err']:.2e}"
+                  f"  max {r['max_err']:.1e}", flush=True)
+    return runs
+
+
+def _old_opening(pos, mass, **kw):
+    import slodpy.nbody as nb
+
+    nb._ROBUST_OPENING = False
+    try:
+        return nb.accelerations(pos, mass, method="barnes-hut", **kw)
+    finally:
+        nb._ROBUST_OPENING = True
+
+
+def hard_summary(runs):
+    """Per case: each code at equal theta, and at equal p99 (the fastest slodpy
+    arm at least as accurate as each pytreegrav theta)."""
+    out = []
+    for case in HARD_CASES:
+        at = [r for r in runs if r["case"] == case]
+        for ptg in (r for r in at if r["code"] == "pytreegrav"):
+            row = {"case": case, "pytreegrav": ptg}
+            for code in ("slodpy", "slodpy-old"):
+                for q in (False, True):
+                    same = [r for r in at if r["code"] == code and r["quadrupole"] == q
+                            and r["theta"] == ptg["theta"]]
+                    row[f"{code}{'-quad' if q else ''}@theta"] = same[0] if same else None
+                ok = [r for r in at if r["code"] == code and r["p99_err"] <= ptg["p99_err"]]
+                fast = min(ok, key=lambda r: r["time_s"]) if ok else None
+                row[f"{code}@p99"] = fast
+                row[f"{code}@p99_ratio"] = fast["time_s"] / ptg["time_s"] if fast else None
+            out.append(row)
+    return out
+
+
+def hard_markdown(result) -> str:
+    def e(r):
+        return "-" if r is None else f"{r['median_err']:.1e} / {r['p99_err']:.1e} / " \
+                                     f"{r['max_err']:.1e}"
+
+    def arm(r):
+        if r is None:
+            return "none"
+        return f"{r['theta']}{' quad' if r['quadrupole'] else ''}, {r['time_s']:.3f} s " \
+               f"(p99 {r['p99_err']:.1e})"
+
+    rows = result["summary"]
+    out = [f"N = {result['n']:.0e}, {result['threads']} threads, best of {result['repeats']}; "
+           "error = median / p99 / max of |a - a_exact| / |a_exact| on "
+           f"{N_CHECK} bodies.", "", "Equal theta:", "",
+           "| case | θ | pytreegrav | slodpy monopole | slodpy quadrupole | "
+           "slodpy monopole, old test |", "| --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        out.append(f"| {r['case']} | {r['pytreegrav']['theta']} | {e(r['pytreegrav'])} | "
+                   f"{e(r['slodpy@theta'])} | {e(r['slodpy-quad@theta'])} | "
+                   f"{e(r.get('slodpy-old@theta'))} |")
+    out += ["", "Equal p99 (fastest slodpy arm with p99 <= pytreegrav's):", "",
+            "| case | pytreegrav θ, time (p99) | slodpy arm | time ratio | "
+            "slodpy arm, old test | time ratio |", "| --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        p = r["pytreegrav"]
+        ratio = r["slodpy@p99_ratio"]
+        old = r.get("slodpy-old@p99_ratio")
+        out.append(f"| {r['case']} | {p['theta']}, {p['time_s']:.3f} s (p99 {p['p99_err']:.1e})"
+                   f" | {arm(r['slodpy@p99'])} | {'-' if ratio is None else f'{ratio:.2f}x'} | "
+                   f"{arm(r.get('slodpy-old@p99'))} | "
+                   f"{'-' if old is None else f'{old:.2f}x'} |")
+    return "\n".join(out)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=float, nargs="+", default=[1e4, 1e5, 1e6])
@@ -318,11 +499,26 @@ def main(argv=None):
     ap.add_argument("--json", type=Path, default=JSON_PATH)
     ap.add_argument("--png", type=Path, default=PNG_PATH)
     ap.add_argument("--plot-only", action="store_true", help="redraw from the JSON")
+    ap.add_argument("--hard-cases", action="store_true",
+                    help="off-centre clump, two spheres, thin disk against pytreegrav "
+                         "(N = first --sizes, default 1e5); writes nbody_hard.json")
     ap.add_argument("--tidal-cost", action="store_true",
                     help="time tidal=True against plain accelerations; writes nbody_tidal.json")
     args = ap.parse_args(argv)
     cmd = "python benchmarks/nbody_scaling.py " + " ".join(
         argv if argv is not None else sys.argv[1:])
+    if args.hard_cases:
+        os.environ.update({k: v for k, v in thread_env(args.threads).items()
+                           if k in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS")})
+        n = int(args.sizes[0]) if args.sizes != [1e4, 1e5, 1e6] else 100_000
+        runs = hard_cases(n, args.threads, args.repeats)
+        result = {**provenance(args.threads), "command": cmd, "repeats": args.repeats,
+                  "n": n, "runs": runs, "summary": hard_summary(runs)}
+        HARD_JSON.parent.mkdir(parents=True, exist_ok=True)
+        HARD_JSON.write_text(json.dumps(result, indent=1))
+        print(hard_markdown(result))
+        print(f"wrote {HARD_JSON}")
+        return
     if args.tidal_cost:
         os.environ.update({k: v for k, v in thread_env(args.threads).items()
                            if k in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS")})

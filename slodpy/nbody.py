@@ -29,15 +29,22 @@ Two methods:
 Opening criterion (Barnes-Hut)
 ------------------------------
 Targets are taken in Morton order, in groups of up to 32. A tree node with
-centre of mass ``c``, tight bounding box of side ``l`` (largest extent) and
-offset ``delta`` between ``c`` and the box centre is used as a multipole
-(monopole, plus quadrupole with ``quadrupole=True``) for the whole group when
+centre of mass ``c``, mass ``M``, tight bounding box of side ``l`` (largest
+extent), offset ``delta`` between ``c`` and the box centre, ``b_max`` (a bound
+on the distance from ``c`` to its farthest body) and traceless quadrupole
+``Q`` is used as a multipole (monopole, plus quadrupole with
+``quadrupole=True``) for the whole group when
 
-    ``r_min > l / theta + delta``,
+    ``r_min > max(l / theta + delta, b_max / theta)``, and, for monopoles,
+    ``r_min > 3 sqrt(|Q|_F / M) / theta + delta``,
 
-``r_min`` being the distance from ``c`` to the group's bounding box; a node
-whose box meets the group's box (in particular any node containing a target)
-is always opened, and an opened leaf contributes its bodies exactly.
+``r_min`` being the distance from ``c`` to the group's bounding box. The
+``b_max`` term (Salmon & Warren 1994) keeps a node whose mass sits in one
+corner (a dense clump) from being accepted closer than its farthest body
+allows; the ``Q`` term bounds a monopole's leading error, its quadrupole
+field, to ``0.39 theta^2`` of its own pull, so flat, elongated or lopsided
+nodes (a thin disk, two clumps) open where an even cube of the same size
+would not. An opened leaf contributes its bodies exactly.
 
 Accuracy
 --------

@@ -1195,10 +1195,10 @@ def opening_radius(Tree tree, double theta, bint quad, bint robust=True):
       from the centre of mass to any of the node's bodies, so a node whose
       mass sits in one corner (a dense clump) is never accepted closer than
       its farthest body allows;
-    * monopole only: ``2 sqrt(|Q|_F / M) / theta + delta``. The leading error
+    * monopole only: ``3 sqrt(|Q|_F / M) / theta + delta``. The leading error
       of a monopole is the node's quadrupole field, at most ``3.5 |Q| / r^4``
-      against its monopole ``M / r^2``, so this keeps that ratio below about
-      ``0.9 theta^2`` for every node. A cube of even density has ``Q ~ 0``
+      against its monopole ``M / r^2``, so this keeps that ratio below
+      ``0.39 theta^2`` for every node. A cube of even density has ``Q ~ 0``
       and is unaffected; a flat or elongated node (a thin disk, a filament,
       two clumps) is opened until its quadrupole no longer matters.
 
@@ -1214,7 +1214,7 @@ def opening_radius(Tree tree, double theta, bint quad, bint robust=True):
         Q = tree.quad
         qnorm = np.sqrt(Q[0] ** 2 + Q[1] ** 2 + Q[2] ** 2
                         + 2.0 * (Q[3] ** 2 + Q[4] ** 2 + Q[5] ** 2))
-        lq = 2.0 * np.sqrt(qnorm / np.maximum(tree.mass, np.finfo(float).tiny))
+        lq = 3.0 * np.sqrt(qnorm / np.maximum(tree.mass, np.finfo(float).tiny))
         rcrit = np.maximum(rcrit, lq / theta + tree.delta)
     return rcrit
 
