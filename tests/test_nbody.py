@@ -706,3 +706,107 @@ def test_tidal_properties(n, seed, d, eps):
     if eps == 0.0 and d == 3:
         tr = np.trace(t, axis1=1, axis2=2)
         assert np.all(np.abs(tr) <= 1e-9 * np.abs(t).max(axis=(1, 2)))
+
+
+# ---------------------------------------------------------------------------
+# hard cases for the opening criterion (issue 14)
+# ---------------------------------------------------------------------------
+
+def off_centre_clump(n, seed=0):
+    """Plummer sphere (90 % of the bodies) and a clump of half its mass, a = 0.01, 3 off."""
+    nc = n // 10
+    pos, _, m = plummer_sphere(n - nc, seed=seed)
+    pc, _, mc = plummer_sphere(nc, seed=seed + 1, a=0.01, mass=0.5)
+    return np.vstack([pos, pc + [3.0, 0.4, -0.2]]), np.r_[m, mc]
+
+
+def two_spheres(n, seed=0):
+    """Equal masses, a = 1 and a = 0.02: densities 1.25e5 apart."""
+    p1, _, m1 = plummer_sphere(n - n // 2, seed=seed)
+    p2, _, m2 = plummer_sphere(n // 2, seed=seed + 1, a=0.02)
+    return np.vstack([p1, p2 + [5.0, 1.0, 0.5]]), np.r_[m1, m2]
+
+
+def thin_disk(n, seed=0):
+    """Exponential disk, scale length 1, sech^2 scale height 0.01."""
+    rng = np.random.default_rng(seed)
+    R = rng.gamma(2.0, 1.0, n)
+    phi = rng.uniform(0.0, 2.0 * np.pi, n)
+    z = 0.01 * np.arctanh(rng.uniform(-1.0, 1.0, n))
+    return np.column_stack([R * np.cos(phi), R * np.sin(phi), z]), np.full(n, 1.0 / n)
+
+
+HARD = {"clump": off_centre_clump, "two-spheres": two_spheres, "disk": thin_disk}
+
+
+@pytest.mark.parametrize("case", sorted(HARD))
+def test_tree_bmax_bounds_the_farthest_body(case):
+    from slodpy.nbody import _build_tree, _prepare
+    pos, mass = HARD[case](4000, seed=50)
+    tree = _build_tree(_prepare(pos, mass, "barnes-hut", 0.7, 0.0, 1.0, False, None, 1))[0]
+    xyz = np.column_stack([tree.x, tree.y, tree.z])
+    far = np.array([np.linalg.norm(xyz[a:b] - c, axis=1).max()
+                    for a, b, c in zip(tree.start, tree.end, tree.com, strict=True)])
+    leaf = tree.leaf.astype(bool)
+    assert np.all(far <= tree.bmax * (1 + 1e-12))
+    assert np.allclose(far[leaf], tree.bmax[leaf], rtol=1e-12, atol=0)
+    # never looser than the farthest corner of the tight box
+    corner = np.linalg.norm(np.maximum(tree.com - tree.lo, tree.hi - tree.com), axis=1)
+    assert np.all(tree.bmax <= corner * (1 + 1e-12))
+
+
+def _p99_err(pos, mass, exact, **kw):
+    return np.percentile(rel_err(accelerations(pos, mass, method="barnes-hut", **kw), exact), 99)
+
+
+@pytest.mark.parametrize("case", sorted(HARD))
+def test_hard_cases_accuracy_and_robust_criterion_helps(case):
+    """p99 shrinks with theta; at theta = 0.5 the quadrupole meets the issue's 5e-3
+    (and the monopole does too, except on the thin disk); the robust opening test is
+    at least as accurate as the plain size/distance test at every theta."""
+    import slodpy.nbody as nbmod
+    pos, mass = HARD[case](12000, seed=51)
+    exact = accelerations(pos, mass, method="direct")
+    for quad in (False, True):
+        p99 = [_p99_err(pos, mass, exact, theta=t, quadrupole=quad) for t in (0.9, 0.7, 0.5, 0.3)]
+        assert all(np.diff(p99) < 0), (quad, p99)
+        bound = 5e-3 if (quad or case != "disk") else 3e-2
+        assert p99[2] < bound, (quad, p99)
+        nbmod._ROBUST_OPENING = False
+        try:
+            old = [_p99_err(pos, mass, exact, theta=t, quadrupole=quad) for t in (0.9, 0.7, 0.5)]
+        finally:
+            nbmod._ROBUST_OPENING = True
+        assert all(new <= o * 1.0001 for new, o in zip(p99, old, strict=False)), (p99, old)
+
+
+def test_lopsided_node_is_opened():
+    """A heavy clump in one corner of a box of light bodies: the plain test accepts the
+    root for a target at 2.4 box sizes from the clump, although the light bodies reach
+    to 1.7; the b_max test opens it, and the error drops."""
+    rng = np.random.default_rng(52)
+    clump = rng.normal(scale=1e-3, size=(40, 3))
+    light = rng.uniform(0.0, 1.0, (60, 3))
+    pos = np.vstack([clump, light])
+    mass = np.r_[np.full(40, 0.5 / 40), np.full(60, 0.5 / 60)]
+    pt = np.array([[-1.0, -1.0, -1.0]]) * 2.4 / np.sqrt(3.0)
+    exact = accelerations(pos, mass, method="direct", targets=pt)
+    import slodpy.nbody as nbmod
+    nbmod._ROBUST_OPENING = False
+    try:
+        plain = accelerations(pos, mass, method="barnes-hut", theta=0.7, targets=pt)
+    finally:
+        nbmod._ROBUST_OPENING = True
+    robust = accelerations(pos, mass, method="barnes-hut", theta=0.7, targets=pt)
+    e_plain, e_robust = rel_err(plain, exact)[0], rel_err(robust, exact)[0]
+    assert e_plain > 1e-2          # the whole box was one monopole
+    assert e_robust < 0.2 * e_plain
+
+
+@pytest.mark.parametrize("quad", [False, True])
+def test_hard_case_does_not_depend_on_thread_count(quad):
+    pos, mass = off_centre_clump(6000, seed=53)
+    kw = dict(method="barnes-hut", quadrupole=quad, theta=0.6, tidal=True)
+    a1, t1 = accelerations(pos, mass, workers=1, **kw)
+    a2, t2 = accelerations(pos, mass, workers=2, **kw)
+    assert np.array_equal(a1, a2) and np.array_equal(t1, t2)
