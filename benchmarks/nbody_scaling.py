@@ -365,8 +365,8 @@ def plain_plummer(n, seed=0):
 HARD_CASES = {"plummer": plain_plummer, "off-centre clump": off_centre_clump,
               "two spheres": two_spheres, "thin disk": thin_disk}
 #: arms of the hard-case run: (code, theta, quadrupole)
-HARD_SLOD = [(t, False) for t in (0.3, 0.4, 0.5, 0.6, 0.7, 0.8)] + \
-            [(t, True) for t in (0.5, 0.6, 0.7, 0.8, 0.9)]
+HARD_SLOD = [(t, False) for t in (0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)] + \
+            [(t, True) for t in (0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1)]
 HARD_PTG = (0.9, 0.7, 0.5, 0.4, 0.3)
 
 
@@ -539,12 +539,9 @@ def main(argv=None):
         print("first call:", fc, flush=True)
         runs = measure(sizes, args.threads, args.repeats)
         summary, slopes = summarize(runs, sizes)
-        result = {"threads": args.threads, "repeats": args.repeats, "sizes": sizes,
-                  "machine": {"cpu": platform.processor() or platform.machine(),
-                              "cores": os.cpu_count(), "python": platform.python_version()},
-                  "command": "python benchmarks/nbody_scaling.py " + " ".join(
-                      argv if argv is not None else sys.argv[1:]),
-                  "first_call": fc, "runs": runs, "summary": summary, "slopes": slopes}
+        result = {**provenance(args.threads), "repeats": args.repeats, "sizes": sizes,
+                  "command": cmd, "first_call": fc, "runs": runs, "summary": summary,
+                  "slopes": slopes}
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=1))
     plot(result, args.png)

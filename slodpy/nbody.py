@@ -26,6 +26,10 @@ Two methods:
 * ``"barnes-hut"``: an octree (a quadtree in 2-D) in Morton order, built in
   O(N log N), walked once per group of nearby targets, O(N log N).
 
+``accelerations(..., tidal=True)`` also returns the tidal tensor
+``d a_i / d x_i`` of each target, from the same sums (see
+:func:`accelerations`); :meth:`NBodyGravity.jacobian` gives it to the SLOD layer.
+
 Opening criterion (Barnes-Hut)
 ------------------------------
 Targets are taken in Morton order, in groups of up to 32. A tree node with
