@@ -87,6 +87,19 @@ def test_tree_slodpy(benchmark, plummer):
     assert p99 <= _p99(ref, idx, exact)
 
 
+@pytest.mark.parametrize("tidal", [False, True], ids=["acc", "acc+tidal"])
+def test_tree_slodpy_tidal_cost(benchmark, plummer, tidal):
+    """What ``tidal=True`` adds to a Barnes-Hut evaluation (quadrupole, theta = 0.7)."""
+    n, pos, mass, *_ = plummer
+    benchmark.group = f"tidal N={n:.0e}"
+    res = benchmark.pedantic(nb.accelerations, args=(pos, mass),
+                             kwargs=dict(method="barnes-hut", theta=0.7, quadrupole=True,
+                                         tidal=tidal, workers=THREADS),
+                             rounds=_rounds(n), iterations=1)
+    if tidal:
+        assert res[1].shape == (n, 3, 3)
+
+
 def _direct_sizes(n):
     if n > 100_000 or (n == 100_000 and not LARGE):
         pytest.skip("brute force at this N only with SLODPY_BENCH_LARGE=1")

@@ -55,24 +55,26 @@ Accuracy
 Relative acceleration error ``|a_BH - a_direct| / |a_direct|`` on a Plummer
 sphere of N = 10^5 equal masses, over 5000 random bodies (made by
 ``python paper_figures/nbody_error_vs_theta.py``, which also draws the
-figure; a uniform cube is a little worse at theta >= 0.7):
+figure; on a uniform cube p99 is about 1.6x larger):
 
 =====  ================  =============  ==================  ===============
 theta  median, monopole  p99, monopole  median, quadrupole  p99, quadrupole
 =====  ================  =============  ==================  ===============
-0.2    4.6e-5            3.0e-4         4.5e-6              2.6e-5
-0.3    1.1e-4            7.8e-4         2.0e-5              1.0e-4
-0.5    3.3e-4            2.5e-3         9.4e-5              5.2e-4
-0.7    8.3e-4            6.1e-3         3.6e-4              1.8e-3
-1.0    2.0e-3            1.2e-2         1.1e-3              6.6e-3
+0.2    2.1e-5            6.9e-5         4.5e-6              2.6e-5
+0.3    6.3e-5            3.0e-4         2.0e-5              1.0e-4
+0.5    2.3e-4            1.3e-3         9.4e-5              5.2e-4
+0.7    6.6e-4            3.4e-3         3.6e-4              1.8e-3
+1.0    1.8e-3            9.3e-3         1.1e-3              6.6e-3
 =====  ================  =============  ==================  ===============
 
 Errors shrink as theta shrinks, and the quadrupole beats the monopole at
-every theta; per unit of time, though, the monopole at a smaller theta is
-usually the faster way to a given accuracy (``docs/nbody.md``). For
-reference, pytreegrav at its default theta = 0.7 has p99 = 6.0e-3 at this N.
-The kernels evaluate ``1/sqrt`` to ~1e-16 relative, so theta -> 0 converges
-to direct summation.
+every theta. The monopole's quadrupole-error term opens more nodes than the
+quadrupole walk does, so per unit of time the quadrupole is now usually the
+faster way to a given accuracy (``docs/nbody.md``, also for the hard cases:
+an off-centre clump, two spheres of very different density, a thin disk).
+For reference, pytreegrav at its default theta = 0.7 has p99 = 6.0e-3 at
+this N. The kernels evaluate ``1/sqrt`` to ~1e-16 relative, so theta -> 0
+converges to direct summation.
 """
 
 from __future__ import annotations
