@@ -26,42 +26,55 @@ Two methods:
 * ``"barnes-hut"``: an octree (a quadtree in 2-D) in Morton order, built in
   O(N log N), walked once per group of nearby targets, O(N log N).
 
+``accelerations(..., tidal=True)`` also returns the tidal tensor
+``d a_i / d x_i`` of each target, from the same sums (see
+:func:`accelerations`); :meth:`NBodyGravity.jacobian` gives it to the SLOD layer.
+
 Opening criterion (Barnes-Hut)
 ------------------------------
 Targets are taken in Morton order, in groups of up to 32. A tree node with
-centre of mass ``c``, tight bounding box of side ``l`` (largest extent) and
-offset ``delta`` between ``c`` and the box centre is used as a multipole
-(monopole, plus quadrupole with ``quadrupole=True``) for the whole group when
+centre of mass ``c``, mass ``M``, tight bounding box of side ``l`` (largest
+extent), offset ``delta`` between ``c`` and the box centre, ``b_max`` (a bound
+on the distance from ``c`` to its farthest body) and traceless quadrupole
+``Q`` is used as a multipole (monopole, plus quadrupole with
+``quadrupole=True``) for the whole group when
 
-    ``r_min > l / theta + delta``,
+    ``r_min > max(l / theta + delta, b_max / theta)``, and, for monopoles,
+    ``r_min > 3 sqrt(|Q|_F / M) / theta + delta``,
 
-``r_min`` being the distance from ``c`` to the group's bounding box; a node
-whose box meets the group's box (in particular any node containing a target)
-is always opened, and an opened leaf contributes its bodies exactly.
+``r_min`` being the distance from ``c`` to the group's bounding box. The
+``b_max`` term (Salmon & Warren 1994) keeps a node whose mass sits in one
+corner (a dense clump) from being accepted closer than its farthest body
+allows; the ``Q`` term bounds a monopole's leading error, its quadrupole
+field, to ``0.39 theta^2`` of its own pull, so flat, elongated or lopsided
+nodes (a thin disk, two clumps) open where an even cube of the same size
+would not. An opened leaf contributes its bodies exactly.
 
 Accuracy
 --------
 Relative acceleration error ``|a_BH - a_direct| / |a_direct|`` on a Plummer
 sphere of N = 10^5 equal masses, over 5000 random bodies (made by
 ``python paper_figures/nbody_error_vs_theta.py``, which also draws the
-figure; a uniform cube is a little worse at theta >= 0.7):
+figure; on a uniform cube p99 is about 1.6x larger):
 
 =====  ================  =============  ==================  ===============
 theta  median, monopole  p99, monopole  median, quadrupole  p99, quadrupole
 =====  ================  =============  ==================  ===============
-0.2    4.6e-5            3.0e-4         4.5e-6              2.6e-5
-0.3    1.1e-4            7.8e-4         2.0e-5              1.0e-4
-0.5    3.3e-4            2.5e-3         9.4e-5              5.2e-4
-0.7    8.3e-4            6.1e-3         3.6e-4              1.8e-3
-1.0    2.0e-3            1.2e-2         1.1e-3              6.6e-3
+0.2    2.1e-5            6.9e-5         4.5e-6              2.6e-5
+0.3    6.3e-5            3.0e-4         2.0e-5              1.0e-4
+0.5    2.3e-4            1.3e-3         9.4e-5              5.2e-4
+0.7    6.6e-4            3.4e-3         3.6e-4              1.8e-3
+1.0    1.8e-3            9.3e-3         1.1e-3              6.6e-3
 =====  ================  =============  ==================  ===============
 
 Errors shrink as theta shrinks, and the quadrupole beats the monopole at
-every theta; per unit of time, though, the monopole at a smaller theta is
-usually the faster way to a given accuracy (``docs/nbody.md``). For
-reference, pytreegrav at its default theta = 0.7 has p99 = 6.0e-3 at this N.
-The kernels evaluate ``1/sqrt`` to ~1e-16 relative, so theta -> 0 converges
-to direct summation.
+every theta. The monopole's quadrupole-error term opens more nodes than the
+quadrupole walk does, so per unit of time the quadrupole is now usually the
+faster way to a given accuracy (``docs/nbody.md``, also for the hard cases:
+an off-centre clump, two spheres of very different density, a thin disk).
+For reference, pytreegrav at its default theta = 0.7 has p99 = 6.0e-3 at
+this N. The kernels evaluate ``1/sqrt`` to ~1e-16 relative, so theta -> 0
+converges to direct summation.
 """
 
 from __future__ import annotations
@@ -95,6 +108,9 @@ AUTO_DIRECT_MAX = 2500
 
 _LEAF_SIZE = 8      # bodies per tree leaf (unless they share one Morton key)
 _GROUP_SIZE = 32    # targets sharing one tree walk
+#: the opening criterion of :func:`slodpy._core._nbody.opening_radius`; False
+#: restores the plain ``size / theta + delta`` test (for benchmarks only)
+_ROBUST_OPENING = True
 
 
 # ---------------------------------------------------------------------------
@@ -264,7 +280,7 @@ def _barnes_hut(p, tx, ty, tz, te2, tself, want_pot, want_tidal=False):
         tsorted = np.arange(n, dtype=np.int64)
         res = _nbody.tree_eval(tree, tree.x, tree.y, tree.z, tree.e2, tsorted, p["theta"],
                                p["quad"], want_pot, _GROUP_SIZE, p["G"], p["nthreads"],
-                               want_tidal)
+                               want_tidal, _ROBUST_OPENING)
         return _unsort(res, order)
     # a subset, or free points: sort them into Morton order of the same grid
     tkeys = _nbody.morton_keys(np.ascontiguousarray(tx), np.ascontiguousarray(ty),
@@ -279,7 +295,7 @@ def _barnes_hut(p, tx, ty, tz, te2, tself, want_pot, want_tidal=False):
                            np.ascontiguousarray(ty[torder]), np.ascontiguousarray(tz[torder]),
                            np.ascontiguousarray(te2[torder]), np.ascontiguousarray(own),
                            p["theta"], p["quad"], want_pot, _GROUP_SIZE, p["G"], p["nthreads"],
-                           want_tidal)
+                           want_tidal, _ROBUST_OPENING)
     return _unsort(res, torder)
 
 
