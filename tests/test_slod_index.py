@@ -378,3 +378,37 @@ def test_kd_leaves_split_and_prune(rng):
         idx.check(p.pos, p.vel, p.mass)
     assert idx.n_cells > 10  # the clusters spread over new cells...
     assert idx.n_nodes - idx.n_cells < 0.8 * before  # ...and the old tree was pruned
+
+
+def test_public_methods_refuse_arrays_the_core_would_misread(rng):
+    """The compiled core runs without bounds checks: short, mistyped or non-finite
+    arrays are refused at the public boundary, naming the argument."""
+    pos = rng.normal(size=(300, 3))
+    vel = rng.normal(size=(300, 3))
+    mass = np.ones(300)
+    idx = ClusterIndex.build(SLODParams(8, 0.5), pos, vel, mass)
+    with pytest.raises(ValueError, match="pos must have shape"):
+        idx.reduce(pos[:100], vel[:100], mass[:100])
+    with pytest.raises(ValueError, match="mass must have shape"):
+        idx.maintain(pos, vel, mass[:10])
+    with pytest.raises(ValueError, match="vel must be float64"):
+        idx.reduce(pos, vel.astype(np.float32), mass)
+    with pytest.raises(TypeError, match="pos must be a numpy array"):
+        idx.maintain(pos.tolist(), vel, mass)
+    with pytest.raises(ValueError, match="C-contiguous"):
+        idx.reduce(np.asfortranarray(pos), vel, mass)
+    big_pos = np.vstack([pos, rng.normal(size=(10, 3))])
+    big_vel = np.vstack([vel, rng.normal(size=(10, 3))])
+    with pytest.raises(ValueError, match="past the"):
+        idx.add(300, 320, big_pos, big_vel, np.ones(310))
+    bad = big_pos.copy()
+    bad[305, 1] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        idx.add(300, 310, bad, big_vel, np.ones(310))
+    zero = np.ones(310)
+    zero[302] = 0.0
+    with pytest.raises(ValueError, match="mass"):
+        idx.add(300, 310, big_pos, big_vel, zero)
+    idx.check(pos, vel, mass)          # a refused call changed nothing
+    idx.add(300, 310, big_pos, big_vel, np.ones(310))
+    idx.check(big_pos, big_vel, np.ones(310))

@@ -37,6 +37,31 @@ class Cell(NamedTuple):
     n_clusters: int
 
 
+def _state_arrays(pos, vel, mass, n, d):
+    """``pos``, ``vel`` (n, d) and ``mass`` (n,) as the compiled core needs them.
+
+    The core runs with bounds checks off and reads rows ``< n``, so a short or
+    mistyped array would be read out of bounds: refuse it here with an error that
+    names the argument.
+    """
+    out = []
+    rows = np.shape(pos)[0] if np.ndim(pos) == 2 else -1
+    for name, arr, shape in (("pos", pos, (rows, d)), ("vel", vel, (rows, d)),
+                             ("mass", mass, (rows,))):
+        if not isinstance(arr, np.ndarray):
+            raise TypeError(f"{name} must be a numpy array, got {type(arr).__name__}")
+        if arr.dtype != np.float64:
+            raise ValueError(f"{name} must be float64, got dtype {arr.dtype}")
+        if arr.shape != shape or rows < n:
+            raise ValueError(f"{name} must have shape {(max(rows, n),) + shape[1:]} (at least "
+                             f"the {n} particles indexed, as many rows as pos), got "
+                             f"{arr.shape}")
+        if not arr.flags.c_contiguous:
+            raise ValueError(f"{name} must be C-contiguous")
+        out.append(arr)
+    return out
+
+
 class ClusterIndex:
     """Clusters of the alive particles in a physically based hybrid subdivision.
 
@@ -134,6 +159,17 @@ class ClusterIndex:
         """
         if start != self._core.n:
             raise ValueError(f"new rows must start at {self._core.n}, got {start}")
+        start = V.integer(start, "start", minimum=0)
+        stop = V.integer(stop, "stop", minimum=start)
+        pos, vel, mass = _state_arrays(pos, vel, mass, start, self.d)
+        if stop > pos.shape[0]:
+            raise ValueError(f"stop = {stop} is past the {pos.shape[0]} rows of pos")
+        if stop > start and not (np.isfinite(pos[start:stop]).all()
+                                 and np.isfinite(vel[start:stop]).all()):
+            raise ValueError("the new rows' pos and vel must be finite")
+        if stop > start and not ((mass[start:stop] > 0).all()
+                                 and np.isfinite(mass[start:stop]).all()):
+            raise ValueError("the new rows' mass must be > 0 and finite")
         if regions is not None:
             regions = np.ascontiguousarray(regions, dtype=np.int64)
             if regions.shape != (stop - start,) or (regions.size and (
@@ -149,6 +185,7 @@ class ClusterIndex:
         under the new region's limits (split if over them). Returns how many
         changed.
         """
+        pos, vel, mass = _state_arrays(pos, vel, mass, self._core.n, self.d)
         regions = np.ascontiguousarray(regions, dtype=np.int64)
         if regions.shape != (self.n_clusters,):
             raise ValueError(f"regions must have shape ({self.n_clusters},)")
@@ -190,6 +227,7 @@ class ClusterIndex:
         if removal.n + removal.dead.size != n:
             raise ValueError(f"removal of {removal.dead.size} rows leaving {removal.n} does "
                              f"not match the {n} particles indexed")
+        pos, vel, mass = _state_arrays(pos, vel, mass, removal.n, self.d)
         r = removal
         self._core.kill_rows(np.ascontiguousarray(r.dead, dtype=np.int64),
                              np.ascontiguousarray(r.holes, dtype=np.int64),
@@ -215,6 +253,7 @@ class ClusterIndex:
 
     def configure_regions(self, params_by_id, pos, vel, mass) -> None:
         """:meth:`configure` for every region at once (``params_by_id[r]`` for region r)."""
+        pos, vel, mass = _state_arrays(pos, vel, mass, self._core.n, self.d)
         params_by_id = list(params_by_id)
         for r, prm in enumerate(params_by_id):
             if not isinstance(prm, SLODParams):
@@ -238,10 +277,12 @@ class ClusterIndex:
 
     def reduce(self, pos, vel, mass) -> None:
         """Recompute every cluster's mass and centre of mass from its members."""
+        pos, vel, mass = _state_arrays(pos, vel, mass, self._core.n, self.d)
         self._core.reduce(pos, vel, mass)
 
     def maintain(self, pos, vel, mass) -> None:
         """Reinsert clusters that left their leaf, split those over the limits, merge."""
+        pos, vel, mass = _state_arrays(pos, vel, mass, self._core.n, self.d)
         self._core.maintain(pos, vel, mass)
 
     # -- views -------------------------------------------------------------------
