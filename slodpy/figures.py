@@ -55,6 +55,7 @@ SIZE = (6.4, 4.0)
 
 METRIC_LABELS = {
     "pos_rms": "RMS position error (m)",
+    "pos_rms_final": "RMS position error at the end (length units)",
     "pos_max": "maximum position error (m)",
     "density_l1": "density L1 distance (0 to 2)",
     "density_l1_final": "final density L1 distance (0 to 2)",
@@ -776,6 +777,96 @@ def pareto(result, error="pos_rms", *, annotate=True, ax=None, out=None):
     return _finish(fig, out)
 
 
+def _is_fidelity(path):
+    """Is ``path`` a results file of ``benchmarks/fidelity.py`` (speed and error of arms)?"""
+    try:
+        with open(os.fspath(path)) as fh:
+            doc = json.load(fh)
+    except (OSError, ValueError):
+        return False
+    return isinstance(doc, dict) and "errors" in doc and "error_run" in doc
+
+
+_FIDELITY_METRIC = {"galaxy": "pos_rms_final", "smoke": "density_l1", "fountain": "density_l1"}
+
+
+def fidelity_front(results, error=None, *, ax=None, out=None):
+    """Speed against error of every SLOD arm of ``benchmarks/fidelity.py``, by motion mode,
+    with the frozen, ballistic and floor baselines as reference lines.
+
+    Parameters
+    ----------
+    results : str, os.PathLike, dict, or a list of them
+        Results files (or their loaded dicts) of one scene; several files are
+        drawn together (e.g. a grid and its coarser extension).
+    error : str, optional
+        The error column (the scene's headline metric by default:
+        ``pos_rms_final`` for the galaxy, ``density_l1`` otherwise).
+    ax : matplotlib Axes, optional
+    out : str or os.PathLike, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    docs = results if isinstance(results, list | tuple) else [results]
+    loaded = []
+    for d in docs:
+        if isinstance(d, dict):
+            loaded.append(d)
+        else:
+            with open(os.fspath(d)) as fh:
+                loaded.append(json.load(fh))
+    if not loaded:
+        raise ValueError("no fidelity results to draw")
+    scene = loaded[0]["meta"]["scene"]
+    error = error or _FIDELITY_METRIC.get(scene, "density_l1")
+    fig, ax = _axes(ax)
+    points = {}
+    base = {}
+    for doc in loaded:
+        speed = doc.get("speed_run", doc["error_run"])
+        for label, row in doc["errors"].items():
+            if label in ("frozen", "ballistic", "floor"):
+                base.setdefault(label, row.get(error, np.nan))
+                continue
+            mode = label.split()[0]
+            s = speed["arms"][label]["speedup_step"]
+            points.setdefault(mode, []).append((s, row.get(error, np.nan), label))
+    for (mode, pts), marker in zip(sorted(points.items(), key=lambda kv: ("rigid", "drift",
+                                                                         "affine").index(
+            kv[0]) if kv[0] in ("rigid", "drift", "affine") else 9), "osD^", strict=False):
+        pts.sort()
+        xs = [p[0] for p in pts]
+        ys = [p[1] for p in pts]
+        line, = ax.plot(xs, ys, marker + "-", ms=5, lw=1.0, label=f"{mode} motion")
+        if mode != "drift":  # drift sits between the two: its settings read off theirs
+            for x, y, lab in pts:
+                ax.annotate(lab.split(" ", 1)[1], (x, y), textcoords="offset points",
+                            xytext=(4, 4 if mode == "rigid" else -10), fontsize=6,
+                            color=line.get_color())
+    errs = [p[1] for pts in points.values() for p in pts if np.isfinite(p[1]) and p[1] > 0]
+    low = min(errs) / 3 if errs else None
+    for (name, val), ls in zip(base.items(), ("--", "-.", ":"), strict=False):
+        if not np.isfinite(val):
+            continue
+        if low is not None and val < low:  # off the scale: say it rather than squash the plot
+            ax.plot([], [], color="0.45", ls=ls, lw=1.0,
+                    label=f"{name} baseline {val:.2g} (below the axis)")
+        else:
+            ax.axhline(val, color="0.45", ls=ls, lw=1.0, label=f"{name} baseline")
+    ax.axvline(1.0, color=PALETTE["full"], ls=":", lw=1.0, label="full detail (1\u00d7)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    sp = loaded[0].get("speed_run", loaded[0]["error_run"])
+    ax.set_xlabel(f"speed-up per step over full detail (\u00d7, n = {sp['n']:.0e}, "
+                  f"interleaved)")
+    ax.set_ylabel(METRIC_LABELS.get(error, error) + f" (n = {loaded[0]['error_run']['n']:.0e})")
+    ax.set_title(f"What a SLOD speed-up is worth: {scene}")
+    ax.legend(loc="best", frameon=False, fontsize=7)
+    return _finish(fig, out)
+
+
 # -- n-body accuracy ----------------------------------------------------------------
 _ERR_KEYS = ("p99_err", "p99", "err_p99", "rel_err_p99", "error_p99", "p99_rel_err",
              "rel_error_p99", "error", "rel_error", "median_err", "median", "err_median", "rms")
@@ -988,7 +1079,7 @@ def draw_all(paths, out_dir) -> list[str]:
     prairie_files = [p for p in paths if isinstance(p, str | os.PathLike)
                      and prairie_figures.is_prairie_file(p)]
     paths = [p for p in paths if not any(p is q for q in prairie_files)]
-    logs, sweeps, jsons = [], [], []
+    logs, sweeps, jsons, fidelity = [], [], [], []
     for p in paths:
         if isinstance(p, SweepResult):
             sweeps.append(("sweep", p))
@@ -1001,6 +1092,8 @@ def draw_all(paths, out_dir) -> list[str]:
                 logs.append(_log(p))
             elif kind == "sweep":
                 sweeps.append((name, read_sweep(p)))
+            elif _is_fidelity(p):
+                fidelity.append(p)
             else:
                 jsons.append(p)
     written = list(culling_written)
@@ -1031,6 +1124,12 @@ def draw_all(paths, out_dir) -> list[str]:
     for name, res in sweeps:
         if res.rows:
             emit(pareto(res), f"pareto_{name}")
+    by_scene_f = {}
+    for p in fidelity:
+        with open(os.fspath(p)) as fh:
+            by_scene_f.setdefault(json.load(fh)["meta"]["scene"], []).append(p)
+    for scene, group in by_scene_f.items():
+        emit(fidelity_front(group), f"fidelity_{scene}")
     if jsons:
         emit(nbody_accuracy(jsons), "nbody_accuracy")
     if prairie_files:

@@ -247,3 +247,27 @@ def test_draw_all_gives_each_scene_its_own_frame_rate_plot(tmp_path):
     assert {"frame_rate_alpha", "frame_rate_beta", "frame_time_vs_particles_alpha",
             "frame_time_vs_particles_beta"} <= names
     assert "frame_rate" not in names
+
+
+def test_fidelity_front_from_results(tmp_path):
+    import json
+
+    def arm(s):
+        return {"speedup_step": s, "speedup_e2e": s / 2, "ms_per_step": 1.0, "setup_s": 0.1,
+                "n_bodies": 10}
+    doc = {"meta": {"scene": "galaxy"}, "error_run": {"n": 1000, "steps": 10, "arms": {}},
+           "speed_run": {"n": 10000, "steps": 10, "arms": {
+               "full": arm(1.0), "rigid K=8 B=1": arm(10.0), "affine K=8 B=1": arm(6.0)}},
+           "errors": {"frozen": {"pos_rms_final": 0.4}, "ballistic": {"pos_rms_final": 0.07},
+                      "floor": {"pos_rms_final": 1e-9},
+                      "rigid K=8 B=1": {"pos_rms_final": 0.3},
+                      "affine K=8 B=1": {"pos_rms_final": 0.01}}}
+    path = tmp_path / "fidelity_galaxy.json"
+    path.write_text(json.dumps(doc))
+    written = slodpy.figures.draw_all([str(path)], tmp_path / "out")
+    assert any(p.endswith("fidelity_galaxy.png") for p in written)
+    fig = slodpy.figures.fidelity_front(doc)
+    labels = [ln.get_label() for ln in fig.axes[0].lines]
+    assert "rigid motion" in labels and "affine motion" in labels
+    assert "ballistic baseline" in labels
+    assert any("floor baseline" in lab and "below the axis" in lab for lab in labels)
