@@ -9,7 +9,7 @@ import numpy as np
 from slodpy import _validate as V
 from slodpy._core import _kernels
 
-__all__ = ["ParticleSet", "Removal"]
+__all__ = ["morton_order", "ParticleSet", "Removal"]
 
 _NO_ROWS = np.zeros(0, dtype=np.int64)
 _NO_ROWS.setflags(write=False)
@@ -43,6 +43,45 @@ class Removal(NamedTuple):
     dead_pos: np.ndarray
     dead_vel: np.ndarray
     dead_mass: np.ndarray
+
+
+def morton_order(pos, bits: int = 10) -> np.ndarray:
+    """Rows of ``pos`` in Morton (Z-curve) order: a permutation that keeps near points near.
+
+    Storing particles in this order before they are clustered makes each
+    cluster's members lie close together in memory, so SLOD's member walks
+    (merges, splits, members' pass) stream through cache instead of missing on
+    every member (measured: the galaxy's maintenance at 1e6, 165 -> 11 ms a
+    step). The scenes store their initial particles this way.
+
+    Parameters
+    ----------
+    pos : array_like, shape (n, d)
+        Positions; d is 2 or 3.
+    bits : int, default 10
+        Bits per axis of the grid the curve runs on (1 to 21).
+
+    Returns
+    -------
+    ndarray of int64, shape (n,)
+        The permutation (stable for points in the same grid cell).
+    """
+    pos = V.as_points(pos, "pos")
+    bits = V.integer(bits, "bits", minimum=1)
+    if bits > 21:
+        raise ValueError(f"bits must be <= 21 (3 * bits must fit 64 bits), got {bits}")
+    n, d = pos.shape
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    lo = pos.min(axis=0)
+    span = pos.max(axis=0) - lo
+    span[span == 0] = 1.0
+    q = np.minimum((pos - lo) / span * (1 << bits), (1 << bits) - 1).astype(np.uint64)
+    code = np.zeros(n, dtype=np.uint64)
+    for b in range(bits):
+        for j in range(d):
+            code |= ((q[:, j] >> np.uint64(b)) & np.uint64(1)) << np.uint64(d * b + j)
+    return np.argsort(code, kind="stable").astype(np.int64)
 
 
 def _sorted_unique(rows):

@@ -17,7 +17,7 @@ from slodpy import _validate as V
 from slodpy.colliders import Cone, HeightField, Plane
 from slodpy.emitters import DiskEmitter, PointEmitter
 from slodpy.forces import Buoyancy, Drag, Gravity, Turbulence, Wind
-from slodpy.particles import ParticleSet
+from slodpy.particles import ParticleSet, morton_order
 from slodpy.simulation import Simulation
 
 __all__ = [
@@ -40,6 +40,13 @@ def terrain_heights(nx=65, ny=65, extent=(-8.0, 8.0, -8.0, 8.0), amplitude=0.25,
         kx, ky = rng.normal(scale=0.8, size=2)
         h += amplitude / 6 * np.sin(kx * xx + ky * yy + rng.uniform(0, 2 * np.pi))
     return h - h.min() - 0.3
+
+
+def _spatially(pos, *arrays):
+    """``pos`` and per-particle ``arrays`` in Morton order (see :func:`morton_order`), so a
+    cluster's members lie close together in memory."""
+    order = morton_order(pos)
+    return (pos[order],) + tuple(a[order] for a in arrays)
 
 
 def _ballistic_prefill(emitter, n, g, k, lifetime, ground):
@@ -128,7 +135,7 @@ def fountain(*, n=20_000, seed=0, dt=1 / 60, lifetime=2.5, speed=7.5, spread=10.
         else:
             def floor(pos):
                 return np.full(len(pos), -0.3)
-        particles.emit(*_ballistic_prefill(emitter, n, g, drag, life, floor))
+        particles.emit(*_spatially(*_ballistic_prefill(emitter, n, g, drag, life, floor)))
         emitter.reset()
     sim = Simulation(particles, forces=[Gravity(g), Drag(drag)], colliders=[ground],
                      emitters=[emitter], integrator="verlet", dt=dt)
@@ -225,7 +232,7 @@ def smoke(*, n=20_000, seed=0, dt=1 / 30, lifetime=6.0, turbulence=2.0, wind=(0.
         pos = pos + np.column_stack([0.8 * age, np.zeros(n), rise])
         pos += rng.normal(scale=0.15, size=pos.shape) * (1 + age)[:, None]
         pos[:, 2] = np.maximum(pos[:, 2], 0.0)
-        particles.emit(pos, vel, mass, np.maximum(life - age, 1e-3))
+        particles.emit(*_spatially(pos, vel, mass, np.maximum(life - age, 1e-3)))
         source.reset()
     floor = Plane((0, 0, 1), 0.0, restitution=0.0, friction=0.5)
     sim = Simulation(particles, forces=forces, colliders=[floor], emitters=[source],
@@ -271,7 +278,7 @@ def galaxy(*, n=20_000, seed=0, dt=0.01, collide=True, theta=0.7, softening=0.05
         mass = np.concatenate([m1, m2])
     else:
         pos, vel, mass = plummer_sphere(n, mass=1.0, a=1.0, seed=seed)
-    particles = ParticleSet(pos, vel, mass) if n else ParticleSet.empty(3)
+    particles = ParticleSet(*_spatially(pos, vel, mass)) if n else ParticleSet.empty(3)
     sim = Simulation(particles,
                      forces=[NBodyGravity(G=1.0, softening=softening, theta=theta,
                                           method=method, cluster_softening=cluster_softening)],
