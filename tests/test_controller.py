@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from slodpy.slod import SLODParams
-from slodpy.slod.controller import FrameRateController, response_metrics
+from slodpy.slod.controller import STAGES, FrameRateController, response_metrics
 from slodpy.slod.regions import Box, Region, RegionSet, full_detail
 
 
@@ -356,3 +356,122 @@ def test_smoke_scene_five_times_over_budget_is_held_within_ten_percent():
     assert np.all(np.abs(after - 1.0) <= 0.10)
     p = sim.particles
     sim.clusters.check(p.pos, p.vel, p.mass)
+
+
+# -- stages 3 and 4: secondary tests, then full-detail regions -----------------------------
+class SecondaryTestsPlant(PlantSim):
+    """A plant whose clusters are also limited by the secondary tests and a breadth cap.
+
+    Effective cluster size of a region: min(K, breadth_cap * B**3, test_cap(r, angle)),
+    test_cap = 4 * (angle / 15) * (0.8 / r): looser tests let larger clusters form
+    (continuous: bodies = n_r / k with k real, so a setting in the band exists).
+    """
+
+    def entities(self, n):
+        total = 0
+        for name, p in self.params().items():
+            k = min(p.max_cluster_size, self.breadth_cap * p.max_breadth ** 3)
+            cap = 4.0 * (p.relative_angle / 15.0) * (0.8 / p.velocity_ratio)
+            total += n * self.shares[name] / max(1.0, min(k, cap))
+        return total
+
+
+def _tests_plant(n, seed=0, noise=0.0, source=0.1):
+    bg = SLODParams(max_cluster_size=8, max_breadth=0.5, velocity_ratio=0.8,
+                    relative_angle=15.0)
+    rs = RegionSet(bg, [Region(Box([0.0, 0.0, 0.0], 1.0), full_detail(bg), "source")])
+    return SecondaryTestsPlant(rs, n, A, B, shares={"background": 1.0 - source, "source": source},
+                      breadth_cap=64.0, noise=noise, seed=seed), rs
+
+
+def _stage_run(n, steps=900, source=0.1, **kw):
+    sim, rs = _tests_plant(n, source=source, **kw)
+    ctrl = FrameRateController(TARGET_FPS, window=10, mode="proportional", detail_floor=8,
+                               bounds={"max_cluster_size": (1, 256),
+                                       "max_breadth": (0.5, 1.0)})
+    return sim, rs, ctrl, sim.run(ctrl, steps)
+
+
+def _coarsening_stages(ctrl):
+    return [h["stage"] for h in ctrl.history if h["direction"] > 0]
+
+
+def test_relaxes_the_tests_after_size_and_breadth_and_leaves_full_detail_alone():
+    # start: 2250 (background, tests cap 4) + 1000 (source) bodies = 34.5 ms against 20 ms.
+    # Size and breadth alone do nothing (the tests cap the clusters): the tests must be
+    # relaxed, and that is enough, so the full-detail source is never coarsened.
+    sim, rs, ctrl, stats = _stage_run(N)
+    m = response_metrics(frame_times(stats), 1.0 / TARGET_FPS, tol=0.10)
+    assert m["settling_step"] is not None and m["settling_step"] <= 400
+    # one relaxation level is a discrete step (here 22.7 -> 18.0 ms, past the band's lower
+    # edge), so the overshoot is that of one level, not of a proportional move
+    assert m["overshoot"] <= 0.12
+    assert abs(m["median_ratio"] - 1.0) <= 0.10 and m["p95_ratio"] <= 1.10
+    stages = _coarsening_stages(ctrl)
+    assert "tests" in stages and "detail" not in stages
+    first = stages.index("tests")
+    # the tests were relaxed only once size and breadth were at their bounds
+    assert ctrl.history[first]["settings"]["background"] == (256, 1.0)
+    assert rs.params_of("source").max_cluster_size == 1
+    bg = rs.background
+    assert 0.1 <= bg.velocity_ratio < 0.8 and 15.0 < bg.relative_angle <= 90.0
+
+
+def test_coarsens_full_detail_regions_last_down_to_the_floor_and_settles():
+    # a full-detail source of 30 % costs 30 ms alone, over the 20 ms budget: after the tests
+    # are at their loosest the source is coarsened (K = 2), then the rest refined back
+    sim, rs, ctrl, stats = _stage_run(N, source=0.3)
+    m = response_metrics(frame_times(stats), 1.0 / TARGET_FPS, tol=0.10)
+    assert m["settling_step"] is not None and m["settling_step"] <= 400
+    assert m["overshoot"] <= 0.10
+    assert abs(m["median_ratio"] - 1.0) <= 0.10 and m["p95_ratio"] <= 1.10
+    stages = _coarsening_stages(ctrl)
+    assert "detail" in stages
+    first_detail = stages.index("detail")
+    assert "tests" in stages[:first_detail]
+    up = [h for h in ctrl.history if h["direction"] > 0]
+    assert up[first_detail]["relax_level"] == ctrl.relax_levels  # tests at their loosest
+    assert 1 < rs.params_of("source").max_cluster_size <= 8
+    assert stats[-1]["ctrl_detail_level"] >= 1
+    assert [h for h in ctrl.history if h["step"] > 450] == []  # holds still once settled
+
+
+def test_refines_in_reverse_order_when_the_load_drops():
+    # 10 000 particles, then 2 000 from step 300: far too fast; the source's detail is
+    # given back first, then the tests, then the breadth
+    sim, rs, ctrl, stats = _stage_run(lambda step: N if step < 300 else N // 5, steps=1000,
+                                      source=0.3)
+    down = [h for h in ctrl.history if h["step"] >= 300 and h["direction"] < 0]
+    stages = [h["stage"] for h in down]
+    assert stages and stages[0] == "detail"
+    order = [STAGES.index(st) for st in stages]
+    assert order == sorted(order, reverse=True)  # never back to a later stage
+    assert rs.params_of("source").max_cluster_size == 1
+    assert rs.background.velocity_ratio == 0.8 and rs.background.relative_angle == 15.0
+
+
+def test_stages_are_deterministic_under_the_same_plant():
+    a = _stage_run(N, steps=400, noise=0.03, seed=3)[2].history
+    b = _stage_run(N, steps=400, noise=0.03, seed=3)[2].history
+    assert a == b and len(a) > 3
+
+
+def test_no_relaxation_and_no_detail_floor_by_request():
+    sim, rs = _tests_plant(N)
+    ctrl = FrameRateController(TARGET_FPS, window=10, mode="proportional", relax=False,
+                               bounds={"max_cluster_size": (1, 256),
+                                       "max_breadth": (0.5, 1.0)})
+    stats = sim.run(ctrl, 300)
+    assert rs.background.velocity_ratio == 0.8 and rs.background.relative_angle == 15.0
+    assert rs.params_of("source").max_cluster_size == 1
+    assert stats[-1]["ctrl_saturated"] == 1  # it says it cannot reach the budget
+
+
+@pytest.mark.parametrize("kwargs", [{"relax": {"speed": 0.1}}, {"relax": {"velocity_ratio": 0}},
+                                    {"relax": {"relative_angle": 200}}, {"relax_levels": 0},
+                                    {"detail_floor": 0}])
+def test_bad_relaxation_arguments(kwargs):
+    with pytest.raises(ValueError):
+        FrameRateController(30.0, **kwargs)
+    with pytest.raises(TypeError):
+        FrameRateController(30.0, relax=[0.1, 90])

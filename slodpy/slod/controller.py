@@ -47,9 +47,17 @@ import numpy as np
 
 from slodpy import _validate as V
 
-__all__ = ["FrameRateController", "response_metrics", "CONTROLLER_MODES"]
+__all__ = ["FrameRateController", "response_metrics", "CONTROLLER_MODES", "STAGES",
+           "DEFAULT_RELAX"]
 
 CONTROLLER_MODES = ("step", "proportional", "pi")
+
+#: The controller's stages in the order it coarsens (it refines in the reverse order);
+#: ``stats["ctrl_stage"]`` is the index of the stage of the last change.
+STAGES = ("size", "breadth", "tests", "detail")
+
+#: Loosest secondary tests the controller relaxes to by default (``relax=None``).
+DEFAULT_RELAX = {"velocity_ratio": 0.1, "relative_angle": 90.0}
 
 _BACKGROUND = "background"
 
@@ -65,6 +73,9 @@ class _Knob:
     b_lo: float
     b_hi: float
     u: float  # PI integrator state, log(max_cluster_size), continuous
+    vr0: float = 1.0  # secondary tests when first seen (the finest the controller goes back to)
+    ang0: float = 0.0
+    detail: bool = False  # a full-detail region (size 1 when first seen), coarsened last
     k_new: int | None = None  # proposal of the current decision
     b_new: float | None = None
     u_new: float | None = None
@@ -117,6 +128,33 @@ class FrameRateController:
         ``hysteresis / 2`` before the breadth is raised as well.
     max_backoff : int, default 8
         Largest multiple of ``window`` a decision may wait after reversals.
+    relax : dict, False or None
+        The loosest secondary tests the controller may relax to once size and
+        breadth are saturated (stage 3): ``{"velocity_ratio": lo,
+        "relative_angle": hi}`` (degrees), either key optional. None:
+        :data:`DEFAULT_RELAX` (0.1 and 90 degrees); False: never relax. A
+        region whose tests are already looser keeps them.
+    relax_levels : int, default 8
+        Steps from the region's own tests to the loosest: at level ``j`` of
+        ``L`` the speed ratio is ``r0 * (lo / r0) ** (j / L)`` and the angle
+        ``a0 + (hi - a0) * j / L``.
+    detail_floor : int, optional
+        Stage 4: once the tests are at their loosest, full-detail regions
+        (size 1 when first seen) may be coarsened to sizes 2, 4, 8, ... up to
+        this size. None (default): full-detail regions are never coarsened.
+
+    Notes
+    -----
+    Order of relaxation. Too slow: (1) the size grows; (2) the breadth grows
+    once the size is at its bound or stopped helping (``patience``); (3) once
+    every breadth is at its bound and the size is at its bound or stale, the
+    secondary tests are relaxed one level at a time (``relax``); (4) then the
+    full-detail regions are coarsened one doubling at a time down to
+    ``detail_floor``. Too fast: the reverse, (4) first, then (3), (2), (1).
+    A refinement of stage 3 or 4 is tried only if the finer setting was not
+    already measured too slow (the memory above). The stage of each change
+    is in ``history`` and in ``stats["ctrl_stage"]`` (an index of
+    :data:`STAGES`).
 
     Attributes
     ----------
@@ -131,7 +169,8 @@ class FrameRateController:
 
     def __init__(self, target_fps, window=10, mode="step", bounds=None, region_bounds=None,
                  hysteresis=0.05, region="all", holdoff=0, gain=1.0, kp=0.1, ki=0.7,
-                 breadth_factor=1.25, patience=3, max_backoff=8):
+                 breadth_factor=1.25, patience=3, max_backoff=8, relax=None, relax_levels=8,
+                 detail_floor=None):
         self.target_fps = V.positive(target_fps, "target_fps")
         self.target_frame_time = 1.0 / self.target_fps
         self.window = V.integer(window, "window", minimum=1)
@@ -149,6 +188,19 @@ class FrameRateController:
         self.patience = V.integer(patience, "patience", minimum=1)
         self.max_backoff = V.integer(max_backoff, "max_backoff", minimum=1)
         self._bounds = _check_bounds(bounds, "bounds")
+        self._relax_to = _check_relax(relax)
+        self.relax_levels = V.integer(relax_levels, "relax_levels", minimum=1)
+        if detail_floor is None:
+            self.detail_floor = None
+            self._detail_levels = 0
+        else:
+            self.detail_floor = V.integer(detail_floor, "detail_floor", minimum=1)
+            self._detail_levels = int(math.ceil(math.log2(self.detail_floor)))
+        self._relax = 0   # current level of the secondary tests (0: the regions' own)
+        self._detail = 0  # current level of the full-detail regions (size 2**level, capped)
+        self._relax_new = None
+        self._detail_new = None
+        self._stage = 0
         if region_bounds is None:
             region_bounds = {}
         if not isinstance(region_bounds, dict):
@@ -178,6 +230,7 @@ class FrameRateController:
         self._err_prev = 0.0
         self._seen: dict = {}  # settings -> (mean frame time, particles) last measured there
         self._n_now = None
+        self._params_now = {}
         self.n_changes = 0
         self.history: list[dict] = []
 
@@ -208,6 +261,7 @@ class FrameRateController:
                 self._since_change = 0
             for kn in self._knobs.values():
                 kn.clear()
+            self._relax_new = self._detail_new = None
         self._report(stats, changed, saturated)
 
     # -- state ------------------------------------------------------------------------
@@ -227,6 +281,7 @@ class FrameRateController:
 
     def _sync(self, settings):
         params = self._controlled(settings)
+        self._params_now = params
         for name in list(self._knobs):
             if name not in params:
                 del self._knobs[name]
@@ -245,10 +300,14 @@ class FrameRateController:
             bd.update(self._region_bounds[name])
         elif k == 1 and name != _BACKGROUND:
             bd["max_cluster_size"] = (1, 1)  # a full-detail region is left alone
+        detail = name not in self._region_bounds and k == 1 and name != _BACKGROUND
         k_lo, k_hi = bd.get("max_cluster_size", (1, 1024))
         b_lo, b_hi = bd.get("max_breadth", (b, 16.0 * b))
+        p = self._params_now.get(name)
         return _Knob(k=k, b=b, k_lo=int(k_lo), k_hi=int(k_hi), b_lo=float(b_lo),
-                     b_hi=float(b_hi), u=math.log(k))
+                     b_hi=float(b_hi), u=math.log(k),
+                     vr0=1.0 if p is None else float(p.velocity_ratio),
+                     ang0=0.0 if p is None else float(p.relative_angle), detail=detail)
 
     # -- decisions --------------------------------------------------------------------
     def _decide(self, mean, d):
@@ -257,12 +316,78 @@ class FrameRateController:
         h = self.hysteresis
         self._seen[self._key()] = (mean, self._n_now)
         if ratio > 1.0 + h:
+            if self._sizes_exhausted() and self._coarsen_further():
+                return +1, 0
             if not self._coarsen(ratio, d):
-                return 0, 1
+                return (+1, 0) if self._coarsen_further() else (0, 1)
             return +1, 0
         if ratio < 1.0 - h:
+            # the latest stage first; one whose finer setting was measured too slow is
+            # passed over for the stage before it
+            if self._refine_further():
+                return -1, 0
             return (-1, 0) if self._refine(ratio, mean, d) else (0, 0)
         return 0, 0
+
+    # -- stages 3 and 4: the secondary tests, then the full-detail regions ---------------
+    def _sizes_exhausted(self) -> bool:
+        """Breadths at their bounds and sizes at their bounds or no longer helping."""
+        knobs = [kn for kn in self._knobs.values() if not kn.detail]
+        if not knobs or any(kn.b < kn.b_hi for kn in knobs):
+            return False
+        return self._stale >= self.patience or all(kn.k >= kn.k_hi for kn in knobs)
+
+    def _can_relax(self) -> bool:
+        if self._relax_to is None or self._relax >= self.relax_levels:
+            return False
+        return any(self._tests_at(kn, self.relax_levels) != (kn.vr0, kn.ang0)
+                   for kn in self._knobs.values())
+
+    def _can_detail(self) -> bool:
+        return (self._detail < self._detail_levels
+                and any(kn.detail for kn in self._knobs.values()))
+
+    def _coarsen_further(self) -> bool:
+        if self._can_relax():
+            self._relax_new = self._relax + 1
+            self._stage = 2
+            return True
+        if self._can_detail():
+            self._detail_new = self._detail + 1
+            self._stage = 3
+            return True
+        return False
+
+    def _refine_further(self) -> bool:
+        """Undo a level of stage 4, else of stage 3, unless measured too slow there."""
+        upper = self.target_frame_time * (1.0 + self.hysteresis)
+        if self._detail > 0:
+            self._detail_new = self._detail - 1
+            if not self._known_too_slow(upper):
+                self._stage = 3
+                return True
+            self._detail_new = None
+        if self._relax > 0:
+            self._relax_new = self._relax - 1
+            if not self._known_too_slow(upper):
+                self._stage = 2
+                return True
+            self._relax_new = None
+        return False
+
+    def _tests_at(self, kn, level):
+        """(velocity_ratio, relative_angle) of a knob at a relaxation level."""
+        if self._relax_to is None or level == 0:
+            return kn.vr0, kn.ang0
+        f = level / self.relax_levels
+        vr_lo = self._relax_to.get("velocity_ratio", kn.vr0)
+        ang_hi = self._relax_to.get("relative_angle", kn.ang0)
+        vr = kn.vr0 * (vr_lo / kn.vr0) ** f if vr_lo < kn.vr0 else kn.vr0
+        ang = kn.ang0 + (ang_hi - kn.ang0) * f if ang_hi > kn.ang0 else kn.ang0
+        return vr, min(ang, 180.0)
+
+    def _detail_size(self, level):
+        return 1 if level == 0 else min(2 ** level, self.detail_floor)
 
     def _size_steps(self, knob, ratio):
         """Candidate new sizes in the direction of ``ratio``, preferred first."""
@@ -295,6 +420,7 @@ class FrameRateController:
                     moved = True
             self._stale = 0
         self._last_change_was_size = bool(size_ok) and not use_breadth
+        self._stage = 0 if self._last_change_was_size else 1
         if self.mode == "pi":
             self._err_prev = math.log(ratio)
         return moved
@@ -321,6 +447,7 @@ class FrameRateController:
                             kn.b_new = None
                         continue
                     self._last_change_was_size = False
+                    self._stage = 1
                     return True
             return False
         fine = [kn for kn in knobs if kn.k > kn.k_lo]
@@ -344,6 +471,7 @@ class FrameRateController:
                         break
                     continue
                 self._last_change_was_size = True
+                self._stage = 0
                 if self.mode == "pi":
                     self._err_prev = math.log(ratio)
                 return True
@@ -352,12 +480,19 @@ class FrameRateController:
         return False
 
     def _key(self, proposed=False):
+        relax, detail = self._relax, self._detail
+        if proposed:
+            relax = relax if self._relax_new is None else self._relax_new
+            detail = detail if self._detail_new is None else self._detail_new
+
         def pick(kn):
             if not proposed:
                 return (kn.k, kn.b)
-            return (kn.k if kn.k_new is None else int(kn.k_new),
-                    kn.b if kn.b_new is None else float(kn.b_new))
-        return tuple((n, *pick(kn)) for n, kn in self._knobs.items())
+            k = kn.k if kn.k_new is None else int(kn.k_new)
+            if kn.detail and detail != self._detail:
+                k = self._detail_size(detail)
+            return (k, kn.b if kn.b_new is None else float(kn.b_new))
+        return (relax, detail, *((n, *pick(kn)) for n, kn in self._knobs.items()))
 
     def _known_too_slow(self, upper) -> bool:
         """Was the proposed setting measured too slow (for about as many particles)?
@@ -366,35 +501,45 @@ class FrameRateController:
         once the size limit reaches 8), so the 1/K prediction can be far off;
         a measurement beats it.
         """
-        seen = self._seen.get(self._key(proposed=True))
-        if seen is None:
-            return False
-        mean, n_then = seen
-        scale = 1.0
-        if n_then and self._n_now:
-            scale = self._n_now / n_then
-        return mean * scale > upper
+        proposed = self._key(proposed=True)
+        for key, (mean, n_then) in self._seen.items():
+            # a setting at least as coarse everywhere is at least as fast (cost is monotone)
+            if not _at_least_as_coarse(key, proposed):
+                continue
+            scale = 1.0
+            if n_then and self._n_now:
+                scale = self._n_now / n_then
+            if mean * scale > upper:
+                return True
+        return False
 
     def _apply(self, sim, settings) -> bool:
         """Apply the knobs' proposals to ``sim.slod``; return whether anything changed."""
+        relax = self._relax if self._relax_new is None else self._relax_new
+        detail = self._detail if self._detail_new is None else self._detail_new
         changes = {}
         for name, kn in self._knobs.items():
             if kn.u_new is not None:
                 kn.u = kn.u_new
             k_new = kn.k if kn.k_new is None else int(kn.k_new)
+            if kn.detail and detail != self._detail:
+                k_new = self._detail_size(detail)
             b_new = kn.b if kn.b_new is None else float(kn.b_new)
-            if k_new != kn.k or b_new != kn.b:
+            vr, ang = self._tests_at(kn, relax)
+            p = self._params_now[name]
+            if (k_new != kn.k or b_new != kn.b or vr != p.velocity_ratio
+                    or ang != p.relative_angle):
                 kn.k, kn.b = k_new, b_new
-                changes[name] = (kn.k, kn.b)
+                changes[name] = dataclasses.replace(p, max_cluster_size=k_new, max_breadth=b_new,
+                                                    velocity_ratio=vr, relative_angle=ang)
+        self._relax, self._detail = relax, detail
         if not changes:
             return False
         if not hasattr(settings, "params_table"):
-            k, b = changes[_BACKGROUND]
-            sim.slod = dataclasses.replace(settings, max_cluster_size=k, max_breadth=b)
+            sim.slod = changes[_BACKGROUND]
             return True
-        for name, (k, b) in changes.items():
-            p = settings.params_of(name)
-            settings.set_params(name, dataclasses.replace(p, max_cluster_size=k, max_breadth=b))
+        for name, p in changes.items():
+            settings.set_params(name, p)
         sim.slod = settings  # same object, new version: the layer re-checks its limits
         return True
 
@@ -416,6 +561,8 @@ class FrameRateController:
         self.n_changes += 1
         self.history.append({
             "step": step, "direction": direction, "mean_frame_time": mean,
+            "stage": STAGES[self._stage], "relax_level": self._relax,
+            "detail_level": self._detail,
             "settings": {n: (kn.k, kn.b) for n, kn in self._knobs.items()},
         })
 
@@ -428,6 +575,12 @@ class FrameRateController:
         stats["ctrl_max_breadth"] = first.b
         stats["ctrl_changed"] = changed
         stats["ctrl_saturated"] = saturated
+        stats["ctrl_stage"] = self._stage
+        stats["ctrl_relax_level"] = self._relax
+        stats["ctrl_detail_level"] = self._detail
+        vr, ang = self._tests_at(first, self._relax)
+        stats["ctrl_velocity_ratio"] = vr
+        stats["ctrl_relative_angle"] = ang
         if len(self._knobs) > 1 or next(iter(self._knobs)) != _BACKGROUND:
             for name, kn in self._knobs.items():
                 stats[f"ctrl_max_cluster_size.{name}"] = kn.k
@@ -467,6 +620,38 @@ def _check_bounds(bounds, name):
         if lo > hi:
             raise ValueError(f"{name}['max_breadth'] must have lo <= hi, got ({lo}, {hi})")
         out["max_breadth"] = (lo, hi)
+    return out
+
+
+def _at_least_as_coarse(a, b) -> bool:
+    """Is setting key ``a`` at least as coarse as ``b`` in every level, size and breadth?"""
+    if len(a) != len(b) or a[0] < b[0] or a[1] < b[1]:
+        return False
+    for (na, ka, ba), (nb, kb, bb) in zip(a[2:], b[2:], strict=True):
+        if na != nb or ka < kb or ba < bb:
+            return False
+    return True
+
+
+def _check_relax(relax):
+    if relax is False:
+        return None
+    if relax is None:
+        return dict(DEFAULT_RELAX)
+    if not isinstance(relax, dict):
+        raise TypeError("relax must be None, False or a dict with keys 'velocity_ratio', "
+                        "'relative_angle'")
+    unknown = set(relax) - {"velocity_ratio", "relative_angle"}
+    if unknown:
+        raise ValueError(f"relax has unknown keys {sorted(unknown)}; "
+                         "use 'velocity_ratio' and 'relative_angle'")
+    out = {}
+    if "velocity_ratio" in relax:
+        out["velocity_ratio"] = V.in_range(relax["velocity_ratio"], "relax['velocity_ratio']",
+                                           0.0, 1.0, lo_open=True)
+    if "relative_angle" in relax:
+        out["relative_angle"] = V.in_range(relax["relative_angle"], "relax['relative_angle']",
+                                           0.0, 180.0)
     return out
 
 
