@@ -97,7 +97,10 @@ def _build_parser():
 
 
 def _add_slod_args(p):
-    p.add_argument("--slod", action="store_true", help="simulate with SLOD (scene's own regions)")
+    p.add_argument("--slod", nargs="?", const=True, default=False,
+                   type=lambda v: v if v == "auto" else _bad_slod(v),
+                   help="simulate with SLOD (scene's own regions); '--slod auto': only where "
+                        "measured costs say it pays")
     p.add_argument("--max-cluster-size", type=_positive_int("--max-cluster-size"), default=None,
                    metavar="K")
     p.add_argument("--max-breadth", type=_positive_float("--max-breadth"), default=None,
@@ -107,6 +110,10 @@ def _add_slod_args(p):
                    help="degrees")
     p.add_argument("--target-fps", type=_positive_float("--target-fps"), default=None,
                    metavar="F", help="hold this frame rate by coarsening/refining")
+
+
+def _bad_slod(value):
+    raise argparse.ArgumentTypeError(f"--slod takes no value or 'auto', got {value!r}")
 
 
 def _info() -> int:
@@ -160,6 +167,9 @@ def _run(args) -> int:
         if rec is not None:
             rec.close()
     _summary(args.scene, sim, stats, args.log)
+    if sim.auto is not None:
+        for line in sim.auto.summary():
+            print(f"auto: {line}")
     return 0
 
 

@@ -27,6 +27,7 @@ py.install_sources(
 py.install_sources(
   [
     'slod/__init__.py',
+    'slod/auto.py',
     'slod/controller.py',
     'slod/index.py',
     'slod/layer.py',

@@ -324,8 +324,11 @@ def configure_slod(sim, *, enabled=False, max_cluster_size=None, max_breadth=Non
     ----------
     sim : Simulation
         A scene from :func:`build`.
-    enabled : bool
-        Use SLOD. The other arguments need it.
+    enabled : bool or "auto"
+        Use SLOD. The other arguments need it. ``"auto"``: an
+        :class:`slodpy.slod.auto.AutoSLOD` with the scene's regions runs SLOD
+        only where the measured costs say it pays (``sim.auto``; the
+        controller, if any, acts only on its SLOD steps).
     max_cluster_size, max_breadth, velocity_ratio, relative_angle : optional
         Override the scene's SLOD parameters.
     target_fps : float, optional
@@ -349,10 +352,19 @@ def configure_slod(sim, *, enabled=False, max_cluster_size=None, max_breadth=Non
     settings = _SLOD_DEFAULTS[meta["scene"]](meta)
     if given:
         settings.set_params(BACKGROUND, dataclasses.replace(settings.background, **given))
-    sim.slod = settings
-    if fps is not None:
-        sim.add_hook(FrameRateController(fps, mode="proportional"))
-    meta["slod"] = True
+    ctrl = None if fps is None else FrameRateController(fps, mode="proportional",
+                                                         **_CONTROLLER_DEFAULTS.get(
+                                                             meta["scene"], {}))
+    if enabled == "auto":
+        from slodpy.slod.auto import AutoSLOD
+
+        sim.auto = AutoSLOD(settings, controller=ctrl)
+        sim._hooks.insert(0, sim.auto)  # before any recorder: it switches sim.slod
+    else:
+        sim.slod = settings
+        if ctrl is not None:
+            sim.add_hook(ctrl)
+    meta["slod"] = "auto" if enabled == "auto" else True
     meta["target_fps"] = fps
     return sim
 
@@ -412,7 +424,10 @@ def _streams_regions(meta):
 def _smoke_regions(meta):
     from slodpy.slod import Box, Region, RegionSet, SLODParams
 
-    rs = RegionSet(SLODParams(32, 0.4, velocity_ratio=0.8, relative_angle=15.0,
+    # puffs of one eddy move together but not in step: tests of 0.3 / 60 degrees let
+    # clusters of hundreds form (the tighter 0.8 / 15 kept a cluster per 2-4 particles,
+    # slower than full detail); the fidelity tables (docs/benchmarks.md) measured these
+    rs = RegionSet(SLODParams(512, 1.0, velocity_ratio=0.3, relative_angle=60.0,
                               rest_speed=0.1))
     rs.add(Region(Box((0.0, 0.0, 0.4), (1.0, 1.0, 0.5)), SLODParams(1, 0.4), "source"))
     return rs
@@ -431,6 +446,14 @@ def _galaxy_regions(meta):
     return RegionSet(SLODParams(512, 1.0, velocity_ratio=0.01, relative_angle=180.0,
                                 mass_ratio=float("inf")))
 
+
+#: Frame-rate controller options per scene (bounds of the relaxation, detail floor).
+_CONTROLLER_DEFAULTS = {
+    # the source is full detail so new puffs spread before they are clustered; under a
+    # tight budget the controller may coarsen it to pairs and fours, not further
+    "smoke": {"detail_floor": 4},
+    "galaxy": {"bounds": {"max_breadth": (1.0, 3.0), "max_cluster_size": (1, 4096)}},
+}
 
 _SLOD_DEFAULTS = {
     "fountain": _fountain_regions,

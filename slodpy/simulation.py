@@ -79,8 +79,12 @@ class Simulation:
         Returns seconds (``time.perf_counter`` by default). If it has an
         ``account(n_entities, n_particles)`` method (:class:`CostModelClock`)
         that is called once per step before the closing reading.
-    slod : SLODParams or RegionSet, optional
+    slod : SLODParams, RegionSet, "auto" or AutoSLOD, optional
         Switch on Simulation Level of Detail (see :mod:`slodpy.slod`).
+        ``"auto"``: SLOD only where measured costs say it pays, full detail
+        elsewhere (:class:`slodpy.slod.auto.AutoSLOD` with its default
+        settings, registered as the first hook and kept as ``sim.auto``); pass
+        an ``AutoSLOD(settings)`` to give it the settings to try.
     workers : int, optional
         Threads for the compiled kernels.
 
@@ -124,7 +128,15 @@ class Simulation:
         self._hooks = []
         self._version = 0  # changes whenever the set of bodies changes
         self._slod = None
-        if slod is not None:
+        self.auto = None
+        if isinstance(slod, str) or hasattr(slod, "decisions"):
+            from slodpy.slod.auto import AutoSLOD
+
+            if isinstance(slod, str) and slod != "auto":
+                raise ValueError(f"slod must be SLODParams, a RegionSet or 'auto', got {slod!r}")
+            self.auto = AutoSLOD() if isinstance(slod, str) else slod
+            self.add_hook(self.auto)  # it starts with a full-detail probe
+        elif slod is not None:
             self.slod = slod
 
     # -- configuration -------------------------------------------------------

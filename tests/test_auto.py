@@ -1,0 +1,111 @@
+"""slod="auto": SLOD where the measured costs say it pays, full detail elsewhere."""
+
+import numpy as np
+import pytest
+
+from slodpy.particles import ParticleSet
+from slodpy.simulation import Simulation
+from slodpy.slod import Box, Region, RegionSet, SLODParams
+from slodpy.slod.auto import AutoSLOD, default_settings
+
+
+class SLODCostClock:
+    """A deterministic clock: the engine costs ``a`` per body; SLOD adds ``b`` per particle.
+
+    At full detail the bodies are the particles (``n_entities == n_particles``) and there is
+    no bookkeeping; under SLOD every step pays ``b`` per particle on top of ``a`` per body.
+    """
+
+    def __init__(self, a, b):
+        self.a, self.b = a, b
+        self.now = 0.0
+
+    def __call__(self):
+        return self.now
+
+    def account(self, n_entities, n_particles):
+        slod = n_entities < n_particles
+        self.now += self.a * n_entities + (self.b * n_particles if slod else 0.0)
+
+
+def _blob(n=2000, seed=0):
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(0.0, 1.0, (n, 3))
+    vel = np.tile([0.5, 0.0, 0.0], (n, 1)) + 1e-3 * rng.standard_normal((n, 3))
+    return ParticleSet(pos, vel)
+
+
+def _run(clock, settings, steps=120, **kw):
+    auto = AutoSLOD(settings, probe=4, recheck=40, **kw)
+    sim = Simulation(_blob(), dt=0.01, clock=clock, slod=auto)
+    stats = sim.run(steps, progress=False)
+    return sim, auto, stats
+
+
+def test_declines_slod_where_bookkeeping_costs_more_than_the_engine_saves():
+    # engine 1 us per body, SLOD bookkeeping 2 us per particle: SLOD can never pay
+    clock = SLODCostClock(1e-6, 2e-6)
+    sim, auto, stats = _run(clock, SLODParams(64, 0.5))
+    assert sim.slod is None and not auto.slod_on
+    full = [d for d in auto.decisions if d["choice"] == "full"]
+    assert full and "pays" in full[0]["reason"]
+    assert full[0]["full_s_per_particle"] == pytest.approx(1e-6)
+    wall = np.array([s["wall_time"] for s in stats])
+    n = sim.particles.n
+    # never slower than full detail outside the probes, and the probes are rare
+    on = np.array([s["auto_slod"] for s in stats])
+    assert np.all(wall[on == 0] == pytest.approx(1e-6 * n))
+    assert on.mean() <= 0.25
+    assert np.median(wall[len(wall) // 2:]) <= 1.1 * 1e-6 * n
+    # a declined decision doubles the time to the next probe
+    probes = np.flatnonzero(np.diff(np.concatenate(([0], on))) == 1)
+    assert len(probes) >= 2 and np.all(np.diff(probes) >= 40)
+
+
+def test_takes_slod_where_it_pays_and_logs_why():
+    clock = SLODCostClock(1e-6, 1e-8)
+    sim, auto, stats = _run(clock, SLODParams(64, 0.5))
+    assert auto.slod_on and sim.slod is not None
+    last = auto.decisions[-1]
+    assert last["choice"] == "slod" and "clusters" in last["reason"]
+    late = np.array([s["wall_time"] for s in stats[-20:] if s["auto_probe"] == 0])
+    assert np.median(late) < 0.5 * 1e-6 * sim.particles.n
+
+
+def test_a_region_where_clusters_cannot_form_runs_at_full_detail():
+    # the region "sparse" holds particles farther apart than its breadth: its clusters are
+    # singletons, so SLOD's bookkeeping there is pure loss; the background pays
+    rng = np.random.default_rng(2)
+    dense = rng.uniform(0.0, 1.0, (2000, 3))
+    sparse = rng.uniform(0.0, 1.0, (400, 3)) * 20.0 + [30.0, 0.0, 0.0]
+    pos = np.vstack([dense, sparse])
+    vel = np.tile([0.5, 0.0, 0.0], (len(pos), 1))
+    rs = RegionSet(SLODParams(64, 0.5), [
+        Region(Box([40.0, 10.0, 10.0], [15.0, 15.0, 15.0]), SLODParams(64, 0.01), "sparse")])
+    auto = AutoSLOD(rs, probe=4, recheck=40)
+    sim = Simulation(ParticleSet(pos, vel), dt=0.01, clock=SLODCostClock(1e-6, 1e-7),
+                     slod=auto)
+    sim.run(30, progress=False)
+    by_region = {d["region"]: d for d in auto.decisions}
+    assert by_region["background"]["choice"] == "slod"
+    assert by_region["sparse"]["choice"] == "full"
+    assert "does not pay" in by_region["sparse"]["reason"]
+    assert rs.params_of("sparse").max_cluster_size == 1
+    assert any("sparse: full" in line for line in auto.summary())
+
+
+def test_slod_auto_string_and_default_settings():
+    sim = Simulation(_blob(), dt=0.01, clock=SLODCostClock(1e-6, 1e-8), slod="auto")
+    assert sim.auto is not None and sim.slod is None  # it starts with a full-detail probe
+    sim.run(12, progress=False)
+    assert sim.slod is not None
+    p = default_settings(_blob())
+    assert p.max_cluster_size == 64 and 0.0 < p.max_breadth < 0.1
+    with pytest.raises(ValueError, match="auto"):
+        Simulation(_blob(), slod="fast")
+    with pytest.raises(ValueError):
+        AutoSLOD(probe=1)
+    with pytest.raises(ValueError):
+        AutoSLOD(margin=1.5)
+    with pytest.raises(TypeError):
+        AutoSLOD(controller=3)
