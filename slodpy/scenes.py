@@ -237,7 +237,7 @@ def smoke(*, n=20_000, seed=0, dt=1 / 30, lifetime=6.0, turbulence=2.0, wind=(0.
 
 
 def galaxy(*, n=20_000, seed=0, dt=0.01, collide=True, theta=0.7, softening=0.05,
-           method="auto", cluster_softening=0.5):
+           method="auto", cluster_softening=0.5, workers=None):
     """A galaxy: one Plummer sphere in equilibrium, or two colliding ones (N-body units).
 
     Parameters
@@ -257,6 +257,12 @@ def galaxy(*, n=20_000, seed=0, dt=0.01, collide=True, theta=0.7, softening=0.05
         Under SLOD a cluster is softened by this fraction of its half breadth
         (:class:`slodpy.NBodyGravity`), so it pulls as an extended mass; no
         effect at full detail. None: clusters are point masses.
+    workers : int, optional
+        Threads of the gravity kernel and the engine (all by default). The
+        gravity kernel has no threading grain: on a shared machine whose other
+        core is busy, each parallel region of a step on a few hundred cluster
+        bodies waits for it (measured 45 ms instead of 1.2 ms, docs/benchmarks.md),
+        so runs that compare SLOD with full detail there use one thread.
     """
     from slodpy.nbody import NBodyGravity, plummer_sphere
 
@@ -274,8 +280,9 @@ def galaxy(*, n=20_000, seed=0, dt=0.01, collide=True, theta=0.7, softening=0.05
     particles = ParticleSet(pos, vel, mass) if n else ParticleSet.empty(3)
     sim = Simulation(particles,
                      forces=[NBodyGravity(G=1.0, softening=softening, theta=theta,
-                                          method=method, cluster_softening=cluster_softening)],
-                     integrator="verlet", dt=dt)
+                                          method=method, cluster_softening=cluster_softening,
+                                          workers=workers)],
+                     integrator="verlet", dt=dt, workers=workers)
     sim.meta = {"scene": "galaxy", "steps": 200, "seed": seed, "n": n, "dt": dt,
                 "collide": bool(collide), "theta": theta, "softening": softening,
                 "method": method, "cluster_softening": cluster_softening}
@@ -441,9 +448,10 @@ def _galaxy_regions(meta):
     # and breadth alone, and their internal motion is frozen while clustered;
     # the speed-against-error tables measure what that costs. No mass bins
     # (every star weighs the same).
-    # K = 512, B = 1: about 1.7e4 clusters for 1e6 stars, 30x faster than full
-    # detail (docs/benchmarks.md)
-    return RegionSet(SLODParams(512, 1.0, velocity_ratio=0.01, relative_angle=180.0,
+    # K = 2048, B = 2 (affine motion): at 3e4 stars a position error of a third of the
+    # ballistic baseline's and about 1e3 bodies (docs/benchmarks.md, "Controller"); the
+    # frame-rate controller refines it down to a breadth of 0.5 when the budget allows
+    return RegionSet(SLODParams(2048, 2.0, velocity_ratio=0.01, relative_angle=180.0,
                                 mass_ratio=float("inf")))
 
 
@@ -452,7 +460,7 @@ _CONTROLLER_DEFAULTS = {
     # the source is full detail so new puffs spread before they are clustered; under a
     # tight budget the controller may coarsen it to pairs and fours, not further
     "smoke": {"detail_floor": 4},
-    "galaxy": {"bounds": {"max_breadth": (1.0, 3.0), "max_cluster_size": (1, 4096)}},
+    "galaxy": {"bounds": {"max_breadth": (0.5, 3.0), "max_cluster_size": (1, 4096)}},
 }
 
 _SLOD_DEFAULTS = {
