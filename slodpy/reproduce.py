@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import time
 
@@ -299,6 +300,26 @@ def reproduce(out="slodpy-reproduce", *, quick=False, progress=None) -> dict:
     return notes
 
 
+_NEVER_SETTLED = ("never (its frame time did not stay within 10 % of the target to the end "
+                  "of the run)")
+
+
+def _settled(step):
+    """A settling step in words: None means the run ended before it settled."""
+    return _NEVER_SETTLED if step is None else str(step)
+
+
+def _num(x, spec, why):
+    """``x`` formatted, or ``why`` in words when it is missing or not finite."""
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return why
+    return format(x, spec)
+
+
+_NO_LANDING = "none: no drop landed on this side in one of the runs"
+_NO_MATCH = "none: no particle on this side in both runs"
+
+
 def _write_report(out, notes, paths, quick):
     f = notes.get("fountain", {})
     s = notes.get("smoke", {})
@@ -315,30 +336,35 @@ def _write_report(out, notes, paths, quick):
         f"| SLOD + controller, target {f.get('ctrl_target_ms', float('nan')):.2f} ms | "
         f"median {f.get('ctrl_median_ratio', float('nan')):.2f}x target, p95 "
         f"{f.get('ctrl_p95_ratio', float('nan')):.2f}x; settled at step "
-        f"{f.get('ctrl_settling_step')}, overshoot {f.get('ctrl_overshoot', float('nan')):.2f} |",
+        f"{_settled(f.get('ctrl_settling_step'))}, overshoot "
+        f"{f.get('ctrl_overshoot', float('nan')):.2f} |",
         "",
         "## Two streams on two cones: a fine and a coarse region", "",
         "Error against full detail at the end, particles matched by id, on each cone's "
         "side: a coarse region makes whole clusters bounce as one body.", "",
         "| cone | position RMS (m) | landing W1 along x (m) | landing W1 along y (m) |",
         "| --- | --- | --- | --- |",
-        *[f"| {side} | {notes.get('streams', {}).get(side, {}).get('pos_rms', float('nan')):.3f} | "
-          f"{notes.get('streams', {}).get(side, {}).get('landing_w1_x', float('nan')):.3f} | "
-          f"{notes.get('streams', {}).get(side, {}).get('landing_w1_y', float('nan')):.3f} |"
+        *[f"| {side} | "
+          f"{_num(notes.get('streams', {}).get(side, {}).get('pos_rms'), '.3f', _NO_MATCH)} | "
+          f"{_num(notes.get('streams', {}).get(side, {}).get('landing_w1_x'), '.3f', _NO_LANDING)}"
+          f" | "
+          f"{_num(notes.get('streams', {}).get(side, {}).get('landing_w1_y'), '.3f', _NO_LANDING)}"
+          f" |"
           for side in ("fine", "coarse")], "",
         "## Smoke at a budget of 1/5 of full detail", "",
         f"Full detail {s.get('full_ms', float('nan')):.2f} ms per step; target "
         f"{s.get('target_ms', float('nan')):.2f} ms; the controller's median frame time is "
         f"{s.get('ctrl_median_ratio', float('nan')):.2f}x the target, p95 "
         f"{s.get('ctrl_p95_ratio', float('nan')):.2f}x (settled at step "
-        f"{s.get('ctrl_settling_step')}, overshoot {s.get('ctrl_overshoot', float('nan')):.2f}), "
+        f"{_settled(s.get('ctrl_settling_step'))}, overshoot "
+        f"{s.get('ctrl_overshoot', float('nan')):.2f}), "
         f"with {s.get('ctrl_entities')} bodies for {s.get('particles')} particles.", "",
         "## Galaxy", "",
         f"{g.get('n')} stars: full detail {g.get('full_ms', float('nan')):.1f} ms per step, "
         f"SLOD {g.get('slod_ms', float('nan')):.1f} ms with {g.get('clusters')} clusters.", "",
         f"With the controller holding 1/10 of full detail's frame time "
         f"({g.get('ctrl_target_ms', float('nan')):.1f} ms) for {g.get('ctrl_steps')} steps: "
-        f"settled at step {g.get('ctrl_settling_step')}, overshoot "
+        f"settled at step {_settled(g.get('ctrl_settling_step'))}, overshoot "
         f"{g.get('ctrl_overshoot', float('nan')):.2f}; over the second half the median frame "
         f"time is "
         f"{g.get('ctrl_median_ratio', float('nan')):.2f}x the target and p95 "

@@ -27,3 +27,13 @@ def test_demo_report_has_every_section_and_no_unexplained_nan(tmp_path, monkeypa
     assert {r["scene"] for r in data["auto"]} == {"fountain", "smoke"}
     assert all(r["decisions"] for r in data["auto"])
     assert os.path.exists(out / "figures" / "galaxy_growth.png")
+
+
+def test_reproduce_explains_missing_values_in_words():
+    from slodpy.reproduce import _num, _settled
+
+    assert _settled(12) == "12"
+    assert "never" in _settled(None) and "None" not in _settled(None)
+    assert _num(float("nan"), ".3f", "none: no drop landed") == "none: no drop landed"
+    assert _num(None, ".3f", "why") == "why"
+    assert _num(0.25, ".2f", "why") == "0.25"
