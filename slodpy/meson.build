@@ -29,6 +29,7 @@ py.install_sources(
     'slod/__init__.py',
     'slod/auto.py',
     'slod/controller.py',
+    'slod/error_budget.py',
     'slod/index.py',
     'slod/layer.py',
     'slod/params.py',
