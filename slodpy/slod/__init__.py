@@ -7,7 +7,9 @@ cluster; :class:`SLODLayer` is the step that :class:`slodpy.Simulation`
 runs when ``slod=`` is given. See ``docs/slod.md``.
 """
 
+from slodpy.slod.auto import AutoSLOD
 from slodpy.slod.controller import FrameRateController, response_metrics
+from slodpy.slod.error_budget import ErrorBudgetController
 from slodpy.slod.index import Cell, ClusterIndex
 from slodpy.slod.layer import SLODLayer
 from slodpy.slod.params import SLODParams
@@ -23,11 +25,13 @@ from slodpy.slod.regions import (
 )
 
 __all__ = [
+    "AutoSLOD",
     "BACKGROUND",
     "LOG_COLUMNS",
     "Box",
     "Cell",
     "ClusterIndex",
+    "ErrorBudgetController",
     "FrameRateController",
     "Region",
     "RegionSet",

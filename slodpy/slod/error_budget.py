@@ -156,6 +156,11 @@ class ErrorBudgetController:
         The map from residual (m/s^2) to the metric: a gain (``gain *
         residual``) or the dict :func:`calibrate` returns (``gain * residual **
         exponent``).
+    safety : float, optional
+        The estimate is held under ``max_error / safety``, >= 1: the
+        calibration's ``spread`` when ``calibration`` is the dict of
+        :func:`calibrate` (its runs' measured errors were within that factor
+        of the fit), else 1.
     window : int, default 10
         Steps between decisions; the estimate is the mean over them.
     sample_every : int, default 2
@@ -187,7 +192,7 @@ class ErrorBudgetController:
 
     def __init__(self, max_error, metric="residual", calibration=None, *, window=10,
                  sample_every=2, n_sample=256, factor=2.0 ** (1.0 / 3.0), margin=0.3,
-                 bounds=None, memory=200, frame_rate=None, seed=0):
+                 bounds=None, memory=200, frame_rate=None, seed=0, safety=None):
         self.max_error = V.positive(max_error, "max_error")
         if not isinstance(metric, str):
             raise TypeError(f"metric must be a string, got {type(metric).__name__}")
@@ -205,6 +210,12 @@ class ErrorBudgetController:
             self.calibration = 1.0 if calibration is None else V.positive(calibration,
                                                                           "calibration")
             self.exponent = 1.0
+        if safety is None:
+            safety = calibration.get("spread", 1.0) if isinstance(calibration, dict) else 1.0
+        self.safety = V.real(safety, "safety")
+        if not self.safety >= 1.0:
+            raise ValueError(f"safety must be >= 1, got {self.safety!r}")
+        self._bound = self.max_error / self.safety
         self.window = V.integer(window, "window", minimum=1)
         self.sample_every = V.integer(sample_every, "sample_every", minimum=1)
         self.n_sample = V.integer(n_sample, "n_sample", minimum=1)
@@ -258,7 +269,7 @@ class ErrorBudgetController:
             r = linearisation_residual(sim, n_sample=self.n_sample, seed=self.seed)
             self._samples.append(self.calibration * r["residual"] ** self.exponent)
         estimate = float(np.mean(self._samples)) if self._samples else math.nan
-        over = bool(self._samples) and estimate > self.max_error
+        over = bool(self._samples) and estimate > self._bound
         if self.frame_rate is not None:
             self.in_charge = "error" if over else "frame rate"
             if not over:
@@ -284,11 +295,11 @@ class ErrorBudgetController:
     def _decide(self, sim, step, estimate, p):
         d = sim.particles.d
         key = (p.max_cluster_size, p.max_breadth)
-        if estimate > self.max_error:
+        if estimate > self._bound:
             self._over[key] = step
             k, b = self._level(p, -1, d)
             direction = -1
-        elif self.frame_rate is None and estimate < (1.0 - self.margin) * self.max_error:
+        elif self.frame_rate is None and estimate < (1.0 - self.margin) * self._bound:
             k, b = self._level(p, +1, d)
             seen = self._over.get((k, b))
             if seen is not None and step - seen <= self.memory:
