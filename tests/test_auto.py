@@ -109,3 +109,21 @@ def test_slod_auto_string_and_default_settings():
         AutoSLOD(margin=1.5)
     with pytest.raises(TypeError):
         AutoSLOD(controller=3)
+
+
+def test_cli_slod_auto_reports_its_decisions(capsys):
+    from slodpy.cli import main
+
+    code = main(["run", "fountain", "--n", "2000", "--steps", "30", "--slod", "auto",
+                 "--no-progress"])
+    out = capsys.readouterr().out
+    assert code == 0
+    assert "auto: background:" in out and "ns/" in out
+
+
+def test_cli_slod_rejects_other_values(capsys):
+    from slodpy.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["run", "fountain", "--n", "100", "--slod", "fast"])
+    assert "auto" in capsys.readouterr().err

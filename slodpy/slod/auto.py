@@ -251,16 +251,18 @@ class AutoSLOD:
             self._go_full(sim, step, None, None)
             return
         declined = [name for name, ok in pays.items() if not ok and counts[name][0] > 0]
+        costs = (f"(engine {a * 1e9:.0f} ns/body, bookkeeping {b * 1e9:.0f} ns/particle, "
+                 f"full detail {f * 1e9:.0f} ns/particle)")
         for name, (nr, cr) in counts.items():
             ratio = (a * cr + b * nr) / (f * nr) if nr else math.nan
             if pays[name]:
                 reason = (f"{nr} particles in {cr} clusters: predicted {ratio:.2f}x the "
-                          "full-detail cost")
+                          f"full-detail cost {costs}")
             elif nr == 0:
                 reason = "empty: nothing to decide"
             else:
                 reason = (f"{nr} particles in {cr} clusters: predicted {ratio:.2f}x the "
-                          "full-detail cost, clustering does not pay here")
+                          f"full-detail cost {costs}, clustering does not pay here")
             self.decisions.append({**common, "region": name,
                                    "choice": "slod" if pays[name] or nr == 0 else "full",
                                    "reason": reason, "particles": nr, "clusters": cr})
