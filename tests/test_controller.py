@@ -475,3 +475,39 @@ def test_bad_relaxation_arguments(kwargs):
         FrameRateController(30.0, **kwargs)
     with pytest.raises(TypeError):
         FrameRateController(30.0, relax=[0.1, 90])
+
+
+def test_real_layer_under_cost_model_clock_relaxes_the_tests_deterministically():
+    """The smoke's dynamics and the real SLOD layer with tests so tight (ratio 0.95,
+    2 degrees) that size and breadth alone cannot reach the budget: the controller must
+    relax the tests (only once size and breadth are at their bounds), then it holds the
+    budget; two runs make the same decisions."""
+    import slodpy
+
+    def run():
+        n = 3000
+        sim = slodpy.scenes.build("smoke", n=n, seed=0, prefill=True)
+        sim.emitters.clear()
+        sim.particles.set_lifetime(np.inf)
+        sim.clock = slodpy.CostModelClock(a=1e-5)
+        sim.slod = SLODParams(8, 0.3, velocity_ratio=0.95, relative_angle=2.0, rest_speed=0.0)
+        target = 1e-5 * n / 4
+        ctrl = FrameRateController(1.0 / target, window=10, mode="proportional",
+                                   bounds={"max_cluster_size": (1, 512),
+                                           "max_breadth": (0.3, 2.0)})
+        sim.add_hook(ctrl)
+        return sim, ctrl, sim.run(300, progress=False), target
+
+    sim, ctrl, stats, target = run()
+    up = [h for h in ctrl.history if h["direction"] > 0]
+    first = next(i for i, h in enumerate(up) if h["stage"] == "tests")
+    assert all(h["stage"] in ("size", "breadth") for h in up[:first])
+    assert up[first - 1]["settings"]["background"] == (512, 2.0)  # both at their bounds
+    wall = np.array([s["wall_time"] for s in stats])
+    assert wall[0] > 2.0 * target
+    late = wall[-50:] / target
+    assert abs(np.median(late) - 1.0) <= 0.10 and late.max() <= 1.10
+    assert sim.slod.velocity_ratio < 0.95 and sim.slod.relative_angle > 2.0
+    assert run()[1].history == ctrl.history
+    p = sim.particles
+    sim.clusters.check(p.pos, p.vel, p.mass)

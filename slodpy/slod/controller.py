@@ -9,6 +9,13 @@ the distance from the goal (``mode="proportional"``); the maximum breadth moves
 only when the size alone cannot reach the goal. ``mode="pi"`` is a step beyond
 the paper: a proportional-integral law on ``log(max_cluster_size)``.
 
+Beyond size and breadth (issue #11): once both are at their bounds (or the
+size stopped helping) and the frame is still too slow, the secondary tests
+(velocity ratio, relative angle) are relaxed level by level within bounds the
+user sets (``relax``), then full-detail regions are coarsened down to a floor
+the user sets (``detail_floor``; never by default). Refinement goes in the
+reverse order. See :class:`FrameRateController` (Notes) and :data:`STAGES`.
+
 Keeping it from oscillating
     * a dead band: nothing changes while the mean frame time is within
       ``hysteresis`` (relative) of the target;
