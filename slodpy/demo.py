@@ -47,12 +47,12 @@ def _fmt(x, spec=".3g", why="not measured"):
     return format(x, spec)
 
 
-def _galaxy(out, progress):
+def _galaxy(out, progress, steps):
     """Full detail, SLOD + controller and the baselines of the colliding galaxies."""
     from slodpy import baselines, scenes
     from slodpy.log import record_run
 
-    n, steps = GALAXY_N, GALAXY_STEPS
+    n = GALAXY_N
     snap = steps // 4
     full = scenes.build("galaxy", n=n, seed=0, workers=GALAXY_WORKERS)
     full_log = os.path.join(out, "galaxy_full.h5")
@@ -212,21 +212,13 @@ def run_demo(out="slodpy-demo", *, steps=None, progress=None) -> int:
 
     from slodpy import figures
 
-    global GALAXY_STEPS
-    if steps is not None:
-        steps = int(steps)
-        if steps < 20:
-            raise ValueError(f"steps must be >= 20 for the controller to act, got {steps}")
+    steps = GALAXY_STEPS if steps is None else int(steps)
+    if steps < 20:
+        raise ValueError(f"steps must be >= 20 for the controller to act, got {steps}")
     if progress is None:
         progress = sys.stderr.isatty() and not os.environ.get("SLODPY_NO_PROGRESS")
     os.makedirs(out, exist_ok=True)
-    saved = GALAXY_STEPS
-    try:
-        if steps is not None:
-            GALAXY_STEPS = steps
-        g = _galaxy(out, progress)
-    finally:
-        GALAXY_STEPS = saved
+    g = _galaxy(out, progress, steps)
     growth = _growth(out, progress)
     autos = _auto(out, progress)
     fig_dir = os.path.join(out, "figures")

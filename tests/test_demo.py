@@ -37,3 +37,10 @@ def test_reproduce_explains_missing_values_in_words():
     assert _num(float("nan"), ".3f", "none: no drop landed") == "none: no drop landed"
     assert _num(None, ".3f", "why") == "why"
     assert _num(0.25, ".2f", "why") == "0.25"
+
+
+def test_demo_refuses_too_few_steps(tmp_path):
+    import pytest
+
+    with pytest.raises(ValueError, match="steps"):
+        demo.run_demo(str(tmp_path), steps=5, progress=False)
