@@ -244,7 +244,7 @@ def smoke(*, n=20_000, seed=0, dt=1 / 30, lifetime=6.0, turbulence=2.0, wind=(0.
 
 
 def galaxy(*, n=20_000, seed=0, dt=0.01, collide=True, theta=0.7, softening=0.05,
-           method="auto", cluster_softening=0.5):
+           method="auto", cluster_softening=0.5, workers=None):
     """A galaxy: one Plummer sphere in equilibrium, or two colliding ones (N-body units).
 
     Parameters
@@ -264,6 +264,12 @@ def galaxy(*, n=20_000, seed=0, dt=0.01, collide=True, theta=0.7, softening=0.05
         Under SLOD a cluster is softened by this fraction of its half breadth
         (:class:`slodpy.NBodyGravity`), so it pulls as an extended mass; no
         effect at full detail. None: clusters are point masses.
+    workers : int, optional
+        Threads of the gravity kernel and the engine (all by default). The
+        gravity kernel has no threading grain: on a shared machine whose other
+        core is busy, each parallel region of a step on a few hundred cluster
+        bodies waits for it (measured 45 ms instead of 1.2 ms, docs/benchmarks.md),
+        so runs that compare SLOD with full detail there use one thread.
     """
     from slodpy.nbody import NBodyGravity, plummer_sphere
 
@@ -281,8 +287,9 @@ def galaxy(*, n=20_000, seed=0, dt=0.01, collide=True, theta=0.7, softening=0.05
     particles = ParticleSet(*_spatially(pos, vel, mass)) if n else ParticleSet.empty(3)
     sim = Simulation(particles,
                      forces=[NBodyGravity(G=1.0, softening=softening, theta=theta,
-                                          method=method, cluster_softening=cluster_softening)],
-                     integrator="verlet", dt=dt)
+                                          method=method, cluster_softening=cluster_softening,
+                                          workers=workers)],
+                     integrator="verlet", dt=dt, workers=workers)
     sim.meta = {"scene": "galaxy", "steps": 200, "seed": seed, "n": n, "dt": dt,
                 "collide": bool(collide), "theta": theta, "softening": softening,
                 "method": method, "cluster_softening": cluster_softening}
@@ -331,8 +338,11 @@ def configure_slod(sim, *, enabled=False, max_cluster_size=None, max_breadth=Non
     ----------
     sim : Simulation
         A scene from :func:`build`.
-    enabled : bool
-        Use SLOD. The other arguments need it.
+    enabled : bool or "auto"
+        Use SLOD. The other arguments need it. ``"auto"``: an
+        :class:`slodpy.slod.auto.AutoSLOD` with the scene's regions runs SLOD
+        only where the measured costs say it pays (``sim.auto``; the
+        controller, if any, acts only on its SLOD steps).
     max_cluster_size, max_breadth, velocity_ratio, relative_angle : optional
         Override the scene's SLOD parameters.
     target_fps : float, optional
@@ -356,10 +366,19 @@ def configure_slod(sim, *, enabled=False, max_cluster_size=None, max_breadth=Non
     settings = _SLOD_DEFAULTS[meta["scene"]](meta)
     if given:
         settings.set_params(BACKGROUND, dataclasses.replace(settings.background, **given))
-    sim.slod = settings
-    if fps is not None:
-        sim.add_hook(FrameRateController(fps, mode="proportional"))
-    meta["slod"] = True
+    ctrl = None if fps is None else FrameRateController(fps, mode="proportional",
+                                                         **_CONTROLLER_DEFAULTS.get(
+                                                             meta["scene"], {}))
+    if enabled == "auto":
+        from slodpy.slod.auto import AutoSLOD
+
+        sim.auto = AutoSLOD(settings, controller=ctrl)
+        sim._hooks.insert(0, sim.auto)  # before any recorder: it switches sim.slod
+    else:
+        sim.slod = settings
+        if ctrl is not None:
+            sim.add_hook(ctrl)
+    meta["slod"] = "auto" if enabled == "auto" else True
     meta["target_fps"] = fps
     return sim
 
@@ -419,7 +438,10 @@ def _streams_regions(meta):
 def _smoke_regions(meta):
     from slodpy.slod import Box, Region, RegionSet, SLODParams
 
-    rs = RegionSet(SLODParams(32, 0.4, velocity_ratio=0.8, relative_angle=15.0,
+    # puffs of one eddy move together but not in step: tests of 0.3 / 60 degrees let
+    # clusters of hundreds form (the tighter 0.8 / 15 kept a cluster per 2-4 particles,
+    # slower than full detail); the fidelity tables (docs/benchmarks.md) measured these
+    rs = RegionSet(SLODParams(512, 1.0, velocity_ratio=0.3, relative_angle=60.0,
                               rest_speed=0.1))
     rs.add(Region(Box((0.0, 0.0, 0.4), (1.0, 1.0, 0.5)), SLODParams(1, 0.4), "source"))
     return rs
@@ -433,11 +455,20 @@ def _galaxy_regions(meta):
     # and breadth alone, and their internal motion is frozen while clustered;
     # the speed-against-error tables measure what that costs. No mass bins
     # (every star weighs the same).
-    # K = 512, B = 1: about 1.7e4 clusters for 1e6 stars, 30x faster than full
-    # detail (docs/benchmarks.md)
-    return RegionSet(SLODParams(512, 1.0, velocity_ratio=0.01, relative_angle=180.0,
+    # K = 2048, B = 2 (affine motion): at 3e4 stars a position error of a third of the
+    # ballistic baseline's and about 1e3 bodies (docs/benchmarks.md, "Controller"); the
+    # frame-rate controller refines it down to a breadth of 0.5 when the budget allows
+    return RegionSet(SLODParams(2048, 2.0, velocity_ratio=0.01, relative_angle=180.0,
                                 mass_ratio=float("inf")))
 
+
+#: Frame-rate controller options per scene (bounds of the relaxation, detail floor).
+_CONTROLLER_DEFAULTS = {
+    # the source is full detail so new puffs spread before they are clustered; under a
+    # tight budget the controller may coarsen it to pairs and fours, not further
+    "smoke": {"detail_floor": 4},
+    "galaxy": {"bounds": {"max_breadth": (0.5, 3.0), "max_cluster_size": (1, 4096)}},
+}
 
 _SLOD_DEFAULTS = {
     "fountain": _fountain_regions,
