@@ -157,6 +157,14 @@ def _prepare(pos, mass, method, theta, softening, G, quadrupole, targets, worker
         else:
             tpos = V.as_points(targets, "targets", d=d)
             tidx = None
+    # a second thread pays only above a grain of work: ~2 000 tree walks, or ~2e6
+    # direct pairs, per thread (under SLOD the bodies may be a few hundred clusters,
+    # where waking a busy core costs more than the whole sum); the result does not
+    # depend on the count
+    m = n if tidx is None and tpos is None else (len(tidx) if tidx is not None else len(tpos))
+    is_direct = method == "direct" or (method == "auto" and n <= AUTO_DIRECT_MAX)
+    grain = max(1, 2_000_000 // max(n, 1)) if is_direct else 2048
+    nthreads = V.threads_for(m, nthreads, grain)
     return dict(n=n, d=d, src=src, theta=theta, G=G, quad=bool(quadrupole),
                 method=method, nthreads=nthreads, tidx=tidx, tpos=tpos,
                 eps_scalar=eps_scalar)
