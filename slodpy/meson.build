@@ -47,6 +47,7 @@ py.install_sources(
     'culling/park.py',
     'culling/plausibility.py',
     'culling/reentry.py',
+    'culling/report.py',
     'culling/tiltawhirl.py',
   ],
   subdir: 'slodpy/culling',

@@ -255,6 +255,12 @@ def _nbody(out, sz, progress, notes):
     return [path]
 
 
+def _culling(out, sz, progress, notes):
+    from slodpy.culling.report import stage
+
+    return stage(out, sz is SIZES["quick"], notes)
+
+
 def reproduce(out="slodpy-reproduce", *, quick=False, progress=None) -> dict:
     """Run every scene, write the logs, draw all figures and write ``report.md``.
 
@@ -283,7 +289,7 @@ def reproduce(out="slodpy-reproduce", *, quick=False, progress=None) -> dict:
     notes: dict = {}
     stages = [("fountain", _fountain), ("streams", _streams), ("smoke", _smoke),
               ("galaxy", _galaxy), ("maintenance", _maintenance), ("sweep", _sweep),
-              ("n-body", _nbody)]
+              ("n-body", _nbody), ("culling", _culling)]
     files = []
     t0 = time.perf_counter()
     inner = False  # one bar over the stages; the runs inside stay quiet
@@ -344,6 +350,7 @@ def _write_report(out, notes, paths, quick):
         "",
         "## Speed against error (smoke, sweep of max cluster size)", "",
         notes.get("sweep", ""), "",
+        *notes.get("culling_lines", []),
         "## Figures", "",
     ]
     for p in paths:

@@ -244,14 +244,18 @@ cdef inline void _sample_cell(const double* cdf, int nc, int n_x, int n_v, doubl
 
 
 def reenter(double[:, ::1] phi, double[:, ::1] dphi, double[::1] t, const int64_t[::1] rows,
-            const double[::1] t_now, const double[::1] params, const double[::1] car_offset,
+            const double[::1] t_now, const double[::1] t_seen, const double[::1] params,
+            const double[::1] car_offset,
             const double[:, ::1] cdf, int n_phi, int n_v, double v_max, double horizon,
             double h, const double[::1] decay_e, const double[:, :, ::1] u,
             const double[:, :, ::1] rest_tab, const double[:, :, :, ::1] stop_tab,
             bint use_tabs, int64_t[::1] nsteps, int64_t[::1] method):
     """Set the state of re-entering rides ``rows`` and the steps still to integrate.
 
-    Methods (codes into ``method``): 0 forward from the observation, 1 from
+    ``t_seen`` (k,): ride time of each row's last observation (the state may
+    be later, kept up to date out of view): the choice of method goes by
+    ``t_now - t_seen``, a forward integration starts from the state at ``t``.
+    Methods (codes into ``method``): 0 forward from the state, 1 from
     rest at the cycle start, 2 sampled run state, 3 sampled at the stop's
     start, 4 decay energy model, 5 stationary rest. ``cdf`` (n_x, n_phi*n_v):
     each hill-phase bin's cumulative cell probabilities; ``u`` (k, n_cars, 3):
@@ -292,10 +296,10 @@ def reenter(double[:, ::1] phi, double[:, ::1] dphi, double[::1] t, const int64_
         for j in range(k):
             r = rows[j]
             tn = t_now[j]
-            absence = tn - t[r]
+            absence = tn - t_seen[j]
             nsteps[j] = 0
             if absence <= horizon:
-                n = <int64_t>(absence / h + 0.5)
+                n = <int64_t>((tn - t[r]) / h + 0.5)
                 nsteps[j] = n
                 method[j] = 0
                 continue

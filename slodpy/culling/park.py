@@ -328,7 +328,11 @@ class Park:
             self.pending[self.active & act] += 1      # one more frame owed by those staying
             if n_re:
                 t_now = self.t0[enter] + self.t
-                nst, meth = self.model.prepare(self.rides, enter, t_now, self.rng)
+                # time since the last observation picks the method (the state may be
+                # later: kept current in the background); never seen: the initial state
+                ts = self.t_seen[enter]
+                seen = np.where(np.isfinite(ts), self.t0[enter] + ts, self.rides.t[enter])
+                nst, meth = self.model.prepare(self.rides, enter, t_now, self.rng, seen)
                 self.pending[enter] = nst
                 n_sampled = int(np.count_nonzero((meth >= 2) & (meth <= 4)))
             idx = np.flatnonzero(act)

@@ -185,7 +185,7 @@ class ReentryModel:
         V.check_finite(t_now, "t_now")
         if np.any(t_now < rides.t[rows] - 1e-9):
             raise ValueError("t_now must not be before the last observation")
-        nsteps, method = self.prepare(rides, rows, t_now, rng)
+        nsteps, method = self.prepare(rides, rows, t_now, rng, t_seen=rides.t[rows])
         ns = np.zeros(rides.n_rides, dtype=np.int64)
         ns[rows] = nsteps
         cost = rides.advance(ns, self.h, threads=threads) if nsteps.any() else 0
@@ -193,12 +193,14 @@ class ReentryModel:
             counts[name] = int(np.count_nonzero(method == i))
         return counts, int(cost)
 
-    def prepare(self, rides: TiltAWhirl, rows, t_now, rng):
+    def prepare(self, rides: TiltAWhirl, rows, t_now, rng, t_seen=None):
         """Set the re-entry state of ``rows`` without integrating (trusted, compiled).
 
         ``rows`` (k,) int64 and ``t_now`` (k,) float64, contiguous and checked
-        by the caller. Returns ``nsteps`` (k,), the steps each row still has to
-        integrate to reach ``t_now``, and ``method`` (k,), codes into :data:`METHODS`.
+        by the caller; ``t_seen`` (k,), the ride times of the last observations
+        (default: the states' times), chooses the method. Returns ``nsteps``
+        (k,), the steps each row still has to integrate to reach ``t_now``,
+        and ``method`` (k,), codes into :data:`METHODS`.
         """
         k = rows.shape[0]
         s = rides.schedule
@@ -214,7 +216,9 @@ class ReentryModel:
         nsteps = np.empty(k, dtype=np.int64)
         method = np.empty(k, dtype=np.int64)
         d = self.dist
-        _rides.reenter(rides.phi, rides.dphi, rides.t, rows, t_now, rides._kparams,
+        seen = (rides.t[rows] if t_seen is None
+                else np.ascontiguousarray(t_seen, dtype=np.float64))
+        _rides.reenter(rides.phi, rides.dphi, rides.t, rows, t_now, seen, rides._kparams,
                        rides._offsets, d.cdf_rows, d.shape[1], d.shape[2], d.v_max,
                        self.horizon, self.h, de, u, rest, stop, use, nsteps, method)
         return nsteps, method
