@@ -254,8 +254,10 @@ def reentry_vs_ensemble(plaus, *, absence=None, out=None):
                      f" ± {r['w_halves_std']:.3f}), KS p = {r['ks_p']:.2f}", fontsize=8)
         F._style_axes(ax)
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle(f"{row['absence_s']:.0f} s after the last observation "
-                 f"(horizon {d['horizon_s']:.1f} s), {row['n']} each", fontsize=10)
+    mix = d.get("mixing_time_s")
+    fig.suptitle(f"{row['absence_s']:.0f} s after the last observation (Lyapunov horizon "
+                 f"{d['horizon_s']:.1f} s" + (f", mixing time {mix:.0f} s" if mix else "")
+                 + f"), {row['n']} each", fontsize=10)
     return F._finish(fig, out)
 
 
