@@ -40,6 +40,7 @@ py.install_sources(
     'culling/__init__.py',
     'culling/_bench.py',
     'culling/_progress.py',
+    'culling/bumper.py',
     'culling/cli.py',
     'culling/distribution.py',
     'culling/figures.py',

@@ -1,6 +1,6 @@
 py.install_sources(['__init__.py'], subdir: 'slodpy/_core')
 
-foreach ext : ['_info', '_kernels', '_fields', '_cluster', '_nbody', '_rides']
+foreach ext : ['_info', '_kernels', '_fields', '_cluster', '_nbody', '_rides', '_bumper']
   py.extension_module(
     ext,
     ext + '.pyx',
