@@ -135,3 +135,28 @@ def test_background_budget_keeps_occluded_rides_current(model):
     np.testing.assert_array_equal(bg.rides.phi[probes], off.rides.phi[probes])
     with pytest.raises(ValueError, match="hidden"):
         bg.step(cam, hidden=np.zeros(5, dtype=bool))
+
+
+def test_park_with_bumper_arenas(model):
+    off = Park(120, "off", model=model, seed=3, bumper_fraction=0.25)
+    cat = Park(120, "catchup", model=model, seed=3, bumper_fraction=0.25)
+    sta = Park(120, "statistical", model=model, seed=3, bumper_fraction=0.25, guard_margin=0.0)
+    assert off.arenas.n_arenas == 30 and off.rides.n_rides == 90
+    for k in range(120):   # 4 s: within both horizons
+        cam = off.camera_path.at((k + 1) * off.dt)
+        off.step(cam)
+        cat.step(cam)
+        sta.step(cam)
+    va = off.in_view[off._arena_sys]
+    assert va.any()
+    np.testing.assert_array_equal(cat.arenas.state[va], off.arenas.state[va])
+    np.testing.assert_array_equal(sta.arenas.state[va], off.arenas.state[va])
+    # a long absence: arenas are sampled, apart, with their step count at the park's frame
+    away = Camera.look_at((-500, -500, 10), (-600, -600, 0))
+    for _ in range(900):
+        sta.step(away)
+    s = sta.step(off.camera_path.at(sta.t + sta.dt))
+    back = sta.in_view[sta._arena_sys]
+    assert s["n_sampled"] >= back.sum() > 0
+    assert np.all(sta.arenas.step[back] == sta.frame)
+    assert sta.arenas.min_gap()[back].min() > -1e-9

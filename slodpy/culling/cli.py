@@ -21,6 +21,19 @@ def default_model_path() -> str:
     return os.path.join(base, "tiltawhirl_model.h5")
 
 
+def _fraction(text):
+    import argparse
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--bumper-fraction must be a number, got {text!r}") \
+            from None
+    if not 0.0 <= v < 1.0:
+        raise argparse.ArgumentTypeError(f"--bumper-fraction must be in [0, 1), got {text}")
+    return v
+
+
 def _parser(prog):
     from slodpy.cli import _nonneg_int, _Parser, _positive_float, _positive_int
 
@@ -35,6 +48,8 @@ def _parser(prog):
     p.add_argument("--dt", type=_positive_float("--dt"), default=1 / 30,
                    help="frame time and integrator step, s (default 1/30)")
     p.add_argument("--seed", type=_nonneg_int("--seed"), default=0, help="random seed")
+    p.add_argument("--bumper-fraction", type=_fraction, default=0.2, metavar="F",
+                   help="share of the systems that are bumper-car arenas (default 0.2)")
     p.add_argument("--log", default=None, metavar="FILE", help="write per-step stats (HDF5)")
     p.add_argument("--model", default=None, metavar="FILE",
                    help="re-entry model (distribution) file, built there if missing "
@@ -58,7 +73,8 @@ def main(argv=None, prog="slodpy run park") -> int:
         path = args.model or default_model_path()
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         model = culling_model(path, h=args.dt, progress=progress)
-    park = Park(args.rides, args.culling, dt=args.dt, seed=args.seed, model=model)
+    park = Park(args.rides, args.culling, dt=args.dt, seed=args.seed, model=model,
+                bumper_fraction=args.bumper_fraction)
     rec = None
     if args.log:
         rec = Recorder(args.log, scene="park", params=park.meta(), seed=args.seed)
@@ -70,7 +86,8 @@ def main(argv=None, prog="slodpy run park") -> int:
     wall = np.array([s["wall_time"] for s in stats]) if stats else np.zeros(1)
     inv = np.array([s["n_in_view"] for s in stats]) if stats else np.zeros(1)
     re = sum(s["n_reentries"] for s in stats)
-    print(f"park ({args.culling}): {args.rides} rides, {len(stats)} steps, "
+    print(f"park ({args.culling}): {park.rides.n_rides} tilt-a-whirls and "
+          f"{park.arenas.n_arenas} bumper arenas, {len(stats)} steps, "
           f"t = {park.t:.2f} s, median {np.median(inv):.0f} in view, {re} re-entries, "
           f"median {1e3 * np.median(wall):.3f} ms/step, worst {1e3 * wall.max():.3f} ms"
           + (f"; log written to {args.log}" if args.log else ""))

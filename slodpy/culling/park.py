@@ -55,6 +55,27 @@ MODES = ("off", "pause", "catchup", "statistical")
 
 #: Bounding-sphere radius of a tilt-a-whirl (track radius + car + margin), m.
 RIDE_RADIUS = 6.0
+#: Bounding-sphere radius of a bumper-car arena (track semi-axis + car + margin), m.
+ARENA_RADIUS = 13.5
+
+_BUMPER_MODELS: dict = {}
+
+
+def bumper_model(params=None, h: float = 1 / 30, seed: int = 0) -> dict:
+    """Uncertainty horizon and long-run distribution of a bumper-car arena (cached).
+
+    Returns ``{"horizon": s, "horizon_steps": int, "dist": BumperDistribution}``.
+    """
+    from slodpy.culling.bumper import BumperDistribution, BumperParams, uncertainty_growth
+
+    params = params if params is not None else BumperParams()
+    key = (params, float(h), int(seed))
+    if key not in _BUMPER_MODELS:
+        u = uncertainty_growth(params, h=h, seed=seed)
+        _BUMPER_MODELS[key] = {"horizon": u["horizon"],
+                               "horizon_steps": int(round(u["horizon"] / h)),
+                               "dist": BumperDistribution.build(params, h=h, seed=seed)}
+    return _BUMPER_MODELS[key]
 #: Height of a ride's bounding sphere centre above the ground, m.
 RIDE_HEIGHT = 1.5
 
@@ -195,12 +216,17 @@ class Park:
         Extra catch-up steps a ride in the guard volume gets per frame.
     block : int, default 5
         Rides per side of a culling block (blocks are tested first).
+    bumper_fraction : float, default 0
+        Share of the systems that are bumper-car arenas (every ``1/f``-th
+        place on the grid), in [0, 1); the rest are tilt-a-whirls.
+    bumper_params : BumperParams, optional
     threads : int, optional
     """
 
     def __init__(self, n_rides, mode="statistical", *, dt=1 / 30, seed=0, spacing=20.0,
                  camera_path=None, model=None, params=None, schedule=None, guard_margin=20.0,
-                 catchup_budget=8, background_budget=0, block=5, threads=None):
+                 catchup_budget=8, background_budget=0, block=5, bumper_fraction=0.0,
+                 bumper_params=None, threads=None):
         if isinstance(n_rides, bool) or not isinstance(n_rides, int | np.integer):
             raise TypeError(f"n_rides must be an integer, got {n_rides!r}")
         if n_rides < 1:
@@ -223,13 +249,31 @@ class Park:
         self.rng = np.random.default_rng(seed)
         self.seed = seed
         n = int(n_rides)
+        frac = V.in_range(bumper_fraction, "bumper_fraction", 0.0, 1.0, hi_open=True)
+        self.kind = np.zeros(n, dtype=np.int8)            # 0 tilt-a-whirl, 1 bumper arena
+        if frac > 0:
+            k = max(1, int(round(1.0 / frac)))
+            self.kind[np.arange(n) % k == k - 1] = 1
+        self._ride_sys = np.flatnonzero(self.kind == 0)
+        self._arena_sys = np.flatnonzero(self.kind == 1)
+        self._loc = np.zeros(n, dtype=np.int64)
+        self._loc[self._ride_sys] = np.arange(self._ride_sys.size)
+        self._loc[self._arena_sys] = np.arange(self._arena_sys.size)
         self.centers, side = _grid_layout(n, self.spacing)
-        self.radius = np.full(n, RIDE_RADIUS)
+        self.radius = np.where(self.kind == 1, ARENA_RADIUS, RIDE_RADIUS)
         sched = schedule if schedule is not None else Schedule()
         # ride clocks on the frame grid, so a cycle's start falls on a frame
         span = sched.cycle if math.isfinite(sched.cycle) else 100.0
         self.t0 = self.rng.integers(0, int(span / self.dt), n) * self.dt
-        self.rides = TiltAWhirl(n, params, sched, t0=self.t0)
+        self.t0[self._arena_sys] = 0.0
+        self.rides = TiltAWhirl(self._ride_sys.size, params, sched, t0=self.t0[self._ride_sys])
+        from slodpy.culling.bumper import BumperArenas
+
+        self.arenas = BumperArenas(self._arena_sys.size, bumper_params, seed=seed)
+        self._bumper = (bumper_model(self.arenas.params, self.dt)
+                        if self._arena_sys.size and mode == "statistical" else None)
+        self._cars = np.where(self.kind == 1, self.arenas.params.n_cars,
+                              self.rides.params.n_cars)
         self.camera_path = camera_path if camera_path is not None else default_camera_path(
             n, self.spacing)
         # culling blocks of block x block rides, tested before their rides
@@ -239,8 +283,10 @@ class Park:
         order = np.argsort(bid, kind="stable")
         ub, start = np.unique(bid[order], return_index=True)
         self._block_rides = np.split(order, start[1:])
-        lo = np.array([self.centers[r].min(axis=0) for r in self._block_rides]) - RIDE_RADIUS
-        hi = np.array([self.centers[r].max(axis=0) for r in self._block_rides]) + RIDE_RADIUS
+        lo = np.array([(self.centers[r] - self.radius[r, None]).min(axis=0)
+                       for r in self._block_rides])
+        hi = np.array([(self.centers[r] + self.radius[r, None]).max(axis=0)
+                       for r in self._block_rides])
         self._block_lo, self._block_hi = lo, hi
         self.frame = 0
         self.in_view = np.zeros(n, dtype=bool)
@@ -254,7 +300,16 @@ class Park:
     @property
     def n_systems(self) -> int:
         """Systems in the park."""
-        return self.rides.n_rides
+        return self.kind.shape[0]
+
+    def state_time(self, idx) -> np.ndarray:
+        """Time of the state of systems ``idx`` (ride clock or arena steps x dt), s."""
+        idx = np.asarray(idx, dtype=np.int64)
+        out = np.empty(idx.shape)
+        k = self.kind[idx] == 0
+        out[k] = self.rides.t[self._loc[idx[k]]]
+        out[~k] = self.arenas.step[self._loc[idx[~k]]] * self.dt + self.t0[idx[~k]]
+        return out
 
     @property
     def t(self) -> float:
@@ -317,10 +372,10 @@ class Park:
             n_re = enter.size
             if n_re:
                 # the state is where it was left: steps missed since then, plus this frame
-                behind = np.rint((self.t0[enter] + self.t - self.rides.t[enter])
+                behind = np.rint((self.t0[enter] + self.t - self.state_time(enter))
                                  / self.dt).astype(np.int64)
                 ns[enter] = behind
-                re_cost = int(behind.sum() - n_re) * self.rides.params.n_cars
+                re_cost = int(((behind - 1) * self._cars[enter]).sum())
         else:
             act = guard | vis
             enter = np.flatnonzero(act & ~self.active)
@@ -331,17 +386,24 @@ class Park:
                 # time since the last observation picks the method (the state may be
                 # later: kept current in the background); never seen: the initial state
                 ts = self.t_seen[enter]
-                seen = np.where(np.isfinite(ts), self.t0[enter] + ts, self.rides.t[enter])
-                nst, meth = self.model.prepare(self.rides, enter, t_now, self.rng, seen)
-                self.pending[enter] = nst
-                n_sampled = int(np.count_nonzero((meth >= 2) & (meth <= 4)))
+                seen = np.where(np.isfinite(ts), self.t0[enter] + ts, self.state_time(enter))
+                rk = self.kind[enter] == 0
+                er = enter[rk]
+                if er.size:
+                    nst, meth = self.model.prepare(self.rides, self._loc[er], t_now[rk],
+                                                   self.rng, seen[rk])
+                    self.pending[er] = nst
+                    n_sampled = int(np.count_nonzero((meth >= 2) & (meth <= 4)))
+                ea = enter[~rk]
+                if ea.size:
+                    n_sampled += self._reenter_arenas(ea, t_now[~rk] - seen[~rk])
             idx = np.flatnonzero(act)
             owed = self.pending[idx]
             cap = np.where(vis[idx], owed, np.minimum(owed, self.catchup_budget + 1))
             ns[idx] = cap
             self.pending[idx] = owed - cap
             n_forced = int(np.count_nonzero(vis[idx] & (owed > self.catchup_budget + 1)))
-            re_cost = int((cap.sum() - np.count_nonzero(cap)) * self.rides.params.n_cars)
+            re_cost = int((np.maximum(cap - 1, 0) * self._cars[idx]).sum())
             self.t_seen[idx] = self.t
             if self.background_budget:
                 self._background(act, ns)
@@ -359,7 +421,8 @@ class Park:
         warm = np.flatnonzero(~act & (self.t - self.t_seen <= self.model.horizon))
         if not warm.size:
             return
-        owed = np.rint((self.t0[warm] + self.t - self.rides.t[warm]) / self.dt).astype(np.int64)
+        owed = np.rint((self.t0[warm] + self.t - self.state_time(warm))
+                       / self.dt).astype(np.int64)
         keep = owed > 0
         warm, owed = warm[keep], owed[keep]
         b = self.background_budget
@@ -372,12 +435,34 @@ class Park:
         else:
             ns[warm] = np.minimum(owed, b // warm.size)
 
+    def _reenter_arenas(self, ea, since_seen) -> int:
+        """Arenas entering the guard: owe their missed steps, or sample them; returns sampled."""
+        loc = self._loc[ea]
+        missed = self.frame - self.arenas.step[loc]
+        far = since_seen > self._bumper["horizon"]
+        self.pending[ea[~far]] = missed[~far]
+        if far.any():
+            self.arenas.state[loc[far]] = self._bumper["dist"].sample(int(far.sum()), self.rng)
+            self.arenas.step[loc[far]] = self.frame
+            self.pending[ea[far]] = 0
+        return int(far.sum())
+
     def _advance(self, ns) -> int:
-        from slodpy._core import _rides
+        from slodpy._core import _bumper, _rides
 
         r = self.rides
-        nt = _threads(self.threads, int(ns.sum()))
-        return int(_rides.advance(r.phi, r.dphi, r.t, ns, self._hp, r._offsets, self.dt, nt))
+        nr = ns[self._ride_sys] if self._arena_sys.size else ns
+        total = 0
+        if r.n_rides:
+            nt = _threads(self.threads, int(nr.sum()))
+            total += int(_rides.advance(r.phi, r.dphi, r.t, np.ascontiguousarray(nr), self._hp,
+                                        r._offsets, self.dt, nt))
+        if self._arena_sys.size:
+            a = self.arenas
+            na = np.ascontiguousarray(ns[self._arena_sys])
+            nt = _threads(self.threads, int(na.sum()) * 2)
+            total += int(_bumper.advance(a.state, a.step, na, a._kp, a.seed, self.dt, nt))
+        return total
 
     def run(self, steps: int, *, recorder=None, progress: bool | None = None) -> list[dict]:
         """Take ``steps`` frames; each frame's stats go to ``recorder.record`` if given."""
@@ -401,6 +486,8 @@ class Park:
                 "seed": self.seed, "spacing": self.spacing, "guard_margin": self.guard_margin,
                 "catchup_budget": self.catchup_budget,
                 "background_budget": self.background_budget,
+                "n_arenas": int(self._arena_sys.size),
+                "bumper_horizon": self._bumper["horizon"] if self._bumper else None,
                 "schedule": list(s.as_array()),
                 "horizon": self.model.horizon if self.model else None,
                 "lyapunov_horizon": getattr(self.model, "lyapunov_horizon", None),
