@@ -47,11 +47,14 @@ def test_draw_all_routes_culling_files(tmp_path):
           "results": [{"mode": m, "absence_s": a, "ratio_wall": 1.2, "ratio_car_steps": 1.1}
                       for m in ("catchup", "statistical") for a in (1.0, 60.0)]}
     (tmp_path / "re.json").write_text(json.dumps(re))
+    bump = {"benchmark": "bumper cars", "t": [0, 1, 2], "spread_m": [0, 0.8, 1.2],
+            "horizon_s": 2.0}
+    (tmp_path / "bump.json").write_text(json.dumps(bump))
     files = logs + [str(tmp_path / n) for n in ("dist.h5", "culling_lyapunov.json",
-                                                 "plaus.json", "re.json")]
+                                                 "plaus.json", "re.json", "bump.json")]
     out = figures.draw_all(files, tmp_path / "figs")
     names = {p.rsplit("/", 1)[-1] for p in out}
     for stem in ("park_cost_over_path", "park_cost_vs_in_view", "diverging_cars",
                  "lyapunov_vs_speed", "distribution_dist", "reentry_vs_ensemble",
-                 "reentry_cost_vs_absence"):
+                 "reentry_cost_vs_absence", "bumper_uncertainty"):
         assert f"{stem}.png" in names and f"{stem}.pdf" in names

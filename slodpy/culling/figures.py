@@ -19,7 +19,7 @@ from slodpy import figures as F
 
 __all__ = ["park_cost_over_path", "park_cost_vs_in_view", "diverging_cars",
            "lyapunov_vs_speed", "distribution_heatmap", "reentry_vs_ensemble",
-           "reentry_cost_vs_absence", "take"]
+           "reentry_cost_vs_absence", "bumper_uncertainty", "take"]
 
 #: One colour per culling mode (Okabe-Ito, as the rest of slodpy).
 MODE_COLOURS = {"off": "#0072B2", "pause": "#7F7F7F", "catchup": "#D55E00",
@@ -28,7 +28,8 @@ MODE_COLOURS = {"off": "#0072B2", "pause": "#7F7F7F", "catchup": "#D55E00",
 _DIST_KIND = "slodpy.culling.distribution"
 _JSON_KINDS = {"re-entry frame against absence": "reentry",
                "re-entry plausibility": "plausibility",
-               "park cost against systems in view": "cost"}
+               "park cost against systems in view": "cost",
+               "bumper cars": "bumper"}
 
 
 def _json(x):
@@ -284,6 +285,23 @@ def reentry_cost_vs_absence(reentry, *, out=None):
     return F._finish(fig, out)
 
 
+@F._styled
+def bumper_uncertainty(bumper, *, out=None):
+    """How fast a bumper car's position becomes unknown from a known start."""
+    d = _json(bumper)
+    fig, axes = F._figure()
+    ax = axes[0, 0]
+    ax.plot(d["t"], d["spread_m"], color="#0072B2", label="RMS spread of the cars (64 runs)")
+    ax.axhline(1.0, color="#7F7F7F", lw=0.8, label="car radius")
+    ax.axvline(d["horizon_s"], color="#CC79A7", lw=1, label=f"horizon {d['horizon_s']:.1f} s")
+    ax.set_xlabel("time since the last observation (s)")
+    ax.set_ylabel("position spread (m)")
+    ax.set_title("bumper cars: uncertainty from a known start")
+    ax.legend(fontsize=8)
+    F._style_axes(ax)
+    return F._finish(fig, out)
+
+
 def _kind(path):
     import h5py
 
@@ -341,4 +359,6 @@ def take(paths, out_dir):
         emit(reentry_vs_ensemble(p), "reentry_vs_ensemble")
     for p in found.get("reentry", []):
         emit(reentry_cost_vs_absence(p), "reentry_cost_vs_absence")
+    for p in found.get("bumper", []):
+        emit(bumper_uncertainty(p), "bumper_uncertainty")
     return rest, written
