@@ -145,6 +145,7 @@ class BumperArenas:
 
     @property
     def n_arenas(self) -> int:
+        """Number of arenas."""
         return self.state.shape[0]
 
     def advance(self, nsteps, h: float, *, threads: int = 1) -> int:
