@@ -5,18 +5,22 @@ Run::
     python benchmarks/culling_cost.py --out benchmarks/results/culling_cost.json \
         --logs benchmarks/results
 
-Part 1 (the slope): parks of 250, 500, 1000 and 2000 tilt-a-whirls in
-``statistical`` mode, all flown through by the camera path of the 1000-ride
-park (one 120 s orbit, 3600 frames), stepped in turn frame by frame in one
-process. A least-squares fit over every frame, ``wall = a + b n_in_view +
-c n_out_of_view`` (frames above each park's 98th percentile dropped as
+Part 1 (the slope, a two-factor design): parks of 250, 1000 and 4000
+tilt-a-whirls in ``statistical`` mode seen by a still camera at the park's
+corner whose far plane (60, 120, 200 or 300 m) sets how many rides are in
+view; the rides near the corner are the same in every park, so the number in
+view and the number out of view vary independently. After 30 frames of
+warm-up (re-entries done), the 12 arms are stepped in turn frame by frame in
+one process. A least-squares fit over every frame, ``wall = a + b n_in_view
++ c n_out_of_view`` (frames above each arm's 98th percentile dropped as
 pre-emption spikes), gives the cost of an in-view ride ``b`` and of an
 out-of-view one ``c``; the same fit of car-steps gives the deterministic
 cost.
 
 Part 2 (the modes): the 1000-ride park under ``off``, ``pause``,
-``catchup`` and ``statistical`` along the same path, stepped in turn, each
-writing its per-step stats to ``park_<mode>.h5`` (the figures' input).
+``catchup`` and ``statistical`` along the default camera path (a 120 s
+orbit), stepped in turn, each writing its per-step stats to
+``park_<mode>.h5`` (the figures' input).
 """
 
 import argparse
@@ -25,12 +29,14 @@ import os
 
 import numpy as np
 
+from slodpy.camera import Camera
 from slodpy.culling._bench import meta
 from slodpy.culling.cli import default_model_path
 from slodpy.culling.park import MODES, Park, culling_model, default_camera_path
 from slodpy.log import Recorder
 
-SIZES = [250, 500, 1000, 2000]
+SIZES = [250, 1000, 4000]
+FARS = [60.0, 120.0, 200.0, 300.0]
 
 
 def _fit(y, n_in, n_out):
@@ -47,20 +53,25 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default="benchmarks/results/culling_cost.json")
     ap.add_argument("--logs", default="benchmarks/results")
-    ap.add_argument("--frames", type=int, default=3600)
+    ap.add_argument("--frames", type=int, default=400)
     ap.add_argument("--mode-frames", type=int, default=1800)
     ap.add_argument("--model", default=default_model_path())
     args = ap.parse_args(argv)
     model = culling_model(args.model)
-    path = default_camera_path(1000)
-    parks = {n: Park(n, "statistical", model=model, camera_path=path) for n in SIZES}
-    rows = {n: [] for n in SIZES}
+    arms = {}
+    for n in SIZES:
+        for far in FARS:
+            cam = Camera.look_at((-30.0, -30.0, 25.0), (100.0, 100.0, 0.0), far=far)
+            p = Park(n, "statistical", model=model)
+            for _ in range(30):
+                p.step(cam)
+            arms[(n, far)] = (p, cam, [])
     for _ in range(args.frames):
-        for n, p in parks.items():
-            rows[n].append(p.step())
-    wall, steps, n_in, n_out, sizes = [], [], [], [], []
-    per_size = {}
-    for n, st in rows.items():
+        for p, cam, rows in arms.values():
+            rows.append(p.step(cam))
+    wall, steps, n_in, n_out = [], [], [], []
+    per_arm = []
+    for (n, far), (_, _, st) in arms.items():
         w = np.array([s["wall_time"] for s in st])
         keep = w <= np.percentile(w, 98)
         iv = np.array([s["n_in_view"] for s in st])
@@ -69,30 +80,30 @@ def main(argv=None):
         steps.append(cs[keep])
         n_in.append(iv[keep])
         n_out.append(n - iv[keep])
-        sizes.append(np.full(keep.sum(), n))
-        per_size[str(n)] = {"median_wall_s": float(np.median(w)),
-                            "median_in_view": float(np.median(iv)),
-                            "median_simulated": float(np.median([s["n_simulated"] for s in st])),
-                            "median_car_steps": float(np.median(cs))}
+        per_arm.append({"n_rides": n, "far_m": far, "median_wall_s": float(np.median(w)),
+                        "n_in_view": int(np.median(iv)),
+                        "n_simulated": int(np.median([s["n_simulated"] for s in st])),
+                        "median_car_steps": float(np.median(cs))})
     wall, steps = np.concatenate(wall), np.concatenate(steps).astype(float)
     n_in, n_out = np.concatenate(n_in).astype(float), np.concatenate(n_out).astype(float)
     (a, b, c), (sa, sb, sc) = _fit(wall, n_in, n_out)
     (a2, b2, c2), (sa2, sb2, sc2) = _fit(steps, n_in, n_out)
     res = meta()
     res.update({
-        "benchmark": "park cost against systems in view", "sizes": SIZES,
-        "frames": args.frames, "per_size": per_size,
+        "benchmark": "park cost against systems in view", "sizes": SIZES, "fars_m": FARS,
+        "frames": args.frames, "arms": per_arm,
         "fit_wall": {"a_s": a, "b_s_per_in_view": b, "c_s_per_out_of_view": c,
-                     "se": [sa, sb, sc], "c_over_b": c / b, "c_over_b_se": abs(c / b) * np.hypot(
-                         sc / c if c else 0.0, sb / b)},
+                     "se": [sa, sb, sc], "c_over_b": c / b,
+                     "c_over_b_se": float(np.hypot(sc / b, c * sb / b ** 2))},
         "fit_car_steps": {"a": a2, "b_per_in_view": b2, "c_per_out_of_view": c2,
                           "se": [sa2, sb2, sc2], "c_over_b": c2 / b2},
-        "points": {"n_in_view": n_in[::7].tolist(), "n_out": n_out[::7].tolist(),
-                   "wall_s": wall[::7].tolist()},
+        "points": {"n_in_view": n_in[::5].tolist(), "n_out": n_out[::5].tolist(),
+                   "wall_s": wall[::5].tolist()},
     })
     print(f"wall = {1e6 * a:.1f} us + {1e6 * b:.3f} us/in-view ride + {1e6 * c:.4f} us/out-of-view"
           f" ride  (c/b = {c / b:.4f} +- {res['fit_wall']['c_over_b_se']:.4f})")
     print(f"car-steps = {a2:.1f} + {b2:.2f}/in view + {c2:.4f}/out of view")
+    path = default_camera_path(1000)
     # part 2: the four modes along the path, logged
     recs, parks = {}, {}
     for mode in MODES:

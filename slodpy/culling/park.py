@@ -288,6 +288,9 @@ class Park:
         hi = np.array([(self.centers[r] + self.radius[r, None]).max(axis=0)
                        for r in self._block_rides])
         self._block_lo, self._block_hi = lo, hi
+        # blocks are tested by their bounding spheres (cheaper than boxes, as conservative)
+        self._block_c = 0.5 * (lo + hi)
+        self._block_r = 0.5 * np.linalg.norm(hi - lo, axis=1)
         self.frame = 0
         self.in_view = np.zeros(n, dtype=bool)
         self.active = np.zeros(n, dtype=bool)       # in the guard volume (statistical)
@@ -323,12 +326,13 @@ class Park:
         only when wholly outside one frustum plane), done once for both radii.
         """
         g = self.guard_margin if margin else 0.0
-        bvis = np.flatnonzero(cam.box_in_view(self._block_lo - g, self._block_hi + g))
+        pl = cam.planes()
+        bmin = (self._block_c @ pl[:, :3].T + pl[:, 3]).min(axis=1)
+        bvis = np.flatnonzero(bmin >= -(self._block_r + g))
         vis = np.zeros(self.n_systems, dtype=bool)
         guard = np.zeros(self.n_systems, dtype=bool)
         if bvis.size:
             cand = np.concatenate([self._block_rides[b] for b in bvis])
-            pl = cam.planes()
             smin = (self.centers[cand] @ pl[:, :3].T + pl[:, 3]).min(axis=1)
             vis[cand[smin >= -self.radius[cand]]] = True
             guard[cand[smin >= -(self.radius[cand] + g)]] = True
