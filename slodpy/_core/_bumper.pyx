@@ -115,6 +115,16 @@ def advance(double[:, :, ::1] state, int64_t[::1] step, const int64_t[::1] nstep
         total += nsteps[k]
     if na == 0 or nc == 0:
         return 0
+    if nthreads == 1:
+        with nogil:
+            for k in range(na):
+                for _n in range(nsteps[k]):
+                    _step_arena(&state[k, 0, 0], nc,
+                                _mix(seed ^ _mix(<uint64_t>k * <uint64_t>0x632be59bd9b4e019
+                                                 + <uint64_t>step[k])),
+                                a, b, v0, kv, kn, sigma, kpsi, kw, sigw, radius, rest, h)
+                    step[k] = step[k] + 1
+        return total * nc
     for k in prange(na, nogil=True, num_threads=nthreads, schedule='dynamic', chunksize=4):
         for _n in range(nsteps[k]):
             _step_arena(&state[k, 0, 0], nc,

@@ -184,6 +184,14 @@ def advance(double[:, ::1] phi, double[:, ::1] dphi, double[::1] t,
         total += nsteps[i]
     if nr == 0 or nc == 0:
         return 0
+    if nthreads == 1:
+        # no OpenMP scheduling on one thread: a park steps few of many rides per call
+        with nogil:
+            for i in range(nr):
+                if nsteps[i] > 0:
+                    _advance_ride(&p, &phi[i, 0], &dphi[i, 0], &t[i], nsteps[i], nc, coff,
+                                  soff, h)
+        return total * nc
     for i in prange(nr, nogil=True, num_threads=nthreads, schedule='dynamic', chunksize=4):
         if nsteps[i] > 0:
             _advance_ride(&p, &phi[i, 0], &dphi[i, 0], &t[i], nsteps[i], nc, coff, soff, h)

@@ -381,10 +381,12 @@ class Park:
                 ns[enter] = behind
                 re_cost = int(((behind - 1) * self._cars[enter]).sum())
         else:
-            act = guard | vis
-            enter = np.flatnonzero(act & ~self.active)
+            act = guard                          # holds vis (a margin >= 0 only widens)
+            idx = np.flatnonzero(act)
+            was = self.active[idx]
+            enter = idx[~was]
             n_re = enter.size
-            self.pending[self.active & act] += 1      # one more frame owed by those staying
+            self.pending[idx[was]] += 1          # one more frame owed by those staying
             if n_re:
                 t_now = self.t0[enter] + self.t
                 # time since the last observation picks the method (the state may be
@@ -401,7 +403,6 @@ class Park:
                 ea = enter[~rk]
                 if ea.size:
                     n_sampled += self._reenter_arenas(ea, t_now[~rk] - seen[~rk])
-            idx = np.flatnonzero(act)
             owed = self.pending[idx]
             cap = np.where(vis[idx], owed, np.minimum(owed, self.catchup_budget + 1))
             ns[idx] = cap
@@ -409,35 +410,46 @@ class Park:
             n_forced = int(np.count_nonzero(vis[idx] & (owed > self.catchup_budget + 1)))
             re_cost = int((np.maximum(cap - 1, 0) * self._cars[idx]).sum())
             self.t_seen[idx] = self.t
+            work = int(cap.sum())
+            n_sim = int(np.count_nonzero(cap))
             if self.background_budget:
-                self._background(act, ns)
+                bw, bn = self._background(act, ns)
+                work, n_sim = work + bw, n_sim + bn
             self.active = act
-        total = self._advance(ns)
+        if mode != "statistical":
+            work = int(ns.sum())
+            n_sim = int(np.count_nonzero(ns))
+        total = self._advance(ns, work)
         self.in_view = vis
         wall = time.perf_counter() - w0
         return {"t": self.t, "n_systems": self.n_systems, "n_in_view": int(vis.sum()),
-                "n_simulated": int(np.count_nonzero(ns)), "n_reentries": int(n_re),
+                "n_simulated": n_sim, "n_reentries": int(n_re),
                 "reentry_cost": int(re_cost), "car_steps": int(total), "n_forced": n_forced,
                 "n_sampled": n_sampled, "wall_time": wall}
 
     def _background(self, act, ns):
-        """Spend up to ``background_budget`` ride-steps on rides seen within the horizon."""
+        """Spend up to ``background_budget`` ride-steps on rides seen within the horizon.
+
+        Returns the steps given and the rides given them.
+        """
         warm = np.flatnonzero(~act & (self.t - self.t_seen <= self.model.horizon))
         if not warm.size:
-            return
+            return 0, 0
         owed = np.rint((self.t0[warm] + self.t - self.state_time(warm))
                        / self.dt).astype(np.int64)
         keep = owed > 0
         warm, owed = warm[keep], owed[keep]
         b = self.background_budget
         if not warm.size:
-            return
+            return 0, 0
         if warm.size > b:                 # rotate through them, one step each
             start = (self.frame * b) % warm.size
             pick = np.arange(start, start + b) % warm.size
             ns[warm[pick]] = 1
-        else:
-            ns[warm] = np.minimum(owed, b // warm.size)
+            return b, b
+        give = np.minimum(owed, b // warm.size)
+        ns[warm] = give
+        return int(give.sum()), int(np.count_nonzero(give))
 
     def _reenter_arenas(self, ea, since_seen) -> int:
         """Arenas entering the guard: owe their missed steps, or sample them; returns sampled."""
@@ -451,20 +463,20 @@ class Park:
             self.pending[ea[far]] = 0
         return int(far.sum())
 
-    def _advance(self, ns) -> int:
+    def _advance(self, ns, work) -> int:
         from slodpy._core import _bumper, _rides
 
         r = self.rides
         nr = ns[self._ride_sys] if self._arena_sys.size else ns
         total = 0
         if r.n_rides:
-            nt = _threads(self.threads, int(nr.sum()))
+            nt = _threads(self.threads, work)
             total += int(_rides.advance(r.phi, r.dphi, r.t, np.ascontiguousarray(nr), self._hp,
                                         r._offsets, self.dt, nt))
         if self._arena_sys.size:
             a = self.arenas
             na = np.ascontiguousarray(ns[self._arena_sys])
-            nt = _threads(self.threads, int(na.sum()) * 2)
+            nt = _threads(self.threads, work * 2)
             total += int(_bumper.advance(a.state, a.step, na, a._kp, a.seed, self.dt, nt))
         return total
 
