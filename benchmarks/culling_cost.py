@@ -14,8 +14,8 @@ warm-up (re-entries done), the 12 arms are stepped in turn frame by frame in
 one process. A least-squares fit over every frame, ``wall = a + b n_in_view
 + c n_out_of_view`` (frames above each arm's 98th percentile dropped as
 pre-emption spikes), gives the cost of an in-view ride ``b`` and of an
-out-of-view one ``c``; the same fit of car-steps gives the deterministic
-cost.
+out-of-view one ``c``; the same fit of each arm's median frame, and of
+car-steps (the deterministic cost), are reported too.
 
 Part 2 (the modes): the 1000-ride park under ``off``, ``pause``,
 ``catchup`` and ``statistical`` along the default camera path (a 120 s
@@ -47,6 +47,15 @@ def _fit(y, n_in, n_out):
     cov = np.linalg.inv(X.T @ X) * (r @ r) / dof
     se = np.sqrt(np.diag(cov))
     return coef, se
+
+
+def _median_fit(per_arm):
+    """The same fit on each arm's median frame (robust to the machine's spikes)."""
+    X = np.array([[1.0, a["n_in_view"], a["n_rides"] - a["n_in_view"]] for a in per_arm])
+    y = np.array([a["median_wall_s"] for a in per_arm])
+    (a0, b, c), *_ = np.linalg.lstsq(X, y, rcond=None)
+    return {"a_s": float(a0), "b_s_per_in_view": float(b), "c_s_per_out_of_view": float(c),
+            "c_over_b": float(c / b)}
 
 
 def main(argv=None):
@@ -97,12 +106,14 @@ def main(argv=None):
                      "c_over_b_se": float(np.hypot(sc / b, c * sb / b ** 2))},
         "fit_car_steps": {"a": a2, "b_per_in_view": b2, "c_per_out_of_view": c2,
                           "se": [sa2, sb2, sc2], "c_over_b": c2 / b2},
+        "fit_wall_arm_medians": _median_fit(per_arm),
         "points": {"n_in_view": n_in[::5].tolist(), "n_out": n_out[::5].tolist(),
                    "wall_s": wall[::5].tolist()},
     })
     print(f"wall = {1e6 * a:.1f} us + {1e6 * b:.3f} us/in-view ride + {1e6 * c:.4f} us/out-of-view"
           f" ride  (c/b = {c / b:.4f} +- {res['fit_wall']['c_over_b_se']:.4f})")
     print(f"car-steps = {a2:.1f} + {b2:.2f}/in view + {c2:.4f}/out of view")
+    print(f"fit of the arms' medians: c/b = {res['fit_wall_arm_medians']['c_over_b']:.4f}")
     path = default_camera_path(1000)
     # part 2: the four modes along the path, logged
     recs, parks = {}, {}
