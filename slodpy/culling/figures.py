@@ -29,7 +29,8 @@ _DIST_KIND = "slodpy.culling.distribution"
 _JSON_KINDS = {"re-entry frame against absence": "reentry",
                "re-entry plausibility": "plausibility",
                "park cost against systems in view": "cost",
-               "bumper cars": "bumper"}
+               "bumper cars": "bumper",
+               "tilt-a-whirl RK4 kernel": "integrator"}    # consumed, no figure
 
 
 def _json(x):
@@ -63,7 +64,7 @@ def park_cost_over_path(logs, *, smooth=15, out=None):
     logs : sequence of path or Log
         Park logs (one per mode).
     smooth : int
-        Frames in the trailing mean of the wall time.
+        Frames in the trailing median of the wall time.
     """
     logs = _park_logs(logs)
     fig, axes = F._figure((6.4, 5.2), nrows=2, sharex=True)
@@ -71,9 +72,17 @@ def park_cost_over_path(logs, *, smooth=15, out=None):
     for mode, lg in logs.items():
         t = lg.stats["t"]
         c = MODE_COLOURS.get(mode, "#000000")
-        a0.plot(t, 1e3 * F._rolling_mean(lg.stats["wall_time"], smooth), color=c, label=mode)
+        w = np.asarray(lg.stats["wall_time"], dtype=float)
+        if w.size >= smooth:      # trailing median: robust to the machine's pre-emption spikes
+            from numpy.lib.stride_tricks import sliding_window_view
+
+            med = np.median(sliding_window_view(np.concatenate(
+                [np.full(smooth - 1, w[0]), w]), smooth), axis=1)
+        else:
+            med = w
+        a0.plot(t, 1e3 * med, color=c, label=mode)
         a1.plot(t, lg.stats["car_steps"], color=c, label=mode, lw=1)
-    a0.set_ylabel(f"wall time per frame (ms,\nmean of {smooth})")
+    a0.set_ylabel(f"wall time per frame (ms,\nmedian of {smooth})")
     a1.set_ylabel("car-steps per frame")
     a1.set_xlabel("time along the camera path (s)")
     a1.set_yscale("symlog", linthresh=100)
@@ -87,37 +96,54 @@ def park_cost_over_path(logs, *, smooth=15, out=None):
 
 @F._styled
 def park_cost_vs_in_view(logs, cost=None, *, out=None):
-    """Wall time per frame against the systems in view (and the cost fit, if given).
+    """Cost per frame against the systems in view.
+
+    Left (with ``cost``): each arm's median wall time of
+    ``benchmarks/culling_cost.py`` (still camera, park sizes) with the fit
+    ``a + b n_in + c n_out`` drawn for each park size. Right: car-steps per
+    frame of the park logs (the deterministic cost), one colour per mode.
 
     Parameters
     ----------
     logs : sequence of path or Log
         Park logs.
     cost : path or dict, optional
-        ``benchmarks/culling_cost.py`` results (its fit over park sizes).
+        ``culling_cost.json``.
     """
     logs = _park_logs(logs)
-    fig, axes = F._figure()
-    ax = axes[0, 0]
-    for mode, lg in logs.items():
-        w = lg.stats["wall_time"]
-        keep = w <= np.percentile(w, 98)
-        ax.scatter(lg.stats["n_in_view"][keep], 1e3 * w[keep], s=4, alpha=0.35,
-                   color=MODE_COLOURS.get(mode, "#000000"), label=mode, rasterized=True)
+    fig, axes = F._figure((9.6, 3.8), ncols=2)
+    a0, a1 = axes[0]
     if cost is not None:
         c = _json(cost)
-        fit = c["fit_wall"]
-        x = np.linspace(0, max(float(np.max(lg.stats["n_in_view"])) for lg in logs.values()), 50)
-        y = fit["a_s"] + fit["b_s_per_in_view"] * x + fit["c_s_per_out_of_view"] * (1000 - x)
-        ax.plot(x, 1e3 * y, color="k", lw=1.5,
-                label=(f"fit over {len(c['sizes'])} park sizes: "
-                       f"{1e6 * fit['b_s_per_in_view']:.2f} us/in view, "
-                       f"{1e6 * fit['c_s_per_out_of_view']:.3f} us/out"))
-    ax.set_xlabel("systems in view")
-    ax.set_ylabel("wall time per frame (ms)")
-    ax.set_title("cost grows with the systems in view")
-    ax.legend(fontsize=7, markerscale=3)
-    F._style_axes(ax)
+        fit = c.get("fit_wall_arm_medians", c["fit_wall"])
+        sizes = sorted({a["n_rides"] for a in c["arms"]})
+        for k, n in enumerate(sizes):
+            arms = [a for a in c["arms"] if a["n_rides"] == n]
+            col = F.EXTRA_COLOURS[k % len(F.EXTRA_COLOURS)]
+            x = np.array([a["n_in_view"] for a in arms], dtype=float)
+            a0.plot(x, [1e6 * a["median_wall_s"] for a in arms], "o", color=col,
+                    label=f"{n} rides")
+            xx = np.linspace(0, x.max(), 20)
+            a0.plot(xx, 1e6 * (fit["a_s"] + fit["b_s_per_in_view"] * xx
+                               + fit["c_s_per_out_of_view"] * (n - xx)), "-", color=col, lw=1)
+        a0.set_title(f"still camera: {1e9 * fit['c_s_per_out_of_view']:.1f} ns per ride out of "
+                     f"view, {1e6 * fit['b_s_per_in_view']:.2f} us in view", fontsize=9)
+        a0.legend(fontsize=8)
+    else:
+        a0.text(0.5, 0.5, "no culling_cost.json given", ha="center", va="center",
+                transform=a0.transAxes)
+    a0.set_xlabel("systems in view")
+    a0.set_ylabel("median wall time per frame (us)")
+    for mode, lg in logs.items():
+        a1.scatter(lg.stats["n_in_view"], lg.stats["car_steps"], s=3, alpha=0.3,
+                   color=MODE_COLOURS.get(mode, "#000000"), label=mode, rasterized=True)
+    a1.set_yscale("log")
+    a1.set_xlabel("systems in view")
+    a1.set_ylabel("car-steps per frame")
+    a1.set_title("along the camera path", fontsize=9)
+    a1.legend(fontsize=8, markerscale=3)
+    for a in (a0, a1):
+        F._style_axes(a)
     return F._finish(fig, out)
 
 
