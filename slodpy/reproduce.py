@@ -258,6 +258,12 @@ def _nbody(out, sz, progress, notes):
     return [path]
 
 
+def _culling(out, sz, progress, notes):
+    from slodpy.culling.report import stage
+
+    return stage(out, sz is SIZES["quick"], notes)
+
+
 def reproduce(out="slodpy-reproduce", *, quick=False, progress=None) -> dict:
     """Run every scene, write the logs, draw all figures and write ``report.md``.
 
@@ -286,7 +292,7 @@ def reproduce(out="slodpy-reproduce", *, quick=False, progress=None) -> dict:
     notes: dict = {}
     stages = [("fountain", _fountain), ("streams", _streams), ("smoke", _smoke),
               ("galaxy", _galaxy), ("maintenance", _maintenance), ("sweep", _sweep),
-              ("n-body", _nbody)]
+              ("n-body", _nbody), ("culling", _culling)]
     files = []
     t0 = time.perf_counter()
     inner = False  # one bar over the stages; the runs inside stay quiet
@@ -376,6 +382,7 @@ def _write_report(out, notes, paths, quick):
         "(full detail from another emitter seed: the error no viewer could call wrong; its "
         "pos_rms is nan because other particles carry the same ids).", "",
         notes.get("sweep", ""), "",
+        *notes.get("culling_lines", []),
         "## Figures", "",
     ]
     for p in paths:

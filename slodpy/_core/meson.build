@@ -1,7 +1,7 @@
 py.install_sources(['__init__.py'], subdir: 'slodpy/_core')
 
 foreach ext : ['_info', '_kernels', '_fields', '_cluster', '_nbody', '_rides',
-               '_grass']
+               '_bumper', '_grass']
   py.extension_module(
     ext,
     ext + '.pyx',
