@@ -390,7 +390,10 @@ class Blast(WindField):
         r = np.hypot(rx, ry)
         u = (r - self.front_speed * tau) / self.width
         mag = self.amplitude * math.exp(-tau / self.decay_time) * np.exp(-u * u)
-        scale = np.where(r > 0.0, mag / np.where(r > 0.0, r, 1.0), 0.0)
+        # the radial direction is undefined at the centre: within 1e-12 widths of it the
+        # blast pushes nowhere (and mag / r cannot overflow for a denormal r)
+        near = r > 1e-12 * self.width
+        scale = np.where(near, mag / np.where(near, r, 1.0), 0.0)
         out[:, 0] += scale * rx
         out[:, 1] += scale * ry
 
