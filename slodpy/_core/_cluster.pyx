@@ -1216,6 +1216,36 @@ cdef class HybridIndex:
                     cp[s, j] = acc[s, 1 + j] / m
                     cv[s, j] = acc[s, 1 + d + j] / m
 
+    cdef inline void assign_single(self, i64 s, const double* new_pos, const double* new_vel,
+                                   double* pos, double* vel) noexcept nogil:
+        """Singleton ``s``: its particle (row ``c_head[s]`` of ``pos``/``vel``, d per row)
+        is assigned the stepped state ``new_pos[:d]``, ``new_vel[:d]`` (not moved by a
+        difference, which rounds differently), so max_cluster_size=1 is bit-exact.
+        Pointers, not memoryviews: this runs once per cluster in the scatter."""
+        cdef Py_ssize_t j, d = self.d
+        cdef i64 i = self.c_head[s]
+        cdef double x
+        for j in range(d):
+            x = new_pos[j]
+            pos[d * i + j] = x
+            vel[d * i + j] = new_vel[j]
+            self.c_pos[s, j] = x
+            self.c_vel[s, j] = new_vel[j]
+            self.c_lo[s, j] = x
+            self.c_hi[s, j] = x
+
+    cdef inline void queue_if_moved(self, i64 s) noexcept nogil:
+        """Queue ``s`` for :meth:`maintain` if its CoM left its home box or its box broke
+        the limits (once: flag bit 2), so maintenance never scans clusters that stayed."""
+        if self.c_leaf[s] != -1 and not (self.c_flag[s] & 2) \
+                and (self.is_mover(s) or self.violates(s)):
+            if self.n_mov < self.st_mov.shape[0]:
+                self.c_flag[s] |= 2
+                self.st_mov[self.n_mov] = s
+                self.n_mov += 1
+            else:
+                self.mov_overflow = True
+
     def scatter(self, const i64[::1] order, const double[:, ::1] new_pos,
                 const double[:, ::1] new_vel, double[:, ::1] pos, double[:, ::1] vel,
                 int nthreads):
@@ -1229,7 +1259,7 @@ cdef class HybridIndex:
         """
         cdef Py_ssize_t k, j, d = self.d, n = self.n, i, m = order.shape[0]
         cdef i64 s
-        cdef double dp, x
+        cdef double dp
         cdef i64[::1] lab = self.labels
         cdef double[:, ::1] sc = self.c_sc
         cdef unsigned char[::1] sgl = self.single
@@ -1237,15 +1267,8 @@ cdef class HybridIndex:
             for k in range(m):
                 s = order[k]
                 if self.c_count[s] == 1:
-                    i = self.c_head[s]
-                    for j in range(d):
-                        x = new_pos[k, j]
-                        pos[i, j] = x
-                        vel[i, j] = new_vel[k, j]
-                        self.c_pos[s, j] = x
-                        self.c_vel[s, j] = new_vel[k, j]
-                        self.c_lo[s, j] = x
-                        self.c_hi[s, j] = x
+                    self.assign_single(s, &new_pos[k, 0], &new_vel[k, 0], &pos[0, 0],
+                                       &vel[0, 0])
                 else:
                     for j in range(d):
                         dp = new_pos[k, j] - self.c_pos[s, j]
@@ -1255,14 +1278,7 @@ cdef class HybridIndex:
                         self.c_vel[s, j] = new_vel[k, j]
                         self.c_lo[s, j] = self.c_lo[s, j] + dp
                         self.c_hi[s, j] = self.c_hi[s, j] + dp
-                if self.c_leaf[s] != -1 and not (self.c_flag[s] & 2) \
-                        and (self.is_mover(s) or self.violates(s)):
-                    if self.n_mov < self.st_mov.shape[0]:
-                        self.c_flag[s] |= 2
-                        self.st_mov[self.n_mov] = s
-                        self.n_mov += 1
-                    else:
-                        self.mov_overflow = True
+                self.queue_if_moved(s)
         if nthreads <= 1 or n == 0:
             with nogil:
                 _shift_members(0, n, d, lab, sgl, sc, pos, vel)
@@ -1302,11 +1318,10 @@ cdef class HybridIndex:
         Serial: a slot's box is a reduction over members anywhere in the particle
         order.
         """
-        cdef Py_ssize_t k, j, d = self.d, n = self.n, i, m = order.shape[0], a
+        cdef Py_ssize_t k, j, d = self.d, n = self.n, m = order.shape[0], a
         cdef Py_ssize_t w = 16 if mode == 1 else (32 if not with_jv or d == 2 else 48)
         cdef Py_ssize_t lo_at = 2 * d if mode == 1 else 0
         cdef i64 s
-        cdef double x
         if self.c_motion.shape[0] < self.s_used or self.c_motion.shape[1] != w:
             self.c_motion = _aligned_rows(max(self.s_cap, 16), w)
         cdef double[:, ::1] T = self.c_motion
@@ -1314,15 +1329,8 @@ cdef class HybridIndex:
             for k in range(m):
                 s = order[k]
                 if self.c_count[s] == 1:
-                    i = self.c_head[s]
-                    for j in range(d):
-                        x = new_pos[k, j]
-                        pos[i, j] = x
-                        vel[i, j] = new_vel[k, j]
-                        self.c_pos[s, j] = x
-                        self.c_vel[s, j] = new_vel[k, j]
-                        self.c_lo[s, j] = x
-                        self.c_hi[s, j] = x
+                    self.assign_single(s, &new_pos[k, 0], &new_vel[k, 0], &pos[0, 0],
+                                       &vel[0, 0])
                     continue
                 for j in range(d):
                     if mode == 1:
@@ -1353,14 +1361,7 @@ cdef class HybridIndex:
                     for j in range(d):
                         self.c_lo[s, j] = T[s, lo_at + j]
                         self.c_hi[s, j] = T[s, lo_at + d + j]
-                if self.c_leaf[s] != -1 and not (self.c_flag[s] & 2) \
-                        and (self.is_mover(s) or self.violates(s)):
-                    if self.n_mov < self.st_mov.shape[0]:
-                        self.c_flag[s] |= 2
-                        self.st_mov[self.n_mov] = s
-                        self.n_mov += 1
-                    else:
-                        self.mov_overflow = True
+                self.queue_if_moved(s)
 
     def counts_in(self, const i64[::1] order):
         """Members of slot ``order[k]`` for every k, int64 (m,)."""
