@@ -71,8 +71,8 @@ class SLODParams:
         * ``"drift"``: ``x_i' = X' + r + u dt``, ``v_i' = V' + u``. Each member
           keeps moving with its own velocity relative to the cluster; the
           force acting on it is the cluster's. Cost: the rigid update plus
-          the cluster's box recomputed from its moved members (measured 1.7x
-          the rigid scatter), and the splits of clusters that spread.
+          the cluster's box recomputed from its moved members (measured 1.8x
+          the rigid members' pass), and the splits of clusters that spread.
         * ``"affine"``: the forces are linearised about the centre of mass,
           so the member feels ``a(X) + J_x r + J_v u`` (``J_x``, ``J_v`` the
           Jacobians of the general forces at ``X``, from
@@ -82,7 +82,7 @@ class SLODParams:
           ``f1 = (1 - e) / k``, ``f2 = (dt - f1) / k`` (``dt`` and ``dt^2/2`` at
           ``k = 0``): ``u' = e u + f1 g``, ``r' = r + f1 u + f2 g``. Cost: one
           Jacobian per cluster (not per member) and ``2 d^2`` multiply-adds per
-          member; stable for any ``k dt``.
+          member (measured 4-5.5x the rigid members' pass); stable for any ``k dt``.
 
         In every mode the mass-weighted offsets and relative velocities of a
         cluster sum to zero before and after the step (the map is linear in
