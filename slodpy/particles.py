@@ -541,6 +541,37 @@ class ParticleSet:
         mask[self.expired_rows()] = True
         return mask
 
+    def permute(self, order) -> None:
+        """Reorder the rows in place: row ``r`` then holds the particle of row ``order[r]``.
+
+        Ids, ages and lifetimes travel with their particles (match particles by
+        id, as always). The death queue is rebuilt for the new rows, O(n log n).
+        SLOD uses this to store each cluster's members together in memory
+        (``SLODParams.reorder_every``); the index must be told the same
+        permutation (:meth:`slodpy.slod.ClusterIndex.permute`).
+
+        Parameters
+        ----------
+        order : array_like of int, shape (n,)
+            A permutation of ``range(n)``.
+        """
+        n = self._n
+        order = np.asarray(order)
+        if order.shape != (n,) or not np.issubdtype(order.dtype, np.integer):
+            raise ValueError(f"order must be an integer permutation of shape ({n},), "
+                             f"got {order.dtype} {order.shape}")
+        if n and not np.array_equal(np.bincount(order, minlength=n) if order.min() >= 0
+                                    and order.max() < n else np.zeros(1), np.ones(n)):
+            raise ValueError("order must hold every row once")
+        for arr in self._arrays():
+            arr[:n] = arr[:n][order]
+        self._queue = _DeathQueue()
+        self._queue.push(_death_keys(self._birth[:n], self._life[:n]),
+                         np.arange(n, dtype=np.int64))
+        self._due = (np.empty(0), _NO_ROWS)
+        self._stamp += 1
+        self._scan = None
+
     def copy(self) -> ParticleSet:
         """Return an independent copy (same ids, ages and capacity)."""
         other = ParticleSet.__new__(ParticleSet)

@@ -446,3 +446,67 @@ def test_two_dimensional_bodies(rng, motion):
                                atol=1e-12 * (p.mass[:, None] * np.abs(p.vel)).sum())
     idx.check(p.pos, p.vel, p.mass)
     assert idx.n_clusters < p.n
+
+
+# -- members stored together ---------------------------------------------------------
+def test_reorder_keeps_the_run_and_the_index(rng):
+    """Reordering rows every few steps moves rows, not particles: the same particles
+    (by id) live and die as without it, the index stays consistent, and emissions and
+    deaths keep working on the new rows. (The CoM sums then run in another order, whose
+    rounding can tip a merge, so the two runs are two equally good SLOD runs, not bit
+    for bit one.)"""
+    def build(every):
+        sim = slodpy.scenes.build("smoke", n=4000, seed=5, prefill=True)
+        sim.slod = SLODParams(32, 0.6, velocity_ratio=0.3, relative_angle=60.0,
+                              rest_speed=0.1, reorder_every=every)
+        return sim
+    plain, moved = build(0), build(3)
+    kills = 0
+    for _ in range(30):
+        a = plain.step()
+        b = moved.step()
+        kills += b["n_killed"]
+        assert a["n_particles"] == b["n_particles"] and a["n_killed"] == b["n_killed"]
+    assert kills > 0
+    pa, pb = plain.particles, moved.particles
+    oa, ob = np.argsort(pa.ids), np.argsort(pb.ids)
+    assert np.array_equal(pa.ids[oa], pb.ids[ob])
+    assert slodpy.metrics.density_l1(pa.pos, pb.pos)["mean"] < 0.1
+    assert not np.array_equal(pa.ids, pb.ids)       # the rows did move
+    # a permutation alone moves no particle and keeps every cluster
+    before = {i: (x, v) for i, x, v in zip(pb.ids, pb.pos.copy(), pb.vel.copy(),
+                                          strict=True)}
+    com = moved.clusters.com_pos.copy()
+    order = moved.clusters.member_order()
+    pb.permute(order)
+    moved.clusters.permute(order)
+    assert all(np.array_equal(before[i][0], x) for i, x in zip(pb.ids, pb.pos, strict=True))
+    assert np.array_equal(moved.clusters.com_pos, com)
+    moved.clusters.check(pb.pos, pb.vel, pb.mass)
+    moved.clusters.check(pb.pos, pb.vel, pb.mass)
+    labels = moved.clusters.labels
+    with pytest.raises(ValueError, match="permutation"):
+        moved.clusters.permute(np.zeros(pb.n, dtype=np.int64))
+    with pytest.raises(ValueError, match="order"):
+        pb.permute(np.zeros(pb.n + 1, dtype=np.int64))
+    assert labels.size == pb.n
+
+
+def test_member_order_makes_members_contiguous(rng):
+    p = _cloud(rng, n=3000)
+    idx = slodpy.slod.ClusterIndex.build(SLODParams(64, 1.0), p.pos, p.vel, p.mass)
+    order = idx.member_order()
+    p.permute(order)
+    idx.permute(order)
+    idx.check(p.pos, p.vel, p.mass)
+    lab = idx.labels
+    assert np.all(np.diff(lab) >= 0)                 # members of a cluster are adjacent
+
+
+def test_reorder_steps_report_their_bodies():
+    sim = slodpy.scenes.build("smoke", n=3000, seed=0, prefill=True)
+    sim.slod = SLODParams(128, 1.0, velocity_ratio=0.3, relative_angle=60.0, rest_speed=0.1,
+                          reorder_every=2)
+    for _ in range(6):
+        st = sim.step()
+        assert st["n_entities"] < sim.particles.n / 2   # clusters, also on reorder steps

@@ -1363,6 +1363,57 @@ cdef class HybridIndex:
                         self.c_hi[s, j] = T[s, lo_at + d + j]
                 self.queue_if_moved(s)
 
+    def permute_rows(self, const i64[::1] order):
+        """Follow a reordering of the particle rows: row ``r`` now holds old row
+        ``order[r]`` (a permutation of ``range(n)``, checked by the caller). Labels,
+        singleton flags and the member lists are renumbered; the clusters, their
+        centres, boxes and the trees are untouched. O(n + clusters)."""
+        cdef Py_ssize_t n = self.n, r, s
+        cdef i64 o
+        inv_arr = np.empty(max(n, 1), dtype=np.int64)
+        lab_arr = np.empty(self.labels.shape[0], dtype=np.int64)
+        nxt_arr = np.full(self.nxt.shape[0], -1, dtype=np.int64)
+        prv_arr = np.full(self.prv.shape[0], -1, dtype=np.int64)
+        sgl_arr = np.zeros(self.single.shape[0], dtype=np.uint8)
+        cdef i64[::1] inv = inv_arr, lab = lab_arr, nx = nxt_arr, pv = prv_arr
+        cdef unsigned char[::1] sg = sgl_arr
+        with nogil:
+            for r in range(n):
+                inv[order[r]] = r
+            for r in range(n):
+                o = order[r]
+                lab[r] = self.labels[o]
+                sg[r] = self.single[o]
+                nx[r] = -1 if self.nxt[o] == -1 else inv[self.nxt[o]]
+                pv[r] = -1 if self.prv[o] == -1 else inv[self.prv[o]]
+            for s in range(self.s_used):
+                if self.c_alive[s]:
+                    self.c_head[s] = inv[self.c_head[s]]
+                    self.c_tail[s] = inv[self.c_tail[s]]
+        self.labels = lab_arr
+        self.nxt = nxt_arr
+        self.prv = prv_arr
+        self.single = sgl_arr
+
+    def member_rows(self):
+        """Every alive slot's members in slot order, each list walked in its own order
+        (int64, (n,)): the row order that stores a cluster's members together, in list
+        order, so later walks of the lists stream through memory. O(n)."""
+        out = np.empty(self.n, dtype=np.int64)
+        cdef i64[::1] o = out
+        cdef Py_ssize_t s, k = 0
+        cdef i64 i
+        with nogil:
+            for s in range(self.s_used):
+                if not self.c_alive[s]:
+                    continue
+                i = self.c_head[s]
+                while i != -1:
+                    o[k] = i
+                    k += 1
+                    i = self.nxt[i]
+        return out
+
     def counts_in(self, const i64[::1] order):
         """Members of slot ``order[k]`` for every k, int64 (m,)."""
         out = np.empty(order.shape[0], dtype=np.int64)

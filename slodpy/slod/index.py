@@ -275,6 +275,26 @@ class ClusterIndex:
             self._core.queue_violators()
         self._core.maintain(pos, vel, mass)
 
+    def permute(self, order) -> None:
+        """Follow :meth:`slodpy.ParticleSet.permute`: row ``r`` now holds old row ``order[r]``.
+
+        Nothing about the clusters changes (members, centres, boxes, trees),
+        only which rows they are stored in. O(n).
+        """
+        n = self._core.n
+        order = np.ascontiguousarray(order, dtype=np.int64)
+        if order.shape != (n,):
+            raise ValueError(f"order must have shape ({n},), got {order.shape}")
+        if n and (order.min() < 0 or order.max() >= n
+                  or not np.array_equal(np.bincount(order, minlength=n), np.ones(n))):
+            raise ValueError("order must be a permutation of the rows")
+        self._core.permute_rows(order)
+
+    def member_order(self) -> np.ndarray:
+        """A row order that stores each cluster's members together, clusters in their order
+        and each cluster's members in its list order (int64, (n,)); O(n)."""
+        return self._core.member_rows()
+
     def reduce(self, pos, vel, mass) -> None:
         """Recompute every cluster's mass and centre of mass from its members."""
         pos, vel, mass = _state_arrays(pos, vel, mass, self._core.n, self.d)

@@ -83,7 +83,8 @@ class SLODLayer:
         Seconds the last :meth:`step` spent in each phase: ``reduce`` (the
         CoM reduce when due, see ``SLODParams.com_refresh``, the gather and,
         with affine motion, the Jacobians at the centres of mass),
-        ``engine``, ``scatter``, ``colliders``, ``maintain`` (for benchmarks;
+        ``engine``, ``scatter``, ``colliders``, ``maintain`` (with the periodic
+        reorder of ``SLODParams.reorder_every``; for benchmarks;
         ``reduce + scatter + maintain`` is the SLOD bookkeeping).
     """
 
@@ -104,6 +105,7 @@ class SLODLayer:
         self.index.take_counts()  # the initial clustering is not a step's work
         self.timings: dict = {}
         self._since_refresh = 0
+        self._steps = 0
 
     def _set_hold(self):
         dt = self._dt or 0.0
@@ -295,6 +297,13 @@ class SLODLayer:
             core.set_regions(order, self._regions.assign(com_pos))
         t4 = clock()
         core.maintain(pos, vel, mass)
+        every = self.params.reorder_every
+        self._steps += 1
+        if every and self._steps % every == 0 and p.n:
+            # members together in memory again (deaths and emissions scatter them)
+            rows = idx.member_order()
+            p.permute(rows)
+            idx.permute(rows)
         t5 = clock()
         self.timings = {"reduce": t1 - t0, "engine": t2 - t1, "scatter": t3 - t2,
                         "colliders": t4 - t3, "maintain": t5 - t4}

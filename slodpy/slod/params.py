@@ -108,6 +108,14 @@ class SLODParams:
         merges are undone by a split a few steps later. Default 0 (no hold):
         on the built-in scenes a hold cut the splits but made more clusters.
         With regions, the background's value applies.
+    reorder_every : int >= 0, default 0
+        Every this many steps, store each cluster's members together in
+        memory (:meth:`slodpy.ParticleSet.permute`, which the index follows):
+        merges, splits and the members' pass then stream through memory
+        instead of missing the cache on every member. Deaths (swap-remove) and
+        emissions scramble the order as a run goes; this restores it, at one
+        O(n) gather of the particle arrays. Rows move (ids do not): match
+        particles by id. 0 (default): never. The background's value applies.
 
     Notes
     -----
@@ -136,6 +144,7 @@ class SLODParams:
     motion: str = "affine"
     merge_fraction: float | None = None
     hold_steps: int | None = None
+    reorder_every: int = 0
 
     def __post_init__(self):
         s = object.__setattr__
@@ -159,6 +168,7 @@ class SLODParams:
         s(self, "com_refresh", V.integer(self.com_refresh, "com_refresh", minimum=1))
         if not isinstance(self.motion, str) or self.motion not in MOTIONS:
             raise ValueError(f"motion must be one of {MOTIONS}, got {self.motion!r}")
+        s(self, "reorder_every", V.integer(self.reorder_every, "reorder_every", minimum=0))
         if self.hold_steps is not None:
             s(self, "hold_steps", V.integer(self.hold_steps, "hold_steps", minimum=0))
         if self.merge_fraction is not None:
