@@ -93,6 +93,23 @@ def _build_parser():
     rep.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     sub.add_parser("info", help="versions, OpenMP and threads")
+
+    sw = sub.add_parser("sweep", help="run a grid of SLOD settings; keeps results, resumes")
+    sw.add_argument("scene", metavar="SCENE", choices=scenes.names(),
+                    help="one of: " + ", ".join(scenes.names()))
+    sw.add_argument("--grid", required=True, metavar="FILE.json",
+                    help="JSON: a dict of SLODParams field -> list of values, or a list of dicts")
+    sw.add_argument("--out", required=True, metavar="TABLE.h5", help="the table (HDF5)")
+    sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="a dask.distributed scheduler (default: local processes)")
+    sw.add_argument("--workers", type=_nonneg_int("--workers"), default=2,
+                    help="local processes without --scheduler (0: serial, in this process)")
+    sw.add_argument("--steps", type=_positive_int("--steps"), default=None,
+                    help="steps of each run (scene default if omitted)")
+    sw.add_argument("--n", type=_positive_int("--n"), default=None, dest="n",
+                    help="particle count passed to the scene")
+    sw.add_argument("--seed", type=_nonneg_int("--seed"), default=0, help="random seed")
+    sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
 
@@ -193,6 +210,40 @@ def _demo(args) -> int:
     return demo.run_demo(args.out, steps=args.steps, progress=not args.no_progress and None)
 
 
+def _sweep(args) -> int:
+    import json
+
+    from slodpy import scenes
+    from slodpy.resumable import run_sweep
+
+    try:
+        with open(args.grid) as f:
+            grid = json.load(f)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--grid {args.grid}: not valid JSON: {exc}") from None
+    steps = args.steps
+    if steps is None:
+        steps = scenes.build(args.scene, seed=args.seed, **({"n": args.n} if args.n else {})
+                             ).meta["steps"]
+    try:
+        result, ex = run_sweep(args.scene, grid, out=args.out, steps=steps, n=args.n,
+                               seed=args.seed, scheduler=args.scheduler, workers=args.workers,
+                               progress=False if args.no_progress else None)
+    except TypeError as exc:
+        raise ValueError(str(exc)) from None
+    except RuntimeError as exc:
+        print(f"slodpy sweep: error: {exc}".splitlines()[0], file=sys.stderr)
+        print(f"finished tasks are kept; rerun the same command to resume ({args.out})",
+              file=sys.stderr)
+        return 1
+    print(result.to_markdown(), end="")
+    print(f"{len(result)} rows written to {args.out}; {ex.reused} tasks reused from an "
+          f"earlier run, {ex.submitted} submitted, {len(ex.retried)} retried after a lost worker")
+    for line in ex.retried:
+        print(f"  retried: {line}".splitlines()[0])
+    return 0
+
+
 def _run_system(name, argv) -> int:
     """``slodpy run NAME ...`` for a scene of another system (its own options)."""
     import importlib
@@ -224,6 +275,8 @@ def main(argv=None) -> int:
             return _demo(args)
         if args.command == "figures":
             return _figures(args)
+        if args.command == "sweep":
+            return _sweep(args)
         if args.command == "reproduce":
             from slodpy.reproduce import reproduce
 

@@ -17,6 +17,7 @@ py.install_sources(
     'nbody.py',
     'particles.py',
     'reproduce.py',
+    'resumable.py',
     'scenes.py',
     'simulation.py',
     'sweep.py',
