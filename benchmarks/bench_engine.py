@@ -14,7 +14,7 @@ import pytest
 
 import slodpy
 
-SIZES = [100_000, 1_000_000]
+SIZES = [pytest.param(100_000, marks=pytest.mark.quick), 1_000_000]  # 1e5: in the quick set
 
 
 def _state(n, seed=0):

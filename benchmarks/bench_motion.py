@@ -20,7 +20,7 @@ import pytest
 import slodpy
 from slodpy.slod import SLODParams
 
-SIZES = [100_000, 1_000_000]
+SIZES = [pytest.param(100_000, marks=pytest.mark.quick), 1_000_000]  # 1e5: in the quick set
 
 
 @pytest.fixture(scope="module", params=SIZES, ids=lambda n: f"n={n:.0e}")

@@ -30,7 +30,7 @@ pytreegrav = pytest.importorskip("pytreegrav")
 
 THREADS = 2
 LARGE = os.environ.get("SLODPY_BENCH_LARGE", "") not in ("", "0")
-SIZES = [10_000, 100_000] + ([1_000_000] if LARGE else [])
+SIZES = [pytest.param(10_000, marks=pytest.mark.quick), 100_000] + ([1_000_000] if LARGE else [])
 #: slodpy theta (monopole) matching pytreegrav's p99 error at theta = 0.7, per N
 SLOD_THETA = {10_000: 0.7, 100_000: 0.6, 1_000_000: 0.7}
 N_CHECK = 1000

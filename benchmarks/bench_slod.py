@@ -35,7 +35,7 @@ from scipy.spatial import cKDTree
 import slodpy
 from slodpy.slod import ClusterIndex, SLODLayer, SLODParams
 
-SIZES = [100_000, 1_000_000]
+SIZES = [pytest.param(100_000, marks=pytest.mark.quick), 1_000_000]  # 1e5: in the quick set
 BREADTH = 0.05
 #: sparse: ~8 particles per BREADTH^3 cell, small clusters (K = 16), friends-of-friends
 #: at linking length BREADTH is affordable; dense: ~64 per cell, K = 128, clusters of ~50.
