@@ -193,10 +193,11 @@ def svg_chart(points, series, *, width=760, height=300, ylabel="ratio") -> str:
            f'stroke="#999"/>']
     # y ticks: decades (log) or 5 even steps
     if log:
-        ticks = [10.0 ** k for k in range(math.floor(lo), math.ceil(hi) + 1)]
-        if len(ticks) < 3:
-            ticks = sorted({t * m for t in ticks for m in (1, 2, 5)})
-        ticks = [t for t in ticks if lo <= math.log10(t) <= hi]
+        decades = [10.0 ** k for k in range(math.floor(lo), math.ceil(hi) + 1)]
+        ticks = [t for t in decades if lo <= math.log10(t) <= hi]
+        if len(ticks) < 3:   # less than two decades: 1, 2, 5 of each
+            ticks = sorted(t * m for t in decades for m in (1, 2, 5)
+                           if lo <= math.log10(t * m) <= hi)
     else:
         ticks = [lo + (hi - lo) * k / 4 for k in range(5)]
     for t in ticks:
