@@ -22,6 +22,10 @@ runs them:
   (``workdir`` must then be a folder every worker can read and write, since
   the logs travel between tasks as paths.)
 
+  :class:`slodpy.resumable.ResumableExecutor` wraps any of these to keep each
+  result as it arrives (a killed sweep resumes) and retry a task whose worker
+  died once; ``slodpy sweep`` on the command line uses it.
+
 The table does not depend on the executor, except for the timing columns
 (:data:`TIMING_COLUMNS`), which measure the machine. With ``clock=`` a
 deterministic clock such as :class:`slodpy.CostModelClock`, those are
