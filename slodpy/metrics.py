@@ -17,20 +17,20 @@ definitions and equations are in ``docs/metrics.md``.
 
 Metrics (all in SI units of the scene: metres, m/s, kg):
 
-==========================  =====================================================
-:func:`position_error`      per-particle Euclidean distance, RMS and maximum
-:func:`density_distance`    normalised L1 distance of binned densities, in [0, 2]
-:func:`robust_density_distance` the same at several scales on a robust box
-:func:`galaxy_distance`     Lagrangian radii, virial ratio, energy (relative)
-:func:`plume_distance`      a plume's height and width profile (relative)
-:func:`landing_distance`    distance between landing (splash) distributions
-:func:`com_trajectory_error` distance between the centres of mass over time
-:func:`momentum_drift`      relative error of the total momentum
-:func:`energy_drift`        relative error of the total (kinetic + potential) energy
-:func:`merge_velocity_shifts` velocity jumps caused by cluster merges (from stats)
-:func:`speedup`             reference wall time over run wall time
-:func:`compare`             all scalar metrics above in one flat dict
-==========================  =====================================================
+================================  =====================================================
+:func:`position_error`            per-particle Euclidean distance, RMS and maximum
+:func:`density_distance`          normalised L1 distance of binned densities, in [0, 2]
+:func:`robust_density_distance`   the same at several scales on a robust box
+:func:`galaxy_distance`           Lagrangian radii, virial ratio, energy (relative)
+:func:`plume_distance`            a plume's height and width profile (relative)
+:func:`landing_distance`          distance between landing (splash) distributions
+:func:`com_trajectory_error`      distance between the centres of mass over time
+:func:`momentum_drift`            relative error of the total momentum
+:func:`energy_drift`              relative error of the total (kinetic + potential) energy
+:func:`merge_velocity_shifts`     velocity jumps caused by cluster merges (from stats)
+:func:`speedup`                   reference wall time over run wall time
+:func:`compare`                   all scalar metrics above in one flat dict
+================================  =====================================================
 """
 
 from __future__ import annotations
