@@ -219,3 +219,38 @@ def test_cli_sweep_on_a_scheduler(tmp_path, dask_client, capsys):
     ref = sweep("galaxy", json.loads(grid.read_text()), steps=3, n=150,
                 executor=SerialExecutor(), workdir=tmp_path / "ref", progress=False)
     _same_rows(read_sweep(out), ref, skip=set(TIMING_COLUMNS) | {"log"})
+
+
+def test_a_killed_sweep_keeps_what_finished(tmp_path, capsys):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    grid = tmp_path / "grid.json"
+    grid.write_text(json.dumps({"max_cluster_size": [8, 16, 32], "max_breadth": [0.5]}))
+    out = tmp_path / "t.h5"
+    argv = ["sweep", "galaxy", "--grid", str(grid), "--out", str(out), "--steps", "8",
+            "--n", "1000", "--workers", "0", "--no-progress"]
+    done = tmp_path / "t_logs" / "done"
+    proc = subprocess.Popen([sys.executable, "-m", "slodpy", *argv], cwd=tmp_path,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while not (done.is_dir() and any(p.suffix == ".pkl" for p in done.iterdir())):
+            assert proc.poll() is None, "the sweep ended before it could be killed"
+            assert time.monotonic() < deadline, "no task finished within 120 s"
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGKILL)   # killed after its first task, mid-sweep
+    finally:
+        proc.wait(timeout=60)
+    assert not out.exists()
+    kept = sum(p.suffix == ".pkl" for p in done.iterdir())
+    total = 1 + 2 * (3 + 3)   # reference, 3 settings and 3 baselines, each run and compared
+    assert 1 <= kept < total
+    assert main(argv) == 0
+    assert f"{kept} tasks reused from an earlier run, {total - kept} submitted" in \
+        capsys.readouterr().out
+    ref = sweep("galaxy", json.loads(grid.read_text()), steps=8, n=1000,
+                executor=SerialExecutor(), workdir=tmp_path / "ref", progress=False)
+    _same_rows(read_sweep(out), ref, skip=set(TIMING_COLUMNS) | {"log"})
