@@ -7,7 +7,9 @@ and gives :func:`slodpy.sweep.sweep` two properties it does not have alone:
 - **results are kept as they arrive**: each finished task's result is written
   (pickled, atomically) to ``cache_dir/<key>.pkl`` the moment it is known, so a
   sweep killed half way keeps what finished, and a rerun with the same cache
-  serves those tasks from it instead of running them again. The key hashes the
+  serves those tasks from it instead of running them again (a kept run whose
+  log file is gone is run again). The cache is this program's own pickles:
+  give it only a folder you trust. The key hashes the
   task's function and arguments; a top-level argument naming an existing file
   adds that file's size and modification time, so a comparison is redone when a log it
   reads was rewritten.
@@ -158,6 +160,9 @@ class ResumableExecutor(cf.Executor):
         key = _task_key(fn, args, kwargs)
         outer = cf.Future()
         hit, value = self._load(key)
+        if hit and isinstance(value, dict) and isinstance(value.get("log"), str) \
+                and not os.path.isfile(value["log"]):
+            hit = False   # the kept result names a log that is gone: run it again
         if hit:
             with self._lock:
                 self.reused += 1

@@ -254,3 +254,13 @@ def test_a_killed_sweep_keeps_what_finished(tmp_path, capsys):
     ref = sweep("galaxy", json.loads(grid.read_text()), steps=8, n=1000,
                 executor=SerialExecutor(), workdir=tmp_path / "ref", progress=False)
     _same_rows(read_sweep(out), ref, skip=set(TIMING_COLUMNS) | {"log"})
+
+
+def test_a_kept_run_whose_log_is_gone_runs_again(tmp_path):
+    cache = tmp_path / "done"
+    ex = ResumableExecutor(SerialExecutor(), cache)
+    sweep(ballistic_scene, INTEGRATORS, executor=ex, workdir=tmp_path / "w", **KW)
+    os.remove(tmp_path / "w" / "case_000.h5")
+    ex2 = ResumableExecutor(SerialExecutor(), cache)
+    res = sweep(ballistic_scene, INTEGRATORS, executor=ex2, workdir=tmp_path / "w", **KW)
+    assert ex2.submitted == 2 and os.path.isfile(res.rows[0]["log"])   # its run and compare
