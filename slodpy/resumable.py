@@ -5,14 +5,14 @@ process pool, or ``client.get_executor()`` of a ``dask.distributed`` cluster)
 and gives :func:`slodpy.sweep.sweep` two properties it does not have alone:
 
 - **results are kept as they arrive**: each finished task's result is written
-  (pickled, atomically) to ``cache_dir/<key>.pkl`` the moment it is known, so a
-  sweep killed half way keeps what finished, and a rerun with the same cache
+  (pickled, atomically) to ``cache_dir/<key>.pkl`` the moment it is known, so
+  a sweep killed half way keeps what finished, and a rerun with the same cache
   serves those tasks from it instead of running them again (a kept run whose
-  log file is gone is run again). The cache is this program's own pickles:
-  give it only a folder you trust. The key hashes the
-  task's function and arguments; a top-level argument naming an existing file
-  adds that file's size and modification time, so a comparison is redone when a log it
-  reads was rewritten.
+  log file is gone is run again). The key hashes the task's function and
+  arguments; a top-level argument naming an existing file adds that file's
+  size and modification time, so a comparison is redone when a log it reads
+  was rewritten. The cache holds this program's own pickles: give it only a
+  folder you trust.
 - **a task whose worker dies is retried once**: a task that fails because its
   worker was lost (a broken process pool, dask's ``KilledWorker``) is submitted
   again, on a fresh pool when the pool broke (``make_inner``); if it fails a
