@@ -290,32 +290,39 @@ class ParticleSet:
 
     @property
     def pos(self) -> np.ndarray:
+        """Positions in m, ndarray (n, d): a live, writable view of the first n rows."""
         return self._pos[: self._n]
 
     @property
     def vel(self) -> np.ndarray:
+        """Velocities in m/s, ndarray (n, d): a live, writable view of the first n rows."""
         return self._vel[: self._n]
 
     @property
     def mass(self) -> np.ndarray:
+        """Masses in kg, ndarray (n,): a live, writable view."""
         return self._mass[: self._n]
 
     @property
     def age(self) -> np.ndarray:
+        """Seconds since each particle was emitted, ndarray (n,) (a computed copy)."""
         return self._time - self._birth[: self._n]
 
     @property
     def time(self) -> float:
+        """The set's clock in seconds (advanced by :meth:`advance`)."""
         return self._time
 
     @property
     def lifetime(self) -> np.ndarray:
+        """Lifetimes in s, ndarray (n,): read-only (change them with :meth:`set_lifetime`)."""
         view = self._life[: self._n]
         view.flags.writeable = False
         return view
 
     @property
     def ids(self) -> np.ndarray:
+        """Stable identifiers, ndarray of int64 (n,): emission order, never reused."""
         return self._ids[: self._n]
 
     @property
