@@ -66,6 +66,8 @@ def morton_order(pos, bits: int = 10) -> np.ndarray:
     ndarray of int64, shape (n,)
         The permutation (stable for points in the same grid cell).
     """
+    from slodpy._core._nbody import morton_keys
+
     pos = V.as_points(pos, "pos")
     bits = V.integer(bits, "bits", minimum=1)
     if bits > 21:
@@ -76,11 +78,12 @@ def morton_order(pos, bits: int = 10) -> np.ndarray:
     lo = pos.min(axis=0)
     span = pos.max(axis=0) - lo
     span[span == 0] = 1.0
-    q = np.minimum((pos - lo) / span * (1 << bits), (1 << bits) - 1).astype(np.uint64)
-    code = np.zeros(n, dtype=np.uint64)
-    for b in range(bits):
-        for j in range(d):
-            code |= ((q[:, j] >> np.uint64(b)) & np.uint64(1)) << np.uint64(d * b + j)
+    # each axis on its own 2^bits grid; the tree's key kernel interleaves the bits (its
+    # first axis highest, so the axes go in reversed: x takes the lowest bit of each
+    # triple; a 2-D set gets a zero third axis, which keeps the 2-D curve's order)
+    q = np.minimum((pos - lo) / span * (1 << bits), (1 << bits) - 1)
+    axes = [np.ascontiguousarray(q[:, j]) for j in range(d)] + [np.zeros(n)] * (3 - d)
+    code = morton_keys(axes[2], axes[1], axes[0], 0.0, 0.0, 0.0, 1.0, 1)
     return np.argsort(code, kind="stable").astype(np.int64)
 
 
