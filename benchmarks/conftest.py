@@ -17,5 +17,7 @@ import pytest
 def pytest_benchmark_update_json(config, benchmarks, output_json):
     from slodpy._core import _info
 
+    # the commit at the top level too, where every results file of the project keeps it
+    output_json["commit"] = (output_json.get("commit_info") or {}).get("id", "unknown")
     output_json["slodpy"] = {"load": list(os.getloadavg()), "threads": int(_info.max_threads()),
                              "omp_num_threads": os.environ.get("OMP_NUM_THREADS")}

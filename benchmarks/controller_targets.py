@@ -23,10 +23,8 @@ Each JSON carries the commit, date, machine load and thread count.
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
-import subprocess
 import sys
 
 import numpy as np
@@ -35,15 +33,12 @@ from slodpy import scenes
 
 
 def _meta(args):
-    from slodpy._core import _info
+    from slodpy.log import provenance
 
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                            cwd=os.path.dirname(os.path.abspath(__file__)),
-                            check=False).stdout.strip()
-    return {"commit": commit or "unknown",
-            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(),
-            "load_before": list(os.getloadavg()), "threads": _info.max_threads(),
-            "omp_num_threads": os.environ.get("OMP_NUM_THREADS"), "argv": sys.argv[1:]}
+    p = provenance()
+    return {"commit": p["commit"], "date": p["date"], "load_before": p["load"],
+            "threads": p["threads"], "omp_num_threads": p["omp_num_threads"],
+            "argv": sys.argv[1:]}
 
 
 def _kw(scene, workers):

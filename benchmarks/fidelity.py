@@ -36,11 +36,9 @@ results files.
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
 import platform
-import subprocess
 import sys
 import time
 
@@ -95,19 +93,12 @@ def _snap(sim):
 
 
 def _meta(args):
-    from slodpy._core import _info
+    from slodpy.log import provenance
 
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                                cwd=os.path.dirname(os.path.abspath(__file__)),
-                                check=False).stdout.strip()
-    except OSError:
-        commit = ""
-    return {"commit": commit or "unknown",
-            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(),
-            "load_before": list(os.getloadavg()), "threads": _info.max_threads(),
-            "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
-            "machine": platform.platform(), "slodpy": slodpy.__version__,
+    p = provenance()
+    return {"commit": p["commit"], "date": p["date"], "load_before": p["load"],
+            "threads": p["threads"], "omp_num_threads": p["omp_num_threads"],
+            "machine": platform.platform(), "slodpy": p["slodpy"],
             "argv": sys.argv[1:], "scene": args.scene}
 
 

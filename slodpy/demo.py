@@ -19,6 +19,8 @@ import os
 
 import numpy as np
 
+from slodpy.log import provenance
+
 __all__ = ["run_demo", "draw_growth"]
 
 #: The lead scene: stars, steps (one N-body time unit), budget as a fraction of full detail.
@@ -112,8 +114,8 @@ def _growth(out, progress):
         rows.append(row)
     path = os.path.join(out, "galaxy_growth.json")
     with open(path, "w") as fh:
-        json.dump({"target_ms": 1e3 * target_s, "steps": GROWTH_STEPS, "rows": rows}, fh,
-                  indent=1)
+        json.dump({"meta": provenance(), "target_ms": 1e3 * target_s, "steps": GROWTH_STEPS,
+                   "rows": rows}, fh, indent=1)
     return path
 
 
@@ -225,8 +227,8 @@ def run_demo(out="slodpy-demo", *, steps=None, progress=None) -> int:
     fig_paths = figures.draw_all(g["logs"], fig_dir)
     fig_paths += draw_growth(growth, os.path.join(fig_dir, "galaxy_growth"))
     with open(os.path.join(out, "demo.json"), "w") as fh:
-        json.dump({"galaxy": {k: v for k, v in g.items() if k != "logs"}, "auto": autos}, fh,
-                  indent=1)
+        json.dump({"meta": provenance(), "galaxy": {k: v for k, v in g.items() if k != "logs"},
+                   "auto": autos}, fh, indent=1)
     lines = _report(g, autos)
     print("\n".join(lines))
     for p in fig_paths:

@@ -23,12 +23,41 @@ import os
 import h5py
 import numpy as np
 
-__all__ = ["Recorder", "Log", "read_log", "record_run", "LOG_FORMAT"]
+__all__ = ["Recorder", "Log", "read_log", "record_run", "provenance", "LOG_FORMAT"]
 
 #: Version of the on-disk layout, stored in the root attribute ``format``.
 LOG_FORMAT = 1
 
 _INT_FILL = -1
+
+
+def provenance() -> dict:
+    """What made a results file: commit, date, machine load and threads.
+
+    Returns
+    -------
+    dict
+        ``commit`` (``git rev-parse HEAD`` of the source tree slodpy runs from,
+        ``"unknown"`` for an installed wheel), ``date`` (ISO 8601, UTC),
+        ``load`` (the 1, 5 and 15 minute load averages), ``threads`` (OpenMP
+        threads available), ``omp_num_threads`` (the variable, or None) and
+        ``slodpy`` (the version).
+    """
+    import subprocess
+
+    from slodpy import __version__
+    from slodpy._core import _info
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                                cwd=os.path.dirname(os.path.abspath(__file__)),
+                                check=False).stdout.strip()
+    except OSError:
+        commit = ""
+    return {"commit": commit or "unknown",
+            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(),
+            "load": list(os.getloadavg()), "threads": int(_info.max_threads()),
+            "omp_num_threads": os.environ.get("OMP_NUM_THREADS"), "slodpy": __version__}
 
 
 def _jsonable(obj):
