@@ -833,9 +833,10 @@ def fidelity_front(results, error=None, *, ax=None, out=None):
             mode = label.split()[0]
             s = speed["arms"][label]["speedup_step"]
             points.setdefault(mode, []).append((s, row.get(error, np.nan), label))
-    for (mode, pts), marker in zip(sorted(points.items(), key=lambda kv: ("rigid", "drift",
-                                                                         "affine").index(
-            kv[0]) if kv[0] in ("rigid", "drift", "affine") else 9), "osD^", strict=False):
+    known = ("rigid", "drift", "affine")
+    rank = {m: known.index(m) if m in known else len(known) for m in points}
+    for (mode, pts), marker in zip(sorted(points.items(), key=lambda kv: rank[kv[0]]), "osD^",
+                                   strict=False):
         pts.sort()
         xs = [p[0] for p in pts]
         ys = [p[1] for p in pts]

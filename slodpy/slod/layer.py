@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from slodpy.colliders import Plane
+from slodpy.integrate import fold_affine
 from slodpy.particles import ParticleSet
 from slodpy.slod.index import ClusterIndex
 from slodpy.slod.params import SLODParams
@@ -213,7 +214,7 @@ class SLODLayer:
                 jv = np.zeros((m, d, d))
                 jv[sel] = jvs
         else:
-            k = engine.jacobian(com_pos[:0], com_vel[:0], com_mass[:0], t)[2]
+            k = fold_affine(engine.forces, d)[1]
         return jx, jv, _drag_coefficients(k, dt)
 
     def step(self, engine, t, dt) -> dict:
