@@ -4,6 +4,7 @@ import concurrent.futures as cf
 import json
 import multiprocessing
 import os
+from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
 import pytest
@@ -124,14 +125,14 @@ class _Flaky(cf.Executor):
         fut = cf.Future()
         if self.lose > 0:
             self.lose -= 1
-            fut.set_exception(cf.process.BrokenProcessPool("a worker died"))
+            fut.set_exception(BrokenProcessPool("a worker died"))
         else:
             fut.set_result(fn(*args, **kwargs))
         return fut
 
 
 def test_lost_worker_is_retried_once_then_reported(tmp_path):
-    assert worker_lost(cf.process.BrokenProcessPool("x")) and not worker_lost(ValueError("x"))
+    assert worker_lost(BrokenProcessPool("x")) and not worker_lost(ValueError("x"))
     ex = ResumableExecutor(_Flaky(lose=1), tmp_path / "a")
     res = sweep(ballistic_scene, INTEGRATORS, executor=ex, **KW)
     assert len(ex.retried) == 1 and not ex.failures and len(res.rows) == 2
@@ -152,7 +153,7 @@ def test_real_worker_death_on_a_process_pool(tmp_path):
     ex = ResumableExecutor(first, tmp_path / "c", make_inner=pool)
     try:
         fut = ex.submit(os._exit, 3)   # kills its worker, and the retry's worker
-        with pytest.raises(cf.process.BrokenProcessPool):
+        with pytest.raises(BrokenProcessPool):
             fut.result(timeout=60)
         assert len(ex.retried) == 1 and len(ex.failures) == 1
         assert ex.inner is not first   # the broken pool was replaced
