@@ -250,6 +250,161 @@ def _aligned_rows(Py_ssize_t rows, Py_ssize_t width):
     return raw[off: off + rows * width].reshape(rows, width)
 
 
+# ---------------------------------------------------------------------------- state
+#: Version of the dict of :meth:`HybridIndex.get_state` (bumped if its keys change).
+STATE_FORMAT = 1
+
+# (key, dtype, rows: the scalar key giving the row count, columns: None, "d" or a number)
+_STATE_ARRAYS = (
+    ("member_slot", np.int64, "n", None),
+    ("member_next", np.int64, "n", None),
+    ("member_prev", np.int64, "n", None),
+    ("member_single", np.uint8, "n", None),
+    ("cluster_free", np.int64, "cluster_free_top", None),
+    ("cluster_first_member", np.int64, "slots_used", None),
+    ("cluster_last_member", np.int64, "slots_used", None),
+    ("cluster_count", np.int64, "slots_used", None),
+    ("cluster_leaf", np.int64, "slots_used", None),
+    ("cluster_leaf_prev", np.int64, "slots_used", None),
+    ("cluster_leaf_next", np.int64, "slots_used", None),
+    ("cluster_region", np.int64, "slots_used", None),
+    ("cluster_mass_bin", np.int64, "slots_used", None),
+    ("cluster_cell", np.int64, "slots_used", 3),
+    ("cluster_alive", np.uint8, "slots_used", None),
+    ("cluster_flags", np.uint8, "slots_used", None),
+    ("cluster_mass", np.float64, "slots_used", None),
+    ("cluster_pos", np.float64, "slots_used", "d"),
+    ("cluster_vel", np.float64, "slots_used", "d"),
+    ("cluster_lo", np.float64, "slots_used", "d"),
+    ("cluster_hi", np.float64, "slots_used", "d"),
+    ("cluster_home_lo", np.float64, "slots_used", "d"),
+    ("cluster_home_hi", np.float64, "slots_used", "d"),
+    ("node_free", np.int64, "node_free_top", None),
+    ("node_parent", np.int64, "nodes_used", None),
+    ("node_left", np.int64, "nodes_used", None),
+    ("node_right", np.int64, "nodes_used", None),
+    ("node_axis", np.int64, "nodes_used", None),
+    ("node_first_cluster", np.int64, "nodes_used", None),
+    ("node_count", np.int64, "nodes_used", None),
+    ("node_split", np.float64, "nodes_used", None),
+    ("node_lo", np.float64, "nodes_used", "d"),
+    ("node_hi", np.float64, "nodes_used", "d"),
+    ("node_key", np.int64, "nodes_used", KW),
+    ("node_alive", np.uint8, "nodes_used", None),
+    ("cell_keys", np.int64, "cell_cap", KW),
+    ("cell_root", np.int64, "cell_cap", None),
+    ("cell_state", np.int8, "cell_cap", None),
+    ("region_max_size", np.int64, "n_regions", None),
+    ("region_max_breadth", np.float64, "n_regions", None),
+    ("region_merge_breadth", np.float64, "n_regions", None),
+    ("region_cell_size", np.float64, "n_regions", None),
+    ("region_rest_speed", np.float64, "n_regions", None),
+    ("region_speed_ratio", np.float64, "n_regions", None),
+    ("region_cos_angle", np.float64, "n_regions", None),
+    ("region_mass_ratio", np.float64, "n_regions", None),
+    ("region_log_mass_ratio", np.float64, "n_regions", None),
+    ("pending", np.int64, "n_pending", None),
+    ("movers", np.int64, "n_movers", None),
+    ("in_contact", np.int64, "n_in_contact", None),
+    ("merge_log_mass_keep", np.float64, "n_merge_log", None),
+    ("merge_log_mass_other", np.float64, "n_merge_log", None),
+    ("merge_log_vel_keep", np.float64, "n_merge_log", "d"),
+    ("merge_log_vel_other", np.float64, "n_merge_log", "d"),
+    ("merge_log_region", np.int64, "n_merge_log", None),
+)
+_STATE_INTS = ("state_format", "d", "leaf_size", "n", "cluster_cap", "slots_used",
+               "n_clusters", "cluster_free_top", "node_cap", "nodes_used", "n_nodes",
+               "node_free_top", "cell_cap", "cells_used", "cell_tombstones", "n_regions",
+               "n_pending", "n_movers", "n_in_contact", "n_merge_log", "n_moves", "n_merges",
+               "n_splits", "n_inserts", "version")
+_STATE_FLOATS = ("merge_dv_max", "merge_dv_sum", "hold_time")
+_STATE_BOOLS = ("movers_overflowed", "record_merges")
+
+
+def _check_state(state):
+    """Raise ValueError (naming the key) unless ``state`` has every key of
+    :meth:`HybridIndex.get_state` with the right type, dtype, shape and index ranges."""
+    if not isinstance(state, dict):
+        raise TypeError(f"state must be a dict, got {type(state).__name__}")
+    names = set(_STATE_INTS + _STATE_FLOATS + _STATE_BOOLS) | {a[0] for a in _STATE_ARRAYS}
+    for key in sorted(names - set(state)):
+        raise ValueError(f"state[{key!r}] is missing")
+    for key in sorted(set(state) - names):
+        raise ValueError(f"state[{key!r}] is not a key of a HybridIndex state")
+    for key in _STATE_INTS:
+        v = state[key]
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < 0:
+            raise ValueError(f"state[{key!r}] must be an integer >= 0, got {v!r}")
+    for key in _STATE_FLOATS:
+        v = state[key]
+        if isinstance(v, (bool, np.bool_)) or not isinstance(
+                v, (float, int, np.floating, np.integer)):
+            raise ValueError(f"state[{key!r}] must be a float, got {v!r}")
+    for key in _STATE_BOOLS:
+        if not isinstance(state[key], (bool, np.bool_)):
+            raise ValueError(f"state[{key!r}] must be a bool, got {state[key]!r}")
+    if state["state_format"] != STATE_FORMAT:
+        raise ValueError(f"state['state_format'] is {state['state_format']}, this core reads "
+                         f"{STATE_FORMAT}")
+    d = int(state["d"])
+    if d not in (2, 3):
+        raise ValueError(f"state['d'] must be 2 or 3, got {d}")
+    hc = int(state["cell_cap"])
+    if hc & (hc - 1) or hc == 0:
+        raise ValueError(f"state['cell_cap'] must be a power of two, got {hc}")
+    for key, dtype, rows, cols in _STATE_ARRAYS:
+        a = state[key]
+        if not isinstance(a, np.ndarray) or a.dtype != dtype:
+            raise ValueError(f"state[{key!r}] must be a numpy array of dtype "
+                             f"{np.dtype(dtype)}, got {getattr(a, 'dtype', type(a).__name__)}")
+        shape = (int(state[rows]),) + (() if cols is None else (d if cols == "d" else cols,))
+        if a.shape != shape:
+            raise ValueError(f"state[{key!r}] must have shape {shape}, got {a.shape}")
+    n, su, nu = (int(state[k]) for k in ("n", "slots_used", "nodes_used"))
+    if state["leaf_size"] < 1:
+        raise ValueError("state['leaf_size'] must be >= 1")
+    if state["cluster_cap"] < max(su, 1) or state["node_cap"] < max(nu, 1):
+        raise ValueError("state['cluster_cap'] and state['node_cap'] must be >= the slots used "
+                         "and >= 1")
+    if state["n_movers"] > state["cluster_cap"]:
+        raise ValueError("state['n_movers'] must be <= state['cluster_cap']")
+    # index arrays stay in range: the core follows them with bounds checks off
+    ranges = (("member_slot", 0, su), ("member_next", -1, n), ("member_prev", -1, n),
+              ("cluster_free", 0, su), ("cluster_first_member", -1, n),
+              ("cluster_last_member", -1, n), ("cluster_leaf", -1, nu),
+              ("cluster_leaf_prev", -1, su), ("cluster_leaf_next", -1, su),
+              ("cluster_region", 0, int(state["n_regions"])), ("cluster_count", 0, n + 1),
+              ("node_free", 0, nu), ("node_parent", -1, nu), ("node_left", -1, nu),
+              ("node_right", -1, nu), ("node_axis", 0, d), ("node_first_cluster", -1, su),
+              ("node_count", 0, su + 1), ("cell_root", -1, nu), ("cell_state", 0, 3),
+              ("member_single", 0, 2), ("cluster_alive", 0, 2), ("node_alive", 0, 2),
+              ("cluster_flags", 0, 8), ("pending", 0, su), ("movers", 0, su),
+              ("in_contact", 0, su), ("region_max_size", 1, 2 ** 62))
+    for key, lo, hi in ranges:
+        a = state[key]
+        if a.size and (a.min() < lo or a.max() >= hi):
+            raise ValueError(f"state[{key!r}] holds values outside [{lo}, {hi})")
+    alive = state["cluster_alive"].astype(bool)
+    if int(alive.sum()) != state["n_clusters"]:
+        raise ValueError("state['n_clusters'] differs from the alive slots")
+    if n and not alive[state["member_slot"]].all():
+        raise ValueError("state['member_slot'] names a dead slot")
+    if int(state["node_alive"].sum()) != state["n_nodes"]:
+        raise ValueError("state['n_nodes'] differs from the alive nodes")
+    cs = state["cell_state"]
+    if int((cs == 1).sum()) != state["cells_used"] or int((cs == 2).sum()) != \
+            state["cell_tombstones"] or not (cs == 0).any():
+        raise ValueError("state['cells_used'] or state['cell_tombstones'] differ from "
+                         "state['cell_state'] (which needs one empty slot)")
+    for key, pool in (("cluster_free", alive), ("node_free", state["node_alive"])):
+        f = state[key]
+        if f.size and (pool[f].any() or np.unique(f).size != f.size):
+            raise ValueError(f"state[{key!r}] lists an alive or a repeated entry")
+    m = state["cluster_mass"][alive]
+    if m.size and not (np.isfinite(m).all() and m.min() > 0):
+        raise ValueError("state['cluster_mass'] must be > 0 and finite for alive slots")
+
+
 cdef class HybridIndex:
     """Cluster pool, kd-tree node pool and the sparse grid hash of one index.
 
@@ -1679,6 +1834,10 @@ cdef class HybridIndex:
         self.n_ins = 0
         for k in range(self.n_pend):
             c = self.st_pend[k]
+            if not (self.c_flag[c] & 1):
+                # freed since it was queued (a death), and perhaps reused by a split just
+                # above or queued again under its new life: it must not be inserted twice
+                continue
             self.c_flag[c] &= ~1
             if not self.c_alive[c] or self.c_leaf[c] != -1:
                 continue
@@ -1746,6 +1905,198 @@ cdef class HybridIndex:
         self.free_top = 0
         self.version += 1
         return 0
+
+    # ------------------------------------------------------------------ state
+    def get_state(self):
+        """Every field needed to continue this index bit for bit, as a dict.
+
+        Returns
+        -------
+        dict
+            Plain numpy arrays (copies) and Python scalars, keyed by what they
+            hold: the member lists (``member_*``, (n,)), the cluster pool
+            (``cluster_*``, first ``slots_used`` slots; ``cluster_pos`` and the
+            boxes (slots_used, d) in metres, velocities in m/s, masses in kg),
+            the kd node pool (``node_*``, first ``nodes_used`` nodes), the cell
+            hash (``cell_*``, all ``cell_cap`` slots: the probe sequence
+            depends on them), the per-region tables (``region_*``), the free
+            lists, the queues of clusters waiting for :meth:`maintain`
+            (``pending``, ``movers``, ``in_contact``), the counters and the
+            merge log. Scratch (reduce sums, scatter shifts, work buffers) is
+            left out: every call clears what it reads of it.
+        """
+        cdef Py_ssize_t n = self.n, su = self.s_used, nu = self.nd_used
+
+        def rows(x, k):
+            return np.array(np.asarray(x)[:k])
+
+        merges = self.merge_log
+        d = self.d
+        return {
+            "state_format": STATE_FORMAT, "d": int(d), "leaf_size": int(self.leaf_size),
+            "n": int(n), "cluster_cap": int(self.s_cap), "slots_used": int(su),
+            "n_clusters": int(self.n_clusters), "cluster_free_top": int(self.free_top),
+            "node_cap": int(self.nd_cap), "nodes_used": int(nu), "n_nodes": int(self.n_nodes),
+            "node_free_top": int(self.nd_free_top), "cell_cap": int(self.h_cap),
+            "cells_used": int(self.h_used), "cell_tombstones": int(self.h_tomb),
+            "n_regions": int(self.n_regions), "n_pending": int(self.n_pend),
+            "n_movers": int(self.n_mov), "n_in_contact": int(self.n_contact),
+            "n_merge_log": len(merges), "n_moves": int(self.n_moves),
+            "n_merges": int(self.n_merges), "n_splits": int(self.n_splits),
+            "n_inserts": int(self.n_inserts), "version": int(self.version),
+            "merge_dv_max": float(self.merge_dv_max), "merge_dv_sum": float(self.merge_dv_sum),
+            "hold_time": float(self.hold_time), "movers_overflowed": bool(self.mov_overflow),
+            "record_merges": bool(self.record_merges),
+            "member_slot": rows(self.labels, n), "member_next": rows(self.nxt, n),
+            "member_prev": rows(self.prv, n), "member_single": rows(self.single, n),
+            "cluster_free": rows(self.c_free, self.free_top),
+            "cluster_first_member": rows(self.c_head, su),
+            "cluster_last_member": rows(self.c_tail, su),
+            "cluster_count": rows(self.c_count, su), "cluster_leaf": rows(self.c_leaf, su),
+            "cluster_leaf_prev": rows(self.c_prev, su),
+            "cluster_leaf_next": rows(self.c_next, su),
+            "cluster_region": rows(self.c_region, su), "cluster_mass_bin": rows(self.c_bin, su),
+            "cluster_cell": rows(self.c_cell, su), "cluster_alive": rows(self.c_alive, su),
+            "cluster_flags": rows(self.c_flag, su), "cluster_mass": rows(self.c_mass, su),
+            "cluster_pos": rows(self.c_pos, su), "cluster_vel": rows(self.c_vel, su),
+            "cluster_lo": rows(self.c_lo, su), "cluster_hi": rows(self.c_hi, su),
+            "cluster_home_lo": rows(self.c_blo, su), "cluster_home_hi": rows(self.c_bhi, su),
+            "node_free": rows(self.nd_free, self.nd_free_top),
+            "node_parent": rows(self.nd_parent, nu), "node_left": rows(self.nd_left, nu),
+            "node_right": rows(self.nd_right, nu), "node_axis": rows(self.nd_axis, nu),
+            "node_first_cluster": rows(self.nd_first, nu), "node_count": rows(self.nd_count, nu),
+            "node_split": rows(self.nd_split, nu), "node_lo": rows(self.nd_lo, nu),
+            "node_hi": rows(self.nd_hi, nu), "node_key": rows(self.nd_key, nu),
+            "node_alive": rows(self.nd_alive, nu),
+            "cell_keys": rows(self.h_key, self.h_cap), "cell_root": rows(self.h_val, self.h_cap),
+            "cell_state": rows(self.h_state, self.h_cap),
+            "region_max_size": rows(self.r_K, self.n_regions),
+            "region_max_breadth": rows(self.r_B, self.n_regions),
+            "region_merge_breadth": rows(self.r_Bm, self.n_regions),
+            "region_cell_size": rows(self.r_h, self.n_regions),
+            "region_rest_speed": rows(self.r_rest, self.n_regions),
+            "region_speed_ratio": rows(self.r_ratio, self.n_regions),
+            "region_cos_angle": rows(self.r_cos, self.n_regions),
+            "region_mass_ratio": rows(self.r_q, self.n_regions),
+            "region_log_mass_ratio": rows(self.r_logq, self.n_regions),
+            "pending": rows(self.st_pend, self.n_pend), "movers": rows(self.st_mov, self.n_mov),
+            "in_contact": rows(self.st_contact, self.n_contact),
+            "merge_log_mass_keep": np.array([e[0] for e in merges], dtype=np.float64),
+            "merge_log_mass_other": np.array([e[1] for e in merges], dtype=np.float64),
+            "merge_log_vel_keep": np.array([e[2] for e in merges],
+                                           dtype=np.float64).reshape(len(merges), d),
+            "merge_log_vel_other": np.array([e[3] for e in merges],
+                                            dtype=np.float64).reshape(len(merges), d),
+            "merge_log_region": np.array([e[4] for e in merges], dtype=np.int64),
+        }
+
+    def set_state(self, state):
+        """Become the index :meth:`get_state` returned (any earlier content is dropped).
+
+        Parameters
+        ----------
+        state : dict
+            As returned by :meth:`get_state` (possibly of another object, or
+            read back from a file: numpy scalars are accepted for the scalars).
+
+        Raises
+        ------
+        ValueError
+            Naming the key, if a key is missing or unknown, a scalar or array
+            has the wrong type, dtype or shape, an index points out of range,
+            or the member lists or the cell/kd structure are inconsistent
+            (then this object is left empty).
+        """
+        _check_state(state)
+        cdef Py_ssize_t d = int(state["d"]), n = int(state["n"]), su = int(state["slots_used"])
+        cdef Py_ssize_t nu = int(state["nodes_used"])
+
+        def into(view, key, rows=None):  # copy state[key] into the first rows of a pool
+            a = state[key]
+            np.asarray(view)[: a.shape[0] if rows is None else rows] = a
+
+        self.__init__(d, int(state["leaf_size"]))
+        self.n = n
+        self._reserve_particles(n)
+        into(self.labels, "member_slot")
+        into(self.nxt, "member_next")
+        into(self.prv, "member_prev")
+        into(self.single, "member_single")
+        self.s_cap = 0
+        self._alloc_clusters(int(state["cluster_cap"]))
+        self.s_used = su
+        self.n_clusters = int(state["n_clusters"])
+        self.free_top = int(state["cluster_free_top"])
+        for view, key in ((self.c_free, "cluster_free"), (self.c_head, "cluster_first_member"),
+                          (self.c_tail, "cluster_last_member"), (self.c_count, "cluster_count"),
+                          (self.c_leaf, "cluster_leaf"), (self.c_prev, "cluster_leaf_prev"),
+                          (self.c_next, "cluster_leaf_next"), (self.c_region, "cluster_region"),
+                          (self.c_bin, "cluster_mass_bin"), (self.c_cell, "cluster_cell"),
+                          (self.c_alive, "cluster_alive"), (self.c_flag, "cluster_flags"),
+                          (self.c_mass, "cluster_mass"), (self.c_pos, "cluster_pos"),
+                          (self.c_vel, "cluster_vel"), (self.c_lo, "cluster_lo"),
+                          (self.c_hi, "cluster_hi"), (self.c_blo, "cluster_home_lo"),
+                          (self.c_bhi, "cluster_home_hi"), (self.st_mov, "movers")):
+            into(view, key)
+        self.nd_cap = 0
+        self._alloc_nodes(int(state["node_cap"]))
+        self.nd_used = nu
+        self.n_nodes = int(state["n_nodes"])
+        self.nd_free_top = int(state["node_free_top"])
+        for view, key in ((self.nd_free, "node_free"), (self.nd_parent, "node_parent"),
+                          (self.nd_left, "node_left"), (self.nd_right, "node_right"),
+                          (self.nd_axis, "node_axis"), (self.nd_first, "node_first_cluster"),
+                          (self.nd_count, "node_count"), (self.nd_split, "node_split"),
+                          (self.nd_lo, "node_lo"), (self.nd_hi, "node_hi"),
+                          (self.nd_key, "node_key"), (self.nd_alive, "node_alive")):
+            into(view, key)
+        self.h_cap = int(state["cell_cap"])
+        self.h_used = int(state["cells_used"])
+        self.h_tomb = int(state["cell_tombstones"])
+        self.h_key = state["cell_keys"].copy()
+        self.h_val = state["cell_root"].copy()
+        self.h_state = state["cell_state"].copy()
+        self.n_regions = int(state["n_regions"])
+        self.r_K = state["region_max_size"].copy()
+        self.r_B = state["region_max_breadth"].copy()
+        self.r_Bm = state["region_merge_breadth"].copy()
+        self.r_h = state["region_cell_size"].copy()
+        self.r_rest = state["region_rest_speed"].copy()
+        self.r_ratio = state["region_speed_ratio"].copy()
+        self.r_cos = state["region_cos_angle"].copy()
+        self.r_q = state["region_mass_ratio"].copy()
+        self.r_logq = state["region_log_mass_ratio"].copy()
+        self.n_pend = int(state["n_pending"])
+        self.st_pend = _grow(state["pending"], max(self.n_pend, 16), 0)
+        self.n_contact = int(state["n_in_contact"])
+        self.st_contact = _grow(state["in_contact"], max(self.n_contact, 16), 0)
+        self.n_mov = int(state["n_movers"])
+        self.mov_overflow = bool(state["movers_overflowed"])
+        self.n_moves = int(state["n_moves"])
+        self.n_merges = int(state["n_merges"])
+        self.n_splits = int(state["n_splits"])
+        self.n_inserts = int(state["n_inserts"])
+        self.version = int(state["version"])
+        self.merge_dv_max = float(state["merge_dv_max"])
+        self.merge_dv_sum = float(state["merge_dv_sum"])
+        self.hold_time = float(state["hold_time"])
+        self.record_merges = bool(state["record_merges"])
+        self.merge_log = [(float(a), float(b), va.copy(), vb.copy(), int(r)) for a, b, va, vb, r
+                          in zip(state["merge_log_mass_keep"], state["merge_log_mass_other"],
+                                 state["merge_log_vel_keep"], state["merge_log_vel_other"],
+                                 state["merge_log_region"])]
+        owner, err = self.list_owner()
+        if not err and not np.array_equal(owner, state["member_slot"]):
+            err = "a particle's slot is not the list it is in"
+        if not err and n and not np.array_equal(
+                state["member_single"].astype(bool),
+                state["cluster_count"][state["member_slot"]] == 1):
+            err = "singleton flags differ from the cluster sizes"
+        if not err:
+            err = self.tree_errors(False)
+        if err:
+            self.__init__(d, int(state["leaf_size"]))
+            raise ValueError(f"state: member lists or cells inconsistent: {err}")
 
     # ------------------------------------------------------------------ inspection
     def order(self):
@@ -1872,8 +2223,14 @@ cdef class HybridIndex:
                 return owner, f"slot {s}: tail {self.c_tail[s]} is not the last member {last}"
         return owner, ""
 
-    def tree_errors(self):
-        """Check the grid and kd-trees (I4, I5); return '' or the first violation."""
+    def tree_errors(self, bint geometry=True):
+        """Check the grid and kd-trees (I4, I5); return '' or the first violation.
+
+        With ``geometry`` False only the links are checked (cells, nodes, leaf
+        lists, counts), not where the centres of mass lie, and clusters out of
+        the tree (queued for :meth:`maintain`) are allowed: what holds between
+        any two calls, not only after :meth:`maintain`.
+        """
         cdef Py_ssize_t hs, t, seen_nodes = 0, seen_clusters = 0, j
         cdef i64 root, x, c, prev, cnt, r
         cdef double v
@@ -1916,6 +2273,13 @@ cdef class HybridIndex:
                         return f"slot {c}: leaf/prev links inconsistent"
                     if self.c_region[c] != r:
                         return f"slot {c} of region {self.c_region[c]} in a cell of region {r}"
+                    if not geometry:
+                        cnt += 1
+                        prev = c
+                        c = self.c_next[c]
+                        if cnt > self.n_clusters:
+                            return f"leaf {x}: cluster list cycles"
+                        continue
                     if mass_bin(self.c_mass[c], self.r_logq[r]) != self.h_key[hs, 1]:
                         return f"slot {c}: mass {self.c_mass[c]} not in the cell's mass bin"
                     for j in range(self.d):
@@ -1939,8 +2303,9 @@ cdef class HybridIndex:
                 seen_clusters += cnt
         if seen_nodes != self.n_nodes:
             return f"{self.n_nodes} nodes alive but {seen_nodes} reachable from cells"
-        if seen_clusters != self.n_clusters:
-            return f"{self.n_clusters} clusters alive but {seen_clusters} in leaves"
+        cnt = self.n_clusters if geometry else self.n_clusters - self.pending()
+        if seen_clusters != cnt:
+            return f"{cnt} clusters alive (and in the tree) but {seen_clusters} in leaves"
         cnt = 0
         for hs in range(self.h_cap):
             cnt += self.h_state[hs] == 1

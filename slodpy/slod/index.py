@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import NamedTuple
 
@@ -304,6 +305,67 @@ class ClusterIndex:
         """Reinsert clusters that left their leaf, split those over the limits, merge."""
         pos, vel, mass = _state_arrays(pos, vel, mass, self._core.n, self.d)
         self._core.maintain(pos, vel, mass)
+
+    # -- state (checkpoint / restart) ------------------------------------------
+    def get_state(self) -> dict:
+        """Everything needed to continue this index bit for bit, as plain data.
+
+        Returns
+        -------
+        dict
+            ``"d"`` (int), ``"region_params"`` (one plain dict of
+            :class:`SLODParams` fields per region, region 0 first) and
+            ``"core"``: the compiled index's fields
+            (:meth:`slodpy._core._cluster.HybridIndex.get_state`: numpy arrays
+            and Python scalars only). Restore with :meth:`from_state`; the
+            particle arrays are not part of it (they live in the
+            :class:`slodpy.ParticleSet`).
+        """
+        return {"d": self.d,
+                "region_params": [dataclasses.asdict(p) for p in self.region_params],
+                "core": self._core.get_state()}
+
+    @classmethod
+    def from_state(cls, state: dict) -> ClusterIndex:
+        """The index :meth:`get_state` described, continuing exactly where it stopped.
+
+        Parameters
+        ----------
+        state : dict
+            As returned by :meth:`get_state`.
+
+        Raises
+        ------
+        ValueError
+            Naming the key, if ``state`` lacks a key, has an unknown one, or a
+            value of the wrong type, dtype or shape, or if the stored
+            structure is inconsistent.
+        """
+        if not isinstance(state, dict):
+            raise TypeError(f"state must be a dict, got {type(state).__name__}")
+        for key in ("d", "region_params", "core"):
+            if key not in state:
+                raise ValueError(f"state[{key!r}] is missing")
+        for key in set(state) - {"d", "region_params", "core"}:
+            raise ValueError(f"state[{key!r}] is not a key of a ClusterIndex state")
+        rp = state["region_params"]
+        if not isinstance(rp, (list, tuple)) or not rp or not all(isinstance(p, dict)
+                                                                   for p in rp):
+            raise ValueError("state['region_params'] must be a non-empty list of dicts")
+        try:
+            params = [SLODParams(**p) for p in rp]
+        except TypeError as e:
+            raise ValueError(f"state['region_params']: {e}") from None
+        core = state["core"]
+        if not isinstance(core, dict):
+            raise ValueError("state['core'] must be a dict")
+        if core.get("d") != state["d"] or core.get("n_regions") != len(params):
+            raise ValueError("state['core'] does not match state['d'] and "
+                             "state['region_params'] (dimension, number of regions)")
+        idx = cls(params[0], state["d"])
+        idx.region_params = params
+        idx._core.set_state(core)
+        return idx
 
     # -- views -------------------------------------------------------------------
     @property
