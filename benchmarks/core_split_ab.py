@@ -1,0 +1,285 @@
+"""The compiled SLOD core before and after a change, timed interleaved in one process.
+
+Run (single-threaded, on a quiet machine if there is one)::
+
+    OMP_NUM_THREADS=1 python benchmarks/core_split_ab.py --old 1ce0f3f \
+        --out benchmarks/results/core_split_ab.json
+
+``--old`` names a commit whose ``slodpy/_core/_cluster.pyx`` (with any
+``_cluster*.pxi``/``.pxd`` beside it) is compiled here as a separately named
+extension (``_cluster_old``, the flags of ``meson.build``: ``-O3``, OpenMP, the
+same Cython directives); the installed ``slodpy._core._cluster`` is the new
+one. Both cores get the same states (``ClusterIndex`` is built on either
+class), and every workload alternates one round of the old core with one of
+the new, so both see the same machine load. Reported per workload: the median
+time of each arm (ms), the median of the per-pair ratios new / old, and
+whether both arms produced the same particle arrays bit for bit.
+
+Workloads: the ``benchmarks/bench_slod.py`` ones (one bookkeeping step, the
+maintenance alone, a 0.5 % kill with the index following, a build from
+scratch), the ``benchmarks/bench_motion.py`` members' passes (rigid, drift,
+affine on the prefilled smoke scene) and one whole SLOD step of
+``Simulation`` on the smoke and fountain scenes (as ``slod_speed_error.py``
+steps them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import slodpy
+import slodpy.slod.index as index_mod
+from slodpy.log import provenance
+from slodpy.slod import ClusterIndex, SLODLayer, SLODParams
+
+ROOT = Path(__file__).resolve().parents[1]
+DIRECTIVES = ["-X", "boundscheck=False", "-X", "wraparound=False", "-X", "cdivision=True",
+              "-X", "initializedcheck=False", "-X", "nonecheck=False"]
+
+
+def build_old_core(commit: str, workdir: Path):
+    """Compile the core of ``commit`` as module ``_cluster_old``; return its HybridIndex."""
+    names = subprocess.run(["git", "-C", str(ROOT), "ls-tree", "--name-only", commit,
+                            "slodpy/_core/"], check=True, capture_output=True,
+                           text=True).stdout.split()
+    for name in names:
+        base = Path(name).name
+        if base.startswith("_cluster") and base.endswith((".pyx", ".pxi", ".pxd")):
+            text = subprocess.run(["git", "-C", str(ROOT), "show", f"{commit}:{name}"],
+                                  check=True, capture_output=True, text=True).stdout
+            (workdir / base.replace("_cluster", "_cluster_old", 1)
+             if base in ("_cluster.pyx", "_cluster.pxd") else workdir / base).write_text(text)
+    pyx = workdir / "_cluster_old.pyx"
+    subprocess.run([sys.executable, "-m", "cython", "-3", *DIRECTIVES, str(pyx),
+                    "-o", str(workdir / "_cluster_old.c")], check=True)
+    so = workdir / ("_cluster_old" + sysconfig.get_config_var("EXT_SUFFIX"))
+    subprocess.run(["cc", "-shared", "-fPIC", "-O3", "-std=c11", "-DNDEBUG", "-fopenmp",
+                    "-DNPY_NO_DEPRECATED_API=NPY_1_9_API_VERSION", "-DSLODPY_HAVE_OPENMP=1",
+                    f"-I{sysconfig.get_paths()['include']}", str(workdir / "_cluster_old.c"),
+                    "-o", str(so)], check=True)
+    spec = importlib.util.spec_from_file_location("_cluster_old", so)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.HybridIndex
+
+
+class core_class:  # noqa: N801  (a context manager used like a function)
+    """Within the block, ClusterIndex builds its compiled index from ``cls``."""
+
+    def __init__(self, cls):
+        self.cls = cls
+
+    def __enter__(self):
+        self.saved = index_mod.HybridIndex
+        index_mod.HybridIndex = self.cls
+
+    def __exit__(self, *exc):
+        index_mod.HybridIndex = self.saved
+
+
+# -- workloads: make(cls) -> state; run(state) one timed round; arrays(state) to compare
+BREADTH = 0.05
+CLOUDS = {"sparse": (8.0, SLODParams(16, BREADTH, velocity_ratio=0.5, relative_angle=30.0)),
+          "dense": (64.0, SLODParams(128, BREADTH, velocity_ratio=0.5, relative_angle=30.0))}
+
+
+def _cloud(n, density, seed=0):
+    rng = np.random.default_rng(seed)
+    side = BREADTH * (n / density) ** (1 / 3)
+    pos = rng.uniform(0.0, side, (n, 3))
+    vel = np.array([1.0, 0.3, 0.5]) + rng.normal(0.0, 0.05, (n, 3))
+    return pos, vel, rng.uniform(0.5, 1.5, n)
+
+
+def _drift(idx, pos, vel, mass, dt):
+    """bench_slod's stand-in engine step: reduce, every cluster drifts, rigid scatter."""
+    core = idx._core
+    core.reduce(pos, vel, mass)
+    order = idx.order
+    cp = core.slot_pos()[order]
+    cv = core.slot_vel()[order]
+    cp += dt * cv
+    core.scatter(order, cp, cv, pos, vel, 1)
+
+
+def bookkeeping(n, cloud):
+    def make():
+        pos, vel, mass = _cloud(n, CLOUDS[cloud][0])
+        return dict(idx=ClusterIndex.build(CLOUDS[cloud][1], pos, vel, mass), pos=pos,
+                    vel=vel, mass=mass)
+
+    def run(s):  # returns the start of the timed part: here the whole step
+        t = time.perf_counter()
+        _drift(s["idx"], s["pos"], s["vel"], s["mass"], 0.02 * BREADTH)
+        s["idx"].maintain(s["pos"], s["vel"], s["mass"])
+        return t
+
+    return make, run, lambda s: (s["pos"], s["vel"], s["idx"].labels)
+
+
+def maintenance(n, cloud):
+    make, _, arrays = bookkeeping(n, cloud)
+
+    def run(s):  # returns the start of the timed part: the maintenance after the drift
+        _drift(s["idx"], s["pos"], s["vel"], s["mass"], 0.02 * BREADTH)
+        t = time.perf_counter()
+        s["idx"].maintain(s["pos"], s["vel"], s["mass"])
+        return t
+
+    return make, run, arrays
+
+
+def kill(n):
+    def make():
+        pos, vel, mass = _cloud(n, CLOUDS["dense"][0], seed=1)
+        p = slodpy.ParticleSet(pos, vel, mass, capacity=n + n // 10)
+        return dict(p=p, layer=SLODLayer(CLOUDS["dense"][1], p), rng=np.random.default_rng(2))
+
+    def run(s):
+        p, layer, rng = s["p"], s["layer"], s["rng"]
+        if p.n < n:
+            pos, vel, mass = _cloud(n - p.n, CLOUDS["dense"][0], seed=int(rng.integers(1 << 30)))
+            layer.on_emit(p.emit(pos, vel, mass))
+        dead = rng.choice(p.n, size=int(0.005 * p.n), replace=False)
+        t = time.perf_counter()
+        layer.on_kill(p.kill(dead))
+        return t
+
+    return make, run, lambda s: (s["p"].pos, s["p"].ids, s["layer"].index.labels)
+
+
+def build(n):
+    def make():
+        pos, vel, mass = _cloud(n, CLOUDS["sparse"][0])
+        return dict(pos=pos, vel=vel, mass=mass)
+
+    def run(s):
+        t = time.perf_counter()
+        s["idx"] = ClusterIndex.build(CLOUDS["sparse"][1], s["pos"], s["vel"], s["mass"])
+        return t
+
+    return make, run, lambda s: (s["idx"].labels, s["idx"].com_pos)
+
+
+def members_pass(n, arm):
+    def make():
+        sim = slodpy.scenes.build("smoke", n=n, seed=0, prefill=True)
+        sim.slod = SLODParams(64, 0.5, velocity_ratio=0.3, relative_angle=60.0, rest_speed=0.1)
+        layer = sim._slod
+        order = layer.index.order
+        jx = np.random.default_rng(0).normal(scale=0.1, size=(order.size, 3, 3))
+        return dict(core=layer.index._core, order=order, p=sim.particles,
+                    cp=layer.index.com_pos, cv=layer.index.com_vel, jx=jx,
+                    none=np.zeros((1, 3, 3)))
+
+    def run(c):
+        t = time.perf_counter()
+        p = c["p"]
+        if arm == "rigid":
+            c["core"].scatter(c["order"], c["cp"], c["cv"], p.pos, p.vel, 1)
+        elif arm == "drift":
+            c["core"].scatter_motion(c["order"], c["cp"], c["cv"], p.pos, p.vel, 1, 1 / 30,
+                                     1.0, 1 / 30, 0.5 / 900, c["none"], c["none"], False)
+        else:
+            c["core"].scatter_motion(c["order"], c["cp"], c["cv"], p.pos, p.vel, 2, 1 / 30,
+                                     0.977, 0.0329, 5.5e-4, c["jx"], c["none"], False)
+        return t
+
+    return make, run, lambda c: (c["p"].pos, c["p"].vel)
+
+
+def sim_step(scene, n, motion):
+    def make():
+        sim = slodpy.scenes.build(scene, n=n, seed=0, prefill=True)
+        sim.slod = SLODParams(128 if scene == "smoke" else 64, 0.6 if scene == "smoke" else 0.25,
+                              velocity_ratio=0.3 if scene == "smoke" else 0.5,
+                              relative_angle=60.0 if scene == "smoke" else 30.0,
+                              rest_speed=0.1 if scene == "smoke" else 0.05, motion=motion)
+        return dict(sim=sim)
+
+    def run(s):
+        t = time.perf_counter()
+        s["sim"].step()
+        return t
+
+    return make, run, lambda s: (s["sim"].particles.pos, s["sim"].particles.vel,
+                                 s["sim"].particles.ids)
+
+
+def workloads(quick):
+    sizes = [100_000] if quick else [100_000, 1_000_000]
+    out = {}
+    for n in sizes:
+        for cloud in CLOUDS:
+            out[f"bench_slod bookkeeping {cloud} n={n:.0e}"] = (bookkeeping(n, cloud), 12)
+            out[f"bench_slod maintenance {cloud} n={n:.0e}"] = (maintenance(n, cloud), 12)
+        out[f"bench_slod build sparse n={n:.0e}"] = (build(n), 4)
+        for arm in ("rigid", "drift", "affine"):
+            out[f"bench_motion members pass {arm} smoke n={n:.0e}"] = (members_pass(n, arm), 20)
+    out[f"bench_slod kill 0.5% dense n={sizes[-1]:.0e}"] = (kill(sizes[-1]), 10)
+    for scene, motion in (("smoke", "rigid"), ("smoke", "affine"), ("fountain", "rigid")):
+        out[f"Simulation.step {scene} {motion} n=1e+05"] = (sim_step(scene, 100_000, motion), 12)
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--old", required=True, help="commit of the core to compare against")
+    ap.add_argument("--out", type=Path, help="JSON results file")
+    ap.add_argument("--quick", action="store_true", help="1e5 only")
+    ap.add_argument("--repeat", type=int, default=1, help="whole passes over the workloads")
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        old_cls = build_old_core(args.old, Path(tmp))
+        new_cls = index_mod.HybridIndex
+        results = {}
+        for rep in range(args.repeat):
+            for name, ((make, run, arrays), rounds) in workloads(args.quick).items():
+                states = {}
+                for arm, cls in (("old", old_cls), ("new", new_cls)):
+                    with core_class(cls):
+                        states[arm] = make()
+                times = {"old": [], "new": []}
+                for r in range(rounds + 1):  # round 0 warms up
+                    for arm in (("old", "new") if r % 2 else ("new", "old")):
+                        with core_class(old_cls if arm == "old" else new_cls):
+                            t0 = run(states[arm])
+                            dt = time.perf_counter() - t0
+                        if r:
+                            times[arm].append(dt)
+                same = all(np.array_equal(a, b) for a, b in
+                           zip(arrays(states["old"]), arrays(states["new"]), strict=True))
+                ratios = np.array(times["new"]) / np.array(times["old"])
+                row = results.setdefault(name, {"old_ms": [], "new_ms": [], "ratio": [],
+                                                "bit_identical": True})
+                row["old_ms"].append(1e3 * float(np.median(times["old"])))
+                row["new_ms"].append(1e3 * float(np.median(times["new"])))
+                row["ratio"].append(float(np.median(ratios)))
+                row["bit_identical"] &= bool(same)
+                print(f"[{rep}] {name:48s} old {row['old_ms'][-1]:9.3f} ms  new "
+                      f"{row['new_ms'][-1]:9.3f} ms  new/old {row['ratio'][-1]:.3f}  "
+                      f"same={same}", flush=True)
+                del states
+    out = {"provenance": provenance(), "old_commit": args.old,
+           "command": "OMP_NUM_THREADS=1 python benchmarks/core_split_ab.py " +
+                      " ".join(argv if argv is not None else sys.argv[1:]),
+           "note": "ratio = median over interleaved round pairs of new / old time; one "
+                   "entry per --repeat pass", "workloads": results}
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(out, indent=1) + "\n")
+    return out
+
+
+if __name__ == "__main__":
+    main()
