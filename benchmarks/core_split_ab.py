@@ -60,13 +60,16 @@ def build_old_core(commit: str, workdir: Path):
             (workdir / base.replace("_cluster", "_cluster_old", 1)
              if base in ("_cluster.pyx", "_cluster.pxd") else workdir / base).write_text(text)
     pyx = workdir / "_cluster_old.pyx"
-    subprocess.run([sys.executable, "-m", "cython", "-3", *DIRECTIVES, str(pyx),
-                    "-o", str(workdir / "_cluster_old.c")], check=True)
     so = workdir / ("_cluster_old" + sysconfig.get_config_var("EXT_SUFFIX"))
-    subprocess.run(["cc", "-shared", "-fPIC", "-O3", "-std=c11", "-DNDEBUG", "-fopenmp",
-                    "-DNPY_NO_DEPRECATED_API=NPY_1_9_API_VERSION", "-DSLODPY_HAVE_OPENMP=1",
-                    f"-I{sysconfig.get_paths()['include']}", str(workdir / "_cluster_old.c"),
-                    "-o", str(so)], check=True)
+    for cmd in ([sys.executable, "-m", "cython", "-3", *DIRECTIVES, str(pyx),
+                 "-o", str(workdir / "_cluster_old.c")],
+                ["cc", "-shared", "-fPIC", "-O3", "-std=c11", "-DNDEBUG", "-fopenmp",
+                 "-DNPY_NO_DEPRECATED_API=NPY_1_9_API_VERSION", "-DSLODPY_HAVE_OPENMP=1",
+                 f"-I{sysconfig.get_paths()['include']}", str(workdir / "_cluster_old.c"),
+                 "-o", str(so)]):
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        if done.returncode:
+            raise RuntimeError(f"{cmd[0]} failed:\n{done.stderr}")
     spec = importlib.util.spec_from_file_location("_cluster_old", so)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

@@ -13,10 +13,12 @@ Invariants (I1, I2 of ``_cluster.pyx``):
   exactly when its cluster has one member;
 - a slot's mass, centre of mass and velocity are those of its members (a
   singleton's are its particle's, bit for bit); its box holds every member;
-- a freed slot is on the ``cluster_free`` stack and reused first (lowest
-  work), so slot numbers stay small; ``compact_slots`` renumbers when many
-  are free;
-- a slot is in a queue at most once: a flag bit (``FLAG_*``) marks it.
+- a freed slot is on the ``cluster_free`` stack and reused before a new one
+  is taken, so the slot range stays small; ``compact_slots`` renumbers the
+  slots when many are free;
+- a slot is at most once in each of the three queues (pending, movers,
+  contact): a flag bit (``FLAG_*``) marks it while it is queued, and is
+  cleared when the slot is freed.
 """
 
 
