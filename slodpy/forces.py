@@ -416,6 +416,7 @@ class Turbulence(Force):
         self.extended_bodies = bool(extended_bodies)
         self.sized_bodies = self.extended_bodies
         self._tables = {}
+        self._ball_cache = None  # (t, centres, radii, field) of the last jacobian call
 
 
     def _threads(self, pos):
@@ -493,11 +494,12 @@ class Turbulence(Force):
             # points get the point value (the same kernel, bit for bit), extended
             # bodies the field's mean over their ball
             point, ext, size = split
-            kmag = np.sqrt((wavevec_t ** 2).sum(axis=0))
-            acc = np.zeros((ext.size, pos.shape[1]))
-            _fields.add_cos_modes_ball(np.ascontiguousarray(pos[ext]),
-                                       np.ascontiguousarray(size[ext]), kmag, wavevec_t,
-                                       coef_t, theta, acc, self._threads(pos))
+            pe, se = np.ascontiguousarray(pos[ext]), np.ascontiguousarray(size[ext])
+            acc = self._cached_ball(pe, se, t)
+            if acc is None:
+                acc = np.zeros((ext.size, pos.shape[1]))
+                _fields.add_cos_modes_ball(pe, se, self._kmag(wavevec_t), wavevec_t, coef_t,
+                                           theta, acc, self._threads(pos))
             out[ext] += acc
             if point.size:
                 acc = np.zeros((point.size, pos.shape[1]))
@@ -531,11 +533,29 @@ class Turbulence(Force):
             _fields.add_cos_modes_jacobian(pos, wavevec_t, coef_t, theta, jx,
                                            self._threads(pos))
             return jx, None
-        radius = np.where(split[2] > 0, split[2], 0.0)
-        kmag = np.sqrt((wavevec_t ** 2).sum(axis=0))
-        _fields.add_cos_modes_ball_jacobian(pos, np.ascontiguousarray(radius), kmag,
-                                            wavevec_t, coef_t, theta, jx, self._threads(pos))
+        radius = np.ascontiguousarray(np.where(split[2] > 0, split[2], 0.0))
+        # the field over the same balls comes in the same pass, at little extra cost:
+        # kept for the engine step that follows at these centres and this time
+        acc = np.zeros((pos.shape[0], d))
+        _fields.add_cos_modes_ball_both(pos, radius, self._kmag(wavevec_t), wavevec_t,
+                                        coef_t, theta, acc, jx, self._threads(pos))
+        self._ball_cache = (float(t), pos.copy(), radius, acc)
         return jx, None
+
+    @staticmethod
+    def _kmag(wavevec_t):
+        return np.sqrt((wavevec_t ** 2).sum(axis=0))
+
+    def _cached_ball(self, pos, size, t):
+        """The ball-filtered field the last :meth:`jacobian` computed alongside, if it was
+        asked at exactly these centres, radii and time (else None). The kernels give the
+        same bits either way (``add_cos_modes_ball_both``), so a hit changes only the cost."""
+        cache = self._ball_cache
+        if cache is None or cache[0] != t or cache[1].shape != pos.shape:
+            return None
+        if not (np.array_equal(cache[1], pos) and np.array_equal(cache[2], size)):
+            return None
+        return cache[3]
 
     def potential(self, pos, t=0.0) -> np.ndarray:
         """The vector potential ``psi`` whose curl is the acceleration.

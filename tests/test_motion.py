@@ -510,3 +510,77 @@ def test_reorder_steps_report_their_bodies():
     for _ in range(6):
         st = sim.step()
         assert st["n_entities"] < sim.particles.n / 2   # clusters, also on reorder steps
+
+
+def _series_reference(y, kind):
+    """F(y) or G(y) by their Taylor series in exact rational arithmetic (60 terms)."""
+    from fractions import Fraction
+    from math import factorial
+
+    y = Fraction(y)
+    total = Fraction(0)
+    for n in range(1 if kind == "F" else 2, 62):
+        if kind == "F":
+            c = Fraction((-1) ** (n + 1) * 6 * n, factorial(2 * n + 1))
+            total += c * y ** (2 * n - 2)
+        else:
+            c = Fraction((-1) ** n * 60 * n * (n - 1), factorial(2 * n + 1))
+            total += c * y ** (2 * n - 4)
+    return float(total)
+
+
+@pytest.mark.parametrize("y", [0.0, 1e-9, 1e-3, 0.02, 0.3, 1.0, 1.99, 2.0, 2.01, 3.5, 7.0, 15.0])
+def test_ball_filters_match_their_series_to_1e11(y):
+    # one mode along x, unit coefficient: the field at the origin is F(y) cos(phase),
+    # the Jacobian's xx entry -G(y) sin(phase); the trigonometric polynomials are good
+    # to ~6e-12 absolute, so the filters must be too (the closed form cancels at small y)
+    from slodpy._core import _fields
+
+    k = np.array([[1.0], [0.0], [0.0]])
+    pos = np.zeros((1, 3))
+    r = np.array([float(y)])
+    acc = np.zeros((1, 3))
+    jac = np.zeros((1, 3, 3))
+    _fields.add_cos_modes_ball_both(pos, r, np.ones(1), k, k, np.zeros(1), acc, None, 1)
+    _fields.add_cos_modes_ball_both(pos, r, np.ones(1), k, k, np.full(1, np.pi / 2), None,
+                                    jac, 1)
+    assert abs(acc[0, 0] - _series_reference(y, "F")) < 1e-11
+    assert abs(-jac[0, 0, 0] - _series_reference(y, "G")) < 1e-11
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_fused_ball_kernel_is_bit_for_bit_the_separate_kernels(rng, d):
+    from slodpy._core import _fields
+
+    turb = slodpy.Turbulence(2.0, 1.5, octaves=3, seed=4)
+    wt, ct, _, _, phase, _ = turb._modes(d)
+    km = np.sqrt((wt ** 2).sum(axis=0))
+    pos = rng.normal(size=(3000, d))
+    r = np.where(rng.uniform(size=3000) < 0.2, 0.0, rng.uniform(0, 0.6, 3000))
+    a1, a2 = np.zeros((3000, d)), np.zeros((3000, d))
+    j1, j2 = np.zeros((3000, d, d)), np.zeros((3000, d, d))
+    _fields.add_cos_modes_ball(pos, r, km, wt, ct, phase, a1, 1)
+    _fields.add_cos_modes_ball_jacobian(pos, r, km, wt, ct, phase, j1, 1)
+    _fields.add_cos_modes_ball_both(pos, r, km, wt, ct, phase, a2, j2, 2)
+    assert np.array_equal(a1, a2) and np.array_equal(j1, j2)
+    assert np.isfinite(a1).all() and np.isfinite(j1).all()
+
+
+def test_turbulence_reuses_the_field_of_its_jacobian_only_at_the_same_centres(rng):
+    turb = slodpy.Turbulence(2.0, 1.5, seed=2)
+    pos = rng.normal(size=(400, 3))
+    size = rng.uniform(0.05, 0.5, 400)
+    fresh = np.zeros((400, 3))
+    turb.accumulate(pos, pos, None, 0.3, fresh, body_size=size)
+    turb.jacobian(pos, pos, None, 0.3, body_size=size)
+    assert turb._cached_ball(pos, size, 0.3) is not None
+    cached = np.zeros((400, 3))
+    turb.accumulate(pos, pos, None, 0.3, cached, body_size=size)
+    assert np.array_equal(fresh, cached)
+    # another time, other centres or other radii: computed afresh, and right
+    for p, s, t in ((pos, size, 0.31), (pos + 1e-12, size, 0.3), (pos, size * 1.01, 0.3)):
+        assert turb._cached_ball(np.ascontiguousarray(p), s, t) is None
+        got, want = np.zeros((400, 3)), np.zeros((400, 3))
+        turb.accumulate(p, p, None, t, got, body_size=s)
+        slodpy.Turbulence(2.0, 1.5, seed=2).accumulate(p, p, None, t, want, body_size=s)
+        assert np.array_equal(got, want)

@@ -7,8 +7,10 @@ is computed independently of the others, in a fixed order of the modes, so
 the result does not depend on the number of threads.
 """
 from cython.parallel cimport parallel, prange
-from libc.math cimport cos, fabs, sin
+from libc.math cimport fabs, sin
 from libc.stdlib cimport free, malloc
+
+import numpy as np
 
 
 cdef inline double _cos(double x) noexcept nogil:
@@ -142,32 +144,154 @@ def add_cos_modes_jacobian(const double[:, ::1] pos, const double[:, ::1] waveve
             free(buf)
 
 
+cdef inline double _sin(double x) noexcept nogil:
+    """sin(x) to ~1e-11 absolute, as ``cos(x - pi/2)`` by :func:`_cos`."""
+    return _cos(x - 1.5707963267948966)
+
+
+cdef inline double _mean_series(double y) noexcept nogil:
+    """``F(y) = sum_{n>=1} (-1)^(n+1) 6 n y^(2n - 2) / (2n + 1)!``, n = 1..10 (Horner in
+    y^2): truncation below 4e-13 for ``y < 2``."""
+    cdef double y2 = y * y
+    cdef double s = -60.0 / 51090942171709440000.0
+    s = s * y2 + 54.0 / 121645100408832000.0
+    s = s * y2 - 48.0 / 355687428096000.0
+    s = s * y2 + 42.0 / 1307674368000.0
+    s = s * y2 - 36.0 / 6227020800.0
+    s = s * y2 + 30.0 / 39916800.0
+    s = s * y2 - 24.0 / 362880.0
+    s = s * y2 + 18.0 / 5040.0
+    s = s * y2 - 12.0 / 120.0
+    return s * y2 + 1.0
+
+
+cdef inline double _slope_series(double y) noexcept nogil:
+    """``G(y) = sum_{n>=2} (-1)^n 60 n (n - 1) y^(2n - 4) / (2n + 1)!``, n = 2..11:
+    truncation below 1e-13 for ``y < 2``."""
+    cdef double y2 = y * y
+    cdef double s = -6600.0 / 25852016738884976640000.0
+    s = s * y2 + 5400.0 / 51090942171709440000.0
+    s = s * y2 - 4320.0 / 121645100408832000.0
+    s = s * y2 + 3360.0 / 355687428096000.0
+    s = s * y2 - 2520.0 / 1307674368000.0
+    s = s * y2 + 1800.0 / 6227020800.0
+    s = s * y2 - 1200.0 / 39916800.0
+    s = s * y2 + 720.0 / 362880.0
+    s = s * y2 - 360.0 / 5040.0
+    return s * y2 + 1.0
+
+
 cdef inline double _ball_mean(double y) noexcept nogil:
     """Mean of ``cos(k . x + phase)`` over a ball of radius R about its centre, relative
-    to its value at the centre: ``F(y) = 3 (sin y - y cos y) / y^3``, ``y = |k| R``
-    (``1`` exactly at ``y = 0``; its series below ``y = 1e-2``, where the closed form
-    cancels)."""
-    cdef double y2
-    if y == 0.0:
-        return 1.0
-    if y < 1e-2:
-        y2 = y * y
-        return 1.0 - y2 / 10.0 + y2 * y2 / 280.0
-    return 3.0 * (sin(y) - y * cos(y)) / (y * y * y)
+    to its value at the centre: ``F(y) = 3 (sin y - y cos y) / y^3``, ``y = |k| R >= 0``.
+
+    Below ``y = 2`` its Taylor series (:func:`_mean_series`; the closed form cancels
+    there: its numerator is ``y^3 / 3`` and the trigonometric polynomials are accurate
+    to 1e-11 absolute, not relative); above, the closed form with the polynomial
+    sine and cosine (error below 1e-11 (1 + y) / y^3). Both are computed and one
+    selected, so the loops over modes vectorise.
+    """
+    cdef double yc = y if y >= 2.0 else 2.0  # keeps the unused branch finite
+    cdef double c = 3.0 * (_sin(yc) - yc * _cos(yc)) / (yc * yc * yc)
+    return _mean_series(y) if y < 2.0 else c
 
 
 cdef inline double _ball_slope(double y) noexcept nogil:
     """Gradient of the least-squares linear fit of ``cos(k . x + phase)`` over a ball of
     radius R, relative to its gradient at the centre:
-    ``G(y) = (45 (sin y - y cos y) - 15 y^2 sin y) / y^5`` (``1`` at ``y = 0``)."""
-    cdef double y2
-    if y == 0.0:
-        return 1.0
-    if y < 2e-2:
-        y2 = y * y
-        return 1.0 - y2 / 14.0 + y2 * y2 / 504.0
-    y2 = y * y
-    return (45.0 * (sin(y) - y * cos(y)) - 15.0 * y2 * sin(y)) / (y2 * y2 * y)
+    ``G(y) = (45 (sin y - y cos y) - 15 y^2 sin y) / y^5`` (``1`` at ``y = 0``);
+    below ``y = 2`` its series (:func:`_slope_series`), above the closed form.
+    """
+    cdef double yc = y if y >= 2.0 else 2.0
+    cdef double yc2 = yc * yc
+    cdef double sy = _sin(yc)
+    cdef double c = (45.0 * (sy - yc * _cos(yc)) - 15.0 * yc2 * sy) / (yc2 * yc2 * yc)
+    return _slope_series(y) if y < 2.0 else c
+
+
+cdef inline void _mode_args(Py_ssize_t d, Py_ssize_t m, const double* p,
+                            const double* kx, const double* ky, const double* kz,
+                            const double* ph, double* arg) noexcept nogil:
+    """arg[q] = k_q . p + phase[q] for every mode (the sum in the order x, y, z)."""
+    cdef Py_ssize_t q
+    cdef double x = p[0], y = p[1], z = p[d - 1]
+    if d == 3:
+        for q in range(m):
+            arg[q] = kx[q] * x + ky[q] * y + kz[q] * z + ph[q]
+    else:
+        for q in range(m):
+            arg[q] = kx[q] * x + ky[q] * y + ph[q]
+
+
+cdef inline void _ball_modes(Py_ssize_t d, Py_ssize_t m, const double* p, double r,
+                             const double* km, const double* kx, const double* ky,
+                             const double* kz, const double* ph, double* val,
+                             double* slope) noexcept nogil:
+    """Per mode q, the ball-filtered ``cos`` (into ``val``, if not NULL) and ``sin`` (into
+    ``slope``, if not NULL) of ``k_q . p + phase[q]`` for a body of radius r: the two
+    factors of the field and of its Jacobian. Radius 0 gives the point values
+    exactly (F(0) = G(0) = 1)."""
+    cdef Py_ssize_t q
+    cdef double f, g, y, yc2, sy, cy
+    _mode_args(d, m, p, kx, ky, kz, ph, val if val != NULL else slope)
+    if val != NULL and slope != NULL:
+        for q in range(m):
+            # F and G share the sine and cosine of their closed forms (computed as
+            # _ball_mean and _ball_slope do, so the result is bit for bit theirs)
+            y = km[q] * r
+            if y < 2.0:
+                f = _mean_series(y)
+                g = _slope_series(y)
+            else:
+                yc2 = y * y
+                sy = _sin(y)
+                cy = _cos(y)
+                f = 3.0 * (sy - y * cy) / (y * y * y)
+                g = (45.0 * (sy - y * cy) - 15.0 * yc2 * sy) / (yc2 * yc2 * y)
+            slope[q] = _sin(val[q]) * g
+            val[q] = _cos(val[q]) * f
+    elif val != NULL:
+        for q in range(m):
+            val[q] = _cos(val[q]) * _ball_mean(km[q] * r)
+    else:
+        for q in range(m):
+            slope[q] = _sin(slope[q]) * _ball_slope(km[q] * r)
+
+
+cdef inline void _sum_field(Py_ssize_t d, Py_ssize_t m, const double* ct, const double* val,
+                            double* out) noexcept nogil:
+    """out[j] += sum_q ct[j * m + q] * val[q] (coef_t rows)."""
+    cdef Py_ssize_t j, q
+    cdef double acc
+    for j in range(d):
+        acc = 0.0
+        for q in range(m):
+            acc = acc + ct[j * m + q] * val[q]
+        out[j] += acc
+
+
+cdef inline void _sum_jacobian(Py_ssize_t d, Py_ssize_t m, const double* ck,
+                               const double* slope, double* out) noexcept nogil:
+    """out[a, b] -= sum_q ck[(a d + b) m + q] * slope[q], ``ck = coef_t[a] * wavevec_t[b]``."""
+    cdef Py_ssize_t ab, q
+    cdef double acc
+    for ab in range(d * d):
+        acc = 0.0
+        for q in range(m):
+            acc = acc + ck[ab * m + q] * slope[q]
+        out[ab] -= acc
+
+
+def _products(const double[:, ::1] wavevec_t, const double[:, ::1] coef_t):
+    """``coef_t[a, q] * wavevec_t[b, q]`` as rows ``a d + b``: (d * d, m)."""
+    cdef Py_ssize_t d = wavevec_t.shape[0], m = wavevec_t.shape[1], a, b, q
+    out = np.empty((d * d, max(m, 1)))
+    cdef double[:, ::1] o = out
+    for a in range(d):
+        for b in range(d):
+            for q in range(m):
+                o[a * d + b, q] = coef_t[a, q] * wavevec_t[b, q]
+    return out
 
 
 def add_cos_modes_ball(const double[:, ::1] pos, const double[::1] radius,
@@ -178,35 +302,12 @@ def add_cos_modes_ball(const double[:, ::1] pos, const double[::1] radius,
 
     Each mode is weighted by ``F(|k_q| R_i)`` (:func:`_ball_mean`): the mean of the
     field over an extended body (under SLOD a cluster, whose members fill it)
-    instead of its value at the centre. A body of radius 0 gets the point value,
-    the point value (to rounding: the Python layer sends bodies of radius 0 to
+    instead of its value at the centre. A body of radius 0 gets the point value
+    (to rounding: the Python layer sends bodies of radius 0 to
     :func:`add_cos_modes`, so they are bit for bit the point run). ``kmag``: (m,)
-    wavenumbers ``|k_q|``.
+    wavenumbers ``|k_q|``. Bit for bit the field of :func:`add_cos_modes_ball_both`.
     """
-    cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], m = phase.shape[0]
-    cdef Py_ssize_t i, q, j
-    cdef double arg, c, acc
-    cdef double *buf
-    if n == 0 or m == 0:
-        return
-    with nogil, parallel(num_threads=nthreads):
-        buf = <double *> malloc(m * sizeof(double))
-        if buf != NULL:
-            for i in prange(n, schedule='static'):
-                for q in range(m):
-                    arg = phase[q]
-                    for j in range(d):
-                        arg = arg + wavevec_t[j, q] * pos[i, j]
-                    c = _cos(arg)
-                    if radius[i] > 0.0:
-                        c = c * _ball_mean(kmag[q] * radius[i])
-                    buf[q] = c
-                for j in range(d):
-                    acc = 0.0
-                    for q in range(m):
-                        acc = acc + coef_t[j, q] * buf[q]
-                    out[i, j] += acc
-            free(buf)
+    add_cos_modes_ball_both(pos, radius, kmag, wavevec_t, coef_t, phase, out, None, nthreads)
 
 
 def add_cos_modes_ball_jacobian(const double[:, ::1] pos, const double[::1] radius,
@@ -218,30 +319,59 @@ def add_cos_modes_ball_jacobian(const double[:, ::1] pos, const double[::1] radi
     Each mode's gradient is weighted by ``G(|k_q| R_i)`` (:func:`_ball_slope`): the
     slope of the best linear model of the field over an extended body, so modes
     shorter than the body (which no linear model follows) fade instead of
-    swinging its members about.
+    swinging its members about. Bit for bit the Jacobian of
+    :func:`add_cos_modes_ball_both`.
+    """
+    add_cos_modes_ball_both(pos, radius, kmag, wavevec_t, coef_t, phase, None, out, nthreads)
+
+
+def add_cos_modes_ball_both(const double[:, ::1] pos, const double[::1] radius,
+                            const double[::1] kmag, const double[:, ::1] wavevec_t,
+                            const double[:, ::1] coef_t, const double[::1] phase,
+                            double[:, ::1] acc, double[:, :, ::1] jac, int nthreads):
+    """The ball-filtered field (added to ``acc`` (n, d)) and the slope of its linear fit
+    (added to ``jac`` (n, d, d)) in one pass over the modes; either may be None.
+
+    Sharing each mode's argument halves the cost of asking for both (SLOD's affine
+    step asks for both at the same centres and time). Each body is independent and
+    its modes are summed in a fixed order: results do not depend on ``nthreads``, and
+    each output is bit for bit what the one-output kernels give.
     """
     cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], m = phase.shape[0]
-    cdef Py_ssize_t i, q, a, b
-    cdef double arg, acc, s
-    cdef double *buf
-    if n == 0 or m == 0:
+    cdef Py_ssize_t i
+    cdef bint want_acc = acc is not None, want_jac = jac is not None
+    cdef Py_ssize_t n_failed = 0
+    cdef double *val
+    cdef double *slope
+    if n == 0 or m == 0 or not (want_acc or want_jac):
         return
+    if radius.shape[0] != n:
+        raise ValueError(f"radius must have {n} entries, got {radius.shape[0]}")
+    ck_arr = _products(wavevec_t, coef_t)
+    cdef const double[:, ::1] ck = ck_arr
+    cdef const double *kx = &wavevec_t[0, 0]
+    cdef const double *ky = &wavevec_t[1, 0]
+    cdef const double *kz = &wavevec_t[d - 1, 0]
+    cdef const double *ct = &coef_t[0, 0]
+    cdef const double *km = &kmag[0]
+    cdef const double *ph = &phase[0]
+    cdef double *a_out = &acc[0, 0] if want_acc else NULL
+    cdef double *j_out = &jac[0, 0, 0] if want_jac else NULL
     with nogil, parallel(num_threads=nthreads):
-        buf = <double *> malloc(m * sizeof(double))
-        if buf != NULL:
-            for i in prange(n, schedule='static'):
-                for q in range(m):
-                    arg = phase[q]
-                    for b in range(d):
-                        arg = arg + wavevec_t[b, q] * pos[i, b]
-                    s = _cos(arg - 1.5707963267948966)
-                    if radius[i] > 0.0:
-                        s = s * _ball_slope(kmag[q] * radius[i])
-                    buf[q] = s
-                for a in range(d):
-                    for b in range(d):
-                        acc = 0.0
-                        for q in range(m):
-                            acc = acc + coef_t[a, q] * wavevec_t[b, q] * buf[q]
-                        out[i, a, b] -= acc
-            free(buf)
+        # every thread reaches the loop (a thread that skipped it would leave the
+        # work-sharing construct to the others); one without buffers does nothing
+        val = <double *> malloc(m * sizeof(double)) if want_acc else NULL
+        slope = <double *> malloc(m * sizeof(double)) if want_jac else NULL
+        for i in prange(n, schedule='static'):
+            if (want_acc and val == NULL) or (want_jac and slope == NULL):
+                n_failed += 1
+                continue
+            _ball_modes(d, m, &pos[i, 0], radius[i], km, kx, ky, kz, ph, val, slope)
+            if want_acc:
+                _sum_field(d, m, ct, val, a_out + i * d)
+            if want_jac:
+                _sum_jacobian(d, m, &ck[0, 0], slope, j_out + i * d * d)
+        free(val)
+        free(slope)
+    if n_failed:
+        raise MemoryError("add_cos_modes_ball_both: no memory for the mode buffers")
