@@ -86,7 +86,8 @@ def main(argv=None):
     rows = {k: {"ns_per_body": 1e9 * float(np.median(v)) / n,
                 "ratio_to_separate": float(ref / np.median(v))} for k, v in times.items()}
     for k, r in rows.items():
-        print(f"{k:20s} {r['ns_per_body']:8.0f} ns/body   separate/this {r['ratio_to_separate']:.2f}")
+        print(f"{k:20s} {r['ns_per_body']:8.0f} ns/body   "
+              f"separate/this {r['ratio_to_separate']:.2f}")
     if args.out:
         meta = provenance()
         meta.update(argv=sys.argv[1:], n=n, rounds=args.rounds)
