@@ -74,7 +74,7 @@ GRIDS = {
     "galaxy": [(f"{m} K={k} B={b}", _galaxy(k, b, m))
                for k, b in ((128, 0.5), (512, 1.0), (2048, 2.0), (8192, 4.0)) for m in MODES],
     "smoke": [(f"{m} K={k} B={b}", _smoke(k, b, m))
-              for k, b in ((64, 0.5), (512, 1.0), (2048, 2.0)) for m in MODES],
+              for k, b in ((64, 0.5), (256, 0.7), (512, 1.0), (2048, 2.0)) for m in MODES],
     "fountain": [(f"{m} K={k} B={b}", _fountain(k, b, m))
                  for k, b in ((16, 0.25), (64, 0.5)) for m in MODES],
 }
