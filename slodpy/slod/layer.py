@@ -82,11 +82,12 @@ class SLODLayer:
         The live clusters.
     timings : dict
         Seconds the last :meth:`step` spent in each phase: ``reduce`` (the
-        CoM reduce when due, see ``SLODParams.com_refresh``, the gather and,
-        with affine motion, the Jacobians at the centres of mass),
-        ``engine``, ``scatter``, ``colliders``, ``maintain`` (with the periodic
-        reorder of ``SLODParams.reorder_every``; for benchmarks;
-        ``reduce + scatter + maintain`` is the SLOD bookkeeping).
+        CoM reduce when due, see ``SLODParams.com_refresh``, and the gather),
+        ``jacobian`` (the cluster sizes of sized forces and, with affine
+        motion, the Jacobians at the centres of mass), ``engine``,
+        ``scatter``, ``colliders``, ``maintain`` (with the periodic reorder of
+        ``SLODParams.reorder_every``; for benchmarks; ``reduce + scatter +
+        maintain`` is the SLOD bookkeeping).
     """
 
     def __init__(self, settings, particles, dt=None):
@@ -263,6 +264,7 @@ class SLODLayer:
         if refresh:
             self._since_refresh = 0
         core.reduce_into(pos, vel, mass, order, com_pos, com_vel, com_mass, refresh)
+        t_reduce = clock()
         motion = self.params.motion
         size = self._body_size(engine, core, order)
         if motion == "affine":
@@ -306,8 +308,8 @@ class SLODLayer:
             p.permute(rows)
             idx.permute(rows)
         t5 = clock()
-        self.timings = {"reduce": t1 - t0, "engine": t2 - t1, "scatter": t3 - t2,
-                        "colliders": t4 - t3, "maintain": t5 - t4}
+        self.timings = {"reduce": t_reduce - t0, "jacobian": t1 - t_reduce, "engine": t2 - t1,
+                        "scatter": t3 - t2, "colliders": t4 - t3, "maintain": t5 - t4}
         stats = {"n_entities": int(order.size), "n_collisions": n_coll,
                  "n_clusters": idx.n_clusters}
         stats.update(idx.take_counts())
