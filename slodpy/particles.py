@@ -270,7 +270,25 @@ class ParticleSet:
 
     @classmethod
     def empty(cls, d: int = 3, capacity: int = 1024) -> ParticleSet:
-        """Return an empty set of dimension ``d`` (2 or 3) with room for ``capacity`` rows."""
+        """Return an empty set with room to grow.
+
+        Parameters
+        ----------
+        d : int, default 3
+            Spatial dimension, 2 or 3.
+        capacity : int, default 1024
+            Rows allocated before the first growth.
+
+        Returns
+        -------
+        ParticleSet
+            No particles, clock at 0.
+
+        Raises
+        ------
+        ValueError
+            If ``d`` is not 2 or 3.
+        """
         d = V.integer(d, "d")
         if d not in (2, 3):
             raise ValueError(f"d must be 2 or 3, got {d}")
@@ -386,6 +404,12 @@ class ParticleSet:
             Masses in kg, > 0.
         lifetime : float or array_like, shape (m,)
             Lifetimes in seconds, > 0 (inf for immortal).
+
+        Returns
+        -------
+        slice
+            The rows of the new particles, ``n_before:n_before + m``; their
+            ids are the next ``m`` ids.
         """
         pos = V.as_points(pos, "pos", d=self._d)
         m = pos.shape[0]
@@ -494,7 +518,13 @@ class ParticleSet:
         self._scan = None
 
     def advance(self, dt: float) -> None:
-        """Age every particle by ``dt`` seconds."""
+        """Age every particle by advancing the set's clock.
+
+        Parameters
+        ----------
+        dt : float
+            Seconds to add to :attr:`time`.
+        """
         self._time += float(dt)
 
     def _expiry(self):
@@ -529,24 +559,42 @@ class ParticleSet:
         return rows
 
     def any_expired(self) -> bool:
-        """True if some particle's age reached its lifetime (O(1) when none can have)."""
+        """Whether some particle's age reached its lifetime.
+
+        Returns
+        -------
+        bool
+            True if at least one particle is expired; O(1) when the death
+            queue says none can be.
+        """
         if self._n == 0 or (self._time < self._queue.next_key() and not self._due[1].size):
             return False
         return self._expiry().size > 0
 
     def expired_rows(self) -> np.ndarray:
-        """Rows of the particles whose age reached their lifetime (int64, increasing).
+        """Rows of the particles whose age reached their lifetime.
 
         O(1) when the queue says nobody is due, else O(entries due): the
         rows are queued by death time (see Notes of :class:`ParticleSet`).
         Cached until the next emit, kill or advance.
+
+        Returns
+        -------
+        ndarray of int64, shape (k,)
+            The expired rows, increasing (pass them to :meth:`kill`).
         """
         if not self.any_expired():
             return _NO_ROWS
         return self._expiry()
 
     def expired(self) -> np.ndarray:
-        """Boolean mask (n,) of particles whose age reached their lifetime."""
+        """Which particles' age reached their lifetime.
+
+        Returns
+        -------
+        ndarray of bool, shape (n,)
+            True at the rows of :meth:`expired_rows`.
+        """
         mask = np.zeros(self._n, dtype=bool)
         mask[self.expired_rows()] = True
         return mask
@@ -583,7 +631,14 @@ class ParticleSet:
         self._scan = None
 
     def copy(self) -> ParticleSet:
-        """Return an independent copy (same ids, ages and capacity)."""
+        """Return an independent copy.
+
+        Returns
+        -------
+        ParticleSet
+            Same particles, ids, ages, lifetimes, clock and capacity; no
+            array is shared.
+        """
         other = ParticleSet.__new__(ParticleSet)
         other._d = self._d
         other._n = self._n
@@ -602,15 +657,34 @@ class ParticleSet:
         return other
 
     def total_mass(self) -> float:
-        """Total mass in kg."""
+        """Total mass of the alive particles.
+
+        Returns
+        -------
+        float
+            Sum of :attr:`mass`, kg.
+        """
         return float(self.mass.sum())
 
     def momentum(self) -> np.ndarray:
-        """Total momentum in kg m/s, shape (d,)."""
+        """Total momentum of the alive particles.
+
+        Returns
+        -------
+        ndarray, shape (d,)
+            ``sum_i m_i v_i`` in kg m/s.
+        """
         return self.mass @ self.vel
 
     def center_of_mass(self) -> np.ndarray:
-        """Mass-weighted mean position in metres, shape (d,)."""
+        """Mass-weighted mean position of the alive particles.
+
+        Returns
+        -------
+        ndarray, shape (d,)
+            ``sum_i m_i x_i / sum_i m_i`` in metres (NaN when the set is
+            empty).
+        """
         return (self.mass @ self.pos) / self.mass.sum()
 
     def __repr__(self) -> str:

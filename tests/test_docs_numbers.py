@@ -122,7 +122,7 @@ def quoted_numbers(line: str, default_unit: str = "") -> list[tuple[str, str]]:
             continue
         found.append([num, unit, m.start(), m.end()])
     # a range or a list such as 0.74-0.78x or 2.4 / 4.5 / 3.3 %: the last one's unit is theirs
-    for a, b in reversed(list(zip(found, found[1:]))):
+    for a, b in reversed(list(zip(found, found[1:], strict=False))):
         if not a[1] and b[1] and re.fullmatch(r"\s?[-–/]\s?", text[a[3]:b[2]]):
             a[1] = b[1]
     return [(num, unit) for num, unit, _, _ in found]
@@ -395,7 +395,8 @@ def test_a_wrong_number_fails(fixture_root):
 def test_rounding_is_the_precision_shown(fixture_root):
     values = file_values(str(fixture_root / "benchmarks" / "results" / "run.json"))
     assert matches("16.9", "x", values) and matches("17", "x", values)
-    assert not matches("16.8", "x", values) and not matches("16.870", "x", values)
+    assert not matches("16.8", "x", values) and not matches("16.88", "x", values)
+    assert matches("16.870", "x", values) and not matches("16.871", "x", values)
     assert matches("0.137", "%", values) and not matches("0.137", "", values)
     assert matches("1.76", "ms", values) and not matches("1.76", "", values)
 
@@ -405,7 +406,8 @@ def test_a_number_without_a_named_file_fails(fixture_root):
                              "## Another\n\n16.9x, here too.\n\n# Elsewhere\n\n16.9x.\n")
     problems = check_doc(doc, fixture_root)
     # the subsection inherits its parent's file; the next top-level section does not
-    assert len(problems) == 1 and "Elsewhere" in problems[0] and "names no results file" in problems[0]
+    assert len(problems) == 1
+    assert "Elsewhere" in problems[0] and "names no results file" in problems[0]
 
 
 def test_a_missing_file_fails(fixture_root):

@@ -37,6 +37,16 @@ class Cell(NamedTuple):
     n_clusters: int
 
 
+# the fields' own docstrings (the API reference lists them; the default is "Alias for field 0")
+for _field, _doc in (("region", "Region id (int; 0 = everything)."),
+                     ("mass_bin", "Mass bin of the clusters in the leaf (int)."),
+                     ("lo", "Low corner of the leaf's box in metres, ndarray (d,)."),
+                     ("hi", "High corner of the leaf's box in metres, ndarray (d,)."),
+                     ("n_clusters", "Clusters held by the leaf (int).")):
+    getattr(Cell, _field).__doc__ = _doc
+del _field, _doc
+
+
 def _state_arrays(pos, vel, mass, n, d):
     """``pos``, ``vel`` (n, d) and ``mass`` (n,) as the compiled core needs them.
 
@@ -109,10 +119,22 @@ class ClusterIndex:
         Parameters
         ----------
         params : SLODParams
+            Limits of region 0 (all of space).
         pos, vel : array_like, shape (n, d)
-            Positions (m) and velocities (m/s).
+            Positions (m) and velocities (m/s), d = 2 or 3.
         mass : array_like, shape (n,)
             Masses (kg), > 0.
+
+        Returns
+        -------
+        ClusterIndex
+            Every particle in exactly one cluster, the limits held.
+
+        Raises
+        ------
+        ValueError
+            If the arrays' shapes disagree or a value is not finite or a mass
+            not positive.
         """
         pos = V.as_points(pos, "pos")
         n, d = pos.shape
@@ -126,6 +148,19 @@ class ClusterIndex:
         """Install the limits of ``region`` in the compiled tables (no re-clustering).
 
         Use :meth:`configure` to change the limits of a populated index.
+
+        Parameters
+        ----------
+        region : int
+            Region id, >= 0: an existing one, or the next one
+            (``len(region_params)``), which is then added.
+        params : SLODParams
+            The region's limits.
+
+        Raises
+        ------
+        ValueError
+            If ``region`` skips ids (ids are consecutive).
         """
         region = V.integer(region, "region", minimum=0)
         if region > len(self.region_params):
@@ -145,17 +180,37 @@ class ClusterIndex:
 
     @property
     def params(self) -> SLODParams:
-        """The limits of region 0."""
+        """The limits of region 0 (all of space), a :class:`SLODParams`."""
         return self.region_params[0]
 
     # -- changes (all end with the invariants restored) ------------------------
     def add(self, start, stop, pos, vel, mass, regions=None) -> None:
         """Rows ``start:stop`` of the particle arrays are new: cluster them.
 
-        ``start`` must equal the current number of particles; ``regions``
-        (int64, ``stop - start``) gives each new particle's region (0 if None).
         Each new particle is inserted as a singleton and merges into a
         compatible cluster of its kd leaf if there is one.
+
+        Parameters
+        ----------
+        start : int
+            First new row; must equal the number of particles indexed.
+        stop : int
+            One past the last new row, >= ``start``.
+        pos, vel : ndarray, shape (>= stop, d)
+            Particle positions (m) and velocities (m/s), float64, C-contiguous.
+        mass : ndarray, shape (>= stop,)
+            Particle masses (kg), float64; the new rows' > 0.
+        regions : array_like of int, shape (stop - start,), optional
+            Each new particle's region id (0, the background, if None).
+
+        Raises
+        ------
+        ValueError
+            If ``start`` is not the particle count, the arrays are too short,
+            mistyped or not contiguous, a new row is not finite or its mass
+            not positive, or a region id is unknown.
+        TypeError
+            If an array is not a numpy array.
         """
         if start != self._core.n:
             raise ValueError(f"new rows must start at {self._core.n}, got {start}")
@@ -182,8 +237,26 @@ class ClusterIndex:
         """Put cluster k in region ``regions[k]`` (cluster order); regroup those that moved.
 
         A cluster that changes region is taken out of its cell and reinserted
-        under the new region's limits (split if over them). Returns how many
-        changed.
+        under the new region's limits (split if over them).
+
+        Parameters
+        ----------
+        regions : array_like of int, shape (n_clusters,)
+            Region id of each cluster, in cluster order.
+        pos, vel : ndarray, shape (n, d)
+            Particle positions (m) and velocities (m/s), float64.
+        mass : ndarray, shape (n,)
+            Particle masses (kg), float64.
+
+        Returns
+        -------
+        int
+            How many clusters changed region.
+
+        Raises
+        ------
+        ValueError
+            If ``regions`` has the wrong shape or holds an unknown id.
         """
         pos, vel, mass = _state_arrays(pos, vel, mass, self._core.n, self.d)
         regions = np.ascontiguousarray(regions, dtype=np.int64)
@@ -246,13 +319,46 @@ class ClusterIndex:
         cluster is taken out of its leaf and reinserted, merging on insertion
         (static clusters never leave their cells, so they would never merge
         otherwise). Nothing is rebuilt: clusters, slots and member lists stay.
+
+        Parameters
+        ----------
+        params : SLODParams
+            The new limits of region 0.
+        pos, vel : ndarray, shape (n, d)
+            Particle positions (m) and velocities (m/s), float64.
+        mass : ndarray, shape (n,)
+            Particle masses (kg), float64.
+
+        Raises
+        ------
+        TypeError
+            If ``params`` is not a :class:`SLODParams`.
         """
         if not isinstance(params, SLODParams):
             raise TypeError(f"settings must be SLODParams, got {type(params).__name__}")
         self.configure_regions([params] + self.region_params[1:], pos, vel, mass)
 
     def configure_regions(self, params_by_id, pos, vel, mass) -> None:
-        """:meth:`configure` for every region at once (``params_by_id[r]`` for region r)."""
+        """:meth:`configure` for every region at once.
+
+        Parameters
+        ----------
+        params_by_id : sequence of SLODParams
+            ``params_by_id[r]`` is region r's limits; at least as many as the
+            regions installed (new ids are added at the end).
+        pos, vel : ndarray, shape (n, d)
+            Particle positions (m) and velocities (m/s), float64.
+        mass : ndarray, shape (n,)
+            Particle masses (kg), float64.
+
+        Raises
+        ------
+        TypeError
+            If an entry is not a :class:`SLODParams`.
+        ValueError
+            If fewer regions are given than are installed (ids are never
+            reused, so none can be dropped).
+        """
         pos, vel, mass = _state_arrays(pos, vel, mass, self._core.n, self.d)
         params_by_id = list(params_by_id)
         for r, prm in enumerate(params_by_id):
@@ -280,6 +386,16 @@ class ClusterIndex:
 
         Nothing about the clusters changes (members, centres, boxes, trees),
         only which rows they are stored in. O(n).
+
+        Parameters
+        ----------
+        order : array_like of int, shape (n,)
+            A permutation of the rows.
+
+        Raises
+        ------
+        ValueError
+            If ``order`` is not a permutation of the ``n`` rows.
         """
         n = self._core.n
         order = np.ascontiguousarray(order, dtype=np.int64)
@@ -291,24 +407,46 @@ class ClusterIndex:
         self._core.permute_rows(order)
 
     def member_order(self) -> np.ndarray:
-        """A row order that stores each cluster's members together, clusters in their order
-        and each cluster's members in its list order (int64, (n,)); O(n)."""
+        """A row order that stores each cluster's members together; O(n).
+
+        Returns
+        -------
+        ndarray of int64, shape (n,)
+            Rows, clusters in cluster order and each cluster's members in its
+            member-list order; pass it to :meth:`slodpy.ParticleSet.permute`.
+        """
         return self._core.member_rows()
 
     def reduce(self, pos, vel, mass) -> None:
-        """Recompute every cluster's mass and centre of mass from its members."""
+        """Recompute every cluster's mass and centre of mass from its members.
+
+        Parameters
+        ----------
+        pos, vel : ndarray, shape (n, d)
+            Particle positions (m) and velocities (m/s), float64.
+        mass : ndarray, shape (n,)
+            Particle masses (kg), float64.
+        """
         pos, vel, mass = _state_arrays(pos, vel, mass, self._core.n, self.d)
         self._core.reduce(pos, vel, mass)
 
     def maintain(self, pos, vel, mass) -> None:
-        """Reinsert clusters that left their leaf, split those over the limits, merge."""
+        """Reinsert clusters that left their leaf, split those over the limits, merge.
+
+        Parameters
+        ----------
+        pos, vel : ndarray, shape (n, d)
+            Particle positions (m) and velocities (m/s), float64.
+        mass : ndarray, shape (n,)
+            Particle masses (kg), float64.
+        """
         pos, vel, mass = _state_arrays(pos, vel, mass, self._core.n, self.d)
         self._core.maintain(pos, vel, mass)
 
     # -- views -------------------------------------------------------------------
     @property
     def version(self) -> int:
-        """Changes whenever the set or order of clusters changes."""
+        """A counter (int) that changes whenever the set or order of clusters changes."""
         return self._core.version
 
     @property
@@ -321,12 +459,12 @@ class ClusterIndex:
 
     @property
     def n_clusters(self) -> int:
-        """Number of clusters."""
+        """Number of clusters (int): the bodies the engine steps."""
         return self._core.n_clusters
 
     @property
     def n_particles(self) -> int:
-        """Number of particles clustered."""
+        """Number of particles clustered (int)."""
         return self._core.n
 
     @property
@@ -337,11 +475,38 @@ class ClusterIndex:
         return alive[self._core.slot_labels()]
 
     def cluster_of(self, i) -> np.ndarray | int:
-        """Cluster index of particle(s) ``i``."""
+        """Cluster index of particle(s) ``i``.
+
+        Parameters
+        ----------
+        i : int or array_like of int
+            Particle row(s).
+
+        Returns
+        -------
+        int or ndarray of int64
+            The cluster (in cluster order) of each row, shaped as ``i``.
+        """
         return self.labels[i]
 
     def members(self, k: int) -> np.ndarray:
-        """Particle rows of cluster ``k`` (int64)."""
+        """Particle rows of cluster ``k``.
+
+        Parameters
+        ----------
+        k : int
+            Cluster index in cluster order, ``0 <= k < n_clusters``.
+
+        Returns
+        -------
+        ndarray of int64, shape (sizes[k],)
+            The member rows, sorted.
+
+        Raises
+        ------
+        ValueError
+            If ``k`` is out of range.
+        """
         k = V.integer(k, "k", minimum=0)
         if k >= self.n_clusters:
             raise ValueError(f"k must be < n_clusters = {self.n_clusters}, got {k}")
@@ -403,16 +568,23 @@ class ClusterIndex:
 
     @property
     def n_cells(self) -> int:
-        """Grid cells held (only non-empty cells are kept)."""
+        """Grid cells held (int; only non-empty cells are kept)."""
         return self._core.h_used
 
     @property
     def n_nodes(self) -> int:
-        """kd nodes alive (cell roots included)."""
+        """kd nodes alive (int; cell roots included)."""
         return self._core.n_nodes
 
     def cells(self) -> list[Cell]:
-        """Every kd leaf as a :class:`Cell` box (grid cell cut by its kd splits)."""
+        """Every kd leaf as a box.
+
+        Returns
+        -------
+        list of Cell
+            One per kd leaf: its region, mass bin, box (its grid cell cut by
+            the kd splits above it, metres) and cluster count.
+        """
         out = []
         for region, mbin, coords, lo, hi, k in self._core.leaves():
             h = self.region_params[region].grid_cell
@@ -421,7 +593,14 @@ class ClusterIndex:
         return out
 
     def cell_boxes(self) -> np.ndarray:
-        """The kd leaves' boxes as an array (n_leaves, 2, d): ``[:, 0]`` lo, ``[:, 1]`` hi (m)."""
+        """The kd leaves' boxes as one array.
+
+        Returns
+        -------
+        ndarray, shape (n_leaves, 2, d)
+            ``[:, 0]`` the low corners, ``[:, 1]`` the high corners (metres),
+            in the order of :meth:`cells`.
+        """
         cells = self.cells()
         if not cells:
             return np.zeros((0, 2, self.d))
@@ -430,11 +609,14 @@ class ClusterIndex:
     def take_counts(self) -> dict:
         """Counts since the last call (then reset).
 
-        ``n_moves`` (clusters that left their home box), ``n_merges``,
-        ``n_splits`` (new clusters made by splitting), ``n_inserts``, and
-        ``merge_dv_max`` / ``merge_dv_mean`` (m/s): the largest and mean
-        velocity shift of the lighter part over the merges
-        (``m_heavy / (m_a + m_b) |v_a - v_b|``; 0 without merges).
+        Returns
+        -------
+        dict
+            ``n_moves`` (clusters that left their home box), ``n_merges``,
+            ``n_splits`` (new clusters made by splitting), ``n_inserts`` (int
+            each), and ``merge_dv_max`` / ``merge_dv_mean`` (float, m/s): the
+            largest and mean velocity shift of the lighter part over the
+            merges (``m_heavy / (m_a + m_b) |v_a - v_b|``; 0 without merges).
         """
         c = self._core
         nm = int(c.n_merges)
@@ -448,8 +630,12 @@ class ClusterIndex:
 
     @property
     def record_merges(self) -> bool:
-        """When true, every merge appends ``(m_keep, m_other, v_keep, v_other, region)``
-        to :attr:`merge_log` (for tests of the velocity-shift bound)."""
+        """Whether merges are recorded in :attr:`merge_log` (bool, default False).
+
+        When true, every merge appends ``(m_keep, m_other, v_keep, v_other,
+        region)`` to :attr:`merge_log` (for tests of the velocity-shift bound);
+        set it to False to stop recording (the log is kept).
+        """
         return self._core.record_merges
 
     @record_merges.setter
@@ -458,6 +644,18 @@ class ClusterIndex:
 
     @property
     def merge_log(self) -> list:
+        """The merges recorded while :attr:`record_merges` was true, in order.
+
+        Returns
+        -------
+        list of tuple
+            One ``(m_keep, m_other, v_keep, v_other, region)`` per merge: the
+            masses (float, kg) of the cluster kept (the one with more
+            members) and of the one merged into it, their centre-of-mass
+            velocities before the merge (ndarray (d,), m/s) and the region
+            id (int). The list is live: the index appends to it; clear
+            it with ``merge_log.clear()``.
+        """
         return self._core.merge_log
 
     # -- verification ------------------------------------------------------------
@@ -472,6 +670,18 @@ class ClusterIndex:
         grid/kd-tree structure (every cluster in the leaf of its cell and
         mass bin whose box holds its centre, no empty leaf or cell kept, hash
         consistent).
+
+        Parameters
+        ----------
+        pos, vel : array_like, shape (n, d)
+            Particle positions (m) and velocities (m/s).
+        mass : array_like, shape (n,)
+            Particle masses (kg).
+
+        Raises
+        ------
+        AssertionError
+            Naming the first invariant found broken.
         """
         pos = np.asarray(pos, dtype=np.float64)
         vel = np.asarray(vel, dtype=np.float64)

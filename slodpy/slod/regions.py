@@ -82,10 +82,12 @@ class Shape:
 
     @property
     def d(self) -> int:
+        """Dimension (int), 2 or 3."""
         return self._center.shape[0]
 
     @property
     def center(self) -> np.ndarray:
+        """Centre in metres, ndarray (d,) (a copy)."""
         return self._center.copy()
 
     def contains(self, points) -> np.ndarray:
@@ -104,15 +106,49 @@ class Shape:
         return self._contains(pts)
 
     def move(self, center) -> Shape:
-        """Return the same shape centred at ``center`` (shape (d,), metres)."""
+        """Return the same shape centred elsewhere.
+
+        Parameters
+        ----------
+        center : array_like, shape (d,)
+            The new centre in metres.
+
+        Returns
+        -------
+        Shape
+            A new shape of the same kind and size.
+        """
         raise NotImplementedError
 
     def resize(self, *args, **kwargs) -> Shape:
-        """Return the shape with new size parameters (see the subclass)."""
+        """Return the shape with new size parameters.
+
+        Parameters
+        ----------
+        *args, **kwargs
+            The subclass's size parameters (:meth:`Box.resize`,
+            :meth:`Sphere.resize`).
+
+        Returns
+        -------
+        Shape
+            A new shape with the same centre.
+        """
         raise NotImplementedError
 
     def scaled(self, factor) -> Shape:
-        """Return the shape scaled about its centre by ``factor`` > 0."""
+        """Return the shape scaled about its centre.
+
+        Parameters
+        ----------
+        factor : float
+            Scale factor, > 0.
+
+        Returns
+        -------
+        Shape
+            A new shape with the same centre and kind.
+        """
         raise NotImplementedError
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -135,6 +171,11 @@ class Shape:
 
         Unused slots (``c2`` in 2-D, extents a shape does not have) are 0.
         Boxes store their half extents in ``e``, spheres their radius in ``e0``.
+
+        Returns
+        -------
+        ndarray, shape (SHAPE_ROW_WIDTH,)
+            The row (metres for centres and extents).
         """
         row = np.zeros(SHAPE_ROW_WIDTH)
         row[0] = self.kind
@@ -146,7 +187,24 @@ class Shape:
 
     @staticmethod
     def from_row(row) -> Shape:
-        """Rebuild a shape from :meth:`to_row` output (inverse of ``to_row``)."""
+        """Rebuild a shape from :meth:`to_row` output (inverse of ``to_row``).
+
+        Parameters
+        ----------
+        row : array_like, shape (>= SHAPE_ROW_WIDTH,)
+            A row as :meth:`to_row` writes it.
+
+        Returns
+        -------
+        Shape
+            A :class:`Box` or :class:`Sphere` equal to the one written.
+
+        Raises
+        ------
+        ValueError
+            If the row is too short, not finite, or names an unknown kind or
+            a dimension other than 2 or 3.
+        """
         arr = np.asarray(row, dtype=np.float64).ravel()
         if arr.shape[0] < SHAPE_ROW_WIDTH:
             raise ValueError(f"row must have {SHAPE_ROW_WIDTH} entries, got {arr.shape[0]}")
@@ -205,20 +263,63 @@ class Box(Shape):
         return np.all(np.abs(pts - self._center) <= self._half, axis=1)
 
     def move(self, center) -> Box:
+        """Return the same box centred elsewhere.
+
+        Parameters
+        ----------
+        center : array_like, shape (d,)
+            The new centre in metres.
+
+        Returns
+        -------
+        Box
+            Same half extents, new centre.
+        """
         return Box(_center_vector(center, self.d), self._half)
 
     def resize(self, half_extents) -> Box:
-        """Return the box with new ``half_extents`` (float or shape (d,), metres, > 0)."""
+        """Return the box with new half extents.
+
+        Parameters
+        ----------
+        half_extents : float or array_like, shape (d,)
+            Half side lengths in metres, each > 0.
+
+        Returns
+        -------
+        Box
+            Same centre, new size.
+        """
         return Box(self._center, half_extents)
 
     def scaled(self, factor) -> Box:
+        """Return the box scaled about its centre.
+
+        Parameters
+        ----------
+        factor : float
+            Scale factor of the half extents, > 0.
+
+        Returns
+        -------
+        Box
+            Same centre, half extents times ``factor``.
+        """
         return Box(self._center, self._half * V.positive(factor, "factor"))
 
     def bounds(self):
+        """Axis-aligned bounding box: the box itself.
+
+        Returns
+        -------
+        lo, hi : ndarray, shape (d,)
+            Low and high corners in metres.
+        """
         return self._center - self._half, self._center + self._half
 
     @property
     def volume(self) -> float:
+        """Area (d = 2, m²) or volume (d = 3, m³), float."""
         return float(np.prod(2.0 * self._half))
 
     def __repr__(self):
@@ -260,20 +361,63 @@ class Sphere(Shape):
         return np.einsum("ij,ij->i", diff, diff) <= self._radius * self._radius
 
     def move(self, center) -> Sphere:
+        """Return the same sphere centred elsewhere.
+
+        Parameters
+        ----------
+        center : array_like, shape (d,)
+            The new centre in metres.
+
+        Returns
+        -------
+        Sphere
+            Same radius, new centre.
+        """
         return Sphere(_center_vector(center, self.d), self._radius)
 
     def resize(self, radius) -> Sphere:
-        """Return the sphere with a new ``radius`` (metres, > 0)."""
+        """Return the sphere with a new radius.
+
+        Parameters
+        ----------
+        radius : float
+            Radius in metres, > 0.
+
+        Returns
+        -------
+        Sphere
+            Same centre, new radius.
+        """
         return Sphere(self._center, radius)
 
     def scaled(self, factor) -> Sphere:
+        """Return the sphere scaled about its centre.
+
+        Parameters
+        ----------
+        factor : float
+            Scale factor of the radius, > 0.
+
+        Returns
+        -------
+        Sphere
+            Same centre, radius times ``factor``.
+        """
         return Sphere(self._center, self._radius * V.positive(factor, "factor"))
 
     def bounds(self):
+        """Axis-aligned bounding box of the ball.
+
+        Returns
+        -------
+        lo, hi : ndarray, shape (d,)
+            ``center - radius`` and ``center + radius`` in metres.
+        """
         return self._center - self._radius, self._center + self._radius
 
     @property
     def volume(self) -> float:
+        """Area (d = 2, m²) or volume (d = 3, m³), float."""
         r = self._radius
         return float(np.pi * r * r if self.d == 2 else 4.0 / 3.0 * np.pi * r ** 3)
 
@@ -309,12 +453,29 @@ def full_detail(params):
     Use it for regions where every particle must be simulated on its own:
     collisions on uneven surfaces, emitters (new particles must spread before
     they are clustered).
+
+    Parameters
+    ----------
+    params : SLODParams
+        Any settings.
+
+    Returns
+    -------
+    SLODParams
+        A copy with ``max_cluster_size=1`` and every other field unchanged.
+
+    Raises
+    ------
+    TypeError
+        If ``params`` is not a SLODParams.
     """
     return dataclasses.replace(_check_params(params), max_cluster_size=1)
 
 
 class Region:
     """A region of interest: a shape with its own SLOD parameters.
+
+    Regions are immutable; a :class:`RegionSet` replaces them when changed.
 
     Parameters
     ----------
@@ -328,7 +489,13 @@ class Region:
     priority : int, default 0
         Higher wins where regions overlap (see the module docs for ties).
 
-    Regions are immutable; a :class:`RegionSet` replaces them when changed.
+    Raises
+    ------
+    TypeError
+        If ``shape`` is not a :class:`Shape`, ``params`` not a SLODParams or
+        ``name`` not a str.
+    ValueError
+        If ``name`` is empty or ``"background"``.
     """
 
     __slots__ = ("_shape", "_params", "_name", "_priority")
@@ -347,13 +514,45 @@ class Region:
         self._name = name
         self._priority = V.integer(priority, "priority")
 
-    shape = property(lambda self: self._shape, doc="The region's Shape.")
-    params = property(lambda self: self._params, doc="The region's SLODParams.")
-    name = property(lambda self: self._name, doc="The region's name.")
-    priority = property(lambda self: self._priority, doc="Overlap priority (higher wins).")
+    @property
+    def shape(self) -> Shape:
+        """Where the region is: a :class:`Box` or :class:`Sphere` (metres)."""
+        return self._shape
+
+    @property
+    def params(self):
+        """The region's limits, a SLODParams (for clusters whose centre of mass is inside)."""
+        return self._params
+
+    @property
+    def name(self) -> str:
+        """The region's name (str), unique within its :class:`RegionSet`."""
+        return self._name
+
+    @property
+    def priority(self) -> int:
+        """Overlap priority (int): where regions overlap, the higher wins."""
+        return self._priority
 
     def replace(self, **changes) -> Region:
-        """Return a copy with some of ``shape``, ``params``, ``name``, ``priority`` changed."""
+        """Return a copy with some fields changed.
+
+        Parameters
+        ----------
+        **changes
+            New values for any of ``shape``, ``params``, ``name``,
+            ``priority``.
+
+        Returns
+        -------
+        Region
+            The copy (validated as a new Region).
+
+        Raises
+        ------
+        TypeError
+            If a field name is not one of the four.
+        """
         kw = {"shape": self._shape, "params": self._params, "name": self._name,
               "priority": self._priority}
         unknown = set(changes) - set(kw)
@@ -399,16 +598,16 @@ class RegionSet:
     regions : iterable of Region
         Initial regions, added in order (ids 1, 2, ...).
 
+    Attributes
+    ----------
+    version : int
+        Increases on every change of regions or parameters.
+
     Notes
     -----
     Where regions overlap, the higher ``priority`` wins; on a tie the finer
     region (smaller ``max_cluster_size``, then smaller ``max_breadth``); then
     the region added first. All regions share one dimension ``d``.
-
-    Attributes
-    ----------
-    version : int
-        Increases on every change of regions or parameters.
     """
 
     def __init__(self, background, regions=()):
@@ -457,13 +656,41 @@ class RegionSet:
         return self._regions[self._known(name)]
 
     def region_id(self, name) -> int:
-        """Stable id of the region ``name`` (0 for ``"background"``)."""
+        """Stable id of a region.
+
+        Parameters
+        ----------
+        name : str
+            A region of the set, or ``"background"``.
+
+        Returns
+        -------
+        int
+            Its id (0 for the background).
+
+        Raises
+        ------
+        KeyError
+            If no region has that name.
+        """
         if name == BACKGROUND:
             return 0
         return self._ids[self._known(name)]
 
     def name_of(self, region_id) -> str | None:
-        """Name of the live region with this id ("background" for 0, None if removed)."""
+        """Name of the live region with this id.
+
+        Parameters
+        ----------
+        region_id : int
+            A region id.
+
+        Returns
+        -------
+        str or None
+            Its name, ``"background"`` for 0, None if it was removed or never
+            given.
+        """
         if region_id == 0:
             return BACKGROUND
         for name, i in self._ids.items():
@@ -472,14 +699,44 @@ class RegionSet:
         return None
 
     def params_of(self, name):
-        """SLODParams of ``name`` (``"background"`` included)."""
+        """Limits of a region.
+
+        Parameters
+        ----------
+        name : str
+            A region of the set, or ``"background"``.
+
+        Returns
+        -------
+        SLODParams
+            The region's limits.
+        """
         if name == BACKGROUND:
             return self._background
         return self[name].params
 
     # -- changing ---------------------------------------------------------------
     def add(self, region: Region) -> int:
-        """Add a region; return its new id. ValueError if the name is taken."""
+        """Add a region.
+
+        Parameters
+        ----------
+        region : Region
+            The region, with a name not yet in the set and the set's
+            dimension.
+
+        Returns
+        -------
+        int
+            Its new id (never given before).
+
+        Raises
+        ------
+        TypeError
+            If ``region`` is not a :class:`Region`.
+        ValueError
+            If the name is taken or the dimension differs from the set's.
+        """
         if not isinstance(region, Region):
             raise TypeError(f"region must be a Region, got {type(region).__name__}")
         if region.name in self._regions:
@@ -496,7 +753,18 @@ class RegionSet:
         return rid
 
     def remove(self, name) -> Region:
-        """Delete the region ``name`` and return it; its id is never given again."""
+        """Delete a region; its id is never given again.
+
+        Parameters
+        ----------
+        name : str
+            A region of the set.
+
+        Returns
+        -------
+        Region
+            The region removed.
+        """
         self._known(name)
         del self._ids[name]
         region = self._regions.pop(name)
@@ -504,16 +772,48 @@ class RegionSet:
         return region
 
     def move(self, name, center) -> None:
-        """Move region ``name`` so its centre is ``center`` (shape (d,), metres)."""
+        """Move a region, keeping its id, size and limits.
+
+        Parameters
+        ----------
+        name : str
+            A region of the set.
+        center : array_like, shape (d,)
+            Its new centre in metres.
+        """
         self._swap(name, shape=self[name].shape.move(center))
 
     def resize(self, name, *args, **kwargs) -> None:
-        """Resize region ``name``: arguments as the shape's ``resize`` (Box: half_extents,
-        Sphere: radius)."""
+        """Resize a region, keeping its id, centre and limits.
+
+        Parameters
+        ----------
+        name : str
+            A region of the set.
+        *args, **kwargs
+            As the shape's ``resize``: ``half_extents`` for a :class:`Box`
+            (metres, float or shape (d,)), ``radius`` for a :class:`Sphere`
+            (metres).
+        """
         self._swap(name, shape=self[name].shape.resize(*args, **kwargs))
 
     def reshape(self, name, shape) -> None:
-        """Give region ``name`` a new shape (same dimension), keeping its id."""
+        """Give a region a new shape, keeping its id and limits.
+
+        Parameters
+        ----------
+        name : str
+            A region of the set.
+        shape : Shape
+            The new shape, of the region's dimension.
+
+        Raises
+        ------
+        TypeError
+            If ``shape`` is not a :class:`Shape`.
+        ValueError
+            If its dimension differs.
+        """
         if not isinstance(shape, Shape):
             raise TypeError(f"shape must be a Box or Sphere, got {type(shape).__name__}")
         if shape.d != self[name].shape.d:
@@ -522,7 +822,15 @@ class RegionSet:
         self._swap(name, shape=shape)
 
     def set_params(self, name, params) -> None:
-        """Give region ``name`` (or ``"background"``) new SLODParams."""
+        """Give a region (or the background) new limits.
+
+        Parameters
+        ----------
+        name : str
+            A region of the set, or ``"background"``.
+        params : SLODParams
+            The new limits.
+        """
         if name == BACKGROUND:
             self._background = _check_params(params)
             self._changed()
@@ -530,11 +838,26 @@ class RegionSet:
             self._swap(name, params=_check_params(params))
 
     def set_priority(self, name, priority) -> None:
-        """Change the overlap priority of region ``name``."""
+        """Change the overlap priority of a region.
+
+        Parameters
+        ----------
+        name : str
+            A region of the set.
+        priority : int
+            The new priority (higher wins where regions overlap).
+        """
         self._swap(name, priority=priority)
 
     def copy(self) -> RegionSet:
-        """An independent copy with the same regions, ids and version."""
+        """An independent copy with the same regions, ids and version.
+
+        Returns
+        -------
+        RegionSet
+            Changes to the copy do not reach this set (regions are immutable,
+            so they are shared).
+        """
         out = RegionSet(self._background)
         out._regions = dict(self._regions)
         out._ids = dict(self._ids)
@@ -559,7 +882,14 @@ class RegionSet:
 
     # -- queries ----------------------------------------------------------------
     def precedence(self) -> list[str]:
-        """Region names from the one that wins overlaps to the one that loses."""
+        """The order in which regions win overlaps.
+
+        Returns
+        -------
+        list of str
+            Region names from the one that wins overlaps to the one that
+            loses (priority, then finer limits, then the one added first).
+        """
         if self._order_cache is None:
             def key(name):
                 r = self._regions[name]
@@ -622,7 +952,14 @@ class RegionSet:
         return table
 
     def params_by_id(self) -> list:
-        """SLODParams per region id (index = id; removed ids get the background's)."""
+        """Limits per region id.
+
+        Returns
+        -------
+        list of SLODParams
+            Index = region id, length :attr:`n_ids`; removed ids get the
+            background's limits.
+        """
         rows = [self._background] * self._next_id
         for name, r in self._regions.items():
             rows[self._ids[name]] = r.params
@@ -633,6 +970,11 @@ class RegionSet:
 
         Only the tables: moving clusters to the region that now holds their
         centre of mass is the SLOD layer's job (see docs/regions.md).
+
+        Parameters
+        ----------
+        index : ClusterIndex
+            The index to install the limits in.
         """
         for rid, params in enumerate(self.params_by_id()):
             index.set_region_params(rid, params)
