@@ -31,12 +31,14 @@ are checked"), applied to README.md and docs/*.md:
   least" or "at most", and digits inside a word or a path (``x86-64``,
   ``fidelity_galaxy``, a commit hash).
 - The values of a file are every number in it (numbers inside its strings
-  too) and, for the kinds of file the benchmark dashboard reads
-  (pytest-benchmark and ``benchmarks/fidelity.py`` JSON), the ratios the
-  dashboard derives from it (``benchmarks/dashboard.py``: each median over its
-  group's reference, each error over the ballistic baseline's). Any other
-  derived number (a ratio of two quoted values, a difference) is not backed:
-  quote the two values instead.
+  too; not the raw series, numeric lists of more than ``RAW_SERIES``
+  values, whose samples would match almost any number) and, for the kinds
+  of file the benchmark dashboard reads (pytest-benchmark and
+  ``benchmarks/fidelity.py`` JSON), the ratios the dashboard derives from
+  them (``benchmarks/dashboard.py``: each median over its group's
+  reference, each error over the ballistic baseline's). Any other derived
+  number (a ratio of two quoted values, a difference) is not backed: quote
+  the two values instead.
 
 The check finds a number that is in none of the named files; it cannot tell
 a number that happens to equal another value of the same file at the
@@ -67,6 +69,8 @@ NUMBER_RE = re.compile(
     r"(?P<num>\d+(?:\.\d+)?(?:[eE][-+]?\d+)?)"
     r"(?P<unit>\s?(?:x|%|ms|us|µs|ns|mm)(?![A-Za-z0-9_]))?"
 )
+#: numeric lists longer than this are raw series (samples, histograms, per-round times)
+RAW_SERIES = 64
 THRESHOLD_RE = re.compile(r"(?:<=|>=|≤|≥|<|>|\bat least|\bat most)\s*$")
 PARAM_RE = re.compile(r"[A-Za-z_][\w]*\s?=\s?$")
 SCALES = {"": (1.0,), "x": (1.0,), "%": (1.0, 100.0), "ms": (1.0, 1e3), "us": (1.0, 1e6),
@@ -263,6 +267,8 @@ def file_values(path: str) -> list[float]:
                 walk(k)
                 walk(v)
         elif isinstance(o, list):
+            if len(o) > RAW_SERIES and all(isinstance(v, int | float) for v in o):
+                return                            # a raw series: samples, not results
             for v in o:
                 walk(v)
 
@@ -408,6 +414,15 @@ def test_a_number_without_a_named_file_fails(fixture_root):
     # the subsection inherits its parent's file; the next top-level section does not
     assert len(problems) == 1
     assert "Elsewhere" in problems[0] and "names no results file" in problems[0]
+
+
+def test_raw_series_do_not_back_a_number(fixture_root):
+    res = fixture_root / "benchmarks" / "results"
+    (res / "samples.json").write_text(json.dumps({"median": 0.5,
+                                                  "samples": [0.01 * k for k in range(200)]}))
+    doc = _doc(fixture_root, "# Run\n\nbenchmarks/results/samples.json: 0.5 and 0.37.\n")
+    problems = check_doc(doc, fixture_root)
+    assert len(problems) == 1 and "0.37" in problems[0]
 
 
 def test_a_missing_file_fails(fixture_root):
