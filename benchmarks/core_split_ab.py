@@ -273,14 +273,15 @@ def main(argv=None):
                       f"{row['new_ms'][-1]:9.3f} ms  new/old {row['ratio'][-1]:.3f}  "
                       f"same={same}", flush=True)
                 del states
-    out = {"provenance": provenance(), "old_commit": args.old,
-           "command": "OMP_NUM_THREADS=1 python benchmarks/core_split_ab.py " +
-                      " ".join(argv if argv is not None else sys.argv[1:]),
-           "note": "ratio = median over interleaved round pairs of new / old time; one "
-                   "entry per --repeat pass", "workloads": results}
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(out, indent=1) + "\n")
+            out = {"provenance": provenance(), "old_commit": args.old,
+                   "command": "OMP_NUM_THREADS=1 python benchmarks/core_split_ab.py " +
+                              " ".join(argv if argv is not None else sys.argv[1:]),
+                   "note": "ratio = median over interleaved round pairs of new / old time; "
+                           "one entry per --repeat pass", "passes": rep + 1,
+                   "workloads": results}
+            if args.out:  # after every pass: a pass cut short keeps the ones before
+                args.out.parent.mkdir(parents=True, exist_ok=True)
+                args.out.write_text(json.dumps(out, indent=1) + "\n")
     return out
 
 
