@@ -8,6 +8,7 @@ clusters' centres of mass, and every member follows its cluster.
 
 from slodpy import baselines, figures, metrics, nbody, scenes, slod
 from slodpy.camera import Camera, CameraPath
+from slodpy.checkpoint import load
 from slodpy.colliders import Collider, Cone, HeightField, Plane, Sphere
 from slodpy.emitters import BoxEmitter, ConeEmitter, DiskEmitter, Emitter, PointEmitter
 from slodpy.forces import Attractor, Buoyancy, Drag, Force, Gravity, Turbulence, Vortex, Wind
@@ -54,6 +55,7 @@ __all__ = [
     "Vortex",
     "Wind",
     "__version__",
+    "load",
     "baselines",
     "figures",
     "metrics",

@@ -1,4 +1,4 @@
-"""The ``slodpy`` command: run scenes, the demo, and report the build."""
+"""The ``slodpy`` command: run and resume scenes, the demo, and report the build."""
 
 from __future__ import annotations
 
@@ -75,7 +75,20 @@ def _build_parser():
     run.add_argument("--snapshot-every", type=_nonneg_int("--snapshot-every"), default=0,
                      metavar="K", help="store particle snapshots every K steps in the log")
     _add_slod_args(run)
+    run.add_argument("--checkpoint-every", type=_positive_int("--checkpoint-every"),
+                     default=None, metavar="K",
+                     help="write a checkpoint every K steps (and at the end) into --out; "
+                          "continue one with 'slodpy resume'")
+    run.add_argument("--out", default=None, metavar="DIR",
+                     help="folder of the checkpoints (default: the log's folder, else the "
+                          "current one)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    res = sub.add_parser("resume", help="continue a run from a checkpoint, bit for bit")
+    res.add_argument("checkpoint", metavar="CHECKPOINT", help="a checkpoint file (.h5)")
+    res.add_argument("--steps", type=_nonneg_int("--steps"), required=True,
+                     help="steps to take after the checkpoint")
+    res.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     demo = sub.add_parser("demo", help="run the demonstration and draw its figures")
     demo.add_argument("--out", default="slodpy-demo", metavar="DIR", help="output folder")
@@ -173,13 +186,24 @@ def _run(args) -> int:
                           max_breadth=args.max_breadth, velocity_ratio=args.velocity_ratio,
                           relative_angle=args.relative_angle, target_fps=args.target_fps)
     steps = sim.meta["steps"] if args.steps is None else args.steps
+    if args.out is not None and args.checkpoint_every is None:
+        raise ValueError("--out is the folder of the checkpoints: it needs --checkpoint-every")
+    out = args.out
+    if out is None:
+        out = os.path.dirname(os.path.abspath(args.log)) if args.log else os.getcwd()
+    # what 'slodpy resume' needs to produce the same outputs, kept in the checkpoint
+    sim.meta["cli"] = {"scene": args.scene,
+                       "log": None if not args.log else os.path.abspath(args.log),
+                       "snapshot_every": args.snapshot_every,
+                       "checkpoint_every": args.checkpoint_every,
+                       "out": os.path.abspath(out)}
     rec = None
     if args.log:
         rec = Recorder(args.log, scene=args.scene, params=sim.meta, seed=args.seed,
                        snapshot_every=args.snapshot_every)
         sim.add_hook(rec)
     try:
-        stats = sim.run(steps, progress=not args.no_progress and None)
+        stats = _advance(sim, steps, args.no_progress)
     finally:
         if rec is not None:
             rec.close()
@@ -187,6 +211,54 @@ def _run(args) -> int:
     if sim.auto is not None:
         for line in sim.auto.summary():
             print(f"auto: {line}")
+    return 0
+
+
+def checkpoint_path(folder, step) -> str:
+    """Where ``slodpy run --checkpoint-every`` writes the checkpoint of ``step``."""
+    return os.path.join(folder, f"checkpoint-{step:09d}.h5")
+
+
+def _advance(sim, steps, no_progress):
+    """Take ``steps`` steps, saving a checkpoint at every multiple of the run's period."""
+    cli = sim.meta["cli"]
+    every = cli["checkpoint_every"]
+    progress = not no_progress and None
+    if not every:
+        return sim.run(steps, progress=progress)
+    os.makedirs(cli["out"], exist_ok=True)
+    stats = []
+    end = sim.step_count + steps
+    while sim.step_count < end:
+        upto = min(end, (sim.step_count // every + 1) * every)
+        stats += sim.run(upto - sim.step_count, progress=progress)
+        if sim.step_count % every == 0 or sim.step_count == end:
+            sim.save(checkpoint_path(cli["out"], sim.step_count))
+    return stats
+
+
+def _resume(args) -> int:
+    from slodpy.checkpoint import load
+    from slodpy.log import Recorder
+
+    sim = load(args.checkpoint)
+    cli = (getattr(sim, "meta", None) or {}).get("cli")
+    if not cli:
+        raise ValueError(f"{args.checkpoint!r} was not written by 'slodpy run "
+                         "--checkpoint-every': load it with slodpy.load in Python")
+    rec = None
+    if cli["log"]:
+        rec = Recorder(cli["log"], snapshot_every=cli["snapshot_every"],
+                       resume_at=sim.step_count)
+        sim.add_hook(rec)
+    start = sim.step_count
+    try:
+        stats = _advance(sim, args.steps, args.no_progress)
+    finally:
+        if rec is not None:
+            rec.close()
+    print(f"resumed {args.checkpoint} at step {start}")
+    _summary(cli["scene"], sim, stats, cli["log"])
     return 0
 
 
@@ -281,6 +353,8 @@ def main(argv=None) -> int:
             return _info()
         if args.command == "run":
             return _run(args)
+        if args.command == "resume":
+            return _resume(args)
         if args.command == "demo":
             return _demo(args)
         if args.command == "figures":

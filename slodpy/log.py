@@ -2,8 +2,8 @@
 
 Layout of a log file::
 
-    /                      attrs: format, slodpy/numpy/h5py versions, scene,
-                                  seed, params (JSON), created (ISO 8601)
+    /                      attrs: format, slodpy/numpy/h5py versions, commit,
+                                  scene, seed, params (JSON), created (ISO 8601)
     /stats/<name>          one 1-D extendable, chunked dataset per statistic
     /snapshots/<step>/     every k steps, gzip-compressed: pos (n, d),
                            vel (n, d), ids (n,) and, under SLOD, labels (n,)
@@ -12,6 +12,9 @@ Layout of a log file::
 
 The file is flushed after every step, so a run killed at any moment (even by
 SIGKILL) leaves a file that opens and holds every step up to the last flush.
+A log whose ``format`` is newer than :data:`LOG_FORMAT` is refused by
+:func:`read_log` with a message saying so. ``Recorder(path, resume_at=k)``
+reopens a log to continue it after step ``k`` (``slodpy resume``).
 """
 
 from __future__ import annotations
@@ -97,10 +100,16 @@ class Recorder:
         Store particle snapshots every this many steps (0: never).
     compression : {"gzip", "lzf", None}
         Compression of snapshots.
+    resume_at : int, optional
+        Continue an existing log instead of creating one: keep its first
+        ``resume_at`` recorded steps (and the snapshots and series rows up to
+        there), drop anything later, and append from there. The file's
+        attributes are kept (``scene``, ``params`` and ``seed`` are ignored);
+        ``resumed_at`` lists the steps it was resumed at.
     """
 
     def __init__(self, path, *, scene=None, params=None, seed=None, snapshot_every=0,
-                 compression="gzip"):
+                 compression="gzip", resume_at=None):
         from slodpy import __version__
 
         if isinstance(snapshot_every, bool) or not isinstance(snapshot_every, int | np.integer) \
@@ -111,10 +120,14 @@ class Recorder:
         self.path = os.fspath(path)
         self.snapshot_every = int(snapshot_every)
         self.compression = compression
+        if resume_at is not None:
+            self._reopen(resume_at)
+            return
         self._f = h5py.File(self.path, "w")
         a = self._f.attrs
         a["format"] = LOG_FORMAT
         a["slodpy_version"] = __version__
+        a["commit"] = provenance()["commit"]
         a["numpy_version"] = np.__version__
         a["h5py_version"] = h5py.__version__
         a["hdf5_version"] = h5py.version.hdf5_version
@@ -127,6 +140,34 @@ class Recorder:
         self._series = self._f.create_group("series")
         self._n = 0
         self._f.flush()
+
+    def _reopen(self, resume_at):
+        if isinstance(resume_at, bool) or not isinstance(resume_at, int | np.integer) \
+                or resume_at < 0:
+            raise ValueError(f"resume_at must be an integer >= 0, got {resume_at!r}")
+        k = int(resume_at)
+        _check_format(self.path)
+        self._f = f = h5py.File(self.path, "r+")
+        have = min((ds.shape[0] for ds in f["stats"].values()), default=0)
+        if have < k:
+            f.close()
+            self._f = None
+            raise ValueError(f"log {self.path!r} holds {have} steps, fewer than the "
+                             f"{k} to resume after")
+        for ds in f["stats"].values():
+            ds.resize((k,))
+        last = int(f["stats"]["step"][k - 1]) if k and "step" in f["stats"] else k
+        for key in list(f["snapshots"]):
+            if int(f["snapshots"][key].attrs["step"]) > last:
+                del f["snapshots"][key]
+        f["series"].visititems(lambda name, ds: ds.resize(
+            (max(0, k - int(ds.attrs["first_step_index"])), ds.shape[1]))
+            if isinstance(ds, h5py.Dataset) else None)
+        f.attrs.pop("n_steps", None)
+        f.attrs["resumed_at"] = json.dumps(json.loads(f.attrs.get("resumed_at", "[]")) + [k])
+        self._stats, self._snaps, self._series = f["stats"], f["snapshots"], f["series"]
+        self._n = k
+        f.flush()
 
     # -- writing --------------------------------------------------------------
     def __call__(self, sim, stats):
@@ -356,6 +397,27 @@ def record_run(sim, path, steps, *, label=None, snapshot_every=0, progress=None)
         return sim.run(steps, progress=progress)
 
 
+def _check_format(path):
+    """ValueError if the log at ``path`` was written in a newer format than this slodpy reads."""
+    try:
+        with h5py.File(path, "r") as f:
+            fmt = f.attrs.get("format", LOG_FORMAT)
+            version = f.attrs.get("slodpy_version", "?")
+    except OSError as exc:
+        raise ValueError(f"{path!r} is not a readable slodpy HDF5 log: {exc}") from None
+    version = version.decode() if isinstance(version, bytes) else version
+    try:
+        fmt = int(fmt)
+    except (TypeError, ValueError):
+        raise ValueError(f"{path!r}: log format {fmt!r} is not a number") from None
+    if fmt > LOG_FORMAT:
+        from slodpy import __version__
+
+        raise ValueError(f"{path!r} is log format {fmt}, written by a newer slodpy "
+                         f"({version}); this slodpy ({__version__}) reads log formats up to "
+                         f"{LOG_FORMAT}: upgrade slodpy to read it")
+
+
 def read_log(path) -> Log:
     """Open a log written by :class:`Recorder`.
 
@@ -368,10 +430,17 @@ def read_log(path) -> Log:
     Log
         ``log.stats[name]`` is each per-step statistic as an array; snapshots
         load lazily.
+
+    Raises
+    ------
+    ValueError
+        If the file is not a readable HDF5 log, or was written in a log
+        format newer than this slodpy's :data:`LOG_FORMAT` (the message says so).
     """
     path = os.fspath(path)
     if not os.path.exists(path):
         raise FileNotFoundError(f"no log file at {path!r}")
+    _check_format(path)
     try:
         return Log(path)
     except OSError as exc:

@@ -5,6 +5,7 @@ py.install_sources(
     '_validate.py',
     'baselines.py',
     'camera.py',
+    'checkpoint.py',
     'cli.py',
     'colliders.py',
     'demo.py',

@@ -245,6 +245,23 @@ class Simulation:
             hook(self, stats)
         return stats
 
+    def save(self, path) -> None:
+        """Write a checkpoint: :func:`slodpy.load` continues it bit for bit.
+
+        One HDF5 file of plain arrays and a JSON document (no pickles): the
+        particles, clock, engine, emitters, SLOD clusters and regions and the
+        controllers; see :mod:`slodpy.checkpoint` for what is stored and the
+        rule for objects of user-defined classes.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            File to create (replaced if it exists).
+        """
+        from slodpy.checkpoint import save
+
+        save(self, path)
+
     def run(self, n_steps, progress=None) -> list[dict]:
         """Take ``n_steps`` steps; return their statistics.
 
