@@ -12,7 +12,6 @@ from slodpy.checkpoint import CHECKPOINT_FORMAT
 from slodpy.cli import main
 from slodpy.simulation import CostModelClock
 from slodpy.slod import FrameRateController, SLODParams
-from slodpy.slod.auto import AutoSLOD
 from slodpy.slod.error_budget import ErrorBudgetController
 
 
@@ -345,3 +344,118 @@ def test_save_validates_and_does_not_leave_partial_files(tmp_path):
     assert os.listdir(tmp_path) == []
     with pytest.raises(TypeError, match="factory"):
         slodpy.load(tmp_path / "x.h5", factory=3)
+
+
+# -- the command line ---------------------------------------------------------------------------
+
+def _log_stats(path):
+    log = slodpy.read_log(path)
+    stats = {k: v for k, v in log.stats.items() if k != "wall_time"}  # the real clock
+    snaps = [(s.step, s["pos"], s["ids"]) for s in log.snapshots]
+    return stats, snaps
+
+
+@pytest.mark.parametrize("slod", [[], ["--slod"]])
+def test_cli_checkpoints_and_resume_give_the_same_outputs(tmp_path, slod, capsys):
+    base = ["run", "fountain", "--n", "400", "--seed", "2", "--no-progress",
+            "--snapshot-every", "5", *slod]
+    straight, split = tmp_path / "straight", tmp_path / "split"
+    straight.mkdir()
+    split.mkdir()
+    assert main([*base, "--steps", "30", "--log", str(straight / "log.h5"),
+                 "--checkpoint-every", "10"]) == 0
+    assert sorted(os.listdir(straight)) == ["checkpoint-000000010.h5", "checkpoint-000000020.h5",
+                                            "checkpoint-000000030.h5", "log.h5"]
+    # the interrupted run: it went on to step 27 after its last checkpoint, then died
+    assert main([*base, "--steps", "27", "--log", str(split / "log.h5"),
+                 "--checkpoint-every", "10"]) == 0
+    assert main(["resume", str(split / "checkpoint-000000020.h5"), "--steps", "10",
+                 "--no-progress"]) == 0
+    assert "resumed" in capsys.readouterr().out
+    a_stats, a_snaps = _log_stats(straight / "log.h5")
+    b_stats, b_snaps = _log_stats(split / "log.h5")
+    assert a_stats.keys() == b_stats.keys()
+    for k in a_stats:
+        assert np.array_equal(a_stats[k], b_stats[k], equal_nan=True), k
+    assert len(a_stats["step"]) == 30 and len(a_snaps) == len(b_snaps) == 6
+    for (sa, pa, ia), (sb, pb, ib) in zip(a_snaps, b_snaps, strict=True):
+        assert sa == sb and np.array_equal(pa, pb) and np.array_equal(ia, ib)
+    end_a = slodpy.load(straight / "checkpoint-000000030.h5")
+    end_b = slodpy.load(split / "checkpoint-000000030.h5")
+    _same(_state(end_a), _state(end_b))
+
+
+def test_cli_checkpoints_into_out_folder(tmp_path):
+    out = tmp_path / "ck"
+    assert main(["run", "smoke", "--n", "200", "--steps", "7", "--checkpoint-every", "3",
+                 "--out", str(out), "--no-progress"]) == 0
+    assert sorted(os.listdir(out)) == ["checkpoint-000000003.h5", "checkpoint-000000006.h5",
+                                       "checkpoint-000000007.h5"]
+    assert main(["resume", str(out / "checkpoint-000000007.h5"), "--steps", "2",
+                 "--no-progress"]) == 0
+    assert slodpy.load(out / "checkpoint-000000009.h5").step_count == 9
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["resume"], "CHECKPOINT"),
+    (["resume", "x.h5"], "--steps"),
+    (["resume", "missing.h5", "--steps", "3"], "no checkpoint"),
+    (["resume", "text.h5", "--steps", "3"], "not a readable HDF5"),
+    (["resume", "plain.h5", "--steps", "3"], "not written by 'slodpy run"),
+    (["resume", "plain.h5", "--steps", "-1"], "--steps must be >= 0"),
+    (["run", "fountain", "--checkpoint-every", "0"], "--checkpoint-every must be >= 1"),
+    (["run", "fountain", "--checkpoint-every", "x"], "must be an integer"),
+    (["run", "fountain", "--out", "d"], "needs --checkpoint-every"),
+])
+def test_cli_wrong_arguments_one_line_and_nonzero(tmp_path, monkeypatch, capsys, argv, words):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "text.h5").write_text("not hdf5")
+    sim = _jet(False)()
+    sim.save(tmp_path / "plain.h5")
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code != 0
+    assert words in err and err.count("\n") == 1, err
+
+
+# -- logs --------------------------------------------------------------------------------------
+
+def test_log_carries_version_and_commit(tmp_path):
+    slodpy.Recorder(tmp_path / "a.h5").close()
+    log = slodpy.read_log(tmp_path / "a.h5")
+    assert log.attrs["slodpy_version"] == slodpy.__version__
+    assert log.attrs["commit"] == slodpy.log.provenance()["commit"]
+
+
+def test_log_of_a_newer_format_says_so(tmp_path):
+    path = tmp_path / "new.h5"
+    slodpy.Recorder(path).close()
+    with h5py.File(path, "r+") as f:
+        f.attrs["format"] = slodpy.log.LOG_FORMAT + 1
+    with pytest.raises(ValueError, match=r"new\.h5.*format 2.*newer slodpy.*upgrade"):
+        slodpy.read_log(path)
+    with pytest.raises(ValueError, match="newer"):
+        slodpy.Recorder(path, resume_at=0)
+
+
+def test_recorder_resume_keeps_the_first_steps_only(tmp_path):
+    path = tmp_path / "r.h5"
+    sim = _jet(True)()
+    with slodpy.Recorder(path, snapshot_every=4) as rec:
+        sim.add_hook(rec)
+        sim.run(12, progress=False)
+    full = slodpy.read_log(path)
+    with slodpy.Recorder(path, resume_at=6) as rec:
+        pass
+    cut = slodpy.read_log(path)
+    assert cut.n_steps == 6 and [s.step for s in cut.snapshots] == [4]
+    for k in cut.stats:
+        assert np.array_equal(cut.stats[k], full.stats[k][:6], equal_nan=True)
+    for k in cut.series:
+        assert np.array_equal(cut.series[k], full.series[k][:6], equal_nan=True)
+    assert cut.attrs["resumed_at"] == "[6]"
+    with pytest.raises(ValueError, match="fewer than"):
+        slodpy.Recorder(path, resume_at=7)
