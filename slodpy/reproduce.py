@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from slodpy.log import record_run
+from slodpy.log import provenance, record_run
 
 __all__ = ["reproduce", "SIZES"]
 
@@ -253,7 +253,8 @@ def _nbody(out, sz, progress, notes):
                             "time_s": time.perf_counter() - t0})
     path = os.path.join(out, "nbody_accuracy.json")
     with open(path, "w") as fh:
-        json.dump({"error_vs_theta": err, "scaling": scaling}, fh, indent=1)
+        json.dump({"meta": provenance(), "error_vs_theta": err, "scaling": scaling}, fh,
+                  indent=1)
     notes["nbody"] = {"err": err, "scaling": scaling}
     return [path]
 

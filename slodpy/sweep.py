@@ -382,6 +382,8 @@ class SweepResult:
         """
         import h5py
 
+        from slodpy.log import provenance
+
         with h5py.File(os.fspath(path), "w") as f:
             g = f.create_group("sweep")
             g.attrs["format"] = SWEEP_FORMAT
@@ -389,6 +391,7 @@ class SweepResult:
             g.attrs["param_names"] = json.dumps(self.param_names)
             g.attrs["reference"] = json.dumps(_jsonable(self.reference))
             g.attrs["meta"] = json.dumps(_jsonable(self.meta))
+            g.attrs["provenance"] = json.dumps(provenance())  # commit, slodpy version, date
             t = g.create_group("table")
             for c in self.columns:
                 col = self.column(c)

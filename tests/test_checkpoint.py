@@ -459,3 +459,16 @@ def test_recorder_resume_keeps_the_first_steps_only(tmp_path):
     assert cut.attrs["resumed_at"] == "[6]"
     with pytest.raises(ValueError, match="fewer than"):
         slodpy.Recorder(path, resume_at=7)
+
+
+def test_result_files_carry_commit_and_version(tmp_path):
+    import json
+
+    from slodpy.sweep import SweepResult, read_sweep
+
+    table = SweepResult([{"a": 1, "err": 0.5}], ["a"], reference={}, meta={"scene": "x"})
+    table.save(tmp_path / "t.h5")
+    with h5py.File(tmp_path / "t.h5", "r") as f:
+        prov = json.loads(f["sweep"].attrs["provenance"])
+    assert prov["slodpy"] == slodpy.__version__ and prov["commit"]
+    assert read_sweep(tmp_path / "t.h5").meta == {"scene": "x"}  # the round trip unchanged
