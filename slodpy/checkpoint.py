@@ -70,6 +70,9 @@ CHECKPOINT_FORMAT = 1
 FORMAT_NAME = "slodpy-checkpoint"
 
 
+_PLAIN = (bool, int, float, str, list, tuple, dict, np.ndarray, np.generic)
+
+
 class _UserObject(Exception):
     """Raised inside the writer for an object whose class is not slodpy's own."""
 
@@ -168,12 +171,16 @@ class _Writer:
         return {"__user__": _class_path(type(v)),
                 "state": None if state is None else self.value(state)}
 
-    def slot(self, v):
+    def slot(self, v, where):
         """A top-level object (force, emitter, hook...): slodpy's own, or a user's."""
+        if not (v is None or isinstance(v, _PLAIN) or _is_slodpy_class(type(v))):
+            return self.user(v)
         try:
             return self.value(v)
-        except _UserObject:
-            return self.user(v)
+        except _UserObject as exc:
+            raise TypeError(f"cannot checkpoint {where}: it holds a {_class_path(exc.args[0])}, "
+                            "which is neither a plain value, an array, a NumPy Generator nor "
+                            "an object of slodpy's classes") from None
 
 
 class _Reader:
@@ -314,7 +321,7 @@ def _layer_state(layer) -> dict:
 def _clock_state(w, clock):
     if clock is time.perf_counter:
         return "perf_counter"
-    return w.slot(clock)
+    return w.slot(clock, "the clock")
 
 
 def _document(sim, w: _Writer) -> dict:
@@ -326,19 +333,21 @@ def _document(sim, w: _Writer) -> dict:
     w.custom[id(engine)] = engine_state
     doc = {
         "dt": sim.dt, "t": sim.t, "step_count": sim.step_count, "_version": sim._version,
-        "stats": w.value(dict(sim.stats)),
-        "meta": w.value(getattr(sim, "meta", None)),
-        "particles": w.value(sim.particles),
-        "engine": w.value(engine),
-        "forces": [w.slot(f) for f in engine.forces],
-        "colliders": [w.slot(c) for c in engine.colliders],
-        "emitters": [w.slot(e) for e in sim.emitters],
+        "stats": w.slot(dict(sim.stats), "sim.stats"),
+        "meta": w.slot(getattr(sim, "meta", None), "sim.meta"),
+        "particles": w.slot(sim.particles, "the particles"),
+        "engine": w.slot(engine, "the engine"),
+        "forces": [w.slot(f, f"forces[{i}]") for i, f in enumerate(engine.forces)],
+        "colliders": [w.slot(c, f"colliders[{i}]") for i, c in enumerate(engine.colliders)],
+        "emitters": [w.slot(e, f"emitters[{i}]") for i, e in enumerate(sim.emitters)],
         "cache": w.value(_cache_state(sim)),
         "clock": _clock_state(w, sim.clock),
     }
-    doc["slod"] = None if sim._slod is None else w.value(_layer_state(sim._slod))
-    doc["hooks"] = [None if _is_recorder(h) else w.slot(h) for h in sim._hooks]
-    doc["auto"] = w.slot(sim.auto)
+    doc["slod"] = (None if sim._slod is None else
+                   w.slot(_layer_state(sim._slod), "the SLOD layer"))
+    doc["hooks"] = [None if _is_recorder(h) else w.slot(h, f"hooks[{i}]")
+                    for i, h in enumerate(sim._hooks)]
+    doc["auto"] = w.slot(sim.auto, "sim.auto")
     return doc
 
 

@@ -472,3 +472,11 @@ def test_result_files_carry_commit_and_version(tmp_path):
         prov = json.loads(f["sweep"].attrs["provenance"])
     assert prov["slodpy"] == slodpy.__version__ and prov["commit"]
     assert read_sweep(tmp_path / "t.h5").meta == {"scene": "x"}  # the round trip unchanged
+
+
+def test_unsupported_value_inside_a_slodpy_object_is_named(tmp_path):
+    sim = _jet(False)()
+    sim.emitters[0].note = open  # a builtin function: nothing a file can hold
+    with pytest.raises(TypeError, match=r"emitters\[0\].*builtin"):
+        sim.save(tmp_path / "x.h5")
+    assert os.listdir(tmp_path) == []
