@@ -531,6 +531,7 @@ def load(path, factory=None):
                 for name, x in saved["layer"].items():
                     setattr(layer, name, x)
                 layer.index = ClusterIndex.from_state(saved["index"])
+                layer._set_hold()  # the merge hold of drift/affine motion, from dt and params
                 sim._slod = layer
             mine = None if theirs is None else [h for h in theirs._hooks if not _is_recorder(h)]
             hooks, j = [], 0
