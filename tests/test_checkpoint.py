@@ -115,8 +115,9 @@ def _jet(slod, motion="rigid", integrator="verlet", d=3):
 
 @pytest.mark.parametrize("motion", ["rigid", "drift", "affine"])
 def test_every_motion_mode_with_regions_and_colliders(motion, tmp_path):
-    straight, _ = _restart_matches(_jet(True, motion), 30, 30, tmp_path)
-    assert straight.stats["n_collisions"] >= 0 and straight.particles.n > 100
+    straight, again = _restart_matches(_jet(True, motion), 30, 30, tmp_path)
+    assert again.clusters.n_clusters < again.particles.n  # clusters of several members
+    assert again.particles.next_id > again.particles.n  # particles died (and were emitted)
 
 
 @pytest.mark.parametrize("integrator", ["euler", "exact"])
@@ -210,7 +211,7 @@ def test_checkpoint_is_plain_hdf5_without_pickles(tmp_path):
                      else None)
         assert kinds <= set("biuf")  # numbers only: no object or opaque (pickled) data
         text = f["state.json"][()].tobytes().decode()
-    assert "Generator" in text and "bit_generator" not in text  # generators as plain state
+    assert "\"__generator__\":\"PCG64\"" in text  # generators as their plain state dict
     assert "pickle" not in text
 
 
