@@ -89,7 +89,7 @@ def test_prefilled_fountain_with_emission_and_deaths(tmp_path):
     assert emitted > 0 and straight.particles.next_id > straight.particles.n  # some died
 
 
-def _jet(slod, motion="rigid", integrator="verlet", d=3):
+def _jet(slod, motion="rigid", integrator="verlet", d=3, reorder_every=0):
     up = np.eye(d)[-1]
 
     def make():
@@ -102,7 +102,8 @@ def _jet(slod, motion="rigid", integrator="verlet", d=3):
             forces.append(slodpy.Turbulence(1.0, 0.5, seed=4))
         settings = None
         if slod:
-            params = SLODParams(8, 0.3, velocity_ratio=0.5, relative_angle=40.0, motion=motion)
+            params = SLODParams(8, 0.3, velocity_ratio=0.5, relative_angle=40.0, motion=motion,
+                                reorder_every=reorder_every)
             settings = slodpy.RegionSet(params)
             settings.add(slodpy.Region(slodpy.slod.Sphere(0.1 * up, 0.3), SLODParams(1, 0.2),
                                        "nozzle"))
@@ -118,6 +119,12 @@ def test_every_motion_mode_with_regions_and_colliders(motion, tmp_path):
     straight, again = _restart_matches(_jet(True, motion), 30, 30, tmp_path)
     assert again.clusters.n_clusters < again.particles.n  # clusters of several members
     assert again.particles.next_id > again.particles.n  # particles died (and were emitted)
+
+
+def test_periodic_reorder_of_the_rows(tmp_path):
+    # every 7 steps the rows are permuted so members lie together: the restart at step 30
+    # falls between two reorders, whose count the layer carries
+    _restart_matches(_jet(True, reorder_every=7), 30, 30, tmp_path)
 
 
 @pytest.mark.parametrize("integrator", ["euler", "exact"])
