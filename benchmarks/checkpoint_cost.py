@@ -6,7 +6,7 @@ save, load) are interleaved in one process and the medians reported, with the fi
 and the bytes per particle. The loaded simulation is checked to continue bit for bit
 (one more step of both, ``np.array_equal`` on positions and velocities). Run::
 
-    OMP_NUM_THREADS=1 python benchmarks/checkpoint_cost.py --n 1e4 1e5 \\
+    OMP_NUM_THREADS=1 python benchmarks/checkpoint_cost.py --n 1e4 1e5 --scenes fountain smoke \\
         --out benchmarks/results/checkpoint_cost.json
 
 The JSON carries ``slodpy.log.provenance()`` (commit, date, load, threads).
@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import tempfile
 import time
 
@@ -82,8 +83,9 @@ def main(argv=None):
                           f" ms  load {1e3 * row['load_s']:8.2f} ms  "
                           f"{row['bytes_per_particle']:6.1f} B/particle  "
                           f"exact={row['continues_bit_for_bit']}", flush=True)
-    out = {"meta": provenance(), "command": "python benchmarks/checkpoint_cost.py "
-           + " ".join(f"--n {' '.join(f'{v:g}' for v in args.n)}".split()),
+    given = sys.argv[1:] if argv is None else list(argv)
+    out = {"meta": provenance(),
+           "command": " ".join(["python benchmarks/checkpoint_cost.py", *given]),
            "repeats": args.repeats, "warm": args.warm, "rows": rows}
     if args.out:
         with open(args.out, "w") as f:
