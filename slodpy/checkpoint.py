@@ -324,6 +324,10 @@ def _clock_state(w, clock):
     return w.slot(clock, "the clock")
 
 
+#: Attributes of a Simulation stored part by part (user objects, Recorders, the layer).
+_SIM_PARTS = ("engine", "emitters", "clock", "_hooks", "_slod", "auto")
+
+
 def _document(sim, w: _Writer) -> dict:
     engine = sim.engine
     # the engine's attributes with its cache made restart-safe
@@ -331,11 +335,14 @@ def _document(sim, w: _Writer) -> dict:
     engine_state["_cached"] = None
     engine_state["forces"] = engine_state["colliders"] = []  # stored one by one below
     w.custom[id(engine)] = engine_state
+    # every attribute of the simulation but the parts stored one by one below (so an
+    # attribute added to Simulation is kept without a change here); the particles first,
+    # as the SLOD layer refers to them
+    rest = _attributes(sim)
+    general = {"particles": rest.pop("particles")}
+    general.update((k, v) for k, v in rest.items() if k not in _SIM_PARTS)
     doc = {
-        "dt": sim.dt, "t": sim.t, "step_count": sim.step_count, "_version": sim._version,
-        "stats": w.slot(dict(sim.stats), "sim.stats"),
-        "meta": w.slot(getattr(sim, "meta", None), "sim.meta"),
-        "particles": w.slot(sim.particles, "the particles"),
+        "sim": {k: w.slot(v, f"sim.{k}") for k, v in general.items()},
         "engine": w.slot(engine, "the engine"),
         "forces": [w.slot(f, f"forces[{i}]") for i, f in enumerate(engine.forces)],
         "colliders": [w.slot(c, f"colliders[{i}]") for i, c in enumerate(engine.colliders)],
@@ -496,13 +503,9 @@ def load(path, factory=None):
         r = _Reader(f["arrays"], path)
         try:
             sim = Simulation.__new__(Simulation)
-            sim.dt, sim.t, sim.step_count = doc["dt"], doc["t"], doc["step_count"]
-            sim._version = doc["_version"]
-            sim.stats = r.value(doc["stats"])
-            meta = r.value(doc["meta"])
-            if meta is not None:
-                sim.meta = meta
-            sim.particles = r.value(doc["particles"])
+            for name, x in doc["sim"].items():
+                setattr(sim, name, _take_user(x, r, getattr(theirs, name, None), f"sim.{name}",
+                                              factory is not None))
             sim.engine = r.value(doc["engine"])
 
             def pick(kind, saved, mine):
@@ -567,6 +570,7 @@ def read_info(path) -> dict:
     with f:
         out = {k: (v.decode() if isinstance(v, bytes) else
                    v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
-        out["meta"] = _Reader(f["arrays"], path).value(doc.get("meta"))
+        meta = doc["sim"].get("meta")
+        out["meta"] = None if meta is None else _Reader(f["arrays"], path).value(meta)
     return out
 

@@ -488,3 +488,13 @@ def test_unsupported_value_inside_a_slodpy_object_is_named(tmp_path):
     with pytest.raises(TypeError, match=r"emitters\[0\].*builtin"):
         sim.save(tmp_path / "x.h5")
     assert os.listdir(tmp_path) == []
+
+
+def test_extra_attributes_of_the_simulation_are_kept(tmp_path):
+    sim = _jet(False)()
+    sim.note = {"run": "a", "values": np.arange(3.0)}
+    sim.run(3, progress=False)
+    sim.save(tmp_path / "x.h5")
+    again = slodpy.load(tmp_path / "x.h5")
+    assert again.note["run"] == "a" and np.array_equal(again.note["values"], np.arange(3.0))
+    assert slodpy.checkpoint.read_info(tmp_path / "x.h5")["step"] == 3
