@@ -130,10 +130,14 @@ class _Writer:
             return self.array(v)
         if isinstance(v, np.generic):
             return {"__scalar__": v.dtype.str, "v": self.value(v.item())}
-        if isinstance(v, list):
+        if type(v) is list:
             return [self.value(x) for x in v]
-        if isinstance(v, tuple):
+        if type(v) is tuple:
             return {"__tuple__": [self.value(x) for x in v]}
+        if isinstance(v, tuple) and hasattr(type(v), "_fields"):  # a NamedTuple
+            if not _is_slodpy_class(type(v)):
+                raise _UserObject(type(v))
+            return {"__namedtuple__": _class_path(type(v)), "items": [self.value(x) for x in v]}
         if isinstance(v, collections.deque):
             return {"__deque__": [self.value(x) for x in v], "maxlen": v.maxlen}
         if isinstance(v, dict):
@@ -168,8 +172,13 @@ class _Writer:
     def user(self, v):
         """An object of a user class: its class and, if it has one, its ``state_dict()``."""
         state = v.state_dict() if hasattr(v, "state_dict") else None
-        return {"__user__": _class_path(type(v)),
-                "state": None if state is None else self.value(state)}
+        try:
+            state = None if state is None else self.value(state)
+        except _UserObject as exc:
+            raise TypeError(f"{_class_path(type(v))}.state_dict() holds a "
+                            f"{_class_path(exc.args[0])}: a state_dict must hold plain "
+                            "values, arrays, NumPy Generators or slodpy objects") from None
+        return {"__user__": _class_path(type(v)), "state": state}
 
     def slot(self, v, where):
         """A top-level object (force, emitter, hook...): slodpy's own, or a user's."""
@@ -220,6 +229,8 @@ class _Reader:
             return np.dtype(v["__scalar__"]).type(self.value(v["v"]))
         if "__tuple__" in v:
             return tuple(self.value(x) for x in v["__tuple__"])
+        if "__namedtuple__" in v:
+            return self.resolve(v["__namedtuple__"])(*(self.value(x) for x in v["items"]))
         if "__deque__" in v:
             return collections.deque((self.value(x) for x in v["__deque__"]), maxlen=v["maxlen"])
         if "__dict__" in v:

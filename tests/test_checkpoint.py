@@ -498,3 +498,37 @@ def test_extra_attributes_of_the_simulation_are_kept(tmp_path):
     again = slodpy.load(tmp_path / "x.h5")
     assert again.note["run"] == "a" and np.array_equal(again.note["values"], np.arange(3.0))
     assert slodpy.checkpoint.read_info(tmp_path / "x.h5")["step"] == 3
+
+
+def test_values_round_trip_exactly(tmp_path):
+    from slodpy.particles import Removal
+
+    sim = _jet(False)()
+    rm = Removal(np.arange(2), np.arange(1), np.arange(1) + 5, 3, np.zeros((2, 3)),
+                 np.ones((2, 3)), np.full(2, 0.5))
+    odd = {"nan": float("nan"), "inf": -np.inf, "f32": np.float32(0.1), "i8": np.int8(-3),
+           "big": 2 ** 100, "tuple_keys": {(1, "a"): [1, 2]}, "__dunder": 1, "removal": rm,
+           "ro": np.arange(4.0), "empty": np.zeros((0, 3)), "gen": np.random.default_rng(9)}
+    odd["ro"].setflags(write=False)
+    odd["gen"].random(3)
+    sim.odd = odd
+    sim.save(tmp_path / "v.h5")
+    back = slodpy.load(tmp_path / "v.h5").odd
+    assert np.isnan(back["nan"]) and back["inf"] == -np.inf
+    assert type(back["f32"]) is np.float32 and back["f32"] == np.float32(0.1)
+    assert type(back["i8"]) is np.int8 and back["big"] == 2 ** 100
+    assert back["tuple_keys"] == {(1, "a"): [1, 2]} and back["__dunder"] == 1
+    assert isinstance(back["removal"], Removal) and back["removal"].n == 3
+    assert np.array_equal(back["removal"].dead_mass, rm.dead_mass)
+    assert not back["ro"].flags.writeable and back["empty"].shape == (0, 3)
+    assert np.array_equal(back["gen"].random(5), odd["gen"].random(5))
+
+
+def test_user_state_dict_with_unstorable_values_is_named(tmp_path):
+    class Odd(Pulse):
+        def state_dict(self):
+            return {"f": print}
+    sim = _user_sim()
+    sim.engine.forces[1] = Odd(1)
+    with pytest.raises(TypeError, match=r"Odd.state_dict\(\).*builtin"):
+        sim.save(tmp_path / "x.h5")
