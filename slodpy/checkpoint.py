@@ -61,7 +61,7 @@ import time
 import h5py
 import numpy as np
 
-__all__ = ["save", "load", "CHECKPOINT_FORMAT", "FORMAT_NAME"]
+__all__ = ["save", "load", "read_info", "CHECKPOINT_FORMAT", "FORMAT_NAME"]
 
 #: Version of the checkpoint layout (root attribute ``format_version``).
 CHECKPOINT_FORMAT = 1

@@ -215,7 +215,20 @@ def _run(args) -> int:
 
 
 def checkpoint_path(folder, step) -> str:
-    """Where ``slodpy run --checkpoint-every`` writes the checkpoint of ``step``."""
+    """Where ``slodpy run --checkpoint-every`` writes the checkpoint of ``step``.
+
+    Parameters
+    ----------
+    folder : str
+        The run's output folder (``--out``).
+    step : int
+        The step count the checkpoint is taken at.
+
+    Returns
+    -------
+    str
+        ``folder/checkpoint-<step, 9 digits>.h5``.
+    """
     return os.path.join(folder, f"checkpoint-{step:09d}.h5")
 
 
