@@ -199,6 +199,7 @@ def _run(args) -> int:
                        "out": os.path.abspath(out)}
     rec = None
     if args.log:
+        os.makedirs(os.path.dirname(os.path.abspath(args.log)), exist_ok=True)
         rec = Recorder(args.log, scene=args.scene, params=sim.meta, seed=args.seed,
                        snapshot_every=args.snapshot_every)
         sim.add_hook(rec)

@@ -368,8 +368,7 @@ def test_cli_checkpoints_and_resume_give_the_same_outputs(tmp_path, slod, capsys
     base = ["run", "fountain", "--n", "400", "--seed", "2", "--no-progress",
             "--snapshot-every", "5", *slod]
     straight, split = tmp_path / "straight", tmp_path / "split"
-    straight.mkdir()
-    split.mkdir()
+    straight.mkdir()  # split/ is made by the command (the log's folder)
     assert main([*base, "--steps", "30", "--log", str(straight / "log.h5"),
                  "--checkpoint-every", "10"]) == 0
     assert sorted(os.listdir(straight)) == ["checkpoint-000000010.h5", "checkpoint-000000020.h5",
