@@ -22,16 +22,14 @@ Run::
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
-import subprocess
 import time
 
 import numpy as np
 
 from slodpy import baselines as B
-from slodpy._core import _info
+from slodpy.log import provenance
 
 #: Scene settings of issue #10: the galaxy's colliding pair for one time unit,
 #: smoke and fountain prefilled for 4 s.
@@ -90,14 +88,14 @@ def main(argv=None):
     args = ap.parse_args(argv)
     progress = not os.environ.get("SLODPY_NO_PROGRESS")
     cases = QUICK if args.quick else CASES
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                            cwd=os.path.dirname(os.path.abspath(__file__))).stdout.strip()
+    prov = provenance()
     result = {
         "benchmark": "baselines",
-        "commit": commit,
-        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "loadavg_start": list(os.getloadavg()),
-        "threads": _info.max_threads(),
+        "commit": prov["commit"],
+        "date": prov["date"],
+        "loadavg_start": prov["load"],
+        "threads": prov["threads"],
+        "slodpy": prov["slodpy"],
         "command": "python benchmarks/baselines.py" + (" --quick" if args.quick else "")
                    + f" --scenes {' '.join(args.scenes)}"
                    + (f" --out {args.out}" if args.out else ""),

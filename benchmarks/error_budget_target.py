@@ -19,16 +19,15 @@ Run::
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
-import subprocess
 import sys
 
 import numpy as np
 
 from slodpy import metrics, scenes
 from slodpy.forces import Turbulence
+from slodpy.log import provenance
 from slodpy.slod import SLODParams
 from slodpy.slod.error_budget import ErrorBudgetController
 
@@ -62,7 +61,6 @@ def main(argv=None):
     args = ap.parse_args(argv)
     from tqdm.auto import tqdm
 
-    from slodpy._core import _info
 
     n = int(args.n)
     with open(args.calibration) as fh:
@@ -106,13 +104,7 @@ def main(argv=None):
     res["cost_ratio"] = (eb["ms_per_step"] / under[cheapest]["ms_per_step"]) if cheapest else None
     res["controller_history"] = ctrl.history
     res["estimates"] = ctrl.estimates
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                            cwd=os.path.dirname(os.path.abspath(__file__)),
-                            check=False).stdout.strip()
-    res["meta"] = {"commit": commit,
-                   "date": datetime.datetime.now(datetime.timezone.utc).isoformat(),
-                   "load": list(os.getloadavg()), "threads": _info.max_threads(),
-                   "argv": sys.argv[1:]}
+    res["meta"] = {**provenance(), "argv": sys.argv[1:]}
     for a, r in res["arms"].items():
         print(f"{a:>22}: {r['ms_per_step']:.2f} ms/step, max density L1 {r['max_l1']:.3f}")
     print(f"error budget under the bound at every snapshot: {res['under_bound_always']}; "

@@ -18,10 +18,8 @@ Run::
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
-import subprocess
 import sys
 
 import numpy as np
@@ -119,14 +117,11 @@ def main(argv=None):
     if args.figure:
         print("\n".join(draw(args.figure, args.png)))
         return
-    from slodpy._core import _info
+    from slodpy.log import provenance
 
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                            cwd=os.path.dirname(os.path.abspath(__file__)),
-                            check=False).stdout.strip()
-    meta = {"commit": commit, "date": datetime.datetime.now(datetime.timezone.utc).isoformat(),
-            "load_before": list(os.getloadavg()), "threads": _info.max_threads(),
-            "argv": sys.argv[1:]}
+    prov = provenance()
+    meta = {"commit": prov["commit"], "date": prov["date"], "load_before": prov["load"],
+            "threads": prov["threads"], "slodpy": prov["slodpy"], "argv": sys.argv[1:]}
     res = measure(int(args.n), args.steps, args.snapshot_every)
     res["meta"] = {**meta, "load_after": list(os.getloadavg())}
     for p in res["pairs"]:
