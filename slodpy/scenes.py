@@ -467,7 +467,10 @@ _CONTROLLER_DEFAULTS = {
     # the source is full detail so new puffs spread before they are clustered; under a
     # tight budget the controller may coarsen it to pairs and fours, not further
     "smoke": {"detail_floor": 4},
-    "galaxy": {"bounds": {"max_breadth": (0.5, 3.0), "max_cluster_size": (1, 4096)}},
+    # up to the coarsest setting of the fidelity runs (K=8192, B=4: still well under the
+    # ballistic error with the affine motion); at 1e6 stars a budget of 1/20 of full
+    # detail saturated K=4096, B=3 late in the collision (ctrl_galaxy.json of fc02da1)
+    "galaxy": {"bounds": {"max_breadth": (0.5, 4.0), "max_cluster_size": (1, 8192)}},
 }
 
 _SLOD_DEFAULTS = {
