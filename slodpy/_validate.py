@@ -7,6 +7,8 @@ finite values. Each error names the argument and what was wrong with it.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import numbers
 
 import numpy as np
@@ -114,14 +116,37 @@ def integer(x, name: str, *, minimum: int | None = None) -> int:
     return v
 
 
+#: Thread cap of the engine step running now (``Simulation(workers=...)``), or None.
+_THREAD_CAP: contextvars.ContextVar = contextvars.ContextVar("slodpy_thread_cap", default=None)
+
+
 def threads(workers) -> int:
-    """Resolve a ``workers`` argument (None, -1 or a positive int) to a thread count."""
+    """Resolve a ``workers`` argument (None, -1 or a positive int) to a thread count.
+
+    Inside :func:`thread_cap` (an engine step of ``Simulation(workers=k)``)
+    the count is at most ``k``, and None or -1 mean ``k``: so the simulation's
+    ``workers`` reaches every compiled kernel it runs (forces, colliders,
+    n-body), whatever each object was built with. Objects resolve their
+    count when they run, not when they are built.
+    """
     from slodpy._core import _info
 
-    if workers is None or workers == -1:
-        return _info.max_threads()
+    cap = _THREAD_CAP.get()
+    if workers is None or (workers == -1 and not isinstance(workers, bool)):
+        return _info.max_threads() if cap is None else cap
     w = integer(workers, "workers", minimum=1)
-    return w
+    return w if cap is None else min(w, cap)
+
+
+@contextlib.contextmanager
+def thread_cap(nthreads: int):
+    """Context in which :func:`threads` gives at most ``nthreads`` (>= 1) threads."""
+    nthreads = integer(nthreads, "nthreads", minimum=1)
+    token = _THREAD_CAP.set(nthreads)
+    try:
+        yield nthreads
+    finally:
+        _THREAD_CAP.reset(token)
 
 
 #: Bodies per thread below which a cheap memory-bound kernel runs on one thread:

@@ -145,7 +145,7 @@ def _perturb(sim, perturbation, seed):
     rng = np.random.default_rng(seed)
     u = rng.normal(size=p.pos.shape)
     u /= np.linalg.norm(u, axis=1)[:, None]
-    p.pos[:] += perturbation * size * u
+    p.set_state(pos=p.pos + perturbation * size * u)
     return perturbation * size
 
 
@@ -165,7 +165,7 @@ def _make(scene, kind, floor, perturbation, floor_seed, workers, overrides):
     if kind == "frozen":
         p = sim.particles
         table = _VelocityTable(p.ids, p.vel)
-        p.vel[:] = 0.0
+        p.set_state(vel=np.zeros_like(p.vel))
         emitters = [_StillEmitter(e, table) for e in sim.emitters]
         out = Simulation(p, forces=(), colliders=(), emitters=emitters, integrator=integrator,
                          dt=sim.dt, workers=workers)
@@ -285,9 +285,9 @@ def run(scene, kind, steps, snapshot_steps=None, *, floor="auto", perturbation=1
         if rec is not None:
             if table is not None:  # the log holds the launch velocities too
                 live = p.vel.copy()
-                p.vel[:] = vel
+                p.set_state(vel=vel)
                 rec.snapshot(sim)
-                p.vel[:] = live
+                p.set_state(vel=live)
             else:
                 rec.snapshot(sim)
 

@@ -107,7 +107,7 @@ class Plane(Collider):
             raise ValueError("normal must be non-zero")
         self.normal = normal / norm
         self.offset = V.real(offset, "offset")
-        self._nthreads = V.threads(None)
+        self._nthreads = None  # threads: resolved per call (V.threads), capped by the engine's
 
     def _check_dim(self, pos):
         if pos.shape[1] != self.normal.shape[0]:
@@ -123,7 +123,7 @@ class Plane(Collider):
         self._check_dim(pos)
         _check_pair(pos, vel)
         hit = np.empty(pos.shape[0], dtype=np.uint8)
-        nt = V.threads_for(len(pos), self._nthreads)
+        nt = V.threads_for(len(pos), V.threads(self._nthreads))
         _kernels.collide_plane(pos, vel, self.normal, self.offset, self.restitution,
                                self.friction, hit, nt)
         return hit.view(bool)
@@ -132,7 +132,7 @@ class Plane(Collider):
         self._check_dim(pos)
         rows = _check_pair(pos, vel, rows)
         hit = np.empty(rows.shape[0], dtype=np.uint8)
-        nt = V.threads_for(len(rows), self._nthreads)
+        nt = V.threads_for(len(rows), V.threads(self._nthreads))
         _kernels.collide_plane(pos, vel, self.normal, self.offset, self.restitution,
                                self.friction, hit, nt, rows)
         return hit.view(bool)
@@ -382,7 +382,7 @@ class HeightField(Collider):
         self._k_step = np.ascontiguousarray(self._step, dtype=np.float64)
         self._k_n = np.ascontiguousarray(self._n, dtype=np.intp)
         self._k_sy = int(self._stride[-1])
-        self._nthreads = V.threads(None)
+        self._nthreads = None  # threads: resolved per call (V.threads), capped by the engine's
         self._hmax = float(h.max())
 
     def _cells(self, horiz):
@@ -444,7 +444,8 @@ class HeightField(Collider):
     def _heights_under(self, pos):
         out = np.empty(pos.shape[0])
         _kernels.heightfield_height(pos, self._flat, self._k_lo, self._k_step, self._k_n,
-                                    self._k_sy, out, V.threads_for(len(pos), self._nthreads))
+                                    self._k_sy, out,
+                                    V.threads_for(len(pos), V.threads(self._nthreads)))
         return out
 
     def boxes_may_touch(self, lo, hi) -> np.ndarray:
@@ -468,7 +469,7 @@ class HeightField(Collider):
         hit = np.empty(pos.shape[0], dtype=np.uint8)
         _kernels.collide_heightfield(pos, vel, self._flat, self._k_lo, self._k_step, self._k_n,
                                      self._k_sy, self.restitution, self.friction, hit,
-                                     V.threads_for(len(pos), self._nthreads))
+                                     V.threads_for(len(pos), V.threads(self._nthreads)))
         return hit.view(bool)
 
     def collide_rows(self, pos, vel, rows):
@@ -477,7 +478,7 @@ class HeightField(Collider):
         hit = np.empty(rows.shape[0], dtype=np.uint8)
         _kernels.collide_heightfield(pos, vel, self._flat, self._k_lo, self._k_step, self._k_n,
                                      self._k_sy, self.restitution, self.friction, hit,
-                                     V.threads_for(len(rows), self._nthreads), rows)
+                                     V.threads_for(len(rows), V.threads(self._nthreads)), rows)
         return hit.view(bool)
 
     def collide_reference(self, pos, vel):

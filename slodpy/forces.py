@@ -410,7 +410,8 @@ class Turbulence(Force):
         if self.lacunarity <= 1.0:
             raise ValueError(f"lacunarity must be > 1, got {self.lacunarity!r}")
         self.gain = V.positive(gain, "gain")
-        self._nthreads = V.threads(workers)
+        V.threads(workers)  # refuse a bad count now; it is resolved per call
+        self._nthreads = workers
         if not isinstance(extended_bodies, bool | np.bool_):
             raise TypeError(f"extended_bodies must be a bool, got {type(extended_bodies)}")
         self.extended_bodies = bool(extended_bodies)
@@ -421,7 +422,7 @@ class Turbulence(Force):
     def _threads(self, pos):
         # ~100 flops and 24 cosines per body: a second thread pays from a few
         # thousand bodies on an idle machine, later on a busy one
-        return V.threads_for(len(pos), self._nthreads, 8192)
+        return V.threads_for(len(pos), V.threads(self._nthreads), 8192)
     def _modes(self, d: int):
         """(wavevec (m, d), coef (m, d), potential amplitude (m, c), phase (m,), omega (m,))."""
         if d not in (2, 3):

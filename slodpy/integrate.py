@@ -44,7 +44,9 @@ class Engine:
         other forces held constant over the step; stable at any dt for any
         linear drag.
     workers : int, optional
-        Threads for the compiled kernels (all available by default).
+        Threads for the compiled kernels (all available by default): a cap on
+        every kernel the step runs, the forces' and colliders' too
+        (:func:`slodpy._validate.thread_cap`).
     """
 
     def __init__(self, forces=(), colliders=(), integrator="verlet", workers=None):
@@ -85,6 +87,10 @@ class Engine:
             The folded linear drag rate (1/s): the affine part contributes
             ``-k I`` to ``d a / d v``, kept apart so it can be integrated exactly.
         """
+        with V.thread_cap(self.nthreads):
+            return self._jacobian(pos, vel, mass, t, body_size)
+
+    def _jacobian(self, pos, vel, mass, t, body_size):
         n, d = pos.shape
         _, k = fold_affine(self.forces, d)
         jx = np.zeros((n, d, d))
@@ -136,6 +142,10 @@ class Engine:
         general forces (``Force.velocity_dependent``, e.g. quadratic drag) at a
         predicted end-of-step velocity, so it stays second order with drag.
         """
+        with V.thread_cap(self.nthreads):  # forces and colliders use at most these threads
+            return self._step(pos, vel, mass, t, dt, cache_key, body_size)
+
+    def _step(self, pos, vel, mass, t, dt, cache_key, body_size):
         dt = V.positive(dt, "dt")
         t = V.real(t, "t")
         n, d = pos.shape

@@ -214,9 +214,12 @@ class ParticleSet:
     Attributes
     ----------
     pos, vel : ndarray, shape (n, d)
-        Live, writable views of the first ``n`` rows (C-contiguous float64).
+        Live, **read-only** views of the first ``n`` rows (C-contiguous
+        float64), in m and m/s. Change them with :meth:`set_state`.
     mass : ndarray, shape (n,)
-        Mass in kg (a live, writable view).
+        Mass in kg (a live, read-only view; change it with :meth:`set_state`).
+    write_count : int
+        How many :meth:`set_state` calls changed the set (a write version).
     lifetime : ndarray, shape (n,)
         Lifetime in seconds (a read-only view: change it with
         :meth:`set_lifetime`, which keeps the death queue right).
@@ -230,6 +233,16 @@ class ParticleSet:
 
     Notes
     -----
+    The state is read-only from outside so that no write goes unnoticed:
+    under SLOD the clusters hold sums of their members' masses, positions and
+    velocities, and a silent write between steps would leave them stale (a
+    particle moved into a collider would stay there, its cluster's box not
+    reaching it). :meth:`set_state` validates what it writes (finite, masses
+    > 0), bumps :attr:`write_count` and remembers the rows, so the SLOD layer
+    re-clusters exactly those (O(rows written + members of their clusters))
+    before its next step. A checksum of the arrays would have cost a pass over
+    every particle on every step; the counter costs nothing when nobody writes.
+
     Ages are not stored: each particle keeps its birth time and lifetime,
     and its row is queued by (a lower bound of) its death time, so finding
     who died costs O(deaths), never a pass over the particles, and a step
@@ -267,6 +280,9 @@ class ParticleSet:
         self._due = (np.empty(0), _NO_ROWS)  # popped entries found expired, kept until killed
         self._stamp = 0  # bumped by every emit and kill (keys the expiry cache)
         self._scan = None
+        self._writes = 0  # set_state calls (the write version)
+        self._written = []  # rows written since the last _take_written (None: all of them)
+        self._mass_written = False  # a mass among them
 
     @classmethod
     def empty(cls, d: int = 3, capacity: int = 1024) -> ParticleSet:
@@ -330,20 +346,39 @@ class ParticleSet:
         """Rows currently allocated."""
         return self._pos.shape[0]
 
+    @staticmethod
+    def _readonly(view):
+        view.flags.writeable = False
+        return view
+
     @property
     def pos(self) -> np.ndarray:
-        """Positions in m, ndarray (n, d): a live, writable view of the first n rows."""
-        return self._pos[: self._n]
+        """Positions in m, ndarray (n, d): a live, read-only view (write with :meth:`set_state`)."""
+        return self._readonly(self._pos[: self._n])
 
     @property
     def vel(self) -> np.ndarray:
-        """Velocities in m/s, ndarray (n, d): a live, writable view of the first n rows."""
-        return self._vel[: self._n]
+        """Velocities in m/s, ndarray (n, d): a live, read-only view (see :meth:`set_state`)."""
+        return self._readonly(self._vel[: self._n])
 
     @property
     def mass(self) -> np.ndarray:
-        """Masses in kg, ndarray (n,): a live, writable view."""
-        return self._mass[: self._n]
+        """Masses in kg, ndarray (n,): a live, read-only view (see :meth:`set_state`)."""
+        return self._readonly(self._mass[: self._n])
+
+    def _state(self):
+        """Writable ``(pos, vel, mass)`` views of the alive rows, for the engine and SLOD only.
+
+        Whoever writes through these keeps any cluster index right itself
+        (the step path does); everyone else uses :meth:`set_state`.
+        """
+        n = self._n
+        return self._pos[:n], self._vel[:n], self._mass[:n]
+
+    @property
+    def write_count(self) -> int:
+        """How many :meth:`set_state` calls changed particles (0 for a new set)."""
+        return self._writes
 
     @property
     def age(self) -> np.ndarray:
@@ -373,6 +408,95 @@ class ParticleSet:
         return self._next_id
 
     # -- changes -----------------------------------------------------------
+    def set_state(self, pos=None, vel=None, mass=None, rows=None) -> None:
+        """Write positions, velocities or masses of some or all particles.
+
+        The only way to change the state from outside (the views are
+        read-only): the values are checked first (nothing is written if any
+        is bad), then :attr:`write_count` is bumped and the rows are
+        remembered, so a SLOD layer over this set re-clusters them before its
+        next step (see Notes of :class:`ParticleSet`).
+
+        Parameters
+        ----------
+        pos : array_like, shape (k, d) or (d,), optional
+            New positions in m of the ``k`` rows selected (a single vector is
+            given to all of them). Finite.
+        vel : array_like, shape (k, d) or (d,), optional
+            New velocities in m/s. Finite.
+        mass : float or array_like, shape (k,), optional
+            New masses in kg, finite and > 0.
+        rows : array_like of int, shape (k,), bool mask (n,), or slice, optional
+            Rows to write (all ``n`` by default).
+
+        Raises
+        ------
+        ValueError
+            A value is NaN or infinite, a mass is not > 0, a shape does not
+            match, or a row is out of range (the argument is named).
+        TypeError
+            ``rows`` is neither integers, a mask nor a slice.
+        """
+        n, d = self._n, self._d
+        idx = self._rows(rows)
+        k = n if idx is None else idx.size
+        new = {}
+        for name, val in (("pos", pos), ("vel", vel)):
+            if val is None:
+                continue
+            arr = V._as_float_array(val, name, copy=False)
+            if arr.shape == (d,):
+                arr = np.broadcast_to(arr, (k, d))
+            new[name] = V.as_points(arr, name, d=d, n=k)
+        if mass is not None:
+            new["mass"] = V.as_masses(mass, "mass", k)
+        if not new:
+            return
+        sel = slice(0, n) if idx is None else idx
+        if "pos" in new:
+            self._pos[sel] = new["pos"]
+        if "vel" in new:
+            self._vel[sel] = new["vel"]
+        if "mass" in new:
+            self._mass[sel] = new["mass"]
+        self._writes += 1
+        self._mass_written |= "mass" in new
+        if idx is None or self._written is None:
+            self._written = None
+        elif idx.size:
+            self._written.append(idx)
+
+    def _rows(self, rows):
+        """``rows`` (None, int array, bool mask or slice) as int64 rows, or None for all."""
+        n = self._n
+        if rows is None:
+            return None
+        if isinstance(rows, slice):
+            return np.arange(n, dtype=np.int64)[rows]
+        rows = np.asarray(rows)
+        if rows.dtype == bool:
+            if rows.shape != (n,):
+                raise ValueError(f"rows mask must have shape ({n},), got {rows.shape}")
+            return np.flatnonzero(rows).astype(np.int64, copy=False)
+        if rows.ndim != 1 or (rows.size and rows.dtype.kind not in "iu"):
+            raise TypeError("rows must be a boolean mask, a slice or 1-D integer rows")
+        idx = rows.astype(np.int64, copy=False)
+        if idx.size and (idx.min() < 0 or idx.max() >= n):
+            raise ValueError(f"rows out of range [0, {n})")
+        return idx
+
+    def _take_written(self):
+        """``(rows, mass)``: rows written by :meth:`set_state` since the last call (int64,
+        increasing, unique; None when every row may have changed) and whether a mass was
+        among the writes; then forget them."""
+        w, self._written = self._written, []
+        mass, self._mass_written = self._mass_written, False
+        if w is None:
+            return None, mass
+        if not w:
+            return _NO_ROWS, mass
+        return _sorted_unique(np.concatenate(w)), mass
+
     def emit(self, pos, vel=None, mass=1.0, lifetime=np.inf) -> slice:
         """Append particles; return the slice of their new rows.
 
@@ -460,6 +584,8 @@ class ParticleSet:
         self._n = m
         self._stamp += 1
         self._scan = None
+        if self._written:  # rows renumbered under pending writes: say all may have changed
+            self._written = None
         return Removal(rows, holes, sources, m, *gone)
 
     def set_lifetime(self, lifetime, rows=None) -> None:
@@ -581,6 +707,8 @@ class ParticleSet:
         self._due = (np.empty(0), _NO_ROWS)
         self._stamp += 1
         self._scan = None
+        if self._written:
+            self._written = None
 
     def copy(self) -> ParticleSet:
         """Return an independent copy (same ids, ages and capacity)."""
@@ -599,6 +727,11 @@ class ParticleSet:
         other._ids = self._ids.copy()
         other._stamp = 0
         other._scan = None
+        other._writes = self._writes
+        other._mass_written = self._mass_written
+        other._written = [] if self._written is None else list(self._written)
+        if self._written is None:
+            other._written = None
         return other
 
     def total_mass(self) -> float:

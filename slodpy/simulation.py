@@ -86,7 +86,9 @@ class Simulation:
         settings, registered as the first hook and kept as ``sim.auto``); pass
         an ``AutoSLOD(settings)`` to give it the settings to try.
     workers : int, optional
-        Threads for the compiled kernels.
+        Threads for every compiled kernel of a step (all available by
+        default): the integrator, forces (turbulence, n-body), colliders and
+        SLOD's passes. Results do not depend on it.
 
     Attributes
     ----------
@@ -127,6 +129,7 @@ class Simulation:
         self.stats: dict = {}
         self._hooks = []
         self._version = 0  # changes whenever the set of bodies changes
+        self._writes_seen = particles.write_count
         self._slod = None
         self.auto = None
         if isinstance(slod, str) or hasattr(slod, "decisions"):
@@ -189,7 +192,15 @@ class Simulation:
 
     # -- stepping -------------------------------------------------------------
     def step(self) -> dict:
-        """Advance one step of ``dt`` seconds; return this step's statistics."""
+        """Advance one step of ``dt`` seconds; return this step's statistics.
+
+        Every compiled kernel the step runs (integrator, forces, colliders,
+        SLOD's passes) uses at most ``workers`` threads.
+        """
+        with V.thread_cap(self.engine.nthreads):
+            return self._step()
+
+    def _step(self) -> dict:
         p = self.particles
         t0 = self.clock()
         n_emitted = 0
@@ -203,8 +214,12 @@ class Simulation:
         if n_emitted:
             self._version += 1
         extra = {}
+        if p.write_count != self._writes_seen:  # set_state between steps: new body state
+            self._writes_seen = p.write_count
+            self._version += 1
         if self._slod is None:
-            hit = self.engine.step(p.pos, p.vel, p.mass, self.t, self.dt, cache_key=self._version)
+            pos, vel, mass = p._state()
+            hit = self.engine.step(pos, vel, mass, self.t, self.dt, cache_key=self._version)
             n_entities = p.n
             n_coll = int(np.count_nonzero(hit))
         else:

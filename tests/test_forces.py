@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from slodpy import _validate as V
 from slodpy.forces import Attractor, Buoyancy, Drag, Force, Gravity, Turbulence, Vortex, Wind
 from slodpy.integrate import Engine
 
@@ -137,7 +138,8 @@ def test_curl_noise_kernel_matches_direct_sum():
 
 
 def test_curl_noise_deterministic_threads_and_time():
-    pos, _ = points(3000, 3, seed=8)
+    pos, _ = points(20_000, 3, seed=8)
+    assert V.threads_for(len(pos), 2, 8192) == 2  # above the kernel's grain: two threads run
     a = field(Turbulence(1.0, 1.0, seed=4, workers=1), pos, 1.0)
     b = field(Turbulence(1.0, 1.0, seed=4, workers=2), pos, 1.0)
     np.testing.assert_array_equal(a, b)

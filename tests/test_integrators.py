@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from slodpy import _validate as V
 from slodpy.forces import Attractor, Drag, Force, Gravity, Turbulence, Wind
 from slodpy.integrate import Engine
 
@@ -182,7 +183,8 @@ def test_cached_closing_acceleration_is_bit_identical():
 @pytest.mark.parametrize("integrator", ["verlet", "euler", "exact"])
 def test_thread_count_does_not_change_results(integrator):
     forces = [Gravity(G), Drag(0.3), Turbulence(2.0, 1.5, seed=4)]
-    x0, v0 = start(n=2000)
+    x0, v0 = start(n=70_000)
+    assert V.threads_for(len(x0), 2) == 2  # above the threading grain: two threads run
     a = run(Engine(forces, integrator=integrator, workers=1), x0, v0, 0.01, 10)
     b = run(Engine(forces, integrator=integrator, workers=2), x0, v0, 0.01, 10)
     np.testing.assert_array_equal(a[0], b[0])

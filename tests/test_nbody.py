@@ -59,6 +59,22 @@ def uniform_cube(n, seed, d=3):
     return rng.uniform(-1.0, 1.0, (n, d)), np.full(n, 1.0 / n)
 
 
+def _has_avx512():
+    """Whether the AVX-512 kernels can run here (the kernel choice is left as it was)."""
+    before = _nbody.simd_kernels()
+    try:
+        return _nbody.use_simd(True)
+    finally:
+        _nbody.use_simd(before)
+
+
+HAS_AVX512 = _has_avx512()
+#: SIMD-against-portable tests: without AVX-512 both arms would run the portable kernel
+needs_avx512 = pytest.mark.skipif(
+    not HAS_AVX512, reason="no AVX-512 on this CPU: the SIMD kernels cannot run, so the "
+                           "portable ones would only be compared with themselves")
+
+
 @pytest.fixture
 def portable_and_simd(request):
     """Run a test with the AVX-512 kernels (where the CPU has them) and the portable ones."""
@@ -71,7 +87,7 @@ def portable_and_simd(request):
 # direct summation
 # ---------------------------------------------------------------------------
 
-@pytest.mark.parametrize("simd", [True, False])
+@pytest.mark.parametrize("simd", [pytest.param(True, marks=needs_avx512), False])
 @pytest.mark.parametrize("d", [2, 3])
 @pytest.mark.parametrize("soft", ["none", "scalar", "per-body"])
 def test_direct_matches_scipy_reference(simd, d, soft, portable_and_simd):
@@ -89,6 +105,7 @@ def test_direct_matches_scipy_reference(simd, d, soft, portable_and_simd):
     assert np.max(np.abs(phi - phi_ref) / np.abs(phi_ref)) < 1e-12
 
 
+@needs_avx512
 def test_simd_and_portable_kernels_agree(portable_and_simd):
     pos, _, mass = plummer_sphere(3000, seed=1)
     out = {}
@@ -609,7 +626,7 @@ def test_tidal_two_dimensional_is_the_planar_block(method):
             assert np.abs(t2[i] - ref).max() < 1e-6 * np.abs(ref).max()
 
 
-@pytest.mark.skipif(not _nbody.use_simd(True), reason="no AVX-512 on this CPU: one kernel only")
+@needs_avx512
 @pytest.mark.parametrize("method", ["direct", "barnes-hut"])
 def test_tidal_simd_and_portable_kernels_agree(method, portable_and_simd):
     pos, _, mass = plummer_sphere(3000, seed=48)

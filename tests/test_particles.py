@@ -15,11 +15,11 @@ def test_from_arrays_converts_and_copies(rng):
     ro.setflags(write=False)  # read-only input is accepted
     p = ParticleSet(ro, vel, mass=2.0)
     assert p.pos.dtype == np.float64 and p.vel.dtype == np.float64
-    assert p.pos.flags.writeable and p.pos.flags.c_contiguous
+    assert not p.pos.flags.writeable and p.pos.flags.c_contiguous  # written by set_state
     np.testing.assert_array_equal(p.pos, pos)
     np.testing.assert_array_equal(p.mass, 2.0)
     np.testing.assert_array_equal(p.ids, np.arange(5))
-    p.pos[0, 0] = -1  # writing the set does not write the caller's array
+    p.set_state(pos=[-1.0, 0.0, 0.0], rows=[0])  # does not write the caller's array
     assert ro[0, 0] == pos[0, 0] != -1
 
 

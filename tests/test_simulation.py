@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import slodpy
+from slodpy import _validate as V
 from slodpy.simulation import STAT_NAMES
 
 
@@ -54,8 +55,10 @@ def test_bad_components():
 
 
 def test_same_inputs_same_arrays_and_thread_independent(rng):
-    pos = rng.normal(size=(5000, 3)) + [0, 0, 3]
-    vel = rng.normal(size=(5000, 3))
+    n = 70_000
+    assert V.threads_for(n, 2) == 2  # above the threading grain: two threads run
+    pos = rng.normal(size=(n, 3)) + [0, 0, 3]
+    vel = rng.normal(size=(n, 3))
     runs = []
     for workers in (1, 2, 1):
         p = slodpy.ParticleSet(pos, vel)

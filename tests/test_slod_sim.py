@@ -80,7 +80,7 @@ def _static_cloud(rng, n=600, d=3, moving=False):
 @pytest.mark.parametrize("refresh", [1, 16])
 def test_no_forces_conserve_mass_momentum_and_uniform_com(rng, refresh):
     p = _static_cloud(rng, moving=True)
-    p.vel[:] += rng.normal(0, 0.3, p.vel.shape)
+    p.set_state(vel=p.vel + rng.normal(0, 0.3, p.vel.shape))
     sim = slodpy.Simulation(p, dt=0.05, slod=SLODParams(4, 0.4, relative_angle=90,
                                                          velocity_ratio=0.2,
                                                          com_refresh=refresh))
@@ -107,7 +107,7 @@ def test_no_forces_conserve_mass_momentum_and_uniform_com(rng, refresh):
 
 def test_uniform_gravity_follows_full_detail(rng):
     base = _static_cloud(rng, moving=True)
-    base.vel[:] += rng.normal(0, 0.5, base.vel.shape)
+    base.set_state(vel=base.vel + rng.normal(0, 0.5, base.vel.shape))
     full = slodpy.Simulation(base.copy(), [slodpy.Gravity()], dt=0.02)
     sim = slodpy.Simulation(base.copy(), [slodpy.Gravity()], dt=0.02,
                             slod=SLODParams(8, 0.5, relative_angle=120, velocity_ratio=0.1))
@@ -241,7 +241,7 @@ def test_regionset_gives_each_region_its_limits(rng):
 
 def test_merge_shift_stats_and_cell_boxes(rng):
     p = _static_cloud(rng, moving=True)
-    p.vel[:] += rng.normal(0, 0.2, p.vel.shape)
+    p.set_state(vel=p.vel + rng.normal(0, 0.2, p.vel.shape))
     params = SLODParams(8, 0.5, relative_angle=90, velocity_ratio=0.2)
     sim = slodpy.Simulation(p, [slodpy.Gravity()], dt=0.05)
     sim.slod = SLODParams(2, 0.5, relative_angle=90, velocity_ratio=0.2)

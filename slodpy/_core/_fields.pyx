@@ -5,10 +5,32 @@ Turbulence is the costliest field force per body: it sums ``m`` plane-wave
 modes ``coef[q] * cos(wavevec[q] . x + phase[q])`` at every body. Each body
 is computed independently of the others, in a fixed order of the modes, so
 the result does not depend on the number of threads.
+
+Each thread of a parallel region allocates its own scratch for the modes.
+Every thread reaches the work-shared loop whether or not its allocation
+succeeded (a worksharing loop skipped by some threads of the team is
+undefined behaviour, in practice a deadlock at its barrier); a thread without
+scratch flags itself and skips its bodies, and MemoryError is raised after the
+region.
 """
-from cython.parallel cimport parallel, prange
+import numpy as np
+
+from cython.parallel cimport parallel, prange, threadid
 from libc.math cimport cos, fabs, sin
 from libc.stdlib cimport free, malloc
+
+
+def _scratch_flags(int nthreads):
+    """One flag per thread of a parallel region: 1 where its scratch allocation failed."""
+    return np.zeros(max(nthreads, 1), dtype=np.intc)
+
+
+def _raise_if_failed(int[::1] bad):
+    """Raise MemoryError after a parallel loop in which some thread had no scratch."""
+    cdef Py_ssize_t t
+    for t in range(bad.shape[0]):
+        if bad[t]:
+            raise MemoryError("turbulence kernel: no memory for a thread's scratch buffer")
 
 
 cdef inline double _cos(double x) noexcept nogil:
@@ -46,6 +68,7 @@ def add_cos_modes(const double[:, ::1] pos, const double[:, ::1] wavevec_t,
     cdef Py_ssize_t i, q
     cdef double x, y, z, ax, ay, az
     cdef double *buf
+    cdef int[::1] bad = _scratch_flags(nthreads)
     cdef const double *kx = &wavevec_t[0, 0]
     cdef const double *ky = &wavevec_t[1, 0]
     cdef const double *kz = &wavevec_t[d - 1, 0]
@@ -57,8 +80,10 @@ def add_cos_modes(const double[:, ::1] pos, const double[:, ::1] wavevec_t,
         return
     with nogil, parallel(num_threads=nthreads):
         buf = <double *> malloc(m * sizeof(double))
-        if buf != NULL:
-            for i in prange(n, schedule='static'):
+        for i in prange(n, schedule='static'):  # reached by every thread
+            if buf == NULL:  # no scratch for this thread: flagged, raised below
+                bad[threadid()] = 1
+            else:
                 x = pos[i, 0]
                 y = pos[i, 1]
                 z = pos[i, d - 1] if d == 3 else 0.0
@@ -82,7 +107,8 @@ def add_cos_modes(const double[:, ::1] pos, const double[:, ::1] wavevec_t,
                     for q in range(m):
                         az = az + cz[q] * buf[q]
                     out[i, 2] += az
-            free(buf)
+        free(buf)
+    _raise_if_failed(bad)
 
 
 def sum_sin_modes(const double[:, ::1] pos, const double[:, ::1] wavevec,
@@ -122,12 +148,15 @@ def add_cos_modes_jacobian(const double[:, ::1] pos, const double[:, ::1] waveve
     cdef Py_ssize_t i, q, a, b
     cdef double arg, acc
     cdef double *buf
+    cdef int[::1] bad = _scratch_flags(nthreads)
     if n == 0 or m == 0:
         return
     with nogil, parallel(num_threads=nthreads):
         buf = <double *> malloc(m * sizeof(double))
-        if buf != NULL:
-            for i in prange(n, schedule='static'):
+        for i in prange(n, schedule='static'):  # reached by every thread
+            if buf == NULL:  # no scratch for this thread: flagged, raised below
+                bad[threadid()] = 1
+            else:
                 for q in range(m):
                     arg = phase[q]
                     for b in range(d):
@@ -139,7 +168,8 @@ def add_cos_modes_jacobian(const double[:, ::1] pos, const double[:, ::1] waveve
                         for q in range(m):
                             acc = acc + coef_t[a, q] * wavevec_t[b, q] * buf[q]
                         out[i, a, b] -= acc
-            free(buf)
+        free(buf)
+    _raise_if_failed(bad)
 
 
 cdef inline double _ball_mean(double y) noexcept nogil:
@@ -187,12 +217,15 @@ def add_cos_modes_ball(const double[:, ::1] pos, const double[::1] radius,
     cdef Py_ssize_t i, q, j
     cdef double arg, c, acc
     cdef double *buf
+    cdef int[::1] bad = _scratch_flags(nthreads)
     if n == 0 or m == 0:
         return
     with nogil, parallel(num_threads=nthreads):
         buf = <double *> malloc(m * sizeof(double))
-        if buf != NULL:
-            for i in prange(n, schedule='static'):
+        for i in prange(n, schedule='static'):  # reached by every thread
+            if buf == NULL:  # no scratch for this thread: flagged, raised below
+                bad[threadid()] = 1
+            else:
                 for q in range(m):
                     arg = phase[q]
                     for j in range(d):
@@ -206,7 +239,8 @@ def add_cos_modes_ball(const double[:, ::1] pos, const double[::1] radius,
                     for q in range(m):
                         acc = acc + coef_t[j, q] * buf[q]
                     out[i, j] += acc
-            free(buf)
+        free(buf)
+    _raise_if_failed(bad)
 
 
 def add_cos_modes_ball_jacobian(const double[:, ::1] pos, const double[::1] radius,
@@ -224,12 +258,15 @@ def add_cos_modes_ball_jacobian(const double[:, ::1] pos, const double[::1] radi
     cdef Py_ssize_t i, q, a, b
     cdef double arg, acc, s
     cdef double *buf
+    cdef int[::1] bad = _scratch_flags(nthreads)
     if n == 0 or m == 0:
         return
     with nogil, parallel(num_threads=nthreads):
         buf = <double *> malloc(m * sizeof(double))
-        if buf != NULL:
-            for i in prange(n, schedule='static'):
+        for i in prange(n, schedule='static'):  # reached by every thread
+            if buf == NULL:  # no scratch for this thread: flagged, raised below
+                bad[threadid()] = 1
+            else:
                 for q in range(m):
                     arg = phase[q]
                     for b in range(d):
@@ -244,4 +281,5 @@ def add_cos_modes_ball_jacobian(const double[:, ::1] pos, const double[::1] radi
                         for q in range(m):
                             acc = acc + coef_t[a, q] * wavevec_t[b, q] * buf[q]
                         out[i, a, b] -= acc
-            free(buf)
+        free(buf)
+    _raise_if_failed(bad)

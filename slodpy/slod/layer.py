@@ -102,6 +102,7 @@ class SLODLayer:
         self._set_hold()
         if regions is not None:
             self.index.configure_regions(regions.params_by_id(), p.pos, p.vel, p.mass)
+        p._take_written()  # clustered from the state as it is now: nothing to catch up
         self.index.add(0, p.n, p.pos, p.vel, p.mass, self._assign(p.pos))
         self.index.take_counts()  # the initial clustering is not a step's work
         self.timings: dict = {}
@@ -130,25 +131,96 @@ class SLODLayer:
     def configure(self, settings) -> None:
         """Change the parameters while running (incremental, not a rebuild).
 
-        A RegionSet (the same object changed in place, or a new one) installs
-        every region's limits and moves the clusters to the regions their
-        centres of mass are in now.
+        A RegionSet (the same object changed in place, or a new one, with
+        more or fewer regions than before) installs every region's limits
+        and moves the clusters to the regions their centres of mass are in
+        now.
+
+        Transactional: everything that can fail (the type of ``settings``,
+        every region's parameters, the region of every cluster) is worked out
+        before anything is changed, so a ValueError or TypeError leaves the
+        layer exactly as it was.
+
+        Notes
+        -----
+        The compiled tables keep one row per region id ever seen (ids are
+        never reused). A RegionSet with fewer ids than the tables leaves the
+        surplus rows as they were; no cluster can be in them afterwards,
+        since every cluster is placed by the new set's ``assign``.
         """
         params, regions = _split_settings(settings)
+        self.sync_writes()
         p = self.particles
         idx = self.index
-        if regions is None:
-            table = [params] + [params] * (len(idx.region_params) - 1)
-        else:
-            table = regions.params_by_id()
+        old = idx.region_params
+        table = [params] if regions is None else list(regions.params_by_id())
+        for r, prm in enumerate(table):
+            if not isinstance(prm, SLODParams):
+                raise TypeError(f"settings: region {r}'s parameters must be SLODParams, "
+                                f"got {type(prm).__name__}")
+        if regions is not None and regions.d is not None and regions.d != p.d:
+            raise ValueError(f"settings: the RegionSet is {regions.d}-D, the particles "
+                             f"{p.d}-D")
+        if len(table) < len(old):  # surplus ids keep their rows (no cluster will use them)
+            table += old[len(table):] if regions is not None else [params] * (len(old) - 1)
+        if regions is not None and idx.n_clusters:  # the set must be able to place them
+            self._region_ids(regions)
+        # nothing changed so far; from here on nothing raises on valid input
         self._settings = settings
         self._regions = regions
         idx.configure_regions(table, p.pos, p.vel, p.mass)
         self._set_hold()
-        if idx.n_clusters:
+        if idx.n_clusters:  # (the new limits may have split or merged some)
             rid = (np.zeros(idx.n_clusters, dtype=np.int64) if regions is None
-                   else regions.assign(idx.com_pos))
+                   else self._region_ids(regions))
             idx.set_regions(rid, p.pos, p.vel, p.mass)
+
+    def _region_ids(self, regions):
+        """Region id of every cluster's centre of mass under ``regions``, checked."""
+        idx = self.index
+        rid = np.asarray(regions.assign(idx.com_pos))
+        if rid.shape != (idx.n_clusters,) or rid.dtype.kind not in "iu" or (
+                rid.size and (rid.min() < 0 or rid.max() >= regions.n_ids)):
+            raise ValueError("settings: the RegionSet assigned an unknown region id")
+        return rid.astype(np.int64, copy=False)
+
+    def sync_writes(self) -> int:
+        """Re-cluster the particles written by ``ParticleSet.set_state`` since the last call.
+
+        Each written particle leaves its cluster as a singleton (the rest of
+        the cluster is recomputed from its members as they are now) and is
+        reinserted; it may merge again from the next maintenance on. Costs
+        O(rows written + members of their clusters), nothing when nobody
+        wrote. :meth:`step` and :meth:`configure` call it first.
+
+        Returns
+        -------
+        int
+            Particles re-clustered.
+        """
+        p = self.particles
+        rows, mass_written = p._take_written()
+        if rows is not None and rows.size == 0:
+            return 0
+        pos, vel, mass = p.pos, p.vel, p.mass
+        if rows is None:
+            rows = np.arange(p.n, dtype=np.int64)
+        if rows.size == 0:
+            return 0
+        hit = np.zeros(p.n, dtype=np.uint8)
+        hit[rows] = 1
+        core = self.index._core
+        core.split_hits(rows, hit, pos, vel, mass)
+        if mass_written:
+            # a singleton's new mass may belong in another mass bin, which the split does
+            # not look at: reinsert every cluster (O(clusters), only after mass writes)
+            core.evict_all()
+        if self._regions is not None:
+            # the written may have crossed into another region: place every cluster again
+            order = self.index.order
+            core.set_regions(order, self._regions.assign(self.index.com_pos))
+        core.maintain(pos, vel, mass)
+        return int(rows.size)
 
     def on_emit(self, rows: slice) -> None:
         """Cluster the particles just emitted at ``rows`` of the ParticleSet."""
@@ -250,7 +322,8 @@ class SLODLayer:
         if self._dt != dt:
             self._dt = float(dt)
             self._set_hold()
-        pos, vel, mass = p.pos, p.vel, p.mass
+        self.sync_writes()
+        pos, vel, mass = p._state()
         clock = time.perf_counter
         t0 = clock()
         order = idx.order
@@ -271,6 +344,11 @@ class SLODLayer:
         t1 = clock()
         hit_clusters = engine.step(com_pos, com_vel, com_mass, t, dt, cache_key=key,
                                    body_size=size)
+        if not (np.isfinite(com_pos).all() and np.isfinite(com_vel).all()):
+            # refused before any particle moves: the index's grid never sees NaN or inf
+            raise ValueError("the engine step made a non-finite cluster position or velocity "
+                             "(a force, dt or speed too large for the scale of the system); "
+                             "the particles are left as they were before the step")
         t2 = clock()
         if motion == "rigid":
             # threads only pay off on big sets (the result does not depend on the count)
