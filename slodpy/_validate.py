@@ -160,6 +160,21 @@ def threads_for(n: int, nthreads: int, grain: int = CHEAP_KERNEL_GRAIN) -> int:
     return max(1, min(nthreads, n // max(grain, 1)))
 
 
+def show_progress(progress=None) -> bool:
+    """Whether to draw a progress bar: ``progress`` (None: stderr is a terminal), and
+    never when the environment variable ``SLODPY_NO_PROGRESS`` is set (to anything
+    but ``""`` or ``"0"``), whatever ``progress`` says. Every bar slodpy draws asks here.
+    """
+    import os
+    import sys
+
+    if os.environ.get("SLODPY_NO_PROGRESS", "") not in ("", "0"):
+        return False
+    if progress is None:
+        return sys.stderr.isatty()
+    return bool(progress)
+
+
 def _as_float_array(x, name: str, *, copy: bool) -> np.ndarray:
     try:
         arr = np.array(x, dtype=np.float64, copy=True) if copy else np.asarray(x)

@@ -37,8 +37,6 @@ reference. Only the public API is used.
 from __future__ import annotations
 
 import math
-import os
-import sys
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -263,9 +261,7 @@ def run(scene, kind, steps, snapshot_steps=None, *, floor="auto", perturbation=1
     chosen = _snapshot_steps(snapshot_steps, steps)
     sim, label, table, meta = _make(scene, kind, floor, perturbation, floor_seed, workers,
                                     scene_overrides)
-    if progress is None:
-        progress = sys.stderr.isatty()
-    progress = bool(progress) and not os.environ.get("SLODPY_NO_PROGRESS")
+    progress = V.show_progress(progress)
     rec = None
     if path is not None:
         from slodpy.log import Recorder
@@ -491,9 +487,7 @@ def table(reference, runs, metrics=None, *, scene=None, options=None, progress=N
         raise ValueError(f"unknown metric {bad[0]!r}; choose from {', '.join(METRICS)}")
     opts = dict(options or {})
     opts["_galaxy_cache"] = {}  # the reference's potentials, once for every run
-    if progress is None:
-        progress = sys.stderr.isatty()
-    progress = bool(progress) and not os.environ.get("SLODPY_NO_PROGRESS")
+    progress = V.show_progress(progress)
     from tqdm.auto import tqdm
 
     rows = {}

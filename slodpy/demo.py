@@ -19,6 +19,7 @@ import os
 
 import numpy as np
 
+from slodpy import _validate as V
 from slodpy.log import provenance
 
 __all__ = ["run_demo", "draw_growth"]
@@ -210,15 +211,13 @@ def run_demo(out="slodpy-demo", *, steps=None, progress=None) -> int:
     int
         0 on success (the CLI's exit code).
     """
-    import sys
 
     from slodpy import figures
 
     steps = GALAXY_STEPS if steps is None else int(steps)
     if steps < 20:
         raise ValueError(f"steps must be >= 20 for the controller to act, got {steps}")
-    if progress is None:
-        progress = sys.stderr.isatty() and not os.environ.get("SLODPY_NO_PROGRESS")
+    progress = V.show_progress(progress)
     os.makedirs(out, exist_ok=True)
     g = _galaxy(out, progress, steps)
     growth = _growth(out, progress)

@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 
+from slodpy import _validate as V
 from slodpy.log import record_run
 
 __all__ = ["reproduce", "SIZES"]
@@ -285,7 +286,7 @@ def reproduce(out="slodpy-reproduce", *, quick=False, progress=None) -> dict:
 
     from slodpy import figures
 
-    if os.environ.get("SLODPY_NO_PROGRESS"):
+    if not V.show_progress(True):  # SLODPY_NO_PROGRESS
         progress = False
     sz = SIZES["quick" if quick else "default"]
     os.makedirs(out, exist_ok=True)

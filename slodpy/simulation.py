@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 import time
 
 import numpy as np
@@ -268,13 +267,13 @@ class Simulation:
         n_steps : int
             Steps to take, >= 0.
         progress : bool, optional
-            Show a progress bar (by default only when stderr is a terminal).
+            Show a progress bar (by default only when stderr is a terminal;
+            never when ``SLODPY_NO_PROGRESS`` is set).
         """
         from tqdm.auto import tqdm
 
         n_steps = V.integer(n_steps, "n_steps", minimum=0)
-        if progress is None:
-            progress = sys.stderr.isatty()
+        progress = V.show_progress(progress)
         out = []
         with tqdm(total=n_steps, disable=not progress, unit="step", desc="simulate") as bar:
             for _ in range(n_steps):

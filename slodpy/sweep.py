@@ -39,7 +39,6 @@ import itertools
 import json
 import multiprocessing
 import os
-import sys
 import tempfile
 from collections.abc import Mapping, Sequence
 
@@ -534,8 +533,7 @@ def sweep(scene, grid, *, steps, n=None, seed=0, executor=None, out=None, progre
     if executor is not None and not isinstance(executor, cf.Executor):
         raise TypeError(f"executor must be a concurrent.futures.Executor, "
                         f"got {type(executor).__name__}")
-    if progress is None:
-        progress = sys.stderr.isatty() and not os.environ.get("SLODPY_NO_PROGRESS")
+    progress = V.show_progress(progress)
 
     tmp = None
     if workdir is None and out is not None:

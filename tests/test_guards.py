@@ -370,3 +370,29 @@ def test_thread_cap_limits_explicit_counts_and_nests():
     assert V.threads(3) == 3
     with pytest.raises(ValueError, match="workers"):
         V.threads(0)
+
+
+# -- progress bars -------------------------------------------------------------------
+
+def test_no_progress_environment_variable_wins_over_progress_true(monkeypatch, capsys):
+    p = slodpy.ParticleSet(np.zeros((3, 3)))
+    monkeypatch.setenv("SLODPY_NO_PROGRESS", "1")
+    assert not V.show_progress(True) and not V.show_progress(None)
+    slodpy.Simulation(p).run(3, progress=True)
+    assert capsys.readouterr().err == ""
+    monkeypatch.delenv("SLODPY_NO_PROGRESS")
+    assert V.show_progress(True) and not V.show_progress(False)
+    slodpy.Simulation(p).run(3, progress=True)
+    assert "simulate" in capsys.readouterr().err  # the bar is there without the variable
+
+
+def test_every_progress_bar_in_the_package_asks_show_progress():
+    import pathlib
+
+    root = pathlib.Path(slodpy.__file__).parent
+    offenders = []
+    for path in root.rglob("*.py"):
+        text = path.read_text()
+        if "tqdm(" in text and "show_progress" not in text:
+            offenders.append(str(path.relative_to(root)))
+    assert offenders == []

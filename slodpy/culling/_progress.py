@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import contextlib
-import os
-import sys
+
+from slodpy import _validate as V
 
 
 class _Null:
@@ -18,9 +18,7 @@ def bar(total: int, desc: str, progress: bool | None = None):
 
     ``progress=None`` shows it on a terminal unless SLODPY_NO_PROGRESS is set.
     """
-    if progress is None:
-        progress = sys.stderr.isatty() and not os.environ.get("SLODPY_NO_PROGRESS")
-    if not progress:
+    if not V.show_progress(progress):
         yield _Null()
         return
     from tqdm import tqdm

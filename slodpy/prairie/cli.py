@@ -21,6 +21,8 @@ import sys
 
 import numpy as np
 
+from slodpy import _validate as V
+
 __all__ = ["main", "run", "write_prairie_group"]
 
 
@@ -126,8 +128,7 @@ def run(*, quality="high", wind="breeze", strength=1.0, steps=300, dt=1 / 60, si
     from slodpy.log import Recorder
     from slodpy.prairie import preview, scene
 
-    if progress is None:
-        progress = sys.stderr.isatty() and not os.environ.get("SLODPY_NO_PROGRESS")
+    progress = V.show_progress(progress)
     prairie, path = scene.build(quality, wind, size=size, duration=max(steps * dt, dt),
                                 seed=seed, strength=strength, workers=workers)
     meta = {"quality": prairie.quality.name, "wind": wind, "strength": strength,
