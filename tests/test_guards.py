@@ -1,5 +1,7 @@
 """Guard rails: writes between steps, refused input, transactional settings, threads."""
 
+import sys
+
 import numpy as np
 import pytest
 
@@ -396,3 +398,35 @@ def test_every_progress_bar_in_the_package_asks_show_progress():
         if "tqdm(" in text and "show_progress" not in text:
             offenders.append(str(path.relative_to(root)))
     assert offenders == []
+
+
+_NO_SCRATCH = """
+import resource, sys
+import sys
+
+import numpy as np
+from slodpy._core import _fields
+m, n = 4_000_000, 4  # 32 MB of scratch per thread
+pos, out = np.zeros((n, 2)), np.zeros((n, 2))
+wt, ct, ph = np.zeros((2, m)), np.zeros((2, m)), np.zeros(m)
+_fields.add_cos_modes(pos, wt[:, :8].copy(), ct[:, :8].copy(), ph[:8].copy(), out, 2)
+with open("/proc/self/statm") as f:  # the address space in use, plus 16 MB
+    lim = int(f.read().split()[0]) * resource.getpagesize() + 16 * 2**20
+resource.setrlimit(resource.RLIMIT_AS, (lim, lim))
+try:
+    _fields.add_cos_modes(pos, wt, ct, ph, out, 2)
+except MemoryError:
+    sys.exit(0)
+sys.exit(3)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="uses RLIMIT_AS and /proc")
+def test_turbulence_kernel_raises_memory_error_when_scratch_cannot_be_had():
+    # every thread's allocation fails: each must still reach the loop (no hang) and the
+    # call must raise MemoryError instead of silently skipping its bodies
+    import subprocess
+
+    r = subprocess.run([sys.executable, "-c", _NO_SCRATCH], timeout=120,
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
