@@ -142,13 +142,14 @@ def main(argv=None):
         raise SystemExit("--steps must be >= 3")
     from slodpy.log import provenance
 
+    meta = provenance()  # at the start: the commit and the load the runs began with
     rows = []
     for scene, n in CASES:
         if scene in args.scenes:
             rows.append(soak(scene, int(args.n or n), args.steps, args.budget,
                              args.full_steps, args.seed, None))
             print(table(rows[-1:]).splitlines()[-1], flush=True)
-    res = {"meta": {**provenance(), "argv": sys.argv[1:],
+    res = {"meta": {**meta, "load_end": provenance()["load"], "argv": sys.argv[1:],
                     "command": "OMP_NUM_THREADS=1 python benchmarks/soak.py "
                                + " ".join(sys.argv[1:])},
            "rows": rows, "table": table(rows)}
