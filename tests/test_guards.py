@@ -430,3 +430,30 @@ def test_turbulence_kernel_raises_memory_error_when_scratch_cannot_be_had():
     r = subprocess.run([sys.executable, "-c", _NO_SCRATCH], timeout=120,
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
+
+
+# -- the soak benchmark's own logic, on a short run --------------------------------
+
+def test_soak_script_reports_a_clean_short_run(tmp_path):
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "soak.py"
+    if not path.exists():
+        pytest.skip("benchmarks/soak.py is not in this tree (an installed-only test run)")
+    spec = importlib.util.spec_from_file_location("slodpy_soak", path)
+    soak = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(soak)
+    out = tmp_path / "soak.json"
+    assert soak.main(["--steps", "30", "--n", "600", "--full-steps", "4",
+                      "--out", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["meta"]["commit"] and "load" in res["meta"]
+    assert [r["scene"] for r in res["rows"]] == ["smoke", "fountain"]
+    for r in res["rows"]:
+        assert r["check"] == "clean" and r["steps"] == 30
+        assert r["emitted"] > 0 and r["killed"] > 0  # the steady state emits and kills
+        assert r["rss_mb"]["start"] > 0 and r["drift_last_over_first"] > 0
+        assert r["n_end"] > 0 and r["clusters_end"] > 0
+    assert res["table"].count("\n") == 3  # header, rule, two rows
