@@ -25,6 +25,12 @@ class Collider:
         Fraction of the inbound normal speed kept, reversed.
     friction : float >= 0
         Coulomb friction coefficient.
+
+    Notes
+    -----
+    The compiled colliders (plane, height field) use every thread available,
+    and inside a step of ``Simulation(workers=k)`` at most ``k``
+    (:func:`slodpy._validate.thread_cap`); their results do not depend on it.
     """
 
     def __init__(self, restitution=0.5, friction=0.0):

@@ -376,8 +376,9 @@ class Turbulence(Force):
     gain : float, default 0.5
         Amplitude ratio between octaves (> 0).
     workers : int, optional
-        Threads of the compiled kernel (all by default). The result does not
-        depend on it.
+        Threads of the compiled kernel (all by default; inside a step of
+        ``Simulation(workers=k)`` at most ``k``, see
+        :func:`slodpy._validate.thread_cap`). The result does not depend on it.
     extended_bodies : bool, default True
         Under SLOD a cluster of half breadth R (``body_size``) feels the field's
         mean over a ball of radius R, each mode weighted by
