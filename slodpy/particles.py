@@ -257,6 +257,12 @@ class ParticleSet:
     elsewhere (the cluster index) can follow in O(dead).
     """
 
+    # write tracking (see set_state); class defaults keep a set made without __init__
+    # (a copy, a restored checkpoint) safe: None means "every row may have changed"
+    _writes = 0
+    _written = None
+    _mass_written = False
+
     def __init__(self, pos, vel=None, mass=1.0, *, lifetime=np.inf, capacity=None):
         pos = V.as_points(pos, "pos", copy=True)
         n, d = pos.shape
