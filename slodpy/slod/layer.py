@@ -140,7 +140,9 @@ class SLODLayer:
         Transactional: everything that can fail (the type of ``settings``,
         every region's parameters, the region of every cluster) is worked out
         before anything is changed, so a ValueError or TypeError leaves the
-        layer exactly as it was.
+        settings, the limits and every cluster's region as they were. (Rows
+        written by ``ParticleSet.set_state`` are re-clustered first, as the
+        next step would have done: :meth:`sync_writes`.)
 
         Notes
         -----
