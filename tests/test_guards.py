@@ -457,3 +457,25 @@ def test_soak_script_reports_a_clean_short_run(tmp_path):
         assert r["rss_mb"]["start"] > 0 and r["drift_last_over_first"] > 0
         assert r["n_end"] > 0 and r["clusters_end"] > 0
     assert res["table"].count("\n") == 3  # header, rule, two rows
+
+
+def test_a_checkpoint_taken_with_writes_pending_continues_bit_for_bit(rng, tmp_path):
+    # set_state between steps, then save before the layer caught up: the restart must
+    # re-cluster the same rows the uninterrupted run does
+    p = _cloud(rng, n=800)
+    sim = slodpy.Simulation(p, [slodpy.Gravity()], [slodpy.Plane()], dt=0.02,
+                            slod=_coarse(), clock=slodpy.CostModelClock())
+    sim.run(4, progress=False)
+    rows = np.arange(0, p.n, 3)
+    p.set_state(pos=p.pos[rows] - [0.0, 0.0, 3.0], mass=2.5, rows=rows)
+    sim.save(tmp_path / "c.h5")
+    other = slodpy.load(tmp_path / "c.h5")
+    for k in range(3):
+        a, b = sim.step(), other.step()
+        assert a["n_collisions"] == b["n_collisions"]
+        assert k or a["n_collisions"] >= rows.size // 2  # the written hit the ground
+    for x, y in ((sim.particles.pos, other.particles.pos),
+                 (sim.particles.vel, other.particles.vel),
+                 (sim.clusters.labels, other.clusters.labels)):
+        np.testing.assert_array_equal(x, y)
+    assert np.all(other.particles.pos[:, 2] >= 0.0)
