@@ -32,6 +32,7 @@ def _apply(op, seed, idx, p, d):
     elif op == "maintain":
         idx.maintain(p.pos, p.vel, p.mass)
     elif op in ("rigid", "drift", "affine"):
+        pos, vel, _ = p._state()  # the scatters write the particles, as the layer's step does
         order = idx.order
         cp, cv, cm = np.empty((order.size, d)), np.empty((order.size, d)), np.empty(order.size)
         core.reduce_into(p.pos, p.vel, p.mass, order, cp, cv, cm, bool(rng.integers(0, 2)))
@@ -39,10 +40,10 @@ def _apply(op, seed, idx, p, d):
         cp += DT * cv + 0.5 * DT * DT * g
         cv += DT * g
         if op == "rigid":
-            core.scatter(order, cp, cv, p.pos, p.vel, 1)
+            core.scatter(order, cp, cv, pos, vel, 1)
         elif op == "drift":
             nj = np.zeros((1, d, d))
-            core.scatter_motion(order, cp, cv, p.pos, p.vel, 1, DT, 1.0, DT, 0.5 * DT * DT,
+            core.scatter_motion(order, cp, cv, pos, vel, 1, DT, 1.0, DT, 0.5 * DT * DT,
                                 nj, nj, False)
         else:
             jx = rng.normal(0.0, 1.0, (order.size, d, d))
@@ -50,7 +51,7 @@ def _apply(op, seed, idx, p, d):
             k = 0.4
             e = np.exp(-k * DT)
             f1 = (1 - e) / k
-            core.scatter_motion(order, cp, cv, p.pos, p.vel, 2, DT, e, f1, (DT - f1) / k,
+            core.scatter_motion(order, cp, cv, pos, vel, 2, DT, e, f1, (DT - f1) / k,
                                 jx, jv, True)
     elif op == "hits":
         if p.n:
