@@ -37,8 +37,6 @@ reference. Only the public API is used.
 from __future__ import annotations
 
 import math
-import os
-import sys
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -145,7 +143,7 @@ def _perturb(sim, perturbation, seed):
     rng = np.random.default_rng(seed)
     u = rng.normal(size=p.pos.shape)
     u /= np.linalg.norm(u, axis=1)[:, None]
-    p.pos[:] += perturbation * size * u
+    p.set_state(pos=p.pos + perturbation * size * u)
     return perturbation * size
 
 
@@ -165,7 +163,7 @@ def _make(scene, kind, floor, perturbation, floor_seed, workers, overrides):
     if kind == "frozen":
         p = sim.particles
         table = _VelocityTable(p.ids, p.vel)
-        p.vel[:] = 0.0
+        p.set_state(vel=np.zeros_like(p.vel))
         emitters = [_StillEmitter(e, table) for e in sim.emitters]
         out = Simulation(p, forces=(), colliders=(), emitters=emitters, integrator=integrator,
                          dt=sim.dt, workers=workers)
@@ -263,9 +261,7 @@ def run(scene, kind, steps, snapshot_steps=None, *, floor="auto", perturbation=1
     chosen = _snapshot_steps(snapshot_steps, steps)
     sim, label, table, meta = _make(scene, kind, floor, perturbation, floor_seed, workers,
                                     scene_overrides)
-    if progress is None:
-        progress = sys.stderr.isatty()
-    progress = bool(progress) and not os.environ.get("SLODPY_NO_PROGRESS")
+    progress = V.show_progress(progress)
     rec = None
     if path is not None:
         from slodpy.log import Recorder
@@ -285,9 +281,9 @@ def run(scene, kind, steps, snapshot_steps=None, *, floor="auto", perturbation=1
         if rec is not None:
             if table is not None:  # the log holds the launch velocities too
                 live = p.vel.copy()
-                p.vel[:] = vel
+                p.set_state(vel=vel)
                 rec.snapshot(sim)
-                p.vel[:] = live
+                p.set_state(vel=live)
             else:
                 rec.snapshot(sim)
 
@@ -491,9 +487,7 @@ def table(reference, runs, metrics=None, *, scene=None, options=None, progress=N
         raise ValueError(f"unknown metric {bad[0]!r}; choose from {', '.join(METRICS)}")
     opts = dict(options or {})
     opts["_galaxy_cache"] = {}  # the reference's potentials, once for every run
-    if progress is None:
-        progress = sys.stderr.isatty()
-    progress = bool(progress) and not os.environ.get("SLODPY_NO_PROGRESS")
+    progress = V.show_progress(progress)
     from tqdm.auto import tqdm
 
     rows = {}

@@ -376,8 +376,9 @@ class Turbulence(Force):
     gain : float, default 0.5
         Amplitude ratio between octaves (> 0).
     workers : int, optional
-        Threads of the compiled kernel (all by default). The result does not
-        depend on it.
+        Threads of the compiled kernel (all by default; inside a step of
+        ``Simulation(workers=k)`` at most ``k``, see
+        :func:`slodpy._validate.thread_cap`). The result does not depend on it.
     extended_bodies : bool, default True
         Under SLOD a cluster of half breadth R (``body_size``) feels the field's
         mean over a ball of radius R, each mode weighted by
@@ -410,7 +411,8 @@ class Turbulence(Force):
         if self.lacunarity <= 1.0:
             raise ValueError(f"lacunarity must be > 1, got {self.lacunarity!r}")
         self.gain = V.positive(gain, "gain")
-        self._nthreads = V.threads(workers)
+        V.threads(workers)  # refuse a bad count now; it is resolved per call
+        self._nthreads = workers
         if not isinstance(extended_bodies, bool | np.bool_):
             raise TypeError(f"extended_bodies must be a bool, got {type(extended_bodies)}")
         self.extended_bodies = bool(extended_bodies)
@@ -422,7 +424,7 @@ class Turbulence(Force):
     def _threads(self, pos):
         # ~100 flops and 24 cosines per body: a second thread pays from a few
         # thousand bodies on an idle machine, later on a busy one
-        return V.threads_for(len(pos), self._nthreads, 8192)
+        return V.threads_for(len(pos), V.threads(self._nthreads), 8192)
     def _modes(self, d: int):
         """(wavevec (m, d), coef (m, d), potential amplitude (m, c), phase (m,), omega (m,))."""
         if d not in (2, 3):

@@ -5,6 +5,13 @@ Turbulence is the costliest field force per body: it sums ``m`` plane-wave
 modes ``coef[q] * cos(wavevec[q] . x + phase[q])`` at every body. Each body
 is computed independently of the others, in a fixed order of the modes, so
 the result does not depend on the number of threads.
+
+Each thread of a parallel region allocates its own scratch for the modes.
+Every thread reaches the work-shared loop whether or not its allocation
+succeeded (a worksharing loop skipped by some threads of the team is
+undefined behaviour, in practice a deadlock at its barrier); a thread without
+scratch skips its bodies and counts them (a reduction), and MemoryError is raised after the
+region.
 """
 from cython.parallel cimport parallel, prange
 from libc.math cimport fabs, sin
@@ -48,6 +55,7 @@ def add_cos_modes(const double[:, ::1] pos, const double[:, ::1] wavevec_t,
     cdef Py_ssize_t i, q
     cdef double x, y, z, ax, ay, az
     cdef double *buf
+    cdef Py_ssize_t n_failed = 0
     cdef const double *kx = &wavevec_t[0, 0]
     cdef const double *ky = &wavevec_t[1, 0]
     cdef const double *kz = &wavevec_t[d - 1, 0]
@@ -59,8 +67,10 @@ def add_cos_modes(const double[:, ::1] pos, const double[:, ::1] wavevec_t,
         return
     with nogil, parallel(num_threads=nthreads):
         buf = <double *> malloc(m * sizeof(double))
-        if buf != NULL:
-            for i in prange(n, schedule='static'):
+        for i in prange(n, schedule='static'):  # reached by every thread
+            if buf == NULL:  # no scratch for this thread: flagged, raised below
+                n_failed += 1  # a reduction: summed over the threads after the loop
+            else:
                 x = pos[i, 0]
                 y = pos[i, 1]
                 z = pos[i, d - 1] if d == 3 else 0.0
@@ -84,7 +94,9 @@ def add_cos_modes(const double[:, ::1] pos, const double[:, ::1] wavevec_t,
                     for q in range(m):
                         az = az + cz[q] * buf[q]
                     out[i, 2] += az
-            free(buf)
+        free(buf)
+    if n_failed:
+        raise MemoryError("turbulence kernel: no memory for a thread's mode buffer")
 
 
 def sum_sin_modes(const double[:, ::1] pos, const double[:, ::1] wavevec,
@@ -124,12 +136,15 @@ def add_cos_modes_jacobian(const double[:, ::1] pos, const double[:, ::1] waveve
     cdef Py_ssize_t i, q, a, b
     cdef double arg, acc
     cdef double *buf
+    cdef Py_ssize_t n_failed = 0
     if n == 0 or m == 0:
         return
     with nogil, parallel(num_threads=nthreads):
         buf = <double *> malloc(m * sizeof(double))
-        if buf != NULL:
-            for i in prange(n, schedule='static'):
+        for i in prange(n, schedule='static'):  # reached by every thread
+            if buf == NULL:  # no scratch for this thread: flagged, raised below
+                n_failed += 1  # a reduction: summed over the threads after the loop
+            else:
                 for q in range(m):
                     arg = phase[q]
                     for b in range(d):
@@ -141,7 +156,9 @@ def add_cos_modes_jacobian(const double[:, ::1] pos, const double[:, ::1] waveve
                         for q in range(m):
                             acc = acc + coef_t[a, q] * wavevec_t[b, q] * buf[q]
                         out[i, a, b] -= acc
-            free(buf)
+        free(buf)
+    if n_failed:
+        raise MemoryError("turbulence kernel: no memory for a thread's mode buffer")
 
 
 cdef inline double _sin(double x) noexcept nogil:
