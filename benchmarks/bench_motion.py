@@ -7,7 +7,8 @@ Run::
 The state is the prefilled smoke scene, clustered once (K = 64, B = 0.5); each
 benchmark times one members' pass on it: ``rigid`` (``HybridIndex.scatter``, the
 paper's update), ``drift`` and ``affine`` (``HybridIndex.scatter_motion``, which
-also recomputes every cluster's box from its moved members), with the
+also recomputes every cluster's box from its moved members; on one thread and on
+two, the rows cut in blocks with boxes merged by min/max), with the
 ``np.copyto`` of pos and vel as the memory floor. The pass moves the particles
 by the same centres of mass each round, so rounds repeat the same work. Rounds
 of the four arms are interleaved by pytest-benchmark's group order; compare the
@@ -33,23 +34,26 @@ def clustered(request):
     order = layer.index.order
     m = order.size
     jx = np.random.default_rng(0).normal(scale=0.1, size=(m, 3, 3))
-    return {"n": n, "core": core, "order": order, "p": sim.particles,
+    pos, vel, _ = sim.particles._state()  # writable: the pass moves the particles in place
+    return {"n": n, "core": core, "order": order, "p": sim.particles, "pos": pos, "vel": vel,
             "com_pos": layer.index.com_pos, "com_vel": layer.index.com_vel, "jx": jx,
             "none": np.zeros((1, 3, 3))}
 
 
 def _rigid(c):
-    c["core"].scatter(c["order"], c["com_pos"], c["com_vel"], c["p"].pos, c["p"].vel, 1)
+    c["core"].scatter(c["order"], c["com_pos"], c["com_vel"], c["pos"], c["vel"], 1)
 
 
-def _drift(c):
-    c["core"].scatter_motion(c["order"], c["com_pos"], c["com_vel"], c["p"].pos, c["p"].vel,
-                             1, 1 / 30, 1.0, 1 / 30, 0.5 / 900, c["none"], c["none"], False)
+def _drift(c, nthreads=1):
+    c["core"].scatter_motion(c["order"], c["com_pos"], c["com_vel"], c["pos"], c["vel"],
+                             1, 1 / 30, 1.0, 1 / 30, 0.5 / 900, c["none"], c["none"], False,
+                             nthreads)
 
 
-def _affine(c):
-    c["core"].scatter_motion(c["order"], c["com_pos"], c["com_vel"], c["p"].pos, c["p"].vel,
-                             2, 1 / 30, 0.977, 0.0329, 5.5e-4, c["jx"], c["none"], False)
+def _affine(c, nthreads=1):
+    c["core"].scatter_motion(c["order"], c["com_pos"], c["com_vel"], c["pos"], c["vel"],
+                             2, 1 / 30, 0.977, 0.0329, 5.5e-4, c["jx"], c["none"], False,
+                             nthreads)
 
 
 def _floor(c):
@@ -58,9 +62,12 @@ def _floor(c):
     np.copyto(c.setdefault("buf_vel", np.empty_like(p.vel)), p.vel)
 
 
-@pytest.mark.parametrize("arm", ["floor", "rigid", "drift", "affine"])
+@pytest.mark.parametrize("arm", ["floor", "rigid", "drift", "affine", "drift 2 threads",
+                                 "affine 2 threads"])
 def test_members_pass(benchmark, clustered, arm):
     benchmark.group = f"members pass, smoke n={clustered['n']:.0e}"
-    fn = {"floor": _floor, "rigid": _rigid, "drift": _drift, "affine": _affine}[arm]
+    fn = {"floor": _floor, "rigid": _rigid, "drift": _drift, "affine": _affine,
+          "drift 2 threads": lambda c: _drift(c, 2),
+          "affine 2 threads": lambda c: _affine(c, 2)}[arm]
     benchmark.extra_info.update(n=clustered["n"], clusters=int(clustered["order"].size))
     benchmark.pedantic(fn, args=(clustered,), rounds=20, iterations=1, warmup_rounds=2)

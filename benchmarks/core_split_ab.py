@@ -187,14 +187,14 @@ def members_pass(n, arm):
 
     def run(c):
         t = time.perf_counter()
-        p = c["p"]
+        pos, vel, _ = c["p"]._state()  # writable: the pass moves the particles in place
         if arm == "rigid":
-            c["core"].scatter(c["order"], c["cp"], c["cv"], p.pos, p.vel, 1)
+            c["core"].scatter(c["order"], c["cp"], c["cv"], pos, vel, 1)
         elif arm == "drift":
-            c["core"].scatter_motion(c["order"], c["cp"], c["cv"], p.pos, p.vel, 1, 1 / 30,
+            c["core"].scatter_motion(c["order"], c["cp"], c["cv"], pos, vel, 1, 1 / 30,
                                      1.0, 1 / 30, 0.5 / 900, c["none"], c["none"], False)
         else:
-            c["core"].scatter_motion(c["order"], c["cp"], c["cv"], p.pos, p.vel, 2, 1 / 30,
+            c["core"].scatter_motion(c["order"], c["cp"], c["cv"], pos, vel, 2, 1 / 30,
                                      0.977, 0.0329, 5.5e-4, c["jx"], c["none"], False)
         return t
 

@@ -584,3 +584,57 @@ def test_turbulence_reuses_the_field_of_its_jacobian_only_at_the_same_centres(rn
         turb.accumulate(p, p, None, t, got, body_size=s)
         slodpy.Turbulence(2.0, 1.5, seed=2).accumulate(p, p, None, t, want, body_size=s)
         assert np.array_equal(got, want)
+
+
+@pytest.mark.parametrize("mode", [1, 2])
+@pytest.mark.parametrize("d", [2, 3])
+def test_members_pass_on_threads_is_bit_for_bit_the_serial_pass(rng, mode, d):
+    # the kernel itself, on 1, 2 and 3 blocks of rows: members moved by different
+    # threads, boxes grown per thread and merged by min/max
+    from slodpy.slod import ClusterIndex
+
+    n = 20_000
+    pos = rng.normal(size=(n, d)) * 3.0
+    vel = 1.0 + 0.05 * rng.normal(size=(n, d))  # compatible velocities: clusters form
+    mass = rng.uniform(0.5, 2.0, n)
+    base = ClusterIndex.build(SLODParams(64, 1.0, velocity_ratio=0.01, relative_angle=180.0),
+                              pos, vel, mass)
+    order = base.order
+    m = order.size
+    com_pos = base.com_pos + 0.01
+    com_vel = base.com_vel - 0.02
+    jx = rng.normal(size=(m, d, d)) * 0.1
+    jv = rng.normal(size=(m, d, d)) * 0.05
+    out = []
+    for nt in (1, 2, 3):
+        idx = ClusterIndex.from_state(base.get_state())
+        p, v = pos.copy(), vel.copy()
+        idx._core.scatter_motion(order, com_pos.copy(), com_vel.copy(), p, v, mode, 0.01,
+                                 0.99, 0.0099, 4.9e-5, jx, jv, mode == 2, nt)
+        lo, hi = idx.bounds
+        out.append((p, v, lo, hi))
+    assert (base.sizes > 1).sum() > 100
+    for p, v, lo, hi in out[1:]:
+        assert np.array_equal(p, out[0][0]) and np.array_equal(v, out[0][1])
+        assert np.array_equal(lo, out[0][2]) and np.array_equal(hi, out[0][3])
+    assert not np.array_equal(out[0][0], pos)  # the members did move
+
+
+@pytest.mark.parametrize("motion", ["drift", "affine"])
+def test_smoke_members_follow_on_two_threads_as_on_one(motion):
+    # above the layer's grain for the following passes (200 000 rows): two threads
+    # really run, and the steps are bit for bit the one-thread steps
+    from slodpy.slod.layer import _PARALLEL_MIN_FOLLOW
+
+    n = _PARALLEL_MIN_FOLLOW + 20_000
+    runs = []
+    for workers in (1, 2):
+        sim = slodpy.scenes.smoke(n=n, prefill=True, seed=3)
+        sim.engine.nthreads = workers
+        sim.slod = SLODParams(512, 1.0, velocity_ratio=0.3, relative_angle=60.0,
+                              rest_speed=0.1, motion=motion)
+        for _ in range(3):
+            sim.step()
+        runs.append(_sorted_state(sim))
+    for a, b in zip(runs[0], runs[1], strict=True):
+        assert np.array_equal(a, b)

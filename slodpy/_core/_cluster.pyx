@@ -207,13 +207,15 @@ cdef class HybridIndex:
     def scatter_motion(self, const i64[::1] order, const double[:, ::1] new_pos,
                        const double[:, ::1] new_vel, double[:, ::1] pos, double[:, ::1] vel,
                        int mode, double dt, double e, double f1, double f2,
-                       const double[:, :, ::1] jx, const double[:, :, ::1] jv, bint with_jv):
+                       const double[:, :, ::1] jx, const double[:, :, ::1] jv, bint with_jv,
+                       int nthreads=1):
         """Members follow their cluster keeping their internal motion (``mode`` 1: drift,
+        2: affine), on ``nthreads`` threads (the result does not depend on it).
 
         See ``scatter_following`` in ``_cluster_step.pxi``.
         """
         return scatter_following(self, order, new_pos, new_vel, pos, vel, mode, dt, e, f1, f2, jx,
-                                 jv, with_jv)
+                                 jv, with_jv, nthreads)
 
     def permute_rows(self, const i64[::1] order):
         """Follow a reordering of the particle rows: row ``r`` now holds old row

@@ -10,7 +10,8 @@ The kernels of one SLOD step, in the order the layer calls them:
   velocity (the paper); threaded over the rows, each row written once;
 - ``scatter_following``: members keep their own motion relative to the
   cluster (drift, or affine through the cluster's linearised forces), and
-  every box is grown from the moved members (serial: a box is a reduction);
+  every box is grown from the moved members (threaded over blocks of rows,
+  each thread growing boxes of its own, merged by min/max: exact);
 - both queue the clusters that left their home box or broke the limits
   (``queue_if_moved``), so maintenance never scans the clusters that stayed.
 
@@ -57,24 +58,27 @@ cdef void _shift_members(Py_ssize_t a, Py_ssize_t b, Py_ssize_t d, const i64[::1
             vel[i, j] += sc[s, 1 + d + j]
 
 
-cdef void _drift_members(Py_ssize_t n, Py_ssize_t d, double dt, const i64* lab,
-                         const unsigned char* sgl, double* T, Py_ssize_t w,
-                         double* pos, double* vel) noexcept nogil:
-    """Drift: member ``i`` of slot ``s`` moves by its cluster's change of CoM plus its own
-    velocity relative to the cluster, ``x += (dX - V_old dt) + v dt``, and its velocity
-    by the cluster's change, ``v += dV``. Row ``T[w s:]`` (128-byte aligned) holds
-    ``dX - V_old dt``, ``dV`` and the box ``lo, hi`` that grows to hold the member
-    (d each): one pair of cache lines per member."""
+cdef void _drift_members(Py_ssize_t a, Py_ssize_t b, Py_ssize_t d, double dt,
+                         const i64* lab, const unsigned char* sgl, const double* T, Py_ssize_t w,
+                         double* box, Py_ssize_t bw, double* pos, double* vel) noexcept nogil:
+    """Drift: member ``i`` (rows ``a <= i < b``) of slot ``s`` moves by its cluster's change
+    of CoM plus its own velocity relative to the cluster, ``x += (dX - V_old dt) + v dt``,
+    and its velocity by the cluster's change, ``v += dV``. Row ``T[w s:]`` (128-byte
+    aligned) holds ``dX - V_old dt`` and ``dV`` (d each); the box ``lo, hi`` at
+    ``box[bw s:]`` grows to hold the member (in the same row of ``T`` for the first
+    thread, so one pair of cache lines per member)."""
     cdef Py_ssize_t i, j
-    cdef double* t
+    cdef const double* t
+    cdef double* bx
     cdef double* p
     cdef double* v
     cdef double x, x0, x1, x2, v0, v1, v2
     if d == 3:
-        for i in range(n):
+        for i in range(a, b):
             if sgl[i]:
                 continue
             t = T + w * lab[i]
+            bx = box + bw * lab[i]
             p = pos + 3 * i
             v = vel + 3 * i
             v0 = v[0]
@@ -86,12 +90,12 @@ cdef void _drift_members(Py_ssize_t n, Py_ssize_t d, double dt, const i64* lab,
             v0 = v0 + t[3]
             v1 = v1 + t[4]
             v2 = v2 + t[5]
-            t[6] = min(t[6], x0)
-            t[7] = min(t[7], x1)
-            t[8] = min(t[8], x2)
-            t[9] = max(t[9], x0)
-            t[10] = max(t[10], x1)
-            t[11] = max(t[11], x2)
+            bx[0] = min(bx[0], x0)
+            bx[1] = min(bx[1], x1)
+            bx[2] = min(bx[2], x2)
+            bx[3] = max(bx[3], x0)
+            bx[4] = max(bx[4], x1)
+            bx[5] = max(bx[5], x2)
             p[0] = x0
             p[1] = x1
             p[2] = x2
@@ -99,44 +103,49 @@ cdef void _drift_members(Py_ssize_t n, Py_ssize_t d, double dt, const i64* lab,
             v[1] = v1
             v[2] = v2
         return
-    for i in range(n):
+    for i in range(a, b):
         if sgl[i]:
             continue
         t = T + w * lab[i]
+        bx = box + bw * lab[i]
         p = pos + d * i
         v = vel + d * i
         for j in range(d):
             x = p[j] + t[j] + v[j] * dt
             p[j] = x
             v[j] = v[j] + t[d + j]
-            t[2 * d + j] = min(t[2 * d + j], x)  # branch-free: which member is extreme is random
-            t[3 * d + j] = max(t[3 * d + j], x)
+            bx[j] = min(bx[j], x)  # branch-free: which member is extreme is random
+            bx[d + j] = max(bx[d + j], x)
 
 
-cdef void _affine_members(Py_ssize_t n, Py_ssize_t d, double e, double f1, double f2,
-                          bint with_jv, const i64* lab, const unsigned char* sgl, double* T,
-                          Py_ssize_t w, double* pos, double* vel) noexcept nogil:
-    """Affine: member ``i`` at offset ``r = x - X_old`` with relative velocity
-    ``u = v - V_old`` feels ``g = J_x r + J_v u`` beyond its cluster's acceleration, and
-    the isotropic drag ``-k u`` exactly: ``u' = e u + f1 g``, ``r' = r + f1 u + f2 g``
-    with ``e = exp(-k dt)``, ``f1 = (1 - e) / k``, ``f2 = (dt - f1) / k`` (``dt`` and
-    ``dt^2 / 2`` at k = 0); then ``x = X_new + r'``, ``v = V_new + u'``. Row ``T[w s:]``
-    (128-byte aligned) holds ``lo, hi`` (the box, grown to hold the member),
-    ``X_old, V_old, X_new, V_new`` (d each), ``J_x`` and, if ``with_jv``, ``J_v``
-    (d x d, row-major)."""
-    cdef Py_ssize_t i, j, b
-    cdef double* t
+cdef void _affine_members(Py_ssize_t a, Py_ssize_t b, Py_ssize_t d, double e, double f1,
+                          double f2, bint with_jv, const i64* lab, const unsigned char* sgl,
+                          const double* T, Py_ssize_t w, double* box, Py_ssize_t bw,
+                          double* pos, double* vel) noexcept nogil:
+    """Affine: member ``i`` (rows ``a <= i < b``) at offset ``r = x - X_old`` with relative
+    velocity ``u = v - V_old`` feels ``g = J_x r + J_v u`` beyond its cluster's
+    acceleration, and the isotropic drag ``-k u`` exactly: ``u' = e u + f1 g``,
+    ``r' = r + f1 u + f2 g`` with ``e = exp(-k dt)``, ``f1 = (1 - e) / k``,
+    ``f2 = (dt - f1) / k`` (``dt`` and ``dt^2 / 2`` at k = 0); then ``x = X_new + r'``,
+    ``v = V_new + u'``. Row ``T[w s:]`` (128-byte aligned) holds ``lo, hi`` (the first
+    thread's box), ``X_old, V_old, X_new, V_new`` (d each), ``J_x`` and, if
+    ``with_jv``, ``J_v`` (d x d, row-major); the box at ``box[bw s:]`` grows to hold
+    the member."""
+    cdef Py_ssize_t i, j, c
+    cdef const double* t
     cdef const double* jx
     cdef const double* jv
+    cdef double* bx
     cdef double* p
     cdef double* v
     cdef double r[3]
     cdef double u[3]
     cdef double g, x
-    for i in range(n):
+    for i in range(a, b):
         if sgl[i]:
             continue
         t = T + w * lab[i]
+        bx = box + bw * lab[i]
         jx = t + 6 * d
         jv = jx + d * d
         p = pos + d * i
@@ -146,16 +155,16 @@ cdef void _affine_members(Py_ssize_t n, Py_ssize_t d, double e, double f1, doubl
             u[j] = v[j] - t[3 * d + j]
         for j in range(d):
             g = 0.0
-            for b in range(d):
-                g = g + jx[d * j + b] * r[b]
+            for c in range(d):
+                g = g + jx[d * j + c] * r[c]
             if with_jv:
-                for b in range(d):
-                    g = g + jv[d * j + b] * u[b]
+                for c in range(d):
+                    g = g + jv[d * j + c] * u[c]
             x = t[4 * d + j] + (r[j] + f1 * u[j] + f2 * g)
             p[j] = x
             v[j] = t[5 * d + j] + (e * u[j] + f1 * g)
-            t[j] = min(t[j], x)
-            t[d + j] = max(t[d + j], x)
+            bx[j] = min(bx[j], x)
+            bx[d + j] = max(bx[d + j], x)
 
 
 cdef void reduce_members(HybridIndex self, const double[:, ::1] pos, const double[:, ::1] vel,
@@ -297,10 +306,71 @@ cdef object scatter_rigid(HybridIndex self, const i64[::1] order, const double[:
             vel[i, j] = vel[i, j] + sc[s, 1 + d + j]
 
 
+cdef inline void _members_pass(int mode, Py_ssize_t a, Py_ssize_t b, Py_ssize_t d, double dt,
+                               double e, double f1, double f2, bint with_jv, const i64* lab,
+                               const unsigned char* sgl, const double* T, Py_ssize_t w,
+                               double* box, Py_ssize_t bw, double* pos,
+                               double* vel) noexcept nogil:
+    if mode == 1:
+        _drift_members(a, b, d, dt, lab, sgl, T, w, box, bw, pos, vel)
+    else:
+        _affine_members(a, b, d, e, f1, f2, with_jv, lab, sgl, T, w, box, bw, pos, vel)
+
+
+cdef object _members_threaded(HybridIndex self, const i64[::1] order, int mode, Py_ssize_t d,
+                              double dt, double e, double f1, double f2, bint with_jv,
+                              double[:, ::1] T, Py_ssize_t w, Py_ssize_t lo_at,
+                              double[:, ::1] pos, double[:, ::1] vel, int nthreads):
+    """The members' pass on ``nthreads`` threads: block ``q`` of the rows,
+    ``[n q / nt, n (q + 1) / nt)``, is moved by one thread; block 0 grows the boxes in
+    ``T`` itself, the others boxes of their own (``(nthreads - 1, slots, 2 d)``, set
+    empty for the stepped slots), which are folded into ``T`` by min and max once all
+    are done. Every member is written by one thread with the same arithmetic as the
+    serial pass, and min/max are exact: the result is bit for bit the serial one."""
+    cdef Py_ssize_t n = self.n, m = order.shape[0], k, j, q, nt = nthreads
+    cdef Py_ssize_t bw = 2 * d
+    cdef i64 s
+    extra_arr = np.empty((nt - 1, max(self.s_used, 1), bw))
+    cdef double[:, :, ::1] extra = extra_arr
+    cdef const i64* lab = &self.member_slot[0]
+    cdef const unsigned char* sgl = &self.member_single[0]
+    cdef double* tp = &T[0, 0]
+    cdef double* pp = &pos[0, 0]
+    cdef double* vp = &vel[0, 0]
+    cdef double* xp = &extra[0, 0, 0]
+    cdef Py_ssize_t slots = extra.shape[1]
+    with nogil:
+        for k in range(m):
+            s = order[k]
+            if self.cluster_count[s] > 1:
+                for q in range(nt - 1):
+                    for j in range(d):
+                        extra[q, s, j] = INFINITY
+                        extra[q, s, d + j] = -INFINITY
+    # one block of rows per iteration: every block runs whatever number of threads
+    # OpenMP grants
+    for q in prange(nt, nogil=True, num_threads=nt, schedule='static', chunksize=1):
+        if q == 0:
+            _members_pass(mode, 0, n // nt, d, dt, e, f1, f2, with_jv, lab, sgl, tp, w,
+                          tp + lo_at, w, pp, vp)
+        else:
+            _members_pass(mode, n * q // nt, n * (q + 1) // nt, d, dt, e, f1, f2, with_jv,
+                          lab, sgl, tp, w, xp + (q - 1) * slots * bw, bw, pp, vp)
+    with nogil:
+        for k in range(m):
+            s = order[k]
+            if self.cluster_count[s] > 1:
+                for q in range(nt - 1):
+                    for j in range(d):
+                        T[s, lo_at + j] = min(T[s, lo_at + j], extra[q, s, j])
+                        T[s, lo_at + d + j] = max(T[s, lo_at + d + j], extra[q, s, d + j])
+
+
 cdef object scatter_following(HybridIndex self, const i64[::1] order, const double[:, ::1] new_pos,
                               const double[:, ::1] new_vel, double[:, ::1] pos, double[:, ::1] vel,
                               int mode, double dt, double e, double f1, double f2,
-                              const double[:, :, ::1] jx, const double[:, :, ::1] jv, bint with_jv):
+                              const double[:, :, ::1] jx, const double[:, :, ::1] jv, bint with_jv,
+                              int nthreads):
     """Members follow their cluster keeping their internal motion (``mode`` 1: drift,
     2: affine; see ``_drift_members`` and ``_affine_members``).
 
@@ -312,8 +382,9 @@ cdef object scatter_following(HybridIndex self, const i64[::1] order, const doub
     bit-exact. Every other cluster's box is recomputed from its moved members
     (they spread), and clusters whose CoM left their home box or whose box
     outgrew the limits are queued for :meth:`maintain`, which splits them.
-    Serial: a slot's box is a reduction over members anywhere in the particle
-    order.
+    With ``nthreads > 1`` the rows are cut into one contiguous block per thread,
+    each thread growing boxes of its own, merged after by min and max (exact, so
+    the result does not depend on the thread count); see ``_members_threaded``.
     """
     cdef Py_ssize_t k, j, d = self.d, n = self.n, m = order.shape[0], a
     cdef Py_ssize_t w = 16 if mode == 1 else (32 if not with_jv or d == 2 else 48)
@@ -346,12 +417,14 @@ cdef object scatter_following(HybridIndex self, const i64[::1] order, const doub
                 T[s, lo_at + d + j] = -INFINITY
                 self.cluster_pos[s, j] = new_pos[k, j]
                 self.cluster_vel[s, j] = new_vel[k, j]
-        if n > 0 and mode == 1:
-            _drift_members(n, d, dt, &self.member_slot[0], &self.member_single[0], &T[0, 0], w,
-                           &pos[0, 0], &vel[0, 0])
-        elif n > 0:
-            _affine_members(n, d, e, f1, f2, with_jv, &self.member_slot[0], &self.member_single[0],
-                            &T[0, 0], w, &pos[0, 0], &vel[0, 0])
+        if n > 0 and nthreads <= 1:
+            _members_pass(mode, 0, n, d, dt, e, f1, f2, with_jv, &self.member_slot[0],
+                          &self.member_single[0], &T[0, 0], w, &T[0, lo_at], w, &pos[0, 0],
+                          &vel[0, 0])
+    if n > 0 and nthreads > 1:
+        _members_threaded(self, order, mode, d, dt, e, f1, f2, with_jv, T, w, lo_at, pos, vel,
+                          nthreads)
+    with nogil:
         for k in range(m):
             s = order[k]
             if self.cluster_count[s] > 1:

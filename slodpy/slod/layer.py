@@ -16,6 +16,8 @@ from slodpy.slod.params import SLODParams
 __all__ = ["SLODLayer"]
 
 _PARALLEL_MIN = 500_000
+# the drift and affine members' passes do 2-4x the work per row of the rigid one
+_PARALLEL_MIN_FOLLOW = 200_000
 _NO_JAC = {2: np.zeros((1, 2, 2)), 3: np.zeros((1, 3, 3))}
 
 
@@ -359,11 +361,13 @@ class SLODLayer:
             nthreads = engine.nthreads if p.n >= _PARALLEL_MIN else 1
             core.scatter(order, com_pos, com_vel, pos, vel, nthreads)
         elif motion == "drift":
+            nthreads = engine.nthreads if p.n >= _PARALLEL_MIN_FOLLOW else 1
             core.scatter_motion(order, com_pos, com_vel, pos, vel, 1, dt, 1.0, dt,
-                                0.5 * dt * dt, _NO_JAC[p.d], _NO_JAC[p.d], False)
+                                0.5 * dt * dt, _NO_JAC[p.d], _NO_JAC[p.d], False, nthreads)
         else:
+            nthreads = engine.nthreads if p.n >= _PARALLEL_MIN_FOLLOW else 1
             core.scatter_motion(order, com_pos, com_vel, pos, vel, 2, dt, *coef, jx,
-                                _NO_JAC[p.d] if jv is None else jv, jv is not None)
+                                _NO_JAC[p.d] if jv is None else jv, jv is not None, nthreads)
         t3 = clock()
         n_coll = int(np.count_nonzero(hit_clusters))
         if engine.colliders:
