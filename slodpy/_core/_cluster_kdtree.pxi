@@ -9,9 +9,11 @@ doubly linked list. Split rule: a leaf holding more than ``leaf_size``
 clusters is split on the axis of largest spread of their centres, at the
 median centre (the next larger value if the median equals the smallest, so
 both sides get one); left holds ``x[axis] < split``. A leaf whose centres all
-coincide is left as it is. In a full-detail region (K = 1) leaves are never
-split: kd splits only serve merges, and small home boxes would make
-singletons leave them (and churn) every step.
+coincide is left as it is, and tried again only once it holds twice as many
+(a leaf's ``node_split`` holds its count at the failed try, 0 if none). In a
+full-detail region (K = 1) leaves are never split: kd splits only serve
+merges, and small home boxes would make singletons leave them (and churn)
+every step.
 
 Invariants:
 
@@ -81,6 +83,7 @@ cdef i64 node_new(HybridIndex self) except -1:
     self.node_right[x] = -1
     self.node_first_cluster[x] = -1
     self.node_count[x] = 0
+    self.node_split[x] = 0.0  # a leaf's: clusters it held when it last failed to split
     for j in range(self.d):
         self.node_lo[x, j] = -INFINITY
         self.node_hi[x, j] = INFINITY
@@ -228,7 +231,11 @@ cdef int leaf_split(HybridIndex self, i64 L) except -1:
             best = spread
             best_j = j
     if best_j < 0:
-        return 0  # all centres coincide: cannot be separated
+        # all centres coincide: cannot be separated. Remembered, so the next try
+        # waits until the leaf has doubled (a heap of coincident particles would
+        # otherwise cost a walk of the whole leaf at every insert: O(n^2))
+        self.node_split[L] = m
+        return 0
     for k in range(m):
         self.work_values[k] = self.cluster_pos[self.work_ids[k], best_j]
     qsort(&self.work_values[0], m, sizeof(double), cmp_double)

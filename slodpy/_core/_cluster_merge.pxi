@@ -162,6 +162,8 @@ cdef int insert_cluster(HybridIndex self, i64 c) except -1:
             if dv2 < bestdv:
                 bestdv = dv2
                 best = q
+                if dv2 == 0.0:
+                    break  # none can be closer, and ties keep the first: the same choice
         q = self.cluster_leaf_next[q]
     if best != -1:
         leaf_remove(self, best)
@@ -170,7 +172,8 @@ cdef int insert_cluster(HybridIndex self, i64 c) except -1:
     leaf_link(self, L, c)
     # kd splits only serve merges; in a full-detail region they would only make
     # the home boxes small, so that singletons leave them (and churn) every step
-    if self.node_count[L] > self.leaf_size and self.region_max_size[self.cluster_region[c]] > 1:
+    if self.node_count[L] > self.leaf_size and self.region_max_size[self.cluster_region[c]] > 1 \
+            and self.node_count[L] >= 2 * self.node_split[L]:
         leaf_split(self, L)
     return 0
 
