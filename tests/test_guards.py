@@ -422,13 +422,14 @@ sys.exit(3)
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="uses RLIMIT_AS and /proc")
-def test_turbulence_kernel_raises_memory_error_when_scratch_cannot_be_had():
+def test_turbulence_kernel_raises_memory_error_when_scratch_cannot_be_had(tmp_path):
     # every thread's allocation fails: each must still reach the loop (no hang) and the
-    # call must raise MemoryError instead of silently skipping its bodies
+    # call must raise MemoryError instead of silently skipping its bodies. Run from an
+    # empty folder: from the source tree, "-c" would import the uncompiled package
     import subprocess
 
     r = subprocess.run([sys.executable, "-c", _NO_SCRATCH], timeout=120,
-                       capture_output=True, text=True)
+                       capture_output=True, text=True, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
 
 
