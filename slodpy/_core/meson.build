@@ -1,7 +1,8 @@
 py.install_sources(['__init__.py'], subdir: 'slodpy/_core')
 
-# _cluster.pyx includes the _cluster_*.pxi rooms and its _cluster.pxd: Cython's depfile
-# tells ninja, so an edit to any of them rebuilds _cluster (no list to keep here)
+# _cluster.pyx includes the _cluster_*.pxi rooms and its _cluster.pxd, _nbody.pyx its
+# _nbody_*.pxi rooms: Cython's depfile tells ninja, so an edit to any of them rebuilds
+# the module (no list to keep here)
 foreach ext : ['_info', '_kernels', '_fields', '_cluster', '_nbody', '_rides',
                '_bumper', '_grass']
   py.extension_module(

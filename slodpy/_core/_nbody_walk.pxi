@@ -1,0 +1,383 @@
+"""Room of ``_nbody.pyx``: the tree walk (included, textually).
+
+Holds the per-thread work buffers (``Work``, grown on demand), the group walk
+(``_walk_group``: a group of targets opens or accepts each node by the
+opening radius; accepted nodes as monopoles, with the quadrupole and the
+tidal tensor when asked; near bodies summed directly), ``opening_radius``
+(the robust criterion: the node's ``bmax`` and centre offset, Salmon &
+Warren's b_max) and ``tree_eval`` (targets in groups over threads).
+
+Invariants: each target is evaluated by one thread with its sources in a fixed
+order (bit for bit on any thread count); a group whose work buffers cannot grow
+is reported (MemoryError after the loop), never skipped silently.
+"""
+
+
+# --------------------------------------------------------------------------
+# Tree walk
+# --------------------------------------------------------------------------
+
+ctypedef struct Work:
+    # particle interaction list (near leaves), structure of arrays
+    double *px
+    double *py
+    double *pz
+    double *pm
+    double *pe
+    int64_t *pidx
+    int64_t pn, pcap
+    # cell interaction list: centre of mass, mass, softening, quadrupole (6 rows)
+    double *cx
+    double *cy
+    double *cz
+    double *cm
+    double *ce
+    double *cq
+    int64_t cn, ccap
+    int err
+
+
+cdef int _grow_p(Work *w, int64_t need) noexcept nogil:
+    cdef int64_t cap = w.pcap
+    if need <= cap:
+        return 0
+    while cap < need:
+        cap = 2 * cap + 256
+    w.px = <double*>realloc(w.px, cap * sizeof(double))
+    w.py = <double*>realloc(w.py, cap * sizeof(double))
+    w.pz = <double*>realloc(w.pz, cap * sizeof(double))
+    w.pm = <double*>realloc(w.pm, cap * sizeof(double))
+    w.pe = <double*>realloc(w.pe, cap * sizeof(double))
+    w.pidx = <int64_t*>realloc(w.pidx, cap * sizeof(int64_t))
+    if not (w.px and w.py and w.pz and w.pm and w.pe and w.pidx):
+        w.err = 1
+        return -1
+    w.pcap = cap
+    return 0
+
+
+cdef int _grow_c(Work *w, int64_t need) noexcept nogil:
+    cdef int64_t cap = w.ccap, j, old = w.ccap
+    cdef double *nq
+    if need <= cap:
+        return 0
+    while cap < need:
+        cap = 2 * cap + 256
+    w.cx = <double*>realloc(w.cx, cap * sizeof(double))
+    w.cy = <double*>realloc(w.cy, cap * sizeof(double))
+    w.cz = <double*>realloc(w.cz, cap * sizeof(double))
+    w.cm = <double*>realloc(w.cm, cap * sizeof(double))
+    w.ce = <double*>realloc(w.ce, cap * sizeof(double))
+    nq = <double*>malloc(6 * cap * sizeof(double))
+    if not (w.cx and w.cy and w.cz and w.cm and w.ce and nq):
+        w.err = 1
+        return -1
+    if w.cq != NULL:
+        for j in range(6):
+            memcpy_d(nq + j * cap, w.cq + j * old, w.cn)
+        free(w.cq)
+    w.cq = nq
+    w.ccap = cap
+    return 0
+
+
+cdef inline void memcpy_d(double *dst, const double *src, int64_t n) noexcept nogil:
+    cdef int64_t i
+    for i in range(n):
+        dst[i] = src[i]
+
+
+cdef void _free_work(Work *w) noexcept nogil:
+    free(w.px)
+    free(w.py)
+    free(w.pz)
+    free(w.pm)
+    free(w.pe)
+    free(w.pidx)
+    free(w.cx)
+    free(w.cy)
+    free(w.cz)
+    free(w.cm)
+    free(w.ce)
+    free(w.cq)
+
+
+cdef inline double _gap(double v, double lo, double hi) noexcept nogil:
+    # distance from v to the interval [lo, hi] (0 inside)
+    if v < lo:
+        return lo - v
+    if v > hi:
+        return v - hi
+    return 0.0
+
+
+cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
+                      const double *tx, const double *ty, const double *tz,
+                      const double *te2, const int64_t *tself,
+                      int64_t nn, const int64_t *nstart, const int64_t *nend,
+                      const int64_t *nnext, const unsigned char *nleaf,
+                      const double *wn, const double *nquad,
+                      const double *sx, const double *sy, const double *sz,
+                      const double *sm, const double *se2,
+                      bint check_overlap, bint quad, bint want_pot, double G,
+                      double *out, double *tid) noexcept nogil:
+    """Targets [g0, g1) share one walk: build their interaction lists, then sum.
+
+    ``wn`` holds one record of WN doubles per node: centre of mass (3), the
+    squared opening radius (:func:`opening_radius`), box lo (3), box hi
+    (3), mass, largest squared softening. ``tid`` (NULL unless asked, and
+    only with accelerations) receives six tidal components per target from
+    the same interaction lists.
+    """
+    cdef double glo0, glo1, glo2, ghi0, ghi1, ghi2, gx, gy, gz, r2
+    cdef const double *nd
+    cdef bint accept
+    cdef int64_t t, k, i, a, b, cnt, c
+    cdef double lanes[3 * LANES]
+    cdef double tlanes[6 * LANES]
+    cdef double *cq
+    cdef int j
+    glo0 = tx[g0]
+    ghi0 = tx[g0]
+    glo1 = ty[g0]
+    ghi1 = ty[g0]
+    glo2 = tz[g0]
+    ghi2 = tz[g0]
+    for t in range(g0 + 1, g1):
+        glo0 = min(glo0, tx[t])
+        ghi0 = max(ghi0, tx[t])
+        glo1 = min(glo1, ty[t])
+        ghi1 = max(ghi1, ty[t])
+        glo2 = min(glo2, tz[t])
+        ghi2 = max(ghi2, tz[t])
+    w.pn = 0
+    w.cn = 0
+    k = 0
+    while k < nn:
+        # accepted when the distance from the node's centre of mass to the
+        # group's box exceeds the node's opening radius (opening_radius);
+        # above theta = 1 a node whose box meets the group's box (one that
+        # may contain a target) is always opened. For theta <= 1 acceptance
+        # already implies r > b_max: no body of the node is in the group's box.
+        nd = wn + WN * k
+        gx = _gap(nd[0], glo0, ghi0)
+        gy = _gap(nd[1], glo1, ghi1)
+        gz = _gap(nd[2], glo2, ghi2)
+        r2 = gx * gx + gy * gy + gz * gz
+        accept = r2 > nd[3]
+        if accept and check_overlap:
+            accept = not (nd[4] <= ghi0 and nd[7] >= glo0 and nd[5] <= ghi1
+                          and nd[8] >= glo1 and nd[6] <= ghi2 and nd[9] >= glo2)
+        if accept:
+            if _grow_c(w, w.cn + 1):
+                return
+            c = w.cn
+            w.cx[c] = nd[0]
+            w.cy[c] = nd[1]
+            w.cz[c] = nd[2]
+            w.cm[c] = nd[10]
+            w.ce[c] = nd[11]
+            if quad:
+                for j in range(6):
+                    w.cq[j * w.ccap + c] = nquad[j * nn + k]
+            w.cn = c + 1
+            k = nnext[k]
+        elif nleaf[k]:
+            a = nstart[k]
+            b = nend[k]
+            cnt = b - a
+            if _grow_p(w, w.pn + cnt):
+                return
+            for i in range(cnt):
+                w.px[w.pn + i] = sx[a + i]
+                w.py[w.pn + i] = sy[a + i]
+                w.pz[w.pn + i] = sz[a + i]
+                w.pm[w.pn + i] = sm[a + i]
+                w.pe[w.pn + i] = se2[a + i]
+                w.pidx[w.pn + i] = a + i
+            w.pn += cnt
+            k = nnext[k]
+        else:
+            k = k + 1
+    cq = w.cq
+    for t in range(g0, g1):
+        for j in range(3 * LANES):
+            lanes[j] = 0.0
+        if want_pot:
+            # cells never contain a target, so no self term to skip there
+            slod_pp_pot(w.px, w.py, w.pz, w.pm, w.pe, w.pidx, tself[t], w.pn,
+                        tx[t], ty[t], tz[t], te2[t], lanes)
+            _cell_pot_mono(w, tx[t], ty[t], tz[t], te2[t], lanes)
+            if quad:
+                slod_cq_pot(w.cx, w.cy, w.cz, w.ce, cq, w.cn, w.ccap,
+                            tx[t], ty[t], tz[t], te2[t], lanes)
+            out[t] = G * slod_lanesum(lanes)
+        else:
+            slod_pp_acc(w.px, w.py, w.pz, w.pm, w.pe, w.pn,
+                        tx[t], ty[t], tz[t], te2[t], lanes)
+            if quad:
+                slod_cq_acc(w.cx, w.cy, w.cz, w.cm, w.ce, cq, w.cn, w.ccap,
+                            tx[t], ty[t], tz[t], te2[t], lanes)
+            else:
+                slod_pp_acc(w.cx, w.cy, w.cz, w.cm, w.ce, w.cn,
+                            tx[t], ty[t], tz[t], te2[t], lanes)
+            out[3 * t] = G * slod_lanesum(lanes)
+            out[3 * t + 1] = G * slod_lanesum(lanes + LANES)
+            out[3 * t + 2] = G * slod_lanesum(lanes + 2 * LANES)
+            if tid != NULL:
+                for j in range(6 * LANES):
+                    tlanes[j] = 0.0
+                slod_pp_tid(w.px, w.py, w.pz, w.pm, w.pe, w.pidx, tself[t], w.pn,
+                            tx[t], ty[t], tz[t], te2[t], tlanes)
+                if quad:
+                    slod_cq_tid(w.cx, w.cy, w.cz, w.cm, w.ce, cq, w.cn, w.ccap,
+                                tx[t], ty[t], tz[t], te2[t], tlanes)
+                else:
+                    slod_pp_tid(w.cx, w.cy, w.cz, w.cm, w.ce, NULL, -1, w.cn,
+                                tx[t], ty[t], tz[t], te2[t], tlanes)
+                for j in range(6):
+                    tid[6 * t + j] = G * slod_lanesum(tlanes + j * LANES)
+
+
+cdef void _cell_pot_mono(Work *w, double xi, double yi, double zi, double e2i,
+                         double *lanes) noexcept nogil:
+    """Monopole potential of the cell list (cells never hold the target)."""
+    cdef int64_t c, j
+    cdef double dx, dy, dz, r2
+    for c in range(w.cn):
+        j = c & (LANES - 1)
+        dx = w.cx[c] - xi
+        dy = w.cy[c] - yi
+        dz = w.cz[c] - zi
+        r2 = dx * dx + dy * dy + dz * dz + max(w.ce[c], e2i)
+        if r2 > 0.0:
+            lanes[j] -= w.cm[c] / sqrt(r2)
+
+
+def opening_radius(Tree tree, double theta, bint quad, bint robust=True):
+    """Distance from a node's centre of mass beyond which it is used as a multipole.
+
+    Three bounds, the largest wins (all per node, vectorised over the nodes):
+
+    * ``size / theta + delta`` (Barnes 1994): the tight box's size, plus the
+      offset of the centre of mass from the box centre;
+    * ``b_max / theta`` (Salmon & Warren 1994): ``b_max`` bounds the distance
+      from the centre of mass to any of the node's bodies, so a node whose
+      mass sits in one corner (a dense clump) is never accepted closer than
+      its farthest body allows;
+    * monopole only: ``3 sqrt(|Q|_F / M) / theta + delta``. The leading error
+      of a monopole is the node's quadrupole field, at most ``3.5 |Q| / r^4``
+      against its monopole ``M / r^2``, so this keeps that ratio below
+      ``0.39 theta^2`` for every node. A cube of even density has ``Q ~ 0``
+      and is unaffected; a flat or elongated node (a thin disk, a filament,
+      two clumps) is opened until its quadrupole no longer matters.
+
+    Acceptance at distance ``r`` (from the targets' box) needs ``r > rcrit``;
+    for theta <= 1 that implies ``r > b_max``, so an accepted node never
+    contains a target. ``robust=False`` gives the first bound alone (the
+    criterion before issue 14, kept for benchmarks).
+    """
+    if not robust:
+        return tree.size / theta + tree.delta
+    rcrit = np.maximum(tree.size / theta + tree.delta, tree.bmax / theta)
+    if not quad:
+        Q = tree.quad
+        qnorm = np.sqrt(Q[0] ** 2 + Q[1] ** 2 + Q[2] ** 2
+                        + 2.0 * (Q[3] ** 2 + Q[4] ** 2 + Q[5] ** 2))
+        lq = 3.0 * np.sqrt(qnorm / np.maximum(tree.mass, np.finfo(float).tiny))
+        rcrit = np.maximum(rcrit, lq / theta + tree.delta)
+    return rcrit
+
+
+def tree_eval(Tree tree, const double[::1] tx, const double[::1] ty, const double[::1] tz,
+              const double[::1] te2, const int64_t[::1] tself, double theta,
+              bint quad, bint want_pot, int64_t group_size, double G, int nthreads,
+              bint want_tidal=False, bint robust=True):
+    """Barnes-Hut field of ``tree`` at the targets, in the targets' order.
+
+    The targets should be in Morton order (consecutive runs of
+    ``group_size`` share one walk, so they should be close together).
+    ``tself[t]`` is target ``t``'s index in the tree's sorted bodies, or -1.
+    Returns (m, 3) accelerations or (m,) potentials, times ``G``; with
+    ``want_tidal`` (accelerations only) a pair ``(acc, tidal)``, tidal of
+    shape (m, 6): xx, yy, zz, xy, xz, yz, from the same interaction lists.
+    """
+    cdef int64_t m = tx.shape[0], ngroups, gi, g0, g1
+    want_tidal = want_tidal and not want_pot
+    out_arr = _alloc_out(m, want_pot)
+    tid_arr = np.zeros((m, 6)) if want_tidal else None
+    if m == 0 or tree.n_nodes == 0:
+        return (out_arr, tid_arr) if want_tidal else out_arr
+    cdef double[::1] out = out_arr.reshape(-1)
+    cdef double[::1] tidv
+    cdef double *tid = NULL
+    if want_tidal:
+        tidv = tid_arr.reshape(-1)
+        tid = &tidv[0]
+    cdef const int64_t[::1] nstart = tree.start, nend = tree.end, nnext = tree.next
+    cdef const unsigned char[::1] nleaf = tree.leaf
+    cdef const double[:, ::1] nquad = tree.quad
+    rcrit = opening_radius(tree, theta, quad, robust)
+    wn_arr = np.column_stack([tree.com, rcrit * rcrit, tree.lo, tree.hi, tree.mass,
+                              tree.e2max])
+    cdef const double[:, ::1] wn = wn_arr
+    cdef bint check_overlap = theta > 1.0
+    cdef const double[::1] sx = tree.x, sy = tree.y, sz = tree.z, sm = tree.m, se2 = tree.e2
+    cdef int64_t nn = tree.n_nodes
+    cdef Work *w
+    cdef int err = 0
+    cdef int64_t npp = 0, ncell = 0
+    ngroups = (m + group_size - 1) // group_size
+    with nogil:
+        slod_get_simd()
+        with parallel(num_threads=nthreads):
+            w = <Work*>malloc(sizeof(Work))
+            if w != NULL:
+                memset_work(w)
+            for gi in prange(ngroups, schedule='dynamic', chunksize=4):
+                if w == NULL or w.err:
+                    err |= 1
+                else:
+                    g0 = gi * group_size
+                    g1 = min(g0 + group_size, m)
+                    _walk_group(w, g0, g1, &tx[0], &ty[0], &tz[0], &te2[0], &tself[0],
+                                nn, &nstart[0], &nend[0], &nnext[0], &nleaf[0],
+                                &wn[0, 0], &nquad[0, 0],
+                                &sx[0], &sy[0], &sz[0], &sm[0], &se2[0],
+                                check_overlap, quad, want_pot, G, &out[0], tid)
+                    if w.err:
+                        err |= 1
+                    npp += w.pn * (g1 - g0)
+                    ncell += w.cn * (g1 - g0)
+            if w != NULL:
+                _free_work(w)
+                free(w)
+    if err:
+        raise MemoryError("out of memory building Barnes-Hut interaction lists")
+    global last_interactions
+    last_interactions = (npp, ncell)
+    return (out_arr, tid_arr) if want_tidal else out_arr
+
+
+#: (body-body, body-cell) interactions of the last :func:`tree_eval` call, summed over targets
+last_interactions = (0, 0)
+
+
+cdef void memset_work(Work *w) noexcept nogil:
+    w.px = NULL
+    w.py = NULL
+    w.pz = NULL
+    w.pm = NULL
+    w.pe = NULL
+    w.pidx = NULL
+    w.pn = 0
+    w.pcap = 0
+    w.cx = NULL
+    w.cy = NULL
+    w.cz = NULL
+    w.cm = NULL
+    w.ce = NULL
+    w.cq = NULL
+    w.cn = 0
+    w.ccap = 0
+    w.err = 0
