@@ -96,6 +96,10 @@ __all__ = [
     "total_energy",
     "METHODS",
     "AUTO_DIRECT_MAX",
+    "SIMD_LEVELS",
+    "simd_level",
+    "simd_levels",
+    "use_simd",
 ]
 
 #: Names accepted by the ``method`` argument.
@@ -111,6 +115,58 @@ _GROUP_SIZE = 32    # targets sharing one tree walk
 #: the opening criterion of :func:`slodpy._core._nbody.opening_radius`; False
 #: restores the plain ``size / theta + delta`` test (for benchmarks only)
 _ROBUST_OPENING = True
+
+
+#: Kernel levels, lowest first: portable C, AVX2, AVX-512 (x86-64 only).
+SIMD_LEVELS = _nbody.SIMD_LEVELS
+
+
+# ---------------------------------------------------------------------------
+# pair kernels: the level in use
+# ---------------------------------------------------------------------------
+
+def simd_level() -> str:
+    """Name of the pair kernels in use: ``"avx512"``, ``"avx2"`` or ``"portable"``.
+
+    By default the best level the CPU has (checked at run time). The AVX2
+    kernels give the portable kernels' results bit for bit, the AVX-512 ones
+    agree with them to about 1e-15 relative; all are float64 and give
+    results that do not depend on the thread count.
+    """
+    return SIMD_LEVELS[_nbody.simd_level()]
+
+
+def simd_levels() -> tuple:
+    """The kernel levels this CPU can run, lowest first (``"portable"`` always)."""
+    return SIMD_LEVELS[:_nbody.simd_best() + 1]
+
+
+def use_simd(level=True) -> str:
+    """Select the pair kernels of every n-body call in this process.
+
+    Parameters
+    ----------
+    level : bool or {"portable", "avx2", "avx512"}, default True
+        ``True`` picks the best level the CPU has (the default at import),
+        ``False`` the portable C kernels, a name that level; a level the
+        CPU cannot run is refused (see :func:`simd_levels`).
+
+    Returns
+    -------
+    str
+        The level now in use (:func:`simd_level`).
+    """
+    if isinstance(level, (bool, np.bool_)):
+        code = _nbody.simd_best() if level else 0
+    elif isinstance(level, str) and level in SIMD_LEVELS:
+        code = SIMD_LEVELS.index(level)
+        if code > _nbody.simd_best():
+            raise ValueError(f"level={level!r}: this CPU runs only {', '.join(simd_levels())}")
+    else:
+        raise ValueError(f"level must be True, False or one of {', '.join(SIMD_LEVELS)}, "
+                         f"got {level!r}")
+    _nbody.set_simd_level(code)
+    return simd_level()
 
 
 # ---------------------------------------------------------------------------

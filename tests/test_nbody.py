@@ -14,12 +14,16 @@ from slodpy import ParticleSet, Simulation
 from slodpy._core import _nbody
 from slodpy.nbody import (
     AUTO_DIRECT_MAX,
+    SIMD_LEVELS,
     NBodyGravity,
     accelerations,
     plummer_potential,
     plummer_sphere,
     potential,
+    simd_level,
+    simd_levels,
     total_energy,
+    use_simd,
 )
 
 THETAS = (0.3, 0.5, 0.7, 1.0)
@@ -59,39 +63,73 @@ def uniform_cube(n, seed, d=3):
     return rng.uniform(-1.0, 1.0, (n, d)), np.full(n, 1.0 / n)
 
 
-def _has_avx512():
-    """Whether the AVX-512 kernels can run here (the kernel choice is left as it was)."""
-    before = _nbody.simd_kernels()
-    try:
-        return _nbody.use_simd(True)
-    finally:
-        _nbody.use_simd(before)
+def _level(level):
+    """A kernel level as a test parameter, skipped (with the reason) where the CPU lacks it."""
+    return pytest.param(level, marks=pytest.mark.skipif(
+        level not in simd_levels(),
+        reason=f"no {level} on this CPU: its kernels cannot run, so the portable ones "
+               "would only be compared with themselves"))
 
 
-HAS_AVX512 = _has_avx512()
-#: SIMD-against-portable tests: without AVX-512 both arms would run the portable kernel
-needs_avx512 = pytest.mark.skipif(
-    not HAS_AVX512, reason="no AVX-512 on this CPU: the SIMD kernels cannot run, so the "
-                           "portable ones would only be compared with themselves")
+#: every kernel level; the vector ones, each compared with the portable kernels
+ALL_LEVELS = [_level(level) for level in SIMD_LEVELS]
+VECTOR_LEVELS = [_level(level) for level in SIMD_LEVELS[1:]]
 
 
 @pytest.fixture
-def portable_and_simd(request):
-    """Run a test with the AVX-512 kernels (where the CPU has them) and the portable ones."""
-    before = _nbody.simd_kernels()
+def kernel_level():
+    """Leave the kernel level as it was after a test that changes it."""
+    before = simd_level()
     yield
-    _nbody.use_simd(before)
+    use_simd(before)
+
+
+def same_or_close(a, b, level, tol=1e-12):
+    """AVX2 gives the portable kernels' results bit for bit, AVX-512 to ~1e-15."""
+    if level == "avx2":
+        np.testing.assert_array_equal(a, b)
+    else:
+        scale = np.abs(b).max(axis=tuple(range(1, b.ndim)), keepdims=True) if b.ndim > 1 \
+            else np.abs(b)
+        assert np.all(np.abs(a - b) <= tol * scale)
+
+
+def by_level(level, fn, *args, **kwargs):
+    """``fn(*args, **kwargs)`` with the kernels of ``level`` and with the portable ones."""
+    use_simd(level)
+    assert simd_level() == level
+    got = fn(*args, **kwargs)
+    use_simd("portable")
+    return got, fn(*args, **kwargs)
+
+
+def test_simd_level_selection(kernel_level):
+    assert simd_levels()[0] == "portable" and set(simd_levels()) <= set(SIMD_LEVELS)
+    assert use_simd(True) == simd_levels()[-1] == simd_level()   # the best by default
+    assert use_simd(False) == "portable" and not _nbody.simd_kernels()
+    for level in simd_levels():
+        assert use_simd(level) == level == simd_level()
+        assert _nbody.simd_kernels() == (level != "portable")
+    for bad in ("sse", "AVX2", 1, None, 2.0):
+        with pytest.raises(ValueError, match="level"):
+            use_simd(bad)
+    missing = [lv for lv in SIMD_LEVELS if lv not in simd_levels()]
+    for level in missing:
+        before = simd_level()
+        with pytest.raises(ValueError, match=f"level='{level}'"):
+            use_simd(level)
+        assert simd_level() == before   # a refused level changes nothing
 
 
 # ---------------------------------------------------------------------------
 # direct summation
 # ---------------------------------------------------------------------------
 
-@pytest.mark.parametrize("simd", [pytest.param(True, marks=needs_avx512), False])
+@pytest.mark.parametrize("level", ALL_LEVELS)
 @pytest.mark.parametrize("d", [2, 3])
 @pytest.mark.parametrize("soft", ["none", "scalar", "per-body"])
-def test_direct_matches_scipy_reference(simd, d, soft, portable_and_simd):
-    _nbody.use_simd(simd)
+def test_direct_matches_scipy_reference(level, d, soft, kernel_level):
+    use_simd(level)
     rng = np.random.default_rng(7 + d)
     n = 600
     pos = rng.normal(size=(n, d))
@@ -105,16 +143,101 @@ def test_direct_matches_scipy_reference(simd, d, soft, portable_and_simd):
     assert np.max(np.abs(phi - phi_ref) / np.abs(phi_ref)) < 1e-12
 
 
-@needs_avx512
-def test_simd_and_portable_kernels_agree(portable_and_simd):
-    pos, _, mass = plummer_sphere(3000, seed=1)
-    out = {}
-    for simd in (True, False):
-        _nbody.use_simd(simd)
-        out[simd] = (accelerations(pos, mass, method="barnes-hut", quadrupole=True),
-                     potential(pos, mass, method="barnes-hut", quadrupole=True))
-    assert rel_err(out[True][0], out[False][0]).max() < 1e-12
-    assert np.max(np.abs(out[True][1] / out[False][1] - 1)) < 1e-12
+@pytest.mark.parametrize("level", VECTOR_LEVELS)
+@pytest.mark.parametrize("quad", [False, True])
+def test_simd_and_portable_kernels_agree(level, quad, kernel_level):
+    # n = 3001: lists and blocks whose length is not a multiple of 8 (tails)
+    pos, _, mass = plummer_sphere(3001, seed=1)
+    mass = mass * np.random.default_rng(2).uniform(0.5, 1.5, len(mass))
+    eps = np.random.default_rng(3).uniform(0.0, 0.02, len(mass))
+    for method in ("direct", "barnes-hut"):
+        kw = dict(method=method, quadrupole=quad, softening=eps)
+        acc, acc0 = by_level(level, accelerations, pos, mass, **kw)
+        phi, phi0 = by_level(level, potential, pos, mass, **kw)
+        same_or_close(acc, acc0, level)
+        same_or_close(phi, phi0, level)
+        assert np.abs(acc0).min() > 0 and np.all(phi0 < 0)
+
+
+@pytest.mark.parametrize("level", VECTOR_LEVELS)
+@pytest.mark.parametrize("method", ["direct", "barnes-hut"])
+def test_simd_kernels_on_tails_coincident_bodies_and_the_skip_index(level, method,
+                                                                     kernel_level):
+    rng = np.random.default_rng(11)
+    for n in (1, 2, 3, 5, 7, 8, 9, 15, 17, 31, 33, 100):
+        pos = rng.normal(size=(n, 3))
+        mass = rng.uniform(0.5, 2.0, n)
+        for eps in (0.0, 0.1):
+            kw = dict(method=method, softening=eps, theta=0.5, quadrupole=True)
+            a, a0 = by_level(level, accelerations, pos, mass, **kw)
+            f, f0 = by_level(level, potential, pos, mass, **kw)
+            same_or_close(a, a0, level)
+            same_or_close(f, f0, level)
+            assert np.all(np.isfinite(a)) and np.all(np.isfinite(f))
+    # coincident bodies without softening add nothing to each other; with it the
+    # target's own term (the skip index) is left out of the potential and tidal sums
+    pos = np.repeat(rng.normal(size=(300, 3)), 3, axis=0)
+    mass = rng.uniform(0.5, 2.0, len(pos))
+    idx = np.array([0, 1, 2, 450, 899, 17])
+    free = pos[[5, 6, 7]] + np.array([0.0, 0.0, 1e-3])
+    for eps in (0.0, 0.05):
+        for targets in (None, idx, free):
+            kw = dict(method=method, softening=eps, targets=targets, theta=0.5)
+            (a, t), (a0, t0) = by_level(level, accelerations, pos, mass, tidal=True, **kw)
+            f, f0 = by_level(level, potential, pos, mass, **kw)
+            for got, ref in ((a, a0), (t, t0), (f, f0)):
+                assert np.all(np.isfinite(got))
+                same_or_close(got, ref, level)
+    # the skip index really skips: body 0's potential with its twins 1 and 2
+    # (theta tiny: the walk opens every node, so it sums the same pairs)
+    f, _ = by_level(level, potential, pos, mass, method=method, softening=0.05,
+                    targets=np.array([0]), theta=1e-6)
+    ref = potential(np.delete(pos, 0, axis=0), np.delete(mass, 0), method="direct",
+                    softening=0.05, targets=pos[:1])
+    assert abs(f[0] / ref[0] - 1) < 1e-12
+
+
+@pytest.mark.parametrize("level", VECTOR_LEVELS)
+@pytest.mark.parametrize("scale", [1e-300, 1e-150, 1e150, 1e300])
+def test_simd_kernels_on_huge_and_tiny_spans(level, scale, kernel_level):
+    # squared distances underflow to 0 (1e-300), overflow to inf (1e300) or sit
+    # near the ends of the double range (1e-150, 1e150: r^2 ~ 1e-300, 1e300, with
+    # masses times scale^2, so accelerations are those of the unit system and
+    # potentials those times scale): every level must do what the portable one does
+    pos0, _, mass0 = plummer_sphere(500, seed=12)
+    pos = pos0 * scale
+    exact_range = scale in (1e-150, 1e150)
+    mass = mass0 * scale**2 if exact_range else mass0
+    for method in ("direct", "barnes-hut"):
+        # theta tiny: the walk sums every pair too (so the unit system is a reference)
+        kw = dict(method=method, softening=1e-3 * scale, theta=1e-6)
+        a, a0 = by_level(level, accelerations, pos, mass, **kw)
+        f, f0 = by_level(level, potential, pos, mass, **kw)
+        same_or_close(a, a0, level)
+        same_or_close(f, f0, level)
+        if exact_range:
+            # 1/sqrt over the whole double range: no over- or underflow on the way
+            ref_a = accelerations(pos0, mass0, method="direct", softening=1e-3)
+            ref_f = potential(pos0, mass0, method="direct", softening=1e-3) * scale
+            assert rel_err(a, ref_a).max() < 1e-12 and rel_err(a0, ref_a).max() < 1e-12
+            assert np.all(np.abs(f / ref_f - 1) < 1e-12)
+            assert np.all(np.abs(f0 / ref_f - 1) < 1e-12)
+        else:
+            assert np.all(np.isfinite(a)) and np.all(np.isfinite(f))
+
+
+@pytest.mark.parametrize("level", ALL_LEVELS)
+@pytest.mark.parametrize("method", ["direct", "barnes-hut"])
+def test_simd_results_do_not_depend_on_thread_count(level, method, kernel_level):
+    # 5000 targets: 157 walk groups, 157 direct tiles, so both threads work
+    use_simd(level)
+    pos, _, mass = plummer_sphere(5000, seed=13)
+    kw = dict(method=method, quadrupole=True, softening=0.01)
+    a1 = accelerations(pos, mass, workers=1, **kw)
+    a2 = accelerations(pos, mass, workers=2, **kw)
+    f1 = potential(pos, mass, workers=1, **kw)
+    f2 = potential(pos, mass, workers=2, **kw)
+    assert np.array_equal(a1, a2) and np.array_equal(f1, f2)
 
 
 def test_direct_conserves_momentum():
@@ -626,18 +749,16 @@ def test_tidal_two_dimensional_is_the_planar_block(method):
             assert np.abs(t2[i] - ref).max() < 1e-6 * np.abs(ref).max()
 
 
-@needs_avx512
+@pytest.mark.parametrize("level", VECTOR_LEVELS)
 @pytest.mark.parametrize("method", ["direct", "barnes-hut"])
-def test_tidal_simd_and_portable_kernels_agree(method, portable_and_simd):
-    pos, _, mass = plummer_sphere(3000, seed=48)
-    out = {}
-    for simd in (True, False):
-        _nbody.use_simd(simd)
-        out[simd] = accelerations(pos, mass, method=method, quadrupole=True, softening=0.01,
-                                  tidal=True)[1]
-    scale = np.abs(out[False]).max(axis=(1, 2))[:, None, None]
-    assert np.abs(out[True] - out[False]).max() > 0  # two kernels were compared
-    assert np.all(np.abs(out[True] - out[False]) < 1e-12 * scale)
+@pytest.mark.parametrize("quad", [False, True])
+def test_tidal_simd_and_portable_kernels_agree(level, method, quad, kernel_level):
+    pos, _, mass = plummer_sphere(3001, seed=48)
+    kw = dict(method=method, quadrupole=quad, softening=0.01, tidal=True)
+    (a, t), (a0, t0) = by_level(level, accelerations, pos, mass, **kw)
+    assert np.abs(t0).min() > 0
+    same_or_close(a, a0, level)
+    same_or_close(t, t0, level)
 
 
 @pytest.mark.parametrize("method", ["direct", "barnes-hut"])

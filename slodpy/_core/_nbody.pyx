@@ -58,25 +58,31 @@ cdef extern from *:
 
     /* Lanes: every kernel accumulates into 8 partial sums per component,
        source j going to lane j % 8 of its list; the same striping is used by
-       the AVX-512 and the portable kernels. */
+       the portable, the AVX2 and the AVX-512 kernels. */
     #define SLOD_L 8
 
-    static int slod_simd = -1;   /* -1 unknown, 0 portable, 1 AVX-512 */
+    /* Kernel levels, picked at run time: the best the CPU has unless set. */
+    #define SLOD_PORTABLE 0
+    #define SLOD_AVX2 1
+    #define SLOD_AVX512 2
+    static int slod_simd = -1;   /* -1 unknown, else a level */
 
     static int slod_simd_available(void) {
     #if SLOD_X86
         __builtin_cpu_init();
-        return __builtin_cpu_supports("avx512f") ? 1 : 0;
-    #else
-        return 0;
+        if (__builtin_cpu_supports("avx512f")) return SLOD_AVX512;
+        if (__builtin_cpu_supports("avx2")) return SLOD_AVX2;
     #endif
+        return SLOD_PORTABLE;
     }
     static int slod_get_simd(void) {
         if (slod_simd < 0) slod_simd = slod_simd_available();
         return slod_simd;
     }
-    static int slod_set_simd(int on) {
-        slod_simd = (on && slod_simd_available()) ? 1 : 0;
+    /* Use `level` if the CPU has it, else the best level it has. */
+    static int slod_set_simd(int level) {
+        int best = slod_simd_available();
+        slod_simd = level < 0 ? 0 : (level > best ? best : level);
         return slod_simd;
     }
 
@@ -157,270 +163,6 @@ cdef extern from *:
         }
     }
 
-    #if SLOD_X86
-    /* ---------- AVX-512 kernels ----------
-       1/sqrt(r2) from the 14-bit estimate and two Newton steps (relative
-       error ~1e-16, at the level of a correctly rounded sqrt and divide). */
-    __attribute__((target("avx512f")))
-    static inline __m512d slod_rsqrt(__m512d r2) {
-        const __m512d half = _mm512_set1_pd(0.5), th = _mm512_set1_pd(1.5);
-        __m512d y = _mm512_rsqrt14_pd(r2);
-        __m512d h = _mm512_mul_pd(half, r2);
-        y = _mm512_mul_pd(y, _mm512_fnmadd_pd(_mm512_mul_pd(h, y), y, th));
-        y = _mm512_mul_pd(y, _mm512_fnmadd_pd(_mm512_mul_pd(h, y), y, th));
-        return y;
-    }
-    __attribute__((target("avx512f")))
-    static void pp_acc_v(const double *x, const double *y, const double *z,
-                         const double *m, const double *e2, int64_t n,
-                         double xi, double yi, double zi, double e2i, double *lanes) {
-        __m512d ax = _mm512_loadu_pd(lanes), ay = _mm512_loadu_pd(lanes + 8),
-                az = _mm512_loadu_pd(lanes + 16);
-        const __m512d X = _mm512_set1_pd(xi), Y = _mm512_set1_pd(yi),
-                      Z = _mm512_set1_pd(zi), E = _mm512_set1_pd(e2i),
-                      zero = _mm512_setzero_pd();
-        for (int64_t j = 0; j < n; j += 8) {
-            __mmask8 tail = (n - j >= 8) ? (__mmask8)0xFF : (__mmask8)((1u << (n - j)) - 1u);
-            __m512d dx = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, x + j), X);
-            __m512d dy = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, y + j), Y);
-            __m512d dz = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, z + j), Z);
-            __m512d s = _mm512_max_pd(_mm512_maskz_loadu_pd(tail, e2 + j), E);
-            __m512d r2 = _mm512_fmadd_pd(dx, dx, _mm512_fmadd_pd(dy, dy,
-                         _mm512_fmadd_pd(dz, dz, s)));
-            __mmask8 ok = _mm512_mask_cmp_pd_mask(tail, r2, zero, _CMP_GT_OQ);
-            __m512d inv = slod_rsqrt(r2);
-            __m512d w = _mm512_mul_pd(_mm512_maskz_loadu_pd(tail, m + j),
-                                      _mm512_mul_pd(inv, _mm512_mul_pd(inv, inv)));
-            w = _mm512_maskz_mov_pd(ok, w);
-            ax = _mm512_fmadd_pd(w, dx, ax);
-            ay = _mm512_fmadd_pd(w, dy, ay);
-            az = _mm512_fmadd_pd(w, dz, az);
-        }
-        _mm512_storeu_pd(lanes, ax);
-        _mm512_storeu_pd(lanes + 8, ay);
-        _mm512_storeu_pd(lanes + 16, az);
-    }
-    __attribute__((target("avx512f")))
-    static void pp_pot_v(const double *x, const double *y, const double *z,
-                         const double *m, const double *e2, const int64_t *idx,
-                         int64_t skip, int64_t n,
-                         double xi, double yi, double zi, double e2i, double *lanes) {
-        __m512d p = _mm512_loadu_pd(lanes);
-        const __m512d X = _mm512_set1_pd(xi), Y = _mm512_set1_pd(yi),
-                      Z = _mm512_set1_pd(zi), E = _mm512_set1_pd(e2i),
-                      zero = _mm512_setzero_pd();
-        const __m512i S = _mm512_set1_epi64(skip);
-        for (int64_t j = 0; j < n; j += 8) {
-            __mmask8 tail = (n - j >= 8) ? (__mmask8)0xFF : (__mmask8)((1u << (n - j)) - 1u);
-            __m512d dx = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, x + j), X);
-            __m512d dy = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, y + j), Y);
-            __m512d dz = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, z + j), Z);
-            __m512d s = _mm512_max_pd(_mm512_maskz_loadu_pd(tail, e2 + j), E);
-            __m512d r2 = _mm512_fmadd_pd(dx, dx, _mm512_fmadd_pd(dy, dy,
-                         _mm512_fmadd_pd(dz, dz, s)));
-            __mmask8 ok = _mm512_mask_cmp_pd_mask(tail, r2, zero, _CMP_GT_OQ);
-            ok &= _mm512_mask_cmpneq_epi64_mask(tail, _mm512_maskz_loadu_epi64(tail, idx + j), S);
-            __m512d w = _mm512_mul_pd(_mm512_maskz_loadu_pd(tail, m + j), slod_rsqrt(r2));
-            p = _mm512_mask_sub_pd(p, ok, p, w);
-        }
-        _mm512_storeu_pd(lanes, p);
-    }
-    __attribute__((target("avx512f")))
-    static void cq_acc_v(const double *x, const double *y, const double *z,
-                         const double *m, const double *e2, const double *q,
-                         int64_t n, int64_t qs,
-                         double xi, double yi, double zi, double e2i, double *lanes) {
-        __m512d ax = _mm512_loadu_pd(lanes), ay = _mm512_loadu_pd(lanes + 8),
-                az = _mm512_loadu_pd(lanes + 16);
-        const __m512d X = _mm512_set1_pd(xi), Y = _mm512_set1_pd(yi),
-                      Z = _mm512_set1_pd(zi), E = _mm512_set1_pd(e2i),
-                      zero = _mm512_setzero_pd(), c25 = _mm512_set1_pd(2.5);
-        for (int64_t j = 0; j < n; j += 8) {
-            __mmask8 tail = (n - j >= 8) ? (__mmask8)0xFF : (__mmask8)((1u << (n - j)) - 1u);
-            __m512d dx = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, x + j), X);
-            __m512d dy = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, y + j), Y);
-            __m512d dz = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, z + j), Z);
-            __m512d s = _mm512_max_pd(_mm512_maskz_loadu_pd(tail, e2 + j), E);
-            __m512d r2 = _mm512_fmadd_pd(dx, dx, _mm512_fmadd_pd(dy, dy,
-                         _mm512_fmadd_pd(dz, dz, s)));
-            __mmask8 ok = _mm512_mask_cmp_pd_mask(tail, r2, zero, _CMP_GT_OQ);
-            __m512d qxx = _mm512_maskz_loadu_pd(tail, q + j);
-            __m512d qyy = _mm512_maskz_loadu_pd(tail, q + qs + j);
-            __m512d qzz = _mm512_maskz_loadu_pd(tail, q + 2 * qs + j);
-            __m512d qxy = _mm512_maskz_loadu_pd(tail, q + 3 * qs + j);
-            __m512d qxz = _mm512_maskz_loadu_pd(tail, q + 4 * qs + j);
-            __m512d qyz = _mm512_maskz_loadu_pd(tail, q + 5 * qs + j);
-            __m512d qx = _mm512_fmadd_pd(qxx, dx, _mm512_fmadd_pd(qxy, dy, _mm512_mul_pd(qxz, dz)));
-            __m512d qy = _mm512_fmadd_pd(qxy, dx, _mm512_fmadd_pd(qyy, dy, _mm512_mul_pd(qyz, dz)));
-            __m512d qz = _mm512_fmadd_pd(qxz, dx, _mm512_fmadd_pd(qyz, dy, _mm512_mul_pd(qzz, dz)));
-            __m512d A = _mm512_fmadd_pd(dx, qx, _mm512_fmadd_pd(dy, qy, _mm512_mul_pd(dz, qz)));
-            __m512d inv = slod_rsqrt(r2);
-            __m512d i2 = _mm512_mul_pd(inv, inv);
-            __m512d r5 = _mm512_mul_pd(_mm512_mul_pd(i2, i2), inv);
-            r5 = _mm512_maskz_mov_pd(ok, r5);
-            __m512d f = _mm512_mul_pd(_mm512_mul_pd(c25, A), _mm512_mul_pd(r5, i2));
-            /* the monopole m / r^3 joins the radial factor */
-            __m512d w = _mm512_mul_pd(_mm512_maskz_loadu_pd(tail, m + j), _mm512_mul_pd(i2, inv));
-            f = _mm512_add_pd(_mm512_maskz_mov_pd(ok, w), f);
-            ax = _mm512_add_pd(ax, _mm512_fmsub_pd(f, dx, _mm512_mul_pd(qx, r5)));
-            ay = _mm512_add_pd(ay, _mm512_fmsub_pd(f, dy, _mm512_mul_pd(qy, r5)));
-            az = _mm512_add_pd(az, _mm512_fmsub_pd(f, dz, _mm512_mul_pd(qz, r5)));
-        }
-        _mm512_storeu_pd(lanes, ax);
-        _mm512_storeu_pd(lanes + 8, ay);
-        _mm512_storeu_pd(lanes + 16, az);
-    }
-    /* tidal kernels: the same sums as pp_tid_c / cq_tid_c, 8 sources at a time */
-    __attribute__((target("avx512f")))
-    static void pp_tid_v(const double *x, const double *y, const double *z,
-                         const double *m, const double *e2, const int64_t *idx,
-                         int64_t skip, int64_t n,
-                         double xi, double yi, double zi, double e2i, double *lanes) {
-        __m512d txx = _mm512_loadu_pd(lanes), tyy = _mm512_loadu_pd(lanes + 8),
-                tzz = _mm512_loadu_pd(lanes + 16), txy = _mm512_loadu_pd(lanes + 24),
-                txz = _mm512_loadu_pd(lanes + 32), tyz = _mm512_loadu_pd(lanes + 40);
-        const __m512d X = _mm512_set1_pd(xi), Y = _mm512_set1_pd(yi),
-                      Z = _mm512_set1_pd(zi), E = _mm512_set1_pd(e2i),
-                      zero = _mm512_setzero_pd(), three = _mm512_set1_pd(3.0);
-        const __m512i S = _mm512_set1_epi64(skip);
-        for (int64_t j = 0; j < n; j += 8) {
-            __mmask8 tail = (n - j >= 8) ? (__mmask8)0xFF : (__mmask8)((1u << (n - j)) - 1u);
-            __m512d dx = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, x + j), X);
-            __m512d dy = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, y + j), Y);
-            __m512d dz = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, z + j), Z);
-            __m512d s = _mm512_max_pd(_mm512_maskz_loadu_pd(tail, e2 + j), E);
-            __m512d r2 = _mm512_fmadd_pd(dx, dx, _mm512_fmadd_pd(dy, dy,
-                         _mm512_fmadd_pd(dz, dz, s)));
-            __mmask8 ok = _mm512_mask_cmp_pd_mask(tail, r2, zero, _CMP_GT_OQ);
-            if (idx != NULL)
-                ok &= _mm512_mask_cmpneq_epi64_mask(tail,
-                      _mm512_maskz_loadu_epi64(tail, idx + j), S);
-            /* masked at the root: 1/sqrt(0) = inf must not reach any product */
-            __m512d inv = _mm512_maskz_mov_pd(ok, slod_rsqrt(r2));
-            __m512d i2 = _mm512_mul_pd(inv, inv);
-            __m512d i3 = _mm512_mul_pd(_mm512_maskz_loadu_pd(tail, m + j), _mm512_mul_pd(inv, i2));
-            __m512d i5 = _mm512_mul_pd(three, _mm512_mul_pd(i3, i2));
-            __m512d ux = _mm512_mul_pd(i5, dx), uy = _mm512_mul_pd(i5, dy);
-            txx = _mm512_add_pd(txx, _mm512_fmsub_pd(ux, dx, i3));
-            tyy = _mm512_add_pd(tyy, _mm512_fmsub_pd(uy, dy, i3));
-            tzz = _mm512_add_pd(tzz, _mm512_fmsub_pd(_mm512_mul_pd(i5, dz), dz, i3));
-            txy = _mm512_fmadd_pd(ux, dy, txy);
-            txz = _mm512_fmadd_pd(ux, dz, txz);
-            tyz = _mm512_fmadd_pd(uy, dz, tyz);
-        }
-        _mm512_storeu_pd(lanes, txx);
-        _mm512_storeu_pd(lanes + 8, tyy);
-        _mm512_storeu_pd(lanes + 16, tzz);
-        _mm512_storeu_pd(lanes + 24, txy);
-        _mm512_storeu_pd(lanes + 32, txz);
-        _mm512_storeu_pd(lanes + 40, tyz);
-    }
-    __attribute__((target("avx512f")))
-    static void cq_tid_v(const double *x, const double *y, const double *z,
-                         const double *m, const double *e2, const double *q,
-                         int64_t n, int64_t qs,
-                         double xi, double yi, double zi, double e2i, double *lanes) {
-        __m512d txx = _mm512_loadu_pd(lanes), tyy = _mm512_loadu_pd(lanes + 8),
-                tzz = _mm512_loadu_pd(lanes + 16), txy = _mm512_loadu_pd(lanes + 24),
-                txz = _mm512_loadu_pd(lanes + 32), tyz = _mm512_loadu_pd(lanes + 40);
-        const __m512d X = _mm512_set1_pd(xi), Y = _mm512_set1_pd(yi),
-                      Z = _mm512_set1_pd(zi), E = _mm512_set1_pd(e2i),
-                      zero = _mm512_setzero_pd(), three = _mm512_set1_pd(3.0),
-                      c175 = _mm512_set1_pd(17.5), c25 = _mm512_set1_pd(2.5),
-                      five = _mm512_set1_pd(5.0);
-        for (int64_t j = 0; j < n; j += 8) {
-            __mmask8 tail = (n - j >= 8) ? (__mmask8)0xFF : (__mmask8)((1u << (n - j)) - 1u);
-            __m512d dx = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, x + j), X);
-            __m512d dy = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, y + j), Y);
-            __m512d dz = _mm512_sub_pd(_mm512_maskz_loadu_pd(tail, z + j), Z);
-            __m512d s = _mm512_max_pd(_mm512_maskz_loadu_pd(tail, e2 + j), E);
-            __m512d r2 = _mm512_fmadd_pd(dx, dx, _mm512_fmadd_pd(dy, dy,
-                         _mm512_fmadd_pd(dz, dz, s)));
-            __mmask8 ok = _mm512_mask_cmp_pd_mask(tail, r2, zero, _CMP_GT_OQ);
-            __m512d qxx = _mm512_maskz_loadu_pd(tail, q + j);
-            __m512d qyy = _mm512_maskz_loadu_pd(tail, q + qs + j);
-            __m512d qzz = _mm512_maskz_loadu_pd(tail, q + 2 * qs + j);
-            __m512d qxy = _mm512_maskz_loadu_pd(tail, q + 3 * qs + j);
-            __m512d qxz = _mm512_maskz_loadu_pd(tail, q + 4 * qs + j);
-            __m512d qyz = _mm512_maskz_loadu_pd(tail, q + 5 * qs + j);
-            __m512d qx = _mm512_fmadd_pd(qxx, dx, _mm512_fmadd_pd(qxy, dy, _mm512_mul_pd(qxz, dz)));
-            __m512d qy = _mm512_fmadd_pd(qxy, dx, _mm512_fmadd_pd(qyy, dy, _mm512_mul_pd(qyz, dz)));
-            __m512d qz = _mm512_fmadd_pd(qxz, dx, _mm512_fmadd_pd(qyz, dy, _mm512_mul_pd(qzz, dz)));
-            __m512d A = _mm512_fmadd_pd(dx, qx, _mm512_fmadd_pd(dy, qy, _mm512_mul_pd(dz, qz)));
-            __m512d inv = _mm512_maskz_mov_pd(ok, slod_rsqrt(r2));
-            __m512d i2 = _mm512_mul_pd(inv, inv);
-            __m512d i3 = _mm512_mul_pd(inv, i2);
-            __m512d i5 = _mm512_mul_pd(i3, i2);
-            __m512d i7 = _mm512_mul_pd(i5, i2);
-            __m512d mj = _mm512_maskz_loadu_pd(tail, m + j);
-            __m512d c3 = _mm512_fmadd_pd(_mm512_mul_pd(c175, A), _mm512_mul_pd(i7, i2),
-                                         _mm512_mul_pd(_mm512_mul_pd(three, mj), i5));
-            __m512d ci = _mm512_fmadd_pd(_mm512_mul_pd(c25, A), i7, _mm512_mul_pd(mj, i3));
-            __m512d c5 = _mm512_mul_pd(five, i7);
-            __m512d c5x = _mm512_mul_pd(c5, qx), c5y = _mm512_mul_pd(c5, qy),
-                    c5z = _mm512_mul_pd(c5, qz);
-            __m512d cx = _mm512_mul_pd(c3, dx), cy = _mm512_mul_pd(c3, dy);
-            /* diagonal: c3 d_a^2 - ci + Q_aa i5 - 2 c5 q_a d_a */
-            txx = _mm512_add_pd(txx, _mm512_fmadd_pd(qxx, i5, _mm512_fmsub_pd(cx, dx,
-                  _mm512_fmadd_pd(_mm512_add_pd(c5x, c5x), dx, ci))));
-            tyy = _mm512_add_pd(tyy, _mm512_fmadd_pd(qyy, i5, _mm512_fmsub_pd(cy, dy,
-                  _mm512_fmadd_pd(_mm512_add_pd(c5y, c5y), dy, ci))));
-            tzz = _mm512_add_pd(tzz, _mm512_fmadd_pd(qzz, i5, _mm512_fmsub_pd(
-                  _mm512_mul_pd(c3, dz), dz,
-                  _mm512_fmadd_pd(_mm512_add_pd(c5z, c5z), dz, ci))));
-            /* off-diagonal: c3 d_a d_b + Q_ab i5 - c5 (q_a d_b + d_a q_b) */
-            txy = _mm512_add_pd(txy, _mm512_fmadd_pd(qxy, i5, _mm512_fmsub_pd(cx, dy,
-                  _mm512_fmadd_pd(c5x, dy, _mm512_mul_pd(c5y, dx)))));
-            txz = _mm512_add_pd(txz, _mm512_fmadd_pd(qxz, i5, _mm512_fmsub_pd(cx, dz,
-                  _mm512_fmadd_pd(c5x, dz, _mm512_mul_pd(c5z, dx)))));
-            tyz = _mm512_add_pd(tyz, _mm512_fmadd_pd(qyz, i5, _mm512_fmsub_pd(cy, dz,
-                  _mm512_fmadd_pd(c5y, dz, _mm512_mul_pd(c5z, dy)))));
-        }
-        _mm512_storeu_pd(lanes, txx);
-        _mm512_storeu_pd(lanes + 8, tyy);
-        _mm512_storeu_pd(lanes + 16, tzz);
-        _mm512_storeu_pd(lanes + 24, txy);
-        _mm512_storeu_pd(lanes + 32, txz);
-        _mm512_storeu_pd(lanes + 40, tyz);
-    }
-    #endif
-
-    static void slod_pp_acc(const double *x, const double *y, const double *z,
-                            const double *m, const double *e2, int64_t n,
-                            double xi, double yi, double zi, double e2i, double *lanes) {
-    #if SLOD_X86
-        if (slod_simd == 1) { pp_acc_v(x, y, z, m, e2, n, xi, yi, zi, e2i, lanes); return; }
-    #endif
-        pp_acc_c(x, y, z, m, e2, n, xi, yi, zi, e2i, lanes);
-    }
-    static void slod_pp_pot(const double *x, const double *y, const double *z,
-                            const double *m, const double *e2, const int64_t *idx,
-                            int64_t skip, int64_t n,
-                            double xi, double yi, double zi, double e2i, double *lanes) {
-    #if SLOD_X86
-        if (slod_simd == 1) {
-            pp_pot_v(x, y, z, m, e2, idx, skip, n, xi, yi, zi, e2i, lanes); return;
-        }
-    #endif
-        pp_pot_c(x, y, z, m, e2, idx, skip, n, xi, yi, zi, e2i, lanes);
-    }
-    static void slod_cq_acc(const double *x, const double *y, const double *z,
-                            const double *m, const double *e2, const double *q,
-                            int64_t n, int64_t qs,
-                            double xi, double yi, double zi, double e2i, double *lanes) {
-    #if SLOD_X86
-        if (slod_simd == 1) {
-            cq_acc_v(x, y, z, m, e2, q, n, qs, xi, yi, zi, e2i, lanes); return;
-        }
-    #endif
-        cq_acc_c(x, y, z, m, e2, q, n, qs, xi, yi, zi, e2i, lanes);
-    }
-    static void slod_cq_pot(const double *x, const double *y, const double *z,
-                            const double *e2, const double *q, int64_t n, int64_t qs,
-                            double xi, double yi, double zi, double e2i, double *lanes) {
-        cq_pot_c(x, y, z, e2, q, n, qs, xi, yi, zi, e2i, lanes);
-    }
-
     /* ---------- tidal tensor kernels (portable; only run when asked) ----------
        T += m [3 d d^T / r^5 - I / r^3], r^2 = |d|^2 + eps^2, six components
        (xx, yy, zz, xy, xz, yz) striped over the lanes like the others: lanes
@@ -489,13 +231,78 @@ cdef extern from *:
         }
     }
 
+    """
+
+
+include "_nbody_simd.pxi"
+
+
+cdef extern from *:
+    """
+    /* ---------- dispatch: the level in slod_simd (slod_get_simd() first) ---------- */
+    static void slod_pp_acc(const double *x, const double *y, const double *z,
+                            const double *m, const double *e2, int64_t n,
+                            double xi, double yi, double zi, double e2i, double *lanes) {
+    #if SLOD_X86
+        if (slod_simd == SLOD_AVX512) {
+            pp_acc_v(x, y, z, m, e2, n, xi, yi, zi, e2i, lanes); return;
+        }
+        if (slod_simd == SLOD_AVX2) {
+            pp_acc_a(x, y, z, m, e2, n, xi, yi, zi, e2i, lanes); return;
+        }
+    #endif
+        pp_acc_c(x, y, z, m, e2, n, xi, yi, zi, e2i, lanes);
+    }
+    static void slod_pp_pot(const double *x, const double *y, const double *z,
+                            const double *m, const double *e2, const int64_t *idx,
+                            int64_t skip, int64_t n,
+                            double xi, double yi, double zi, double e2i, double *lanes) {
+    #if SLOD_X86
+        if (slod_simd == SLOD_AVX512) {
+            pp_pot_v(x, y, z, m, e2, idx, skip, n, xi, yi, zi, e2i, lanes); return;
+        }
+        if (slod_simd == SLOD_AVX2) {
+            pp_pot_a(x, y, z, m, e2, idx, skip, n, xi, yi, zi, e2i, lanes); return;
+        }
+    #endif
+        pp_pot_c(x, y, z, m, e2, idx, skip, n, xi, yi, zi, e2i, lanes);
+    }
+    static void slod_cq_acc(const double *x, const double *y, const double *z,
+                            const double *m, const double *e2, const double *q,
+                            int64_t n, int64_t qs,
+                            double xi, double yi, double zi, double e2i, double *lanes) {
+    #if SLOD_X86
+        if (slod_simd == SLOD_AVX512) {
+            cq_acc_v(x, y, z, m, e2, q, n, qs, xi, yi, zi, e2i, lanes); return;
+        }
+        if (slod_simd == SLOD_AVX2) {
+            cq_acc_a(x, y, z, m, e2, q, n, qs, xi, yi, zi, e2i, lanes); return;
+        }
+    #endif
+        cq_acc_c(x, y, z, m, e2, q, n, qs, xi, yi, zi, e2i, lanes);
+    }
+    static void slod_cq_pot(const double *x, const double *y, const double *z,
+                            const double *e2, const double *q, int64_t n, int64_t qs,
+                            double xi, double yi, double zi, double e2i, double *lanes) {
+    #if SLOD_X86
+        /* AVX2 on AVX-512 CPUs too (there is no AVX-512 version of this one) */
+        if (slod_simd >= SLOD_AVX2) {
+            cq_pot_a(x, y, z, e2, q, n, qs, xi, yi, zi, e2i, lanes); return;
+        }
+    #endif
+        cq_pot_c(x, y, z, e2, q, n, qs, xi, yi, zi, e2i, lanes);
+    }
+
     static void slod_pp_tid(const double *x, const double *y, const double *z,
                             const double *m, const double *e2, const int64_t *idx,
                             int64_t skip, int64_t n,
                             double xi, double yi, double zi, double e2i, double *lanes) {
     #if SLOD_X86
-        if (slod_simd == 1) {
+        if (slod_simd == SLOD_AVX512) {
             pp_tid_v(x, y, z, m, e2, idx, skip, n, xi, yi, zi, e2i, lanes); return;
+        }
+        if (slod_simd == SLOD_AVX2) {
+            pp_tid_a(x, y, z, m, e2, idx, skip, n, xi, yi, zi, e2i, lanes); return;
         }
     #endif
         pp_tid_c(x, y, z, m, e2, idx, skip, n, xi, yi, zi, e2i, lanes);
@@ -505,8 +312,11 @@ cdef extern from *:
                             int64_t n, int64_t qs,
                             double xi, double yi, double zi, double e2i, double *lanes) {
     #if SLOD_X86
-        if (slod_simd == 1) {
+        if (slod_simd == SLOD_AVX512) {
             cq_tid_v(x, y, z, m, e2, q, n, qs, xi, yi, zi, e2i, lanes); return;
+        }
+        if (slod_simd == SLOD_AVX2) {
+            cq_tid_a(x, y, z, m, e2, q, n, qs, xi, yi, zi, e2i, lanes); return;
         }
     #endif
         cq_tid_c(x, y, z, m, e2, q, n, qs, xi, yi, zi, e2i, lanes);
@@ -530,7 +340,7 @@ cdef extern from *:
     static inline int slod_clz64(uint64_t v) { return __builtin_clzll(v); }
     """
     int slod_get_simd() noexcept nogil
-    int slod_set_simd(int on) noexcept nogil
+    int slod_set_simd(int level) noexcept nogil
     int slod_simd_available() noexcept nogil
     void slod_pp_acc(const double *x, const double *y, const double *z, const double *m,
                      const double *e2, int64_t n, double xi, double yi, double zi,
@@ -566,18 +376,38 @@ cdef enum:
     WN = 12
 
 
+#: kernel level names, indexed by level (0 portable, 1 AVX2, 2 AVX-512)
+SIMD_LEVELS = ("portable", "avx2", "avx512")
+
+
 def simd_kernels():
-    """Return True if the AVX-512 kernels are in use (else the portable C ones)."""
-    return bool(slod_get_simd())
+    """Return True if vector kernels (AVX2 or AVX-512) are in use, False for the portable C."""
+    return slod_get_simd() > 0
+
+
+def simd_level():
+    """Return the level of the kernels in use: 0 portable, 1 AVX2, 2 AVX-512."""
+    return slod_get_simd()
+
+
+def simd_best():
+    """Return the best kernel level this CPU can run (the default)."""
+    return slod_simd_available()
 
 
 def use_simd(bint on):
-    """Select the AVX-512 kernels (if the CPU has them) or the portable ones.
+    """Select the best vector kernels the CPU has (``on``) or the portable ones.
 
-    Returns whether the AVX-512 kernels are now in use. For tests and
-    benchmarks: both give the same results to about 1e-15 relative.
+    Returns whether vector kernels are now in use. For tests and benchmarks:
+    the AVX2 kernels give the portable ones' results bit for bit, the AVX-512
+    ones agree with them to about 1e-15 relative.
     """
-    return bool(slod_set_simd(on))
+    return slod_set_simd(slod_simd_available() if on else 0) > 0
+
+
+def set_simd_level(int level):
+    """Select kernel ``level`` (0, 1, 2), or the best the CPU has below it; returns the level."""
+    return slod_set_simd(level)
 
 
 def _alloc_out(int64_t m, bint want_pot):
