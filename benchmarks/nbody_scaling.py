@@ -259,18 +259,47 @@ def _slope_name(key):
 
 
 def provenance(threads: int) -> dict:
-    """Commit, date, machine load and thread count, for every results file."""
+    """Commit, date, machine load, thread count and pair-kernel level, for every results file.
+
+    The fields of :func:`slodpy.log.provenance` (slodpy's version among them), then
+    this script's: the commit marked ``-dirty`` with uncommitted changes, the
+    threads the run uses, the machine, and ``kernels``: the n-body pair kernels
+    the run used (``"avx512"``, ``"avx2"`` or ``"portable"``) and the levels the
+    CPU has (``kernel_levels``).
+    """
     import datetime
+
+    import slodpy.log
+    import slodpy.nbody as nb
 
     commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
                             cwd=ROOT).stdout.strip()
     dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
                            capture_output=True, text=True, cwd=ROOT).stdout.strip()
-    return {"commit": commit + ("-dirty" if dirty else ""),
+    return {**slodpy.log.provenance(),
+            "commit": commit + ("-dirty" if dirty else ""),
             "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
             "loadavg": list(os.getloadavg()), "threads": threads,
+            "kernels": nb.simd_level(), "kernel_levels": list(nb.simd_levels()),
             "machine": {"cpu": platform.processor() or platform.machine(),
+                        "cpu_model": _cpu_model(),
                         "cores": os.cpu_count(), "python": platform.python_version()}}
+
+
+def _cpu_model() -> str:
+    """'model name (family F, model M)' from /proc/cpuinfo, or '' where there is none."""
+    try:
+        info = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return ""
+    fields = {}
+    for line in info:
+        key, _, value = line.partition(":")
+        fields.setdefault(key.strip(), value.strip())
+    if "model name" not in fields:
+        return ""
+    return f"{fields['model name']} (family {fields.get('cpu family', '?')}, " \
+           f"model {fields.get('model', '?')})"
 
 
 def tidal_cost(sizes, threads, repeats, seed=2024):
@@ -504,7 +533,14 @@ def main(argv=None):
                          "(N = first --sizes, default 1e5); writes nbody_hard.json")
     ap.add_argument("--tidal-cost", action="store_true",
                     help="time tidal=True against plain accelerations; writes nbody_tidal.json")
+    ap.add_argument("--kernels", default="best", choices=["best", "portable", "avx2", "avx512"],
+                    help="n-body pair kernels (default: the best the CPU has; recorded in "
+                         "the JSON as 'kernels')")
     args = ap.parse_args(argv)
+    if not args.plot_only:
+        import slodpy.nbody as nb
+
+        nb.use_simd(True if args.kernels == "best" else args.kernels)
     cmd = "python benchmarks/nbody_scaling.py " + " ".join(
         argv if argv is not None else sys.argv[1:])
     if args.hard_cases:
