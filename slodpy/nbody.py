@@ -128,10 +128,11 @@ SIMD_LEVELS = _nbody.SIMD_LEVELS
 def simd_level() -> str:
     """Name of the pair kernels in use: ``"avx512"``, ``"avx2"`` or ``"portable"``.
 
-    By default the best level the CPU has (checked at run time). The AVX2
-    kernels give the portable kernels' results bit for bit, the AVX-512 ones
-    agree with them to about 1e-15 relative; all are float64 and give
-    results that do not depend on the thread count.
+    By default the best level the CPU has (checked at run time; AVX2 means
+    AVX2 and FMA). The vector kernels agree with the portable ones to about
+    1e-15 relative; all are float64, accurate to rounding in ``1/sqrt`` over
+    the whole double range, and give results that do not depend on the
+    thread count.
     """
     return SIMD_LEVELS[_nbody.simd_level()]
 

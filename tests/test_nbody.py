@@ -85,13 +85,11 @@ def kernel_level():
 
 
 def same_or_close(a, b, level, tol=1e-12):
-    """AVX2 gives the portable kernels' results bit for bit, AVX-512 to ~1e-15."""
-    if level == "avx2":
-        np.testing.assert_array_equal(a, b)
-    else:
-        scale = np.abs(b).max(axis=tuple(range(1, b.ndim)), keepdims=True) if b.ndim > 1 \
-            else np.abs(b)
-        assert np.all(np.abs(a - b) <= tol * scale)
+    """The vector kernels agree with the portable ones to ~1e-15 (to ``tol`` of each row)."""
+    assert a.shape == b.shape
+    scale = np.abs(b).max(axis=tuple(range(1, b.ndim)), keepdims=True) if b.ndim > 1 \
+        else np.abs(b)
+    assert np.all(np.abs(a - b) <= tol * scale)
 
 
 def by_level(level, fn, *args, **kwargs):
@@ -157,6 +155,8 @@ def test_simd_and_portable_kernels_agree(level, quad, kernel_level):
         same_or_close(acc, acc0, level)
         same_or_close(phi, phi0, level)
         assert np.abs(acc0).min() > 0 and np.all(phi0 < 0)
+        # two kernels were compared (FMA rounds differently from the portable code)
+        assert not np.array_equal(acc, acc0)
 
 
 @pytest.mark.parametrize("level", VECTOR_LEVELS)

@@ -61,7 +61,8 @@ cdef extern from *:
        the portable, the AVX2 and the AVX-512 kernels. */
     #define SLOD_L 8
 
-    /* Kernel levels, picked at run time: the best the CPU has unless set. */
+    /* Kernel levels, picked at run time: the best the CPU has unless set
+       (AVX2 means AVX2 and FMA). */
     #define SLOD_PORTABLE 0
     #define SLOD_AVX2 1
     #define SLOD_AVX512 2
@@ -71,7 +72,7 @@ cdef extern from *:
     #if SLOD_X86
         __builtin_cpu_init();
         if (__builtin_cpu_supports("avx512f")) return SLOD_AVX512;
-        if (__builtin_cpu_supports("avx2")) return SLOD_AVX2;
+        if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) return SLOD_AVX2;
     #endif
         return SLOD_PORTABLE;
     }
@@ -399,8 +400,7 @@ def use_simd(bint on):
     """Select the best vector kernels the CPU has (``on``) or the portable ones.
 
     Returns whether vector kernels are now in use. For tests and benchmarks:
-    the AVX2 kernels give the portable ones' results bit for bit, the AVX-512
-    ones agree with them to about 1e-15 relative.
+    the vector kernels agree with the portable ones to about 1e-15 relative.
     """
     return slod_set_simd(slod_simd_available() if on else 0) > 0
 

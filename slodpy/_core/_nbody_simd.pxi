@@ -1,17 +1,17 @@
 """Room of ``_nbody.pyx``: the vector pair kernels in C (included, textually).
 
 Holds the AVX-512 kernels (``*_v``, 8 doubles per register, 1/sqrt by the
-14-bit estimate and two Newton steps) and the AVX2 kernels (``*_a``, lanes
-0-3 and 4-7 in two 256-bit registers, the portable kernels' arithmetic
-operation for operation). ``_nbody.pyx`` holds the portable kernels before this
-room and the run-time dispatch after it.
+14-bit estimate and two Newton steps) and the AVX2 + FMA kernels (``*_a``,
+lanes 0-3 and 4-7 in two 256-bit registers, 1/sqrt as sqrt and divide).
+``_nbody.pyx`` holds the portable kernels before this room and the run-time
+dispatch after it.
 
 Invariants: every kernel stripes source j of its list into lane j % 8, the
 same lanes as the portable kernels; a pair at softened distance 0, the target
 itself (the skip index of the potential and tidal kernels) and the lanes past
-the end of a list add nothing, and 1/sqrt(0) never reaches a product. The
-AVX2 kernels give the portable kernels' results bit for bit; the AVX-512 ones
-agree with them to about 1e-15 relative.
+the end of a list add nothing, and 1/sqrt(0) never reaches a product. Both
+agree with the portable kernels to about 1e-15 relative (FMA rounds once
+where the portable kernels round twice).
 """
 
 cdef extern from *:
@@ -243,24 +243,51 @@ cdef extern from *:
         _mm512_storeu_pd(lanes + 40, tyz);
     }
 
-    /* ---------- AVX2 kernels ----------
-       The portable kernels' arithmetic, 8 sources at a time: lanes 0-3 and
-       4-7 of each component in two __m256d accumulators, every operation in
-       the portable kernel's order, with 1/sqrt(r2) as sqrt and divide (both
-       correctly rounded), and no FMA: so the results are bit for bit the
-       portable kernels' (a skipped pair adds +0 instead of nothing). Measured
-       on AMD EPYC family 23 (Zen 1): sqrt + divide in __m256d beat the
-       integer-seed and the float-rsqrt-seed Newton iterations (the divider
-       runs beside the multipliers, which the iterations load), 256-bit beat
-       128-bit, and FMA gained nothing (the divider bounds the loop). A pair
-       is skipped (r2 > 0 false, the skip index, or a tail lane) by putting
-       1 in its r2 before the root and zeroing the root after: 1/sqrt(0)
-       never reaches a product. Tails are read by _mm256_maskload_pd. */
-    #define SLOD_A __attribute__((target("avx2")))
-    #define SLOD_AI __attribute__((target("avx2"), always_inline)) static inline
+    /* ---------- AVX2 + FMA kernels ----------
+       The AVX-512 kernels' sums, 8 sources at a time: lanes 0-3 and 4-7 of
+       each component in two __m256d accumulators, with 1/sqrt(r2) as sqrt
+       and divide (both correctly rounded, over the whole double range).
+       Measured on AMD EPYC family 23 (Zen 1), pp_acc per pair: sqrt + divide
+       in __m256d beat the integer-seed + 4 Newton steps (1.5x slower), the
+       float-rsqrt seed (1.4x, and wrong outside float range) and a half and
+       half mix (1.2x); 128-bit registers were 1.3x slower; FMA was 1.25x
+       faster than separate multiplies and adds. A pair is skipped (r2 > 0
+       false, the skip index, or a tail lane) by putting 1 in its r2 before
+       the root and zeroing the root after: 1/sqrt(0) never reaches a
+       product. Tails are read by _mm256_maskload_pd. */
+    #define SLOD_A __attribute__((target("avx2,fma")))
+    #define SLOD_AI __attribute__((target("avx2,fma"), always_inline)) static inline
 
-    typedef struct { __m256d x, y, z, e2; } slod_src4;
+    /* accumulators of lanes 0-3 or 4-7: named fields, so they stay in registers
+       (an array of them, passed by pointer, was kept on the stack: 1.5x slower) */
+    typedef struct { __m256d x, y, z; } slod_acc4;
+    typedef struct { __m256d xx, yy, zz, xy, xz, yz; } slod_tid4;
 
+    /* lanes [c * 8 + k]: component c, lanes 0-3 in the first struct, 4-7 in the second */
+    SLOD_AI void slod_store_acc(double *lanes, const slod_acc4 *a0, const slod_acc4 *a1) {
+        _mm256_storeu_pd(lanes, a0->x);
+        _mm256_storeu_pd(lanes + 4, a1->x);
+        _mm256_storeu_pd(lanes + 8, a0->y);
+        _mm256_storeu_pd(lanes + 12, a1->y);
+        _mm256_storeu_pd(lanes + 16, a0->z);
+        _mm256_storeu_pd(lanes + 20, a1->z);
+    }
+    SLOD_AI void slod_load_tid4(const double *l, slod_tid4 *t) {
+        t->xx = _mm256_loadu_pd(l);
+        t->yy = _mm256_loadu_pd(l + 8);
+        t->zz = _mm256_loadu_pd(l + 16);
+        t->xy = _mm256_loadu_pd(l + 24);
+        t->xz = _mm256_loadu_pd(l + 32);
+        t->yz = _mm256_loadu_pd(l + 40);
+    }
+    SLOD_AI void slod_store_tid4(double *l, const slod_tid4 *t) {
+        _mm256_storeu_pd(l, t->xx);
+        _mm256_storeu_pd(l + 8, t->yy);
+        _mm256_storeu_pd(l + 16, t->zz);
+        _mm256_storeu_pd(l + 24, t->xy);
+        _mm256_storeu_pd(l + 32, t->xz);
+        _mm256_storeu_pd(l + 40, t->yz);
+    }
     /* The `full` flag is a constant at every call: full blocks use plain loads. */
     SLOD_AI __m256d slod_ld(const double *p, __m256i mk, int full) {
         return full ? _mm256_loadu_pd(p) : _mm256_maskload_pd(p, mk);
@@ -285,8 +312,8 @@ cdef extern from *:
         *dy = _mm256_sub_pd(slod_ld(y + o, mk, full), Y);
         *dz = _mm256_sub_pd(slod_ld(z + o, mk, full), Z);
         __m256d s = _mm256_max_pd(slod_ld(e2 + o, mk, full), E);
-        __m256d r2 = _mm256_add_pd(_mm256_add_pd(_mm256_add_pd(
-            _mm256_mul_pd(*dx, *dx), _mm256_mul_pd(*dy, *dy)), _mm256_mul_pd(*dz, *dz)), s);
+        __m256d r2 = _mm256_fmadd_pd(*dx, *dx, _mm256_fmadd_pd(*dy, *dy,
+                     _mm256_fmadd_pd(*dz, *dz, s)));
         *ok = _mm256_cmp_pd(r2, _mm256_setzero_pd(), _CMP_GT_OQ);
         if (!full) *ok = _mm256_and_pd(*ok, _mm256_castsi256_pd(mk));
         return r2;
@@ -304,39 +331,43 @@ cdef extern from *:
     #define MUL _mm256_mul_pd
     #define ADD _mm256_add_pd
     #define SUB _mm256_sub_pd
+    #define FMA _mm256_fmadd_pd
+    #define FMS _mm256_fmsub_pd
 
     SLOD_AI void pp_acc_4(const double *x, const double *y, const double *z,
                           const double *m, const double *e2, int64_t o, __m256i mk,
                           int full, __m256d X, __m256d Y, __m256d Z, __m256d E,
-                          __m256d *ax, __m256d *ay, __m256d *az) {
+                          slod_acc4 *a) {
         __m256d dx, dy, dz, ok;
         __m256d r2 = slod_r2(x, y, z, e2, o, mk, full, X, Y, Z, E, &dx, &dy, &dz, &ok);
         __m256d inv = slod_divroot(_mm256_set1_pd(1.0), r2, ok);
         __m256d w = MUL(MUL(MUL(slod_ld(m + o, mk, full), inv), inv), inv);
-        *ax = ADD(*ax, MUL(w, dx));
-        *ay = ADD(*ay, MUL(w, dy));
-        *az = ADD(*az, MUL(w, dz));
+        a->x = FMA(w, dx, a->x);
+        a->y = FMA(w, dy, a->y);
+        a->z = FMA(w, dz, a->z);
     }
     SLOD_A static void pp_acc_a(const double *x, const double *y, const double *z,
                                 const double *m, const double *e2, int64_t n,
                                 double xi, double yi, double zi, double e2i, double *lanes) {
-        __m256d a[6];
-        for (int c = 0; c < 6; c++) a[c] = _mm256_loadu_pd(lanes + 4 * c);
+        slod_acc4 a0 = {_mm256_loadu_pd(lanes), _mm256_loadu_pd(lanes + 8),
+                        _mm256_loadu_pd(lanes + 16)};
+        slod_acc4 a1 = {_mm256_loadu_pd(lanes + 4), _mm256_loadu_pd(lanes + 12),
+                        _mm256_loadu_pd(lanes + 20)};
         const __m256d X = _mm256_set1_pd(xi), Y = _mm256_set1_pd(yi),
                       Z = _mm256_set1_pd(zi), E = _mm256_set1_pd(e2i);
         const __m256i all = _mm256_set1_epi64x(-1);
         __m256i m0, m1;
         int64_t j = 0;
         for (; j + 8 <= n; j += 8) {
-            pp_acc_4(x, y, z, m, e2, j, all, 1, X, Y, Z, E, &a[0], &a[2], &a[4]);
-            pp_acc_4(x, y, z, m, e2, j + 4, all, 1, X, Y, Z, E, &a[1], &a[3], &a[5]);
+            pp_acc_4(x, y, z, m, e2, j, all, 1, X, Y, Z, E, &a0);
+            pp_acc_4(x, y, z, m, e2, j + 4, all, 1, X, Y, Z, E, &a1);
         }
         if (j < n) {
             slod_tail(n - j, &m0, &m1);
-            pp_acc_4(x, y, z, m, e2, j, m0, 0, X, Y, Z, E, &a[0], &a[2], &a[4]);
-            pp_acc_4(x, y, z, m, e2, j + 4, m1, 0, X, Y, Z, E, &a[1], &a[3], &a[5]);
+            pp_acc_4(x, y, z, m, e2, j, m0, 0, X, Y, Z, E, &a0);
+            pp_acc_4(x, y, z, m, e2, j + 4, m1, 0, X, Y, Z, E, &a1);
         }
-        for (int c = 0; c < 6; c++) _mm256_storeu_pd(lanes + 4 * c, a[c]);
+        slod_store_acc(lanes, &a0, &a1);
     }
 
     SLOD_AI void pp_pot_4(const double *x, const double *y, const double *z,
@@ -381,16 +412,15 @@ cdef extern from *:
         Q->xy = slod_ld(q + 3 * qs + o, mk, full);
         Q->xz = slod_ld(q + 4 * qs + o, mk, full);
         Q->yz = slod_ld(q + 5 * qs + o, mk, full);
-        Q->qx = ADD(ADD(MUL(Q->xx, dx), MUL(Q->xy, dy)), MUL(Q->xz, dz));
-        Q->qy = ADD(ADD(MUL(Q->xy, dx), MUL(Q->yy, dy)), MUL(Q->yz, dz));
-        Q->qz = ADD(ADD(MUL(Q->xz, dx), MUL(Q->yz, dy)), MUL(Q->zz, dz));
-        Q->A = ADD(ADD(MUL(dx, Q->qx), MUL(dy, Q->qy)), MUL(dz, Q->qz));
+        Q->qx = FMA(Q->xx, dx, FMA(Q->xy, dy, MUL(Q->xz, dz)));
+        Q->qy = FMA(Q->xy, dx, FMA(Q->yy, dy, MUL(Q->yz, dz)));
+        Q->qz = FMA(Q->xz, dx, FMA(Q->yz, dy, MUL(Q->zz, dz)));
+        Q->A = FMA(dx, Q->qx, FMA(dy, Q->qy, MUL(dz, Q->qz)));
     }
     SLOD_AI void cq_acc_4(const double *x, const double *y, const double *z,
                           const double *m, const double *e2, const double *q, int64_t qs,
                           int64_t o, __m256i mk, int full,
-                          __m256d X, __m256d Y, __m256d Z, __m256d E,
-                          __m256d *ax, __m256d *ay, __m256d *az) {
+                          __m256d X, __m256d Y, __m256d Z, __m256d E, slod_acc4 *a) {
         __m256d dx, dy, dz, ok;
         slod_quad4 Q;
         __m256d r2 = slod_r2(x, y, z, e2, o, mk, full, X, Y, Z, E, &dx, &dy, &dz, &ok);
@@ -398,33 +428,35 @@ cdef extern from *:
         __m256d inv = slod_divroot(_mm256_set1_pd(1.0), r2, ok);
         __m256d i2 = MUL(inv, inv);
         __m256d r5 = MUL(MUL(i2, i2), inv);
-        __m256d f = ADD(MUL(MUL(slod_ld(m + o, mk, full), inv), i2),
-                        MUL(MUL(MUL(_mm256_set1_pd(2.5), Q.A), r5), i2));
-        *ax = ADD(*ax, SUB(MUL(f, dx), MUL(Q.qx, r5)));
-        *ay = ADD(*ay, SUB(MUL(f, dy), MUL(Q.qy, r5)));
-        *az = ADD(*az, SUB(MUL(f, dz), MUL(Q.qz, r5)));
+        __m256d f = FMA(MUL(slod_ld(m + o, mk, full), inv), i2,
+                        MUL(MUL(_mm256_set1_pd(2.5), Q.A), MUL(r5, i2)));
+        a->x = ADD(a->x, FMS(f, dx, MUL(Q.qx, r5)));
+        a->y = ADD(a->y, FMS(f, dy, MUL(Q.qy, r5)));
+        a->z = ADD(a->z, FMS(f, dz, MUL(Q.qz, r5)));
     }
     SLOD_A static void cq_acc_a(const double *x, const double *y, const double *z,
                                 const double *m, const double *e2, const double *q,
                                 int64_t n, int64_t qs,
                                 double xi, double yi, double zi, double e2i, double *lanes) {
-        __m256d a[6];
-        for (int c = 0; c < 6; c++) a[c] = _mm256_loadu_pd(lanes + 4 * c);
+        slod_acc4 a0 = {_mm256_loadu_pd(lanes), _mm256_loadu_pd(lanes + 8),
+                        _mm256_loadu_pd(lanes + 16)};
+        slod_acc4 a1 = {_mm256_loadu_pd(lanes + 4), _mm256_loadu_pd(lanes + 12),
+                        _mm256_loadu_pd(lanes + 20)};
         const __m256d X = _mm256_set1_pd(xi), Y = _mm256_set1_pd(yi),
                       Z = _mm256_set1_pd(zi), E = _mm256_set1_pd(e2i);
         const __m256i all = _mm256_set1_epi64x(-1);
         __m256i m0, m1;
         int64_t j = 0;
         for (; j + 8 <= n; j += 8) {
-            cq_acc_4(x, y, z, m, e2, q, qs, j, all, 1, X, Y, Z, E, &a[0], &a[2], &a[4]);
-            cq_acc_4(x, y, z, m, e2, q, qs, j + 4, all, 1, X, Y, Z, E, &a[1], &a[3], &a[5]);
+            cq_acc_4(x, y, z, m, e2, q, qs, j, all, 1, X, Y, Z, E, &a0);
+            cq_acc_4(x, y, z, m, e2, q, qs, j + 4, all, 1, X, Y, Z, E, &a1);
         }
         if (j < n) {
             slod_tail(n - j, &m0, &m1);
-            cq_acc_4(x, y, z, m, e2, q, qs, j, m0, 0, X, Y, Z, E, &a[0], &a[2], &a[4]);
-            cq_acc_4(x, y, z, m, e2, q, qs, j + 4, m1, 0, X, Y, Z, E, &a[1], &a[3], &a[5]);
+            cq_acc_4(x, y, z, m, e2, q, qs, j, m0, 0, X, Y, Z, E, &a0);
+            cq_acc_4(x, y, z, m, e2, q, qs, j + 4, m1, 0, X, Y, Z, E, &a1);
         }
-        for (int c = 0; c < 6; c++) _mm256_storeu_pd(lanes + 4 * c, a[c]);
+        slod_store_acc(lanes, &a0, &a1);
     }
 
     SLOD_AI void cq_pot_4(const double *x, const double *y, const double *z,
@@ -461,11 +493,10 @@ cdef extern from *:
         _mm256_storeu_pd(lanes + 4, p1);
     }
 
-    /* tidal: t[0..5] are xx yy zz xy xz yz of lanes 0-3 (h = 0) or 4-7 (h = 1) */
     SLOD_AI void pp_tid_4(const double *x, const double *y, const double *z,
                           const double *m, const double *e2, const int64_t *idx,
                           int64_t o, __m256i mk, int full, __m256i S,
-                          __m256d X, __m256d Y, __m256d Z, __m256d E, __m256d *t) {
+                          __m256d X, __m256d Y, __m256d Z, __m256d E, slod_tid4 *t) {
         __m256d dx, dy, dz, ok;
         __m256d r2 = slod_r2(x, y, z, e2, o, mk, full, X, Y, Z, E, &dx, &dy, &dz, &ok);
         if (idx != NULL) ok = slod_skip(ok, idx, o, mk, full, S);
@@ -474,40 +505,42 @@ cdef extern from *:
         __m256d i3 = MUL(MUL(slod_ld(m + o, mk, full), inv), i2);
         __m256d i5 = MUL(MUL(_mm256_set1_pd(3.0), i3), i2);
         __m256d ux = MUL(i5, dx), uy = MUL(i5, dy);
-        t[0] = ADD(t[0], SUB(MUL(ux, dx), i3));
-        t[2] = ADD(t[2], SUB(MUL(uy, dy), i3));
-        t[4] = ADD(t[4], SUB(MUL(MUL(i5, dz), dz), i3));
-        t[6] = ADD(t[6], MUL(ux, dy));
-        t[8] = ADD(t[8], MUL(ux, dz));
-        t[10] = ADD(t[10], MUL(uy, dz));
+        t->xx = ADD(t->xx, FMS(ux, dx, i3));
+        t->yy = ADD(t->yy, FMS(uy, dy, i3));
+        t->zz = ADD(t->zz, FMS(MUL(i5, dz), dz, i3));
+        t->xy = FMA(ux, dy, t->xy);
+        t->xz = FMA(ux, dz, t->xz);
+        t->yz = FMA(uy, dz, t->yz);
     }
     SLOD_A static void pp_tid_a(const double *x, const double *y, const double *z,
                                 const double *m, const double *e2, const int64_t *idx,
                                 int64_t skip, int64_t n,
                                 double xi, double yi, double zi, double e2i, double *lanes) {
-        __m256d t[12];   /* component c, half h at t[2 c + h] */
-        for (int c = 0; c < 12; c++) t[c] = _mm256_loadu_pd(lanes + 4 * c);
+        slod_tid4 t0, t1;
+        slod_load_tid4(lanes, &t0);
+        slod_load_tid4(lanes + 4, &t1);
         const __m256d X = _mm256_set1_pd(xi), Y = _mm256_set1_pd(yi),
                       Z = _mm256_set1_pd(zi), E = _mm256_set1_pd(e2i);
         const __m256i all = _mm256_set1_epi64x(-1), S = _mm256_set1_epi64x(skip);
         __m256i m0, m1;
         int64_t j = 0;
         for (; j + 8 <= n; j += 8) {
-            pp_tid_4(x, y, z, m, e2, idx, j, all, 1, S, X, Y, Z, E, t);
-            pp_tid_4(x, y, z, m, e2, idx, j + 4, all, 1, S, X, Y, Z, E, t + 1);
+            pp_tid_4(x, y, z, m, e2, idx, j, all, 1, S, X, Y, Z, E, &t0);
+            pp_tid_4(x, y, z, m, e2, idx, j + 4, all, 1, S, X, Y, Z, E, &t1);
         }
         if (j < n) {
             slod_tail(n - j, &m0, &m1);
-            pp_tid_4(x, y, z, m, e2, idx, j, m0, 0, S, X, Y, Z, E, t);
-            pp_tid_4(x, y, z, m, e2, idx, j + 4, m1, 0, S, X, Y, Z, E, t + 1);
+            pp_tid_4(x, y, z, m, e2, idx, j, m0, 0, S, X, Y, Z, E, &t0);
+            pp_tid_4(x, y, z, m, e2, idx, j + 4, m1, 0, S, X, Y, Z, E, &t1);
         }
-        for (int c = 0; c < 12; c++) _mm256_storeu_pd(lanes + 4 * c, t[c]);
+        slod_store_tid4(lanes, &t0);
+        slod_store_tid4(lanes + 4, &t1);
     }
 
     SLOD_AI void cq_tid_4(const double *x, const double *y, const double *z,
                           const double *m, const double *e2, const double *q, int64_t qs,
                           int64_t o, __m256i mk, int full,
-                          __m256d X, __m256d Y, __m256d Z, __m256d E, __m256d *t) {
+                          __m256d X, __m256d Y, __m256d Z, __m256d E, slod_tid4 *t) {
         __m256d dx, dy, dz, ok;
         slod_quad4 Q;
         __m256d r2 = slod_r2(x, y, z, e2, o, mk, full, X, Y, Z, E, &dx, &dy, &dz, &ok);
@@ -518,51 +551,50 @@ cdef extern from *:
         __m256d i3 = MUL(inv, i2);
         __m256d i5 = MUL(i3, i2);
         __m256d i7 = MUL(i5, i2);
-        __m256d c3 = ADD(MUL(MUL(_mm256_set1_pd(3.0), mj), i5),
-                         MUL(MUL(MUL(_mm256_set1_pd(17.5), Q.A), i7), i2));
-        __m256d ci = ADD(MUL(mj, i3), MUL(MUL(_mm256_set1_pd(2.5), Q.A), i7));
+        __m256d c3 = FMA(MUL(_mm256_set1_pd(17.5), Q.A), MUL(i7, i2),
+                         MUL(MUL(_mm256_set1_pd(3.0), mj), i5));
+        __m256d ci = FMA(MUL(_mm256_set1_pd(2.5), Q.A), i7, MUL(mj, i3));
         __m256d c5 = MUL(_mm256_set1_pd(5.0), i7);
-        __m256d c52 = MUL(_mm256_set1_pd(2.0), c5);
+        __m256d c5x = MUL(c5, Q.qx), c5y = MUL(c5, Q.qy), c5z = MUL(c5, Q.qz);
         __m256d cx = MUL(c3, dx), cy = MUL(c3, dy);
         /* diagonal: c3 d_a^2 - ci + Q_aa i5 - 2 c5 q_a d_a */
-        t[0] = ADD(t[0], SUB(ADD(SUB(MUL(cx, dx), ci), MUL(Q.xx, i5)),
-                             MUL(MUL(c52, Q.qx), dx)));
-        t[2] = ADD(t[2], SUB(ADD(SUB(MUL(cy, dy), ci), MUL(Q.yy, i5)),
-                             MUL(MUL(c52, Q.qy), dy)));
-        t[4] = ADD(t[4], SUB(ADD(SUB(MUL(MUL(c3, dz), dz), ci), MUL(Q.zz, i5)),
-                             MUL(MUL(c52, Q.qz), dz)));
+        t->xx = ADD(t->xx, FMA(Q.xx, i5, FMS(cx, dx, FMA(ADD(c5x, c5x), dx, ci))));
+        t->yy = ADD(t->yy, FMA(Q.yy, i5, FMS(cy, dy, FMA(ADD(c5y, c5y), dy, ci))));
+        t->zz = ADD(t->zz, FMA(Q.zz, i5, FMS(MUL(c3, dz), dz,
+                                             FMA(ADD(c5z, c5z), dz, ci))));
         /* off-diagonal: c3 d_a d_b + Q_ab i5 - c5 (q_a d_b + d_a q_b) */
-        t[6] = ADD(t[6], SUB(ADD(MUL(cx, dy), MUL(Q.xy, i5)),
-                             MUL(c5, ADD(MUL(Q.qx, dy), MUL(dx, Q.qy)))));
-        t[8] = ADD(t[8], SUB(ADD(MUL(cx, dz), MUL(Q.xz, i5)),
-                             MUL(c5, ADD(MUL(Q.qx, dz), MUL(dx, Q.qz)))));
-        t[10] = ADD(t[10], SUB(ADD(MUL(cy, dz), MUL(Q.yz, i5)),
-                               MUL(c5, ADD(MUL(Q.qy, dz), MUL(dy, Q.qz)))));
+        t->xy = ADD(t->xy, FMA(Q.xy, i5, FMS(cx, dy, FMA(c5x, dy, MUL(c5y, dx)))));
+        t->xz = ADD(t->xz, FMA(Q.xz, i5, FMS(cx, dz, FMA(c5x, dz, MUL(c5z, dx)))));
+        t->yz = ADD(t->yz, FMA(Q.yz, i5, FMS(cy, dz, FMA(c5y, dz, MUL(c5z, dy)))));
     }
     SLOD_A static void cq_tid_a(const double *x, const double *y, const double *z,
                                 const double *m, const double *e2, const double *q,
                                 int64_t n, int64_t qs,
                                 double xi, double yi, double zi, double e2i, double *lanes) {
-        __m256d t[12];   /* component c, half h at t[2 c + h] */
-        for (int c = 0; c < 12; c++) t[c] = _mm256_loadu_pd(lanes + 4 * c);
+        slod_tid4 t0, t1;
+        slod_load_tid4(lanes, &t0);
+        slod_load_tid4(lanes + 4, &t1);
         const __m256d X = _mm256_set1_pd(xi), Y = _mm256_set1_pd(yi),
                       Z = _mm256_set1_pd(zi), E = _mm256_set1_pd(e2i);
         const __m256i all = _mm256_set1_epi64x(-1);
         __m256i m0, m1;
         int64_t j = 0;
         for (; j + 8 <= n; j += 8) {
-            cq_tid_4(x, y, z, m, e2, q, qs, j, all, 1, X, Y, Z, E, t);
-            cq_tid_4(x, y, z, m, e2, q, qs, j + 4, all, 1, X, Y, Z, E, t + 1);
+            cq_tid_4(x, y, z, m, e2, q, qs, j, all, 1, X, Y, Z, E, &t0);
+            cq_tid_4(x, y, z, m, e2, q, qs, j + 4, all, 1, X, Y, Z, E, &t1);
         }
         if (j < n) {
             slod_tail(n - j, &m0, &m1);
-            cq_tid_4(x, y, z, m, e2, q, qs, j, m0, 0, X, Y, Z, E, t);
-            cq_tid_4(x, y, z, m, e2, q, qs, j + 4, m1, 0, X, Y, Z, E, t + 1);
+            cq_tid_4(x, y, z, m, e2, q, qs, j, m0, 0, X, Y, Z, E, &t0);
+            cq_tid_4(x, y, z, m, e2, q, qs, j + 4, m1, 0, X, Y, Z, E, &t1);
         }
-        for (int c = 0; c < 12; c++) _mm256_storeu_pd(lanes + 4 * c, t[c]);
+        slod_store_tid4(lanes, &t0);
+        slod_store_tid4(lanes + 4, &t1);
     }
     #undef MUL
     #undef ADD
     #undef SUB
+    #undef FMA
+    #undef FMS
     #endif
     """
