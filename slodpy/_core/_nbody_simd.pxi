@@ -248,10 +248,10 @@ cdef extern from *:
        each component in two __m256d accumulators, with 1/sqrt(r2) as sqrt
        and divide (both correctly rounded, over the whole double range).
        Measured on AMD EPYC family 23 (Zen 1), pp_acc per pair: sqrt + divide
-       in __m256d beat the integer-seed + 4 Newton steps (1.5x slower), the
-       float-rsqrt seed (1.4x, and wrong outside float range) and a half and
-       half mix (1.2x); 128-bit registers were 1.3x slower; FMA was 1.25x
-       faster than separate multiplies and adds. A pair is skipped (r2 > 0
+       in __m256d (2.6 ns) beat the integer-seed + 4 Newton steps (4.4 ns),
+       the float-rsqrt seed + 2 steps (4.0 ns, and wrong outside float
+       range) and half of each (3.5 ns); 128-bit registers took 3.3 ns; FMA
+       made it 1.25x faster than separate multiplies and adds. A pair is skipped (r2 > 0
        false, the skip index, or a tail lane) by putting 1 in its r2 before
        the root and zeroing the root after: 1/sqrt(0) never reaches a
        product. Tails are read by _mm256_maskload_pd. */
