@@ -41,7 +41,7 @@ HARD_JSON = ROOT / "benchmarks" / "results" / "nbody_hard.json"
 PNG_PATH = ROOT / "docs" / "img" / "nbody_scaling.png"
 
 #: slodpy's theta grid (monopole, quadrupole) and pytreegrav's (its default first)
-SLOD_GRID = [(t, False) for t in (0.5, 0.6, 0.7, 0.8, 0.9, 1.0)] + \
+SLOD_GRID = [(t, False) for t in (0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.9, 1.0)] + \
             [(t, True) for t in (0.7, 0.8, 0.9, 1.0, 1.1)]
 PTG_THETAS = (0.7, 0.5, 0.9)
 DIRECT_MAX_N = 100_000      # direct summation only up to here (pytreegrav: ~20 s at 1e5)
