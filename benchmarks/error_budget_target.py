@@ -57,6 +57,10 @@ def main(argv=None):
     ap.add_argument("--bound", type=float, default=0.4)
     ap.add_argument("--calibration", default=os.path.join(
         os.path.dirname(os.path.abspath(__file__)), "results", "error_calibration.json"))
+    ap.add_argument("--fit", default="density_l1_peak",
+                    help="which fit of the calibration file maps the residual to the bounded "
+                         "metric (default: the peak density L1 over the snapshots, the quantity "
+                         "the bound is stated on)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     from tqdm.auto import tqdm
@@ -64,7 +68,10 @@ def main(argv=None):
 
     n = int(args.n)
     with open(args.calibration) as fh:
-        fit = json.load(fh)["fits"]["density_l1"]
+        fits = json.load(fh)["fits"]
+    if args.fit not in fits:
+        raise SystemExit(f"--fit {args.fit!r} is not in {args.calibration} (has {sorted(fits)})")
+    fit = fits[args.fit]
     arms = {"full": scenes.build("smoke", n=n, seed=0, prefill=True)}
     for k, b in SETTINGS:
         sim = scenes.build("smoke", n=n, seed=0, prefill=True)
@@ -90,7 +97,7 @@ def main(argv=None):
             ref = arms["full"].particles.pos
             for a in l1:
                 l1[a].append(float(metrics.density_l1(ref, arms[a].particles.pos)["mean"]))
-    res = {"bound": args.bound, "calibration": fit, "n": n, "steps": args.steps,
+    res = {"bound": args.bound, "calibration": fit, "fit": args.fit, "n": n, "steps": args.steps,
            "every": args.every, "arms": {}}
     for a in arms:
         res["arms"][a] = {"ms_per_step": 1e3 * float(np.median(times[a][2:])),

@@ -3,13 +3,16 @@
 Smoke at ``--n``: full detail and fixed SLOD settings from one seed; every SLOD run
 samples :func:`slodpy.slod.error_budget.linearisation_residual` every 3 steps, and
 is judged against full detail (density L1 mean over snapshots, position RMS) by
-:func:`slodpy.baselines.table`. The fit ``metric = gain * residual ** exponent`` is fitted per
+:func:`slodpy.baselines.table`, and by its peak density L1 (the largest over the
+snapshots, each the mean over scales of :func:`slodpy.metrics.density_l1`: the
+quantity a bound "at every snapshot" is stated on, and the one
+``error_budget_target.py`` holds). The fit ``metric = gain * residual ** exponent`` is fitted per
 metric by :func:`slodpy.slod.error_budget.calibrate`; the JSON holds every pair.
 ``--figure`` draws the calibration from that JSON (estimate against measured).
 
 Run::
 
-    python benchmarks/error_calibration.py --n 20000 --steps 90 \\
+    python benchmarks/error_calibration.py --n 20000 --steps 240 --snapshot-every 20 \\
         --out benchmarks/results/error_calibration.json
     python benchmarks/error_calibration.py --figure benchmarks/results/error_calibration.json \\
         --png docs/figures/error_calibration
@@ -24,10 +27,12 @@ import sys
 
 import numpy as np
 
-from slodpy import baselines, scenes
+from slodpy import baselines, metrics, scenes
 from slodpy.slod import SLODParams
 from slodpy.slod.error_budget import calibrate, linearisation_residual
 
+#: calibrated metrics: time-mean density L1, peak density L1 over the snapshots, position RMS
+METRICS = ("density_l1", "density_l1_peak", "pos_rms")
 SETTINGS = ((8, 0.2), (16, 0.25), (64, 0.5), (256, 0.75), (512, 1.0), (2048, 2.0))
 
 
@@ -60,10 +65,13 @@ def measure(n, steps, every):
         runs[label], residual[label] = _run(n, steps, every, params)
     rows = baselines.table(full, runs, ("density", "position"), scene="smoke")
     pairs = [{"setting": lab, "residual": residual[lab],
-              "density_l1": rows[lab]["density_l1_mean"], "pos_rms": rows[lab]["pos_rms"]}
+              "density_l1": rows[lab]["density_l1_mean"],
+              "density_l1_peak": max(float(metrics.density_l1(a["pos"], b["pos"])["mean"])
+                                     for a, b in zip(full, runs[lab], strict=True)),
+              "pos_rms": rows[lab]["pos_rms"]}
              for lab in runs]
     fits = {m: calibrate([p["residual"] for p in pairs], [p[m] for p in pairs])
-            for m in ("density_l1", "pos_rms")}
+            for m in METRICS}
     return {"pairs": pairs, "fits": fits, "n": n, "steps": steps, "snapshot_every": every}
 
 
@@ -79,8 +87,11 @@ def draw(path, out):
 
     with open(path) as fh:
         data = json.load(fh)
-    fig, axes = plt.subplots(1, 2, figsize=(9.0, 4.0))
-    for ax, metric, unit in zip(axes, ("density_l1", "pos_rms"), ("", " (m)"), strict=True):
+    shown = [m for m in METRICS if m in data["fits"]]
+    units = {"pos_rms": " (m)"}
+    fig, axes = plt.subplots(1, len(shown), figsize=(4.5 * len(shown), 4.0))
+    for ax, metric in zip(np.atleast_1d(axes), shown, strict=True):
+        unit = units.get(metric, "")
         fit = data["fits"][metric]
         gain, expo = fit["gain"], fit["exponent"]
         est = np.array([gain * p["residual"] ** expo for p in data["pairs"]])
@@ -126,7 +137,8 @@ def main(argv=None):
     res["meta"] = {**meta, "load_after": list(os.getloadavg())}
     for p in res["pairs"]:
         print(f"{p['setting']:>14}: residual {p['residual']:.3g} m/s^2, density L1 "
-              f"{p['density_l1']:.3g}, pos RMS {p['pos_rms']:.3g} m")
+              f"{p['density_l1']:.3g} (peak {p['density_l1_peak']:.3g}), "
+              f"pos RMS {p['pos_rms']:.3g} m")
     print({m: {k: round(v, 4) for k, v in f.items()} for m, f in res["fits"].items()})
     if args.out:
         with open(args.out, "w") as fh:
