@@ -127,3 +127,56 @@ def test_cli_slod_rejects_other_values(capsys):
     with pytest.raises(SystemExit):
         main(["run", "fountain", "--n", "100", "--slod", "fast"])
     assert "auto" in capsys.readouterr().err
+
+
+class OverheadClock(SLODCostClock):
+    """:class:`SLODCostClock` plus a fixed cost per step (the step's Python overhead)."""
+
+    def __init__(self, a, b, c0):
+        super().__init__(a, b)
+        self.c0 = c0
+
+    def account(self, n_entities, n_particles):
+        super().account(n_entities, n_particles)
+        self.now += self.c0
+
+
+def _growing(clock, regrow, steps=160):
+    """A dense blob (clusters pay) joined by far-apart singletons (they do not)."""
+    from slodpy.emitters import BoxEmitter
+
+    emit = BoxEmitter([-500.0, -500.0, -500.0], [500.0, 500.0, 500.0], rate=2000.0,
+                      spread=180.0, seed=3)
+    auto = AutoSLOD(SLODParams(64, 0.5), probe=4, recheck=1000, max_recheck=1000,
+                    regrow=regrow)
+    sim = Simulation(_blob(400), dt=0.01, clock=clock, slod=auto, emitters=[emit])
+    return sim, auto, sim.run(steps, progress=False)
+
+
+def test_a_growing_scene_is_decided_afresh_when_its_size_has_doubled():
+    # at 400 particles the fixed cost per step (2 ms) dwarfs the per-particle costs, so the
+    # full-detail cost per particle measured there (6 us) is no guide to 3 000 particles
+    # (1.7 us); SLOD pays on the blob, and stops paying as singletons join it
+    a, b, c0 = 1e-6, 2e-7, 2e-3
+    sim, auto, stats = _growing(OverheadClock(a, b, c0), regrow=2.0)
+    first = auto.decisions[0]
+    assert first["choice"] == "slod" and first["particles"] < 800
+    later = [d for d in auto.decisions if d["step"] > first["step"]]
+    assert later and later[-1]["choice"] == "full"
+    assert later[0]["particles"] >= 2 * first["particles"]  # re-decided at the doubling
+    assert not auto.slod_on
+    tail = stats[-20:]
+    full_cost = np.array([c0 + a * s["n_particles"] for s in tail])
+    assert np.all(np.array([s["wall_time"] for s in tail]) == pytest.approx(full_cost))
+    # without the rule (regrow huge) the stale cost keeps it under SLOD, slower
+    sim2, auto2, stats2 = _growing(OverheadClock(a, b, c0), regrow=1e9)
+    assert auto2.slod_on
+    wall2 = np.array([s["wall_time"] for s in stats2[-20:]])
+    assert np.median(wall2 / full_cost) > 1.05
+
+
+def test_regrow_must_exceed_one():
+    with pytest.raises(ValueError, match="regrow"):
+        AutoSLOD(regrow=1.0)
+    with pytest.raises(TypeError, match="regrow"):
+        AutoSLOD(regrow="2")

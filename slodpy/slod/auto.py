@@ -32,7 +32,14 @@ Guarding the promise (never slower than full detail)
     made afresh from a new probe of the mode not in use (so a scene that grows
     into SLOD's favour gets it); each decision that keeps full detail doubles
     the interval (up to ``max_recheck``), so a scene where SLOD never pays
-    spends at most ``probe / recheck`` of its steps probing.
+    spends at most ``probe / recheck`` of its steps probing. At full detail
+    the cost per particle ``f`` is re-read from the last ``probe`` steps at each
+    recheck, so it is always today's. A cost per
+    particle measured on a small scene is mostly the step's fixed overhead, so
+    while SLOD is on and the particle count has grown or shrunk by more than
+    ``regrow`` since the decision, the decision is made afresh at once (both
+    probes again): a scene that starts small and grows (the streams) is not
+    left under SLOD on the strength of its first few hundred particles.
 
 Log
     :attr:`decisions` holds one entry per decision and region: step, region,
@@ -94,6 +101,9 @@ class AutoSLOD:
         Largest interval after repeated full-detail decisions.
     margin : float, default 0.95
         SLOD must be predicted at most this fraction of full detail's cost.
+    regrow : float, default 2
+        While SLOD is on, a particle count this many times larger (or smaller)
+        than at the last decision starts a fresh decision at once, > 1.
     controller : callable, optional
         A step hook (a :class:`~slodpy.slod.FrameRateController`) called only
         on SLOD steps outside probes, so it never sees full-detail frames.
@@ -114,8 +124,13 @@ class AutoSLOD:
     step's stats.
     """
 
+    # class defaults: an AutoSLOD restored from a checkpoint of an older slodpy has
+    # neither attribute, and re-decides at once (see slodpy.checkpoint)
+    regrow = 2.0
+    _n_decided = 0
+
     def __init__(self, settings=None, *, probe=8, recheck=200, max_recheck=3200, margin=0.95,
-                 controller=None):
+                 regrow=2.0, controller=None):
         if settings is not None:
             from slodpy.slod.layer import _split_settings
 
@@ -125,6 +140,9 @@ class AutoSLOD:
         self.recheck = V.integer(recheck, "recheck", minimum=self.probe + 1)
         self.max_recheck = V.integer(max_recheck, "max_recheck", minimum=self.recheck)
         self.margin = V.in_range(margin, "margin", 0.0, 1.0, lo_open=True)
+        self.regrow = V.real(regrow, "regrow")
+        if not self.regrow > 1.0:
+            raise ValueError(f"regrow must be > 1, got {self.regrow!r}")
         if controller is not None and not callable(controller):
             raise TypeError("controller must be a step hook, callable as hook(sim, stats)")
         self.controller = controller
@@ -140,6 +158,7 @@ class AutoSLOD:
         self._next_check = None
         self._declined: dict[str, int] = {}  # region -> its max_cluster_size before declining
         self._recent: list[float] = []
+        self._n_decided = 0  # particles at the last decision
 
     # -- the hook ---------------------------------------------------------------------
     def __call__(self, sim, stats) -> None:
@@ -177,12 +196,21 @@ class AutoSLOD:
                                   f"SLOD took {measured / self._f:.2f}x the full-detail cost "
                                   "per particle measured before")
                     return
+            if not (self._n_decided / self.regrow <= n <= self._n_decided * self.regrow):
+                self._next_check = step  # the costs were measured on another scene size
+        else:
+            # full detail: its cost per particle at today's size, for the next decision
+            self._recent.append(wall / n)
+            if len(self._recent) > self.probe:
+                self._recent.pop(0)
         if step >= self._next_check:
             self._next_check = None
             if self.slod_on:
                 self._phase = "probe_full"
                 self._set(sim, None)
             else:
+                if len(self._recent) >= self.probe:
+                    self._f = float(np.median(self._recent))
                 self._start_slod(sim)
 
     # -- phases -----------------------------------------------------------------------
@@ -277,6 +305,7 @@ class AutoSLOD:
         self._interval = self.recheck
         self._next_check = step + self._interval
         self._recent = []
+        self._n_decided = max(sim.particles.n, 1)
         self._phase = "run"
 
     def _go_full(self, sim, step, reason, detail):
@@ -290,6 +319,7 @@ class AutoSLOD:
         self._restore_declined()
         self._set(sim, None)
         self.slod_on = False
+        self._recent = []
         self._phase = "run"
         self._interval = min(2 * self._interval, self.max_recheck)
         self._next_check = step + self._interval
@@ -314,4 +344,5 @@ class AutoSLOD:
 
     def __repr__(self):
         return (f"AutoSLOD(probe={self.probe}, recheck={self.recheck}, margin={self.margin}, "
+                f"regrow={self.regrow}, "
                 f"slod_on={self.slod_on})")
