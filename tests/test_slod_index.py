@@ -412,3 +412,68 @@ def test_public_methods_refuse_arrays_the_core_would_misread(rng):
     idx.check(pos, vel, mass)          # a refused call changed nothing
     idx.add(300, 310, big_pos, big_vel, np.ones(310))
     idx.check(big_pos, big_vel, np.ones(310))
+
+
+# -- full clusters are kept out of the merge candidates ---------------------------------
+def _heap(n, k, **kw):
+    """``n`` coincident particles at rest (no split can separate them) at size limit ``k``."""
+    p = slodpy.ParticleSet(np.full((n, 3), 0.3))
+    idx = ClusterIndex.build(SLODParams(k, 0.5, **kw), p.pos, p.vel, p.mass)
+    return p, idx
+
+
+@pytest.mark.parametrize("n,k", [(20_000, 8), (6_400, 64)])
+def test_a_coincident_heap_costs_inserts_linear_in_n(n, k):
+    # every cluster sits in one kd leaf; were the full ones walked, the inserts would
+    # examine ~n^2 / (2 k) candidates (2.5e7 for 2e4 at K=8)
+    p, idx = _heap(n, k)
+    counts = idx.take_counts()
+    idx.check(p.pos, p.vel, p.mass)
+    assert idx.n_clusters == -(-n // k) and np.all(idx.sizes <= k)
+    assert counts["n_candidates"] <= 2 * counts["n_inserts"]
+
+
+def test_a_full_cluster_that_loses_members_takes_merges_again():
+    # 100 full clusters in one leaf; one mass bin, so a singleton may join any of them
+    p, idx = _heap(800, 8, mass_ratio=np.inf)
+    victim = idx.labels[0]
+    dead = np.flatnonzero(idx.labels == victim)[:3]
+    idx.kill(p.kill(dead), p.pos, p.vel, p.mass)
+    idx.check(p.pos, p.vel, p.mass)
+    assert idx.n_clusters == 100 and np.sort(idx.sizes)[0] == 5
+    p.emit(np.full((3, 3), 0.3), np.zeros((3, 3)))
+    idx.add(797, 800, p.pos, p.vel, p.mass)
+    idx.check(p.pos, p.vel, p.mass)
+    assert idx.n_clusters == 100 and np.all(idx.sizes == 8)  # the three refilled it
+
+
+def test_a_larger_size_limit_makes_full_clusters_candidates_again():
+    p, idx = _heap(800, 8)
+    # the tables alone, with no reinsertion (configure would reinsert every cluster)
+    idx.set_region_params(0, SLODParams(16, 0.5))
+    idx.check(p.pos, p.vel, p.mass)
+    p.emit(np.full((8, 3), 0.3), np.zeros((8, 3)))
+    idx.add(800, 808, p.pos, p.vel, p.mass)
+    idx.check(p.pos, p.vel, p.mass)
+    assert idx.n_clusters == 100  # the eight joined clusters of 8, none made a new one
+
+
+def test_a_state_of_format_1_reads_as_one_without_full_lists():
+    # format 1 had no full lists: a state of it is one whose every cluster is a
+    # candidate. Particles 1 m apart at breadth 0.5 are singletons, none full, so
+    # dropping the new keys makes a genuine format-1 state
+    pos = np.stack(np.meshgrid(*[np.arange(6.0)] * 3), -1).reshape(-1, 3)
+    p = slodpy.ParticleSet(pos)
+    idx = ClusterIndex.build(SLODParams(8, 0.5), p.pos, p.vel, p.mass)
+    state = idx.get_state()
+    assert np.all(state["core"]["node_first_full"] == -1)
+    old = {k: v for k, v in state["core"].items() if k not in ("node_first_full",
+                                                                "n_candidates")}
+    other = ClusterIndex.from_state({**state, "core": {**old, "state_format": 1}})
+    other.check(p.pos, p.vel, p.mass)
+    p.emit(pos[:20] + 0.1, np.zeros((20, 3)))
+    for x in (idx, other):
+        x.add(216, 236, p.pos, p.vel, p.mass)
+        x.check(p.pos, p.vel, p.mass)
+    np.testing.assert_array_equal(idx.labels, other.labels)
+    np.testing.assert_array_equal(idx.com_pos, other.com_pos)

@@ -21,6 +21,7 @@ cdef enum:
     FLAG_PENDING = 1   # in pending_queue: out of the tree, waiting to be split/inserted
     FLAG_MOVER = 2     # in mover_queue: its centre left its home box or it broke the limits
     FLAG_CONTACT = 4   # in contact_queue: corrected by a collider, takes no merges this step
+    FLAG_FULL = 8      # in its leaf's list of full clusters (node_first_full), not merge candidates
 
 
 cdef class HybridIndex:
@@ -78,7 +79,8 @@ cdef class HybridIndex:
     cdef i64[::1] node_axis              # split axis of an internal node
     cdef double[::1] node_split          # split value: left holds x[axis] < split
     cdef double[:, ::1] node_lo, node_hi  # (nodes, d) kd box, +-inf where only the cell bounds it
-    cdef i64[::1] node_first_cluster     # a leaf's first cluster (slot), -1 for internal nodes
+    cdef i64[::1] node_first_cluster     # a leaf's first merge candidate (slot), -1 if none
+    cdef i64[::1] node_first_full        # a leaf's first full cluster (K members), -1 if none
     cdef i64[::1] node_count             # clusters in a leaf
     cdef i64[:, ::1] node_key            # (nodes, KW) a root's cell key (copied when it changes)
 
@@ -118,6 +120,7 @@ cdef class HybridIndex:
 
     # ---- counters (public: ClusterIndex.take_counts resets them)
     cdef public i64 n_moves, n_merges, n_splits, n_inserts
+    cdef public i64 n_candidates         # merge candidates inserts examined (their cost)
     cdef public i64 version              # changes whenever the set or order of slots changes
     cdef public double merge_dv_max, merge_dv_sum  # lighter part's velocity shift, m/s
     cdef public bint record_merges

@@ -122,6 +122,7 @@ cdef class HybridIndex:
         self.n_movers = 0
         self.movers_overflowed = False
         self.n_moves = self.n_merges = self.n_splits = self.n_inserts = 0
+        self.n_candidates = 0
         self.merge_dv_max = self.merge_dv_sum = 0.0
         self.version = 0
         self.cluster_motion = np.zeros((0, 16))
@@ -147,7 +148,10 @@ cdef class HybridIndex:
             self.region_mass_ratio = _grow(self.region_mass_ratio, r + 1, INFINITY)
             self.region_merge_breadth = _grow(self.region_merge_breadth, r + 1, 0.0)
             self.n_regions = r + 1
+        cdef i64 K_before = self.region_max_size[r]
         self.region_max_size[r] = K
+        if K > K_before:
+            relist_region(self, r)  # full clusters of r have room again: candidates
         self.region_max_breadth[r] = B
         self.region_merge_breadth[r] = B if merge_breadth < 0 or merge_breadth > B \
             else merge_breadth

@@ -82,6 +82,25 @@ cdef object list_owner_errors(HybridIndex self):
     return owner, ""
 
 
+cdef object _leaf_geometry_error(HybridIndex self, i64 c, i64 x, Py_ssize_t hs, i64 r):
+    """Where cluster ``c`` of leaf ``x`` (cell ``hs``, region ``r``) must lie; '' if it does."""
+    cdef Py_ssize_t j
+    cdef double v, h = self.region_cell_size[r]
+    if mass_bin(self.cluster_mass[c], self.region_log_mass_ratio[r]) != self.cell_keys[hs, 1]:
+        return f"slot {c}: mass {self.cluster_mass[c]} not in the cell's mass bin"
+    for j in range(self.d):
+        v = self.cluster_pos[c, j]
+        if cell_coord(v, h) != self.cell_keys[hs, 2 + j]:
+            return f"slot {c}: centre of mass outside its grid cell"
+        if not (self.node_lo[x, j] <= v < self.node_hi[x, j]):
+            return f"slot {c}: centre of mass outside its kd leaf {x}"
+        if self.cluster_home_lo[c, j] != max(self.cell_keys[hs, 2 + j] * h, self.node_lo[x, j]) \
+                or self.cluster_home_hi[c, j] != min((self.cell_keys[hs, 2 + j] + 1.0) * h,
+                                                     self.node_hi[x, j]):
+            return f"slot {c}: stale home box"
+    return ""
+
+
 cdef object tree_structure_errors(HybridIndex self, bint geometry):
     """Check the grid and kd-trees (I4, I5); return '' or the first violation.
 
@@ -90,9 +109,9 @@ cdef object tree_structure_errors(HybridIndex self, bint geometry):
     the tree (queued for :meth:`maintain`) are allowed: what holds between
     any two calls, not only after :meth:`maintain`.
     """
-    cdef Py_ssize_t hs, t, seen_nodes = 0, seen_clusters = 0, j
+    cdef Py_ssize_t hs, t, seen_nodes = 0, seen_clusters = 0
     cdef i64 root, x, c, prev, cnt, r
-    cdef double v, h
+    cdef int full
     stack = []
     for hs in range(self.h_cap):
         if self.cell_state[hs] != 1:
@@ -117,48 +136,38 @@ cdef object tree_structure_errors(HybridIndex self, bint geometry):
                     if c < 0 or not self.node_alive[c] or self.node_parent[c] != x:
                         return f"node {x}: bad child {c}"
                     stack.append(c)
-                if self.node_first_cluster[x] != -1 or self.node_count[x] != 0:
+                if self.node_first_cluster[x] != -1 or self.node_first_full[x] != -1 \
+                        or self.node_count[x] != 0:
                     return f"internal node {x} holds clusters"
                 continue
             if self.node_count[x] <= 0:
                 return f"empty leaf {x} kept"
-            c = self.node_first_cluster[x]
-            prev = -1
             cnt = 0
-            while c != -1:
-                if not self.cluster_alive[c]:
-                    return f"leaf {x} lists dead slot {c}"
-                if self.cluster_leaf[c] != x or self.cluster_leaf_prev[c] != prev:
-                    return f"slot {c}: leaf/prev links inconsistent"
-                if self.cluster_region[c] != r:
-                    return f"slot {c} of region {self.cluster_region[c]} in a cell of region {r}"
-                if not geometry:
+            for full in range(2):
+                c = self.node_first_full[x] if full else self.node_first_cluster[x]
+                prev = -1
+                while c != -1:
+                    if not self.cluster_alive[c]:
+                        return f"leaf {x} lists dead slot {c}"
+                    if self.cluster_leaf[c] != x or self.cluster_leaf_prev[c] != prev:
+                        return f"slot {c}: leaf/prev links inconsistent"
+                    if self.cluster_region[c] != r:
+                        return (f"slot {c} of region {self.cluster_region[c]} in a cell of "
+                                f"region {r}")
+                    if bool(self.cluster_flags[c] & FLAG_FULL) != bool(full):
+                        return f"slot {c}: FLAG_FULL does not say which leaf list holds it"
+                    if full and self.cluster_count[c] < self.region_max_size[r]:
+                        return (f"slot {c}: in the full list with {self.cluster_count[c]} of "
+                                f"{self.region_max_size[r]} members")
+                    if geometry:
+                        err = _leaf_geometry_error(self, c, x, hs, r)
+                        if err:
+                            return err
                     cnt += 1
                     prev = c
                     c = self.cluster_leaf_next[c]
                     if cnt > self.n_clusters:
                         return f"leaf {x}: cluster list cycles"
-                    continue
-                if mass_bin(self.cluster_mass[c], self.region_log_mass_ratio[r]) \
-                        != self.cell_keys[hs, 1]:
-                    return f"slot {c}: mass {self.cluster_mass[c]} not in the cell's mass bin"
-                for j in range(self.d):
-                    v = self.cluster_pos[c, j]
-                    if cell_coord(v, self.region_cell_size[r]) != self.cell_keys[hs, 2 + j]:
-                        return f"slot {c}: centre of mass outside its grid cell"
-                    if not (self.node_lo[x, j] <= v < self.node_hi[x, j]):
-                        return f"slot {c}: centre of mass outside its kd leaf {x}"
-                    h = self.region_cell_size[r]
-                    if self.cluster_home_lo[c, j] != max(self.cell_keys[hs, 2 + j] * h,
-                                                         self.node_lo[x, j]) \
-                            or self.cluster_home_hi[c, j] != min(
-                                (self.cell_keys[hs, 2 + j] + 1.0) * h, self.node_hi[x, j]):
-                        return f"slot {c}: stale home box"
-                cnt += 1
-                prev = c
-                c = self.cluster_leaf_next[c]
-                if cnt > self.n_clusters:
-                    return f"leaf {x}: cluster list cycles"
             if cnt != self.node_count[x]:
                 return f"leaf {x}: count {self.node_count[x]} but lists {cnt}"
             seen_clusters += cnt

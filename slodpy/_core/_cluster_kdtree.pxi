@@ -4,8 +4,12 @@ Holds: the ``node_*`` fields, ``nd_used``/``n_nodes``, and where each cluster
 sits (``cluster_leaf``, the leaf lists ``cluster_leaf_prev/next``, the home
 boxes ``cluster_home_lo/hi``).
 
-Each stored cell is the root of a kd-tree whose leaves hold clusters in a
-doubly linked list. Split rule: a leaf holding more than ``leaf_size``
+Each stored cell is the root of a kd-tree whose leaves hold clusters in two
+doubly linked lists: the merge candidates (``node_first_cluster``) and the
+full clusters (``node_first_full``, flag ``FLAG_FULL``: linked there when they
+hold their region's K members, so no insert walks them; a heap of coincident
+particles, which no split can separate, would otherwise cost a walk of the
+whole leaf per insert). Split rule: a leaf holding more than ``leaf_size``
 clusters is split on the axis of largest spread of their centres, at the
 median centre (the next larger value if the median equals the smallest, so
 both sides get one); left holds ``x[axis] < split``. A leaf whose centres all
@@ -17,6 +21,10 @@ every step.
 
 Invariants:
 
+- a cluster in a leaf is in exactly one of its lists; one in the full list
+  holds at least its region's K members (``leaf_relist`` moves it back when
+  deaths or a larger K leave it room); one in the candidate list may be full
+  too (it then fails ``may_merge``): the full list only saves walks;
 - ``node_lo/hi`` of a node is its parent's box cut by the parent's split
   (roots: infinite; their cell bounds them through the home boxes);
 - no leaf is empty: ``leaf_remove`` prunes an emptied leaf, its sibling
@@ -43,6 +51,7 @@ cdef int alloc_nodes(HybridIndex self, Py_ssize_t cap) except -1:
         self.node_right = np.full(cap, -1, dtype=np.int64)
         self.node_axis = np.zeros(cap, dtype=np.int64)
         self.node_first_cluster = np.full(cap, -1, dtype=np.int64)
+        self.node_first_full = np.full(cap, -1, dtype=np.int64)
         self.node_count = np.zeros(cap, dtype=np.int64)
         self.node_split = np.zeros(cap)
         self.node_lo = np.zeros((cap, d))
@@ -56,6 +65,7 @@ cdef int alloc_nodes(HybridIndex self, Py_ssize_t cap) except -1:
         self.node_right = _grow(self.node_right, cap, -1)
         self.node_axis = _grow(self.node_axis, cap, 0)
         self.node_first_cluster = _grow(self.node_first_cluster, cap, -1)
+        self.node_first_full = _grow(self.node_first_full, cap, -1)
         self.node_count = _grow(self.node_count, cap, 0)
         self.node_split = _grow(self.node_split, cap, 0.0)
         self.node_lo = _grow(self.node_lo, cap, 0.0)
@@ -82,6 +92,7 @@ cdef i64 node_new(HybridIndex self) except -1:
     self.node_left[x] = -1
     self.node_right[x] = -1
     self.node_first_cluster[x] = -1
+    self.node_first_full[x] = -1
     self.node_count[x] = 0
     self.node_split[x] = 0.0  # a leaf's: clusters it held when it last failed to split
     for j in range(self.d):
@@ -128,16 +139,65 @@ cdef i64 tree_descend(HybridIndex self, i64 x, i64 c) noexcept:
     return x
 
 
-cdef void leaf_link(HybridIndex self, i64 L, i64 c) noexcept:
-    cdef i64 f = self.node_first_cluster[L]
+cdef inline bint is_full(HybridIndex self, i64 c) noexcept:
+    """Does ``c`` hold its region's K members (so no cluster can merge into it)?"""
+    return self.cluster_count[c] >= self.region_max_size[self.cluster_region[c]]
+
+
+cdef void list_push(HybridIndex self, i64 L, i64 c) noexcept:
+    """Put ``c`` at the head of the list of ``L`` its fullness says (no count, no home)."""
+    cdef i64 f
+    if is_full(self, c):
+        self.cluster_flags[c] |= FLAG_FULL
+        f = self.node_first_full[L]
+        self.node_first_full[L] = c
+    else:
+        self.cluster_flags[c] &= ~FLAG_FULL
+        f = self.node_first_cluster[L]
+        self.node_first_cluster[L] = c
     self.cluster_leaf_next[c] = f
     self.cluster_leaf_prev[c] = -1
     if f != -1:
         self.cluster_leaf_prev[f] = c
-    self.node_first_cluster[L] = c
+
+
+cdef void list_unlink(HybridIndex self, i64 c) noexcept:
+    """Take ``c`` out of its leaf's list (no count, no pruning)."""
+    cdef i64 L = self.cluster_leaf[c], p = self.cluster_leaf_prev[c], q = self.cluster_leaf_next[c]
+    if p != -1:
+        self.cluster_leaf_next[p] = q
+    elif self.cluster_flags[c] & FLAG_FULL:
+        self.node_first_full[L] = q
+    else:
+        self.node_first_cluster[L] = q
+    if q != -1:
+        self.cluster_leaf_prev[q] = p
+    self.cluster_leaf_prev[c] = -1
+    self.cluster_leaf_next[c] = -1
+    self.cluster_flags[c] &= ~FLAG_FULL
+
+
+cdef void leaf_link(HybridIndex self, i64 L, i64 c) noexcept:
+    list_push(self, L, c)
     self.node_count[L] += 1
     self.cluster_leaf[c] = L
     set_home(self, c)
+
+
+cdef void leaf_relist(HybridIndex self, i64 c) noexcept:
+    """A cluster in a leaf's full list that has room again becomes a merge candidate."""
+    if (self.cluster_flags[c] & FLAG_FULL) and not is_full(self, c):
+        list_unlink(self, c)
+        list_push(self, self.cluster_leaf[c], c)
+
+
+cdef void relist_region(HybridIndex self, i64 r) noexcept:
+    """After region ``r``'s K grew: every full-listed cluster of it with room is relisted."""
+    cdef Py_ssize_t s
+    for s in range(self.s_used):
+        if self.cluster_alive[s] and self.cluster_leaf[s] != -1 \
+                and self.cluster_region[s] == r:
+            leaf_relist(self, s)
 
 
 cdef void set_home(HybridIndex self, i64 c) noexcept:
@@ -162,19 +222,16 @@ cdef void rehome_below(HybridIndex self, i64 x) noexcept:
     while c != -1:
         set_home(self, c)
         c = self.cluster_leaf_next[c]
+    c = self.node_first_full[x]
+    while c != -1:
+        set_home(self, c)
+        c = self.cluster_leaf_next[c]
 
 
 cdef void leaf_remove(HybridIndex self, i64 c) noexcept:
     """Take cluster ``c`` out of its leaf; prune the leaf (and cell) if left empty."""
-    cdef i64 L = self.cluster_leaf[c], p = self.cluster_leaf_prev[c], q = self.cluster_leaf_next[c]
-    if p != -1:
-        self.cluster_leaf_next[p] = q
-    else:
-        self.node_first_cluster[L] = q
-    if q != -1:
-        self.cluster_leaf_prev[q] = p
-    self.cluster_leaf_prev[c] = -1
-    self.cluster_leaf_next[c] = -1
+    cdef i64 L = self.cluster_leaf[c]
+    list_unlink(self, c)
     self.cluster_leaf[c] = -1
     self.node_count[L] -= 1
     if self.node_count[L] == 0:
@@ -213,8 +270,13 @@ cdef int leaf_split(HybridIndex self, i64 L) except -1:
     cdef i64 c, left, right
     cdef double lo, hi, spread, best = 0.0, v, v0, x
     reserve_work(self, m)
-    c = self.node_first_cluster[L]
     k = 0
+    c = self.node_first_cluster[L]
+    while c != -1:
+        self.work_ids[k] = c
+        k += 1
+        c = self.cluster_leaf_next[c]
+    c = self.node_first_full[L]
     while c != -1:
         self.work_ids[k] = c
         k += 1
@@ -259,6 +321,7 @@ cdef int leaf_split(HybridIndex self, i64 L) except -1:
     self.node_axis[L] = best_j
     self.node_split[L] = v
     self.node_first_cluster[L] = -1
+    self.node_first_full[L] = -1
     self.node_count[L] = 0
     for k in range(m):
         c = self.work_ids[k]

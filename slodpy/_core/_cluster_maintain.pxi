@@ -235,6 +235,8 @@ cdef object remove_rows(HybridIndex self, const i64[::1] dead, const i64[::1] ho
             self.n_moves += moved
             leaf_remove(self, c)
             queue_pending(self, c)
+        else:
+            leaf_relist(self, c)  # fewer members: a full cluster may take merges again
     if k:
         self.version += 1
 
@@ -372,14 +374,17 @@ cdef int compact_slots(HybridIndex self) except -1:
             self.cluster_home_lo[t, j] = self.cluster_home_lo[s, j]
             self.cluster_home_hi[t, j] = self.cluster_home_hi[s, j]
         self.cluster_alive[t] = 1
-        self.cluster_flags[t] = 0
+        self.cluster_flags[t] = self.cluster_flags[s] & FLAG_FULL  # which leaf list it is in
         self.cluster_seen[t] = 0
     for s in range(k, self.s_used):
         self.cluster_alive[s] = 0
         self.cluster_count[s] = 0
     for x in range(self.nd_used):
-        if self.node_alive[x] and self.node_left[x] == -1 and self.node_first_cluster[x] != -1:
-            self.node_first_cluster[x] = self.cluster_renumber[self.node_first_cluster[x]]
+        if self.node_alive[x] and self.node_left[x] == -1:
+            if self.node_first_cluster[x] != -1:
+                self.node_first_cluster[x] = self.cluster_renumber[self.node_first_cluster[x]]
+            if self.node_first_full[x] != -1:
+                self.node_first_full[x] = self.cluster_renumber[self.node_first_full[x]]
     self.s_used = k
     self.cluster_free_top = 0
     self.version += 1

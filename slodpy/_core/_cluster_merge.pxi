@@ -154,6 +154,7 @@ cdef int insert_cluster(HybridIndex self, i64 c) except -1:
     q = -1 if (self.cluster_flags[c] & FLAG_CONTACT) \
         or self.region_max_size[self.cluster_region[c]] <= 1 else self.node_first_cluster[L]
     while q != -1:
+        self.n_candidates += 1
         if not (self.cluster_flags[q] & FLAG_CONTACT) and may_merge(self, c, q):
             dv2 = 0.0
             for j in range(self.d):

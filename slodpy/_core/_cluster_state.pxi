@@ -11,7 +11,10 @@ output equals ``x``'s, bit for bit (``tests/test_index_state.py``).
 
 
 #: Version of the dict of :meth:`HybridIndex.get_state` (bumped if its keys change).
-STATE_FORMAT = 1
+#: 2: the leaves' lists of full clusters (``node_first_full``, ``FLAG_FULL``) and the count
+#: of merge candidates examined (``n_candidates``). A state of
+#: format 1 is read as one whose full clusters all sit in the candidate lists (allowed).
+STATE_FORMAT = 2
 
 # (key, dtype, rows: the scalar key giving the row count, columns: None, "d" or a number)
 _STATE_ARRAYS = (
@@ -44,6 +47,7 @@ _STATE_ARRAYS = (
     ("node_right", np.int64, "nodes_used", None),
     ("node_axis", np.int64, "nodes_used", None),
     ("node_first_cluster", np.int64, "nodes_used", None),
+    ("node_first_full", np.int64, "nodes_used", None),
     ("node_count", np.int64, "nodes_used", None),
     ("node_split", np.float64, "nodes_used", None),
     ("node_lo", np.float64, "nodes_used", "d"),
@@ -75,9 +79,20 @@ _STATE_INTS = ("state_format", "d", "leaf_size", "n", "cluster_cap", "slots_used
                "n_clusters", "cluster_free_top", "node_cap", "nodes_used", "n_nodes",
                "node_free_top", "cell_cap", "cells_used", "cell_tombstones", "n_regions",
                "n_pending", "n_movers", "n_in_contact", "n_merge_log", "n_moves", "n_merges",
-               "n_splits", "n_inserts", "version")
+               "n_splits", "n_inserts", "n_candidates", "version")
 _STATE_FLOATS = ("merge_dv_max", "merge_dv_sum", "hold_time")
 _STATE_BOOLS = ("movers_overflowed", "record_merges")
+
+
+def _upgrade_state(state):
+    """A state of an older format as one of ``STATE_FORMAT`` (a shallow copy), else itself."""
+    if isinstance(state, dict) and state.get("state_format") == 1 \
+            and "node_first_full" not in state and "nodes_used" in state:
+        state = dict(state)
+        state["node_first_full"] = np.full(int(state["nodes_used"]), -1, dtype=np.int64)
+        state["n_candidates"] = 0
+        state["state_format"] = STATE_FORMAT
+    return state
 
 
 def _check_state(state):
@@ -135,9 +150,10 @@ def _check_state(state):
               ("cluster_region", 0, int(state["n_regions"])), ("cluster_count", 0, n + 1),
               ("node_free", 0, nu), ("node_parent", -1, nu), ("node_left", -1, nu),
               ("node_right", -1, nu), ("node_axis", 0, d), ("node_first_cluster", -1, su),
+              ("node_first_full", -1, su),
               ("node_count", 0, su + 1), ("cell_root", -1, nu), ("cell_state", 0, 3),
               ("member_single", 0, 2), ("cluster_alive", 0, 2), ("node_alive", 0, 2),
-              ("cluster_flags", 0, 8), ("pending", 0, su), ("movers", 0, su),
+              ("cluster_flags", 0, 16), ("pending", 0, su), ("movers", 0, su),
               ("in_contact", 0, su), ("region_max_size", 1, 2 ** 62))
     for key, lo, hi in ranges:
         a = state[key]
@@ -184,6 +200,7 @@ cdef dict _views(HybridIndex self):
         "node_free": self.node_free, "node_parent": self.node_parent,
         "node_left": self.node_left, "node_right": self.node_right,
         "node_axis": self.node_axis, "node_first_cluster": self.node_first_cluster,
+        "node_first_full": self.node_first_full,
         "node_count": self.node_count, "node_split": self.node_split,
         "node_lo": self.node_lo, "node_hi": self.node_hi, "node_key": self.node_key,
         "node_alive": self.node_alive,
@@ -234,6 +251,7 @@ cdef object state_of(HybridIndex self):
         "n_in_contact": int(self.n_in_contact), "n_merge_log": len(merges),
         "n_moves": int(self.n_moves), "n_merges": int(self.n_merges),
         "n_splits": int(self.n_splits), "n_inserts": int(self.n_inserts),
+        "n_candidates": int(self.n_candidates),
         "version": int(self.version), "merge_dv_max": float(self.merge_dv_max),
         "merge_dv_sum": float(self.merge_dv_sum), "hold_time": float(self.hold_time),
         "movers_overflowed": bool(self.movers_overflowed),
@@ -255,6 +273,7 @@ cdef object state_of(HybridIndex self):
 
 cdef object restore_state(HybridIndex self, state):
     """Become the index ``state`` describes (see ``HybridIndex.set_state``)."""
+    state = _upgrade_state(state)
     _check_state(state)
     cdef Py_ssize_t d = int(state["d"]), n = int(state["n"])
     cdef Py_ssize_t n_regions = int(state["n_regions"]), h_cap = int(state["cell_cap"])
@@ -302,6 +321,7 @@ cdef object restore_state(HybridIndex self, state):
     self.n_merges = int(state["n_merges"])
     self.n_splits = int(state["n_splits"])
     self.n_inserts = int(state["n_inserts"])
+    self.n_candidates = int(state["n_candidates"])
     self.version = int(state["version"])
     self.merge_dv_max = float(state["merge_dv_max"])
     self.merge_dv_sum = float(state["merge_dv_sum"])

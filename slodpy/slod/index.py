@@ -675,18 +675,21 @@ class ClusterIndex:
         -------
         dict
             ``n_moves`` (clusters that left their home box), ``n_merges``,
-            ``n_splits`` (new clusters made by splitting), ``n_inserts`` (int
-            each), and ``merge_dv_max`` / ``merge_dv_mean`` (float, m/s): the
-            largest and mean velocity shift of the lighter part over the
-            merges (``m_heavy / (m_a + m_b) |v_a - v_b|``; 0 without merges).
+            ``n_splits`` (new clusters made by splitting), ``n_inserts``,
+            ``n_candidates`` (merge candidates the inserts examined: their
+            cost; full clusters are never examined) (int each), and
+            ``merge_dv_max`` / ``merge_dv_mean`` (float, m/s): the largest
+            and mean velocity shift of the lighter part over the merges
+            (``m_heavy / (m_a + m_b) |v_a - v_b|``; 0 without merges).
         """
         c = self._core
         nm = int(c.n_merges)
         out = {"n_moves": int(c.n_moves), "n_merges": nm,
                "n_splits": int(c.n_splits), "n_inserts": int(c.n_inserts),
+               "n_candidates": int(c.n_candidates),
                "merge_dv_max": float(c.merge_dv_max),
                "merge_dv_mean": float(c.merge_dv_sum / nm) if nm else 0.0}
-        c.n_moves = c.n_merges = c.n_splits = c.n_inserts = 0
+        c.n_moves = c.n_merges = c.n_splits = c.n_inserts = c.n_candidates = 0
         c.merge_dv_max = c.merge_dv_sum = 0.0
         return out
 

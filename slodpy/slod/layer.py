@@ -317,7 +317,7 @@ class SLODLayer:
             ``n_entities`` (clusters stepped), ``n_collisions`` (clusters the
             engine's colliders corrected plus particles corrected after the
             scatter), ``n_clusters`` (after maintenance),
-            ``n_moves``, ``n_merges``, ``n_splits``, ``n_inserts`` (since the
+            ``n_moves``, ``n_merges``, ``n_splits``, ``n_inserts``, ``n_candidates`` (since the
             previous step returned, so emissions and deaths between steps are
             counted in the next step), ``max_cluster_size``, ``max_breadth``.
         """
