@@ -20,7 +20,8 @@ maintenance alone, a 0.5 % kill with the index following, a build from
 scratch), the ``benchmarks/bench_motion.py`` members' passes (rigid, drift,
 affine on the prefilled smoke scene) and one whole SLOD step of
 ``Simulation`` on the smoke and fountain scenes (as ``slod_speed_error.py``
-steps them).
+steps them), and builds over heaps of coincident particles (every cluster in
+one kd leaf: the case the leaves' separate lists of full clusters are for).
 """
 
 from __future__ import annotations
@@ -174,6 +175,19 @@ def build(n):
     return make, run, lambda s: (s["idx"].labels, s["idx"].com_pos)
 
 
+def heap(n, k):
+    """A build over ``n`` coincident particles at size ``k``: one leaf holds every cluster."""
+    def make():
+        return dict(pos=np.full((n, 3), 0.3), vel=np.zeros((n, 3)), mass=np.ones(n))
+
+    def run(s):
+        t = time.perf_counter()
+        s["idx"] = ClusterIndex.build(SLODParams(k, 0.5), s["pos"], s["vel"], s["mass"])
+        return t
+
+    return make, run, lambda s: (np.sort(s["idx"].sizes), s["idx"].com_pos)
+
+
 def members_pass(n, arm):
     def make():
         sim = slodpy.scenes.build("smoke", n=n, seed=0, prefill=True)
@@ -230,6 +244,8 @@ def workloads(quick):
         for arm in ("rigid", "drift", "affine"):
             out[f"bench_motion members pass {arm} smoke n={n:.0e}"] = (members_pass(n, arm), 20)
     out[f"bench_slod kill 0.5% dense n={sizes[-1]:.0e}"] = (kill(sizes[-1]), 10)
+    for n in (20_000, 80_000):
+        out[f"coincident heap build K=8 n={n:.0e}"] = (heap(n, 8), 4)
     for scene, motion in (("smoke", "rigid"), ("smoke", "affine"), ("fountain", "rigid")):
         out[f"Simulation.step {scene} {motion} n=1e+05"] = (sim_step(scene, 100_000, motion), 12)
     return out
