@@ -74,7 +74,10 @@ def build_old_core(commit: str, workdir: Path):
     spec = importlib.util.spec_from_file_location("_cluster_old", so)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    return mod.HybridIndex
+    old = mod.HybridIndex
+    # counters the Python layer reads that an older core may lack read 0 there
+    missing = {k: 0 for k in ("n_candidates",) if not hasattr(old, k)}
+    return type("HybridIndexOld", (old,), missing) if missing else old
 
 
 class core_class:  # noqa: N801  (a context manager used like a function)

@@ -69,6 +69,7 @@ cdef class HybridIndex:
     cdef double[:, ::1] cluster_sums     # reduce: mass, m x (d), m v (d) of the members
     cdef double[:, ::1] cluster_shift    # rigid scatter: [_, dX (d), dV (d)] of the step
     cdef double[:, ::1] cluster_motion   # drift/affine scatter: per-slot table, 128-byte rows
+    cdef double[:, :, ::1] thread_boxes  # threaded members' pass: boxes of threads 1.. (scratch)
 
     # ---- kd node pool (_cluster_kdtree.pxi); nodes [0, nd_used) have been handed out
     cdef public Py_ssize_t nd_used, n_nodes    # nodes handed out; of those, alive

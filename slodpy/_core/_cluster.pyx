@@ -126,6 +126,7 @@ cdef class HybridIndex:
         self.merge_dv_max = self.merge_dv_sum = 0.0
         self.version = 0
         self.cluster_motion = np.zeros((0, 16))
+        self.thread_boxes = np.zeros((0, 0, 6))
         self.record_merges = False
         self.hold_time = 0.0
         self.merge_log = []

@@ -330,8 +330,10 @@ cdef object _members_threaded(HybridIndex self, const i64[::1] order, int mode, 
     cdef Py_ssize_t n = self.n, m = order.shape[0], k, j, q, nt = nthreads
     cdef Py_ssize_t bw = 2 * d
     cdef i64 s
-    extra_arr = np.empty((nt - 1, max(self.s_used, 1), bw))
-    cdef double[:, :, ::1] extra = extra_arr
+    if self.thread_boxes.shape[0] < nt - 1 or self.thread_boxes.shape[1] < self.s_used \
+            or self.thread_boxes.shape[2] != bw:  # kept between steps: no pages to fault in
+        self.thread_boxes = np.empty((nt - 1, max(self.cluster_cap, 1), bw))
+    cdef double[:, :, ::1] extra = self.thread_boxes
     cdef const i64* lab = &self.member_slot[0]
     cdef const unsigned char* sgl = &self.member_single[0]
     cdef double* tp = &T[0, 0]

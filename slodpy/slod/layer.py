@@ -356,16 +356,16 @@ class SLODLayer:
                              "(a force, dt or speed too large for the scale of the system); "
                              "the particles are left as they were before the step")
         t2 = clock()
+        # threads only pay off on big sets (the result does not depend on the count);
+        # the members' passes of drift and affine touch more per member: a higher grain
+        grain = _PARALLEL_MIN if motion == "rigid" else _PARALLEL_MIN_FOLLOW
+        nthreads = engine.nthreads if p.n >= grain else 1
         if motion == "rigid":
-            # threads only pay off on big sets (the result does not depend on the count)
-            nthreads = engine.nthreads if p.n >= _PARALLEL_MIN else 1
             core.scatter(order, com_pos, com_vel, pos, vel, nthreads)
         elif motion == "drift":
-            nthreads = engine.nthreads if p.n >= _PARALLEL_MIN_FOLLOW else 1
             core.scatter_motion(order, com_pos, com_vel, pos, vel, 1, dt, 1.0, dt,
                                 0.5 * dt * dt, _NO_JAC[p.d], _NO_JAC[p.d], False, nthreads)
         else:
-            nthreads = engine.nthreads if p.n >= _PARALLEL_MIN_FOLLOW else 1
             core.scatter_motion(order, com_pos, com_vel, pos, vel, 2, dt, *coef, jx,
                                 _NO_JAC[p.d] if jv is None else jv, jv is not None, nthreads)
         t3 = clock()
