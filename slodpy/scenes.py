@@ -464,9 +464,13 @@ def _galaxy_regions(meta):
 
 #: Frame-rate controller options per scene (bounds of the relaxation, detail floor).
 _CONTROLLER_DEFAULTS = {
-    # the source is full detail so new puffs spread before they are clustered; under a
-    # tight budget the controller may coarsen it to pairs and fours, not further
-    "smoke": {"detail_floor": 4},
+    # the source is full detail so new puffs spread before they are clustered. Under a
+    # tight budget the controller may coarsen it down to clusters of 64 and then give up
+    # the affine motion for drift and rigid: at 1e6 with the source at K=4 the step
+    # cost 142 ms (46 000 clusters of 2-4 in the source, churning through maintenance)
+    # against a 37 ms budget, at K=64 and rigid motion 37 ms (a profile by hand,
+    # docs/benchmarks.md "Frame-rate budgets"); the motion goes back first when it can
+    "smoke": {"detail_floor": 64, "motion_floor": "rigid"},
     # up to the coarsest setting of the fidelity runs (K=8192, B=4: still well under the
     # ballistic error with the affine motion); at 1e6 stars a budget of 1/20 of full
     # detail saturated K=4096, B=3 late in the collision (ctrl_galaxy.json of fc02da1)

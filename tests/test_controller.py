@@ -511,3 +511,68 @@ def test_real_layer_under_cost_model_clock_relaxes_the_tests_deterministically()
     assert run()[1].history == ctrl.history
     p = sim.particles
     sim.clusters.check(p.pos, p.vel, p.mass)
+
+
+# -- stage 5: the members' motion ----------------------------------------------------------
+class MotionPlant(SecondaryTestsPlant):
+    """:class:`SecondaryTestsPlant` plus the members' pass: per particle, by motion mode."""
+
+    MOTION_COST = {"affine": 1.5e-6, "drift": 0.6e-6, "rigid": 0.2e-6}
+
+    def step(self, ctrl):
+        n = self.n(self.step_count + 1) if callable(self.n) else self.n
+        extra = self.MOTION_COST[self.params()["background"].motion] * n
+
+        def hook(sim, st):  # the pass's cost joins the frame before the controller sees it
+            st["wall_time"] += extra
+            ctrl(sim, st)
+
+        return super().step(hook)
+
+
+def _motion_run(n, steps=900, motion_floor="rigid"):
+    bg = SLODParams(max_cluster_size=8, max_breadth=0.5, velocity_ratio=0.8,
+                    relative_angle=15.0, motion="affine")
+    rs = RegionSet(bg, [Region(Box([0.0, 0.0, 0.0], 1.0), full_detail(bg), "source")])
+    sim = MotionPlant(rs, n, A, B, shares={"background": 0.7, "source": 0.3},
+                      breadth_cap=64.0)
+    ctrl = FrameRateController(TARGET_FPS, window=10, mode="proportional", detail_floor=8,
+                               motion_floor=motion_floor,
+                               bounds={"max_cluster_size": (1, 256), "max_breadth": (0.5, 1.0)})
+    return sim, rs, ctrl, sim.run(ctrl, steps)
+
+
+def test_makes_the_motion_cheaper_last_and_only_as_far_as_needed():
+    # at the loosest tests and the source at K = 8 the affine pass (15 ms) keeps the frame
+    # over the 20 ms budget; drift (6 ms) is enough, so it never goes to rigid
+    sim, rs, ctrl, stats = _motion_run(N)
+    stages = _coarsening_stages(ctrl)
+    assert "motion" in stages
+    up = [h for h in ctrl.history if h["direction"] > 0]
+    first = up[stages.index("motion")]
+    assert first["detail_level"] == 3 and first["relax_level"] == ctrl.relax_levels
+    assert rs.background.motion == "drift" and stats[-1]["ctrl_motion_level"] == 1
+    m = response_metrics(frame_times(stats), 1.0 / TARGET_FPS, tol=0.10)
+    assert m["settling_step"] is not None
+    assert abs(m["median_ratio"] - 1.0) <= 0.10 and m["p95_ratio"] <= 1.10
+    # without the stage the same plant cannot reach the budget
+    _, rs0, ctrl0, stats0 = _motion_run(N, motion_floor=None)
+    assert rs0.background.motion == "affine"
+    assert "motion" not in _coarsening_stages(ctrl0)
+    assert response_metrics(frame_times(stats0), 1.0 / TARGET_FPS)["median_ratio"] > 1.05
+
+
+def test_gives_the_motion_back_first_when_the_load_drops():
+    sim, rs, ctrl, stats = _motion_run(lambda step: N if step < 400 else N // 5, steps=1100)
+    down = [h for h in ctrl.history if h["step"] >= 400 and h["direction"] < 0]
+    assert down and down[0]["stage"] == "motion"
+    order = [STAGES.index(h["stage"]) for h in down]
+    assert order == sorted(order, reverse=True)
+    assert rs.background.motion == "affine"
+
+
+def test_motion_floor_is_validated():
+    with pytest.raises(ValueError, match="motion_floor"):
+        FrameRateController(TARGET_FPS, motion_floor="affine")
+    with pytest.raises(ValueError, match="motion_floor"):
+        FrameRateController(TARGET_FPS, motion_floor="frozen")

@@ -13,8 +13,10 @@ Beyond size and breadth (issue #11): once both are at their bounds (or the
 size stopped helping) and the frame is still too slow, the secondary tests
 (velocity ratio, relative angle) are relaxed level by level within bounds the
 user sets (``relax``), then full-detail regions are coarsened down to a floor
-the user sets (``detail_floor``; never by default). Refinement goes in the
-reverse order. See :class:`FrameRateController` (Notes) and :data:`STAGES`.
+the user sets (``detail_floor``; never by default), and last the members'
+motion is made cheaper, affine to drift to rigid, down to a floor the user
+sets (``motion_floor``; never by default). Refinement goes in the reverse
+order. See :class:`FrameRateController` (Notes) and :data:`STAGES`.
 
 Keeping it from oscillating
     * a dead band: nothing changes while the mean frame time is within
@@ -55,13 +57,16 @@ import numpy as np
 from slodpy import _validate as V
 
 __all__ = ["FrameRateController", "response_metrics", "CONTROLLER_MODES", "STAGES",
-           "DEFAULT_RELAX"]
+           "MOTIONS", "DEFAULT_RELAX"]
 
 CONTROLLER_MODES = ("step", "proportional", "pi")
 
 #: The controller's stages in the order it coarsens (it refines in the reverse order);
 #: ``stats["ctrl_stage"]`` is the index of the stage of the last change.
-STAGES = ("size", "breadth", "tests", "detail")
+STAGES = ("size", "breadth", "tests", "detail", "motion")
+
+#: Members' motion modes from the most accurate and costly to the cheapest (stage 5).
+MOTIONS = ("affine", "drift", "rigid")
 
 #: Loosest secondary tests the controller relaxes to by default (``relax=None``).
 DEFAULT_RELAX = {"velocity_ratio": 0.1, "relative_angle": 90.0}
@@ -83,6 +88,7 @@ class _Knob:
     vr0: float = 1.0  # secondary tests when first seen (the finest the controller goes back to)
     ang0: float = 0.0
     detail: bool = False  # a full-detail region (size 1 when first seen), coarsened last
+    m0: int = 0  # index in MOTIONS of its motion when first seen (the finest it goes back to)
     k_new: int | None = None  # proposal of the current decision
     b_new: float | None = None
     u_new: float | None = None
@@ -149,6 +155,13 @@ class FrameRateController:
         Stage 4: once the tests are at their loosest, full-detail regions
         (size 1 when first seen) may be coarsened to sizes 2, 4, 8, ... up to
         this size. None (default): full-detail regions are never coarsened.
+    motion_floor : {"drift", "rigid"}, optional
+        Stage 5: once the full-detail regions are at their floor, the
+        members' motion of every controlled region may be made cheaper one
+        mode at a time along :data:`MOTIONS` (affine, drift, rigid) down to
+        this mode (a region already at a cheaper mode keeps it). The error
+        grows with each (see ``docs/slod.md``): it is the last resort. None
+        (default): the motion is never changed.
 
     Notes
     -----
@@ -157,8 +170,10 @@ class FrameRateController:
     every breadth is at its bound and the size is at its bound or stale, the
     secondary tests are relaxed one level at a time (``relax``); (4) then the
     full-detail regions are coarsened one doubling at a time down to
-    ``detail_floor``. Too fast: the reverse, (4) first, then (3), (2), (1).
-    A refinement of stage 3 or 4 is tried only if the finer setting was not
+    ``detail_floor``; (5) then the motion is made cheaper one mode at a time
+    down to ``motion_floor``. Too fast: the reverse, (5) first, then (4),
+    (3), (2), (1). A refinement of stage 3, 4 or 5 is tried only if the
+    finer setting was not
     already measured too slow (the memory above). The stage of each change
     is in ``history`` and in ``stats["ctrl_stage"]`` (an index of
     :data:`STAGES`).
@@ -174,10 +189,16 @@ class FrameRateController:
         mean frame time that caused it and the new (size, breadth) per region.
     """
 
+    # class defaults: a controller restored from a checkpoint of an older slodpy has no
+    # motion stage (see slodpy.checkpoint)
+    motion_floor = None
+    _motion = 0
+    _motion_new = None
+
     def __init__(self, target_fps, window=10, mode="step", bounds=None, region_bounds=None,
                  hysteresis=0.05, region="all", holdoff=0, gain=1.0, kp=0.1, ki=0.7,
                  breadth_factor=1.25, patience=3, max_backoff=8, relax=None, relax_levels=8,
-                 detail_floor=None):
+                 detail_floor=None, motion_floor=None):
         self.target_fps = V.positive(target_fps, "target_fps")
         self.target_frame_time = 1.0 / self.target_fps
         self.window = V.integer(window, "window", minimum=1)
@@ -203,10 +224,19 @@ class FrameRateController:
         else:
             self.detail_floor = V.integer(detail_floor, "detail_floor", minimum=1)
             self._detail_levels = int(math.ceil(math.log2(self.detail_floor)))
+        if motion_floor is None:
+            self.motion_floor = None
+        elif motion_floor in MOTIONS[1:]:
+            self.motion_floor = motion_floor
+        else:
+            raise ValueError(f"motion_floor must be None, 'drift' or 'rigid', got "
+                             f"{motion_floor!r}")
         self._relax = 0   # current level of the secondary tests (0: the regions' own)
         self._detail = 0  # current level of the full-detail regions (size 2**level, capped)
+        self._motion = 0  # current level of the motion (modes cheaper than each region's own)
         self._relax_new = None
         self._detail_new = None
+        self._motion_new = None
         self._stage = 0
         if region_bounds is None:
             region_bounds = {}
@@ -268,7 +298,7 @@ class FrameRateController:
                 self._since_change = 0
             for kn in self._knobs.values():
                 kn.clear()
-            self._relax_new = self._detail_new = None
+            self._relax_new = self._detail_new = self._motion_new = None
         self._report(stats, changed, saturated)
 
     # -- state ------------------------------------------------------------------------
@@ -314,7 +344,8 @@ class FrameRateController:
         return _Knob(k=k, b=b, k_lo=int(k_lo), k_hi=int(k_hi), b_lo=float(b_lo),
                      b_hi=float(b_hi), u=math.log(k),
                      vr0=1.0 if p is None else float(p.velocity_ratio),
-                     ang0=0.0 if p is None else float(p.relative_angle), detail=detail)
+                     ang0=0.0 if p is None else float(p.relative_angle), detail=detail,
+                     m0=0 if p is None else MOTIONS.index(p.motion))
 
     # -- decisions --------------------------------------------------------------------
     def _decide(self, mean, d):
@@ -354,6 +385,20 @@ class FrameRateController:
         return (self._detail < self._detail_levels
                 and any(kn.detail for kn in self._knobs.values()))
 
+    def _motion_at(self, kn, level):
+        """The motion mode (index in MOTIONS) of a knob at a motion level."""
+        if self.motion_floor is None or level == 0:
+            return kn.m0
+        return max(kn.m0, min(level, MOTIONS.index(self.motion_floor)))
+
+    def _can_motion(self) -> bool:
+        if self.motion_floor is None:
+            return False
+        floor = MOTIONS.index(self.motion_floor)
+        return self._motion < floor and any(
+            self._motion_at(kn, floor) != self._motion_at(kn, self._motion)
+            for kn in self._knobs.values())
+
     def _coarsen_further(self) -> bool:
         if self._can_relax():
             self._relax_new = self._relax + 1
@@ -363,11 +408,31 @@ class FrameRateController:
             self._detail_new = self._detail + 1
             self._stage = 3
             return True
+        if self._can_motion():
+            # the level jumps to the next mode some region would take (levels below a
+            # region's own mode change nothing)
+            level = self._motion + 1
+            while all(self._motion_at(kn, level) == self._motion_at(kn, self._motion)
+                      for kn in self._knobs.values()):
+                level += 1
+            self._motion_new = level
+            self._stage = 4
+            return True
         return False
 
     def _refine_further(self) -> bool:
-        """Undo a level of stage 4, else of stage 3, unless measured too slow there."""
+        """Undo a level of stage 5, else 4, else 3, unless measured too slow there."""
         upper = self.target_frame_time * (1.0 + self.hysteresis)
+        if self._motion > 0:
+            level = self._motion - 1
+            while level > 0 and all(self._motion_at(kn, level) == self._motion_at(kn, self._motion)
+                                    for kn in self._knobs.values()):
+                level -= 1
+            self._motion_new = level
+            if not self._known_too_slow(upper):
+                self._stage = 4
+                return True
+            self._motion_new = None
         if self._detail > 0:
             self._detail_new = self._detail - 1
             if not self._known_too_slow(upper):
@@ -487,10 +552,11 @@ class FrameRateController:
         return False
 
     def _key(self, proposed=False):
-        relax, detail = self._relax, self._detail
+        relax, detail, motion = self._relax, self._detail, self._motion
         if proposed:
             relax = relax if self._relax_new is None else self._relax_new
             detail = detail if self._detail_new is None else self._detail_new
+            motion = motion if self._motion_new is None else self._motion_new
 
         def pick(kn):
             if not proposed:
@@ -499,7 +565,7 @@ class FrameRateController:
             if kn.detail and detail != self._detail:
                 k = self._detail_size(detail)
             return (k, kn.b if kn.b_new is None else float(kn.b_new))
-        return (relax, detail, *((n, *pick(kn)) for n, kn in self._knobs.items()))
+        return (relax, detail, motion, *((n, *pick(kn)) for n, kn in self._knobs.items()))
 
     def _known_too_slow(self, upper) -> bool:
         """Was the proposed setting measured too slow (for about as many particles)?
@@ -524,6 +590,7 @@ class FrameRateController:
         """Apply the knobs' proposals to ``sim.slod``; return whether anything changed."""
         relax = self._relax if self._relax_new is None else self._relax_new
         detail = self._detail if self._detail_new is None else self._detail_new
+        motion = self._motion if self._motion_new is None else self._motion_new
         changes = {}
         for name, kn in self._knobs.items():
             if kn.u_new is not None:
@@ -533,13 +600,15 @@ class FrameRateController:
                 k_new = self._detail_size(detail)
             b_new = kn.b if kn.b_new is None else float(kn.b_new)
             vr, ang = self._tests_at(kn, relax)
+            mo = MOTIONS[self._motion_at(kn, motion)]
             p = self._params_now[name]
             if (k_new != kn.k or b_new != kn.b or vr != p.velocity_ratio
-                    or ang != p.relative_angle):
+                    or ang != p.relative_angle or mo != p.motion):
                 kn.k, kn.b = k_new, b_new
                 changes[name] = dataclasses.replace(p, max_cluster_size=k_new, max_breadth=b_new,
-                                                    velocity_ratio=vr, relative_angle=ang)
-        self._relax, self._detail = relax, detail
+                                                    velocity_ratio=vr, relative_angle=ang,
+                                                    motion=mo)
+        self._relax, self._detail, self._motion = relax, detail, motion
         if not changes:
             return False
         if not hasattr(settings, "params_table"):
@@ -569,7 +638,7 @@ class FrameRateController:
         self.history.append({
             "step": step, "direction": direction, "mean_frame_time": mean,
             "stage": STAGES[self._stage], "relax_level": self._relax,
-            "detail_level": self._detail,
+            "detail_level": self._detail, "motion_level": self._motion,
             "settings": {n: (kn.k, kn.b) for n, kn in self._knobs.items()},
         })
 
@@ -585,6 +654,7 @@ class FrameRateController:
         stats["ctrl_stage"] = self._stage
         stats["ctrl_relax_level"] = self._relax
         stats["ctrl_detail_level"] = self._detail
+        stats["ctrl_motion_level"] = self._motion
         vr, ang = self._tests_at(first, self._relax)
         stats["ctrl_velocity_ratio"] = vr
         stats["ctrl_relative_angle"] = ang
@@ -632,9 +702,9 @@ def _check_bounds(bounds, name):
 
 def _at_least_as_coarse(a, b) -> bool:
     """Is setting key ``a`` at least as coarse as ``b`` in every level, size and breadth?"""
-    if len(a) != len(b) or a[0] < b[0] or a[1] < b[1]:
+    if len(a) != len(b) or a[0] < b[0] or a[1] < b[1] or a[2] < b[2]:
         return False
-    for (na, ka, ba), (nb, kb, bb) in zip(a[2:], b[2:], strict=True):
+    for (na, ka, ba), (nb, kb, bb) in zip(a[3:], b[3:], strict=True):
         if na != nb or ka < kb or ba < bb:
             return False
     return True
