@@ -242,21 +242,24 @@ class SLODLayer:
         return {} if self._regions is None else self._regions.log_rows(step)
 
     @staticmethod
-    def _collide_members(core, col, pos, vel) -> np.ndarray:
+    def _collide_members(core, col, pos, vel, order) -> np.ndarray:
         """Apply ``col`` to the particles; return the rows it corrected (int64, any order).
 
         Only the members of clusters whose bounding box may reach the collider
         are tested when the collider can tell (``Plane``, or any collider with
         a ``boxes_may_touch(lo, hi)`` method); otherwise every particle is.
+        ``order`` holds the alive slots: the boxes are tested for those only
+        (the slot range may be many times larger after churn).
         """
         lo, hi = core.slot_bounds()
-        may = _boxes_may_touch(col, lo, hi)
-        if may is None:
+        touch = _boxes_may_touch(col, lo[order], hi[order])
+        if touch is None:
             return np.flatnonzero(col.collide(pos, vel)).astype(np.int64, copy=False)
-        may &= core.alive_mask().view(bool)
-        if not may.any():
+        if not touch.any():
             return np.zeros(0, dtype=np.int64)
-        rows = core.members_of(may.view(np.uint8))
+        may = np.zeros(lo.shape[0], dtype=np.uint8)
+        may[order[touch]] = 1
+        rows = core.members_of(may)
         return rows[col.collide_rows(pos, vel, rows)]
 
     @staticmethod
@@ -372,7 +375,7 @@ class SLODLayer:
         n_coll = int(np.count_nonzero(hit_clusters))
         if engine.colliders:
             # members a cluster-level bounce did not keep out: correct and split them off
-            hits = np.concatenate([self._collide_members(core, col, pos, vel)
+            hits = np.concatenate([self._collide_members(core, col, pos, vel, order)
                                    for col in engine.colliders])
             if hits.size:
                 hit = np.zeros(p.n, dtype=np.uint8)  # only when some particle was corrected
