@@ -576,3 +576,21 @@ def test_motion_floor_is_validated():
         FrameRateController(TARGET_FPS, motion_floor="affine")
     with pytest.raises(ValueError, match="motion_floor"):
         FrameRateController(TARGET_FPS, motion_floor="frozen")
+
+
+def test_gives_back_tests_that_do_not_bind_all_at_once():
+    # PlantSim ignores the secondary tests: relaxing them bought nothing, so once a level
+    # given back is seen to cost nothing, the rest come back in one change
+    bg = SLODParams(max_cluster_size=8, max_breadth=0.5, velocity_ratio=0.8,
+                    relative_angle=15.0)
+    rs = RegionSet(bg, [Region(Box([0.0, 0.0, 0.0], 1.0), full_detail(bg), "source")])
+    sim = PlantSim(rs, lambda step: N if step < 400 else N // 5, A, B,
+                   shares={"background": 0.7, "source": 0.3}, breadth_cap=64.0)
+    ctrl = FrameRateController(TARGET_FPS, window=10, mode="proportional", detail_floor=8,
+                               bounds={"max_cluster_size": (1, 256), "max_breadth": (0.5, 1.0)})
+    sim.run(ctrl, 1100)
+    up = [h for h in ctrl.history if h["direction"] > 0 and h["stage"] == "tests"]
+    down = [h for h in ctrl.history if h["direction"] < 0 and h["stage"] == "tests"]
+    assert len(up) == ctrl.relax_levels
+    assert [h["relax_level"] for h in down] == [ctrl.relax_levels - 1, 0]
+    assert rs.background.velocity_ratio == 0.8 and rs.background.relative_angle == 15.0

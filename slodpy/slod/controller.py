@@ -174,7 +174,10 @@ class FrameRateController:
     down to ``motion_floor``. Too fast: the reverse, (5) first, then (4),
     (3), (2), (1). A refinement of stage 3, 4 or 5 is tried only if the
     finer setting was not
-    already measured too slow (the memory above). The stage of each change
+    already measured too slow (the memory above). A level of the tests given
+    back that did not raise the frame time by half the dead band is taken as
+    a sign that the tests do not bind: the next refinement gives back all the
+    remaining levels at once. The stage of each change
     is in ``history`` and in ``stats["ctrl_stage"]`` (an index of
     :data:`STAGES`).
 
@@ -194,6 +197,8 @@ class FrameRateController:
     motion_floor = None
     _motion = 0
     _motion_new = None
+    _tests_stale = False
+    _last_stage = 0
 
     def __init__(self, target_fps, window=10, mode="step", bounds=None, region_bounds=None,
                  hysteresis=0.05, region="all", holdoff=0, gain=1.0, kp=0.1, ki=0.7,
@@ -360,6 +365,9 @@ class FrameRateController:
                 return (+1, 0) if self._coarsen_further() else (0, 1)
             return +1, 0
         if ratio < 1.0 - h:
+            # did the last change, a level of the tests given back, cost anything?
+            self._tests_stale = (self._last_dir < 0 and self._last_stage == 2
+                                 and mean < self._mean_before * (1.0 + 0.5 * h))
             # the latest stage first; one whose finer setting was measured too slow is
             # passed over for the stage before it
             if self._refine_further():
@@ -440,7 +448,8 @@ class FrameRateController:
                 return True
             self._detail_new = None
         if self._relax > 0:
-            self._relax_new = self._relax - 1
+            # a tests level given back that changed nothing: give back the rest at once
+            self._relax_new = 0 if self._tests_stale else self._relax - 1
             if not self._known_too_slow(upper):
                 self._stage = 2
                 return True
@@ -630,6 +639,7 @@ class FrameRateController:
             self._stale = self._stale + 1 if gained < 0.5 * self.hysteresis else 0
         elif direction < 0:
             self._stale = 0
+        self._last_stage = self._stage
         self._mean_before = mean
         self._last_dir = direction
         self._frames.clear()
