@@ -242,21 +242,24 @@ class SLODLayer:
         return {} if self._regions is None else self._regions.log_rows(step)
 
     @staticmethod
-    def _collide_members(core, col, pos, vel) -> np.ndarray:
+    def _collide_members(core, col, pos, vel, order) -> np.ndarray:
         """Apply ``col`` to the particles; return the rows it corrected (int64, any order).
 
         Only the members of clusters whose bounding box may reach the collider
         are tested when the collider can tell (``Plane``, or any collider with
         a ``boxes_may_touch(lo, hi)`` method); otherwise every particle is.
+        ``order`` holds the alive slots: the boxes are tested for those only
+        (the slot range may be many times larger after churn).
         """
         lo, hi = core.slot_bounds()
-        may = _boxes_may_touch(col, lo, hi)
-        if may is None:
+        touch = _boxes_may_touch(col, lo[order], hi[order])
+        if touch is None:
             return np.flatnonzero(col.collide(pos, vel)).astype(np.int64, copy=False)
-        may &= core.alive_mask().view(bool)
-        if not may.any():
+        if not touch.any():
             return np.zeros(0, dtype=np.int64)
-        rows = core.members_of(may.view(np.uint8))
+        may = np.zeros(lo.shape[0], dtype=np.uint8)
+        may[order[touch]] = 1
+        rows = core.members_of(may)
         return rows[col.collide_rows(pos, vel, rows)]
 
     @staticmethod
@@ -317,7 +320,7 @@ class SLODLayer:
             ``n_entities`` (clusters stepped), ``n_collisions`` (clusters the
             engine's colliders corrected plus particles corrected after the
             scatter), ``n_clusters`` (after maintenance),
-            ``n_moves``, ``n_merges``, ``n_splits``, ``n_inserts`` (since the
+            ``n_moves``, ``n_merges``, ``n_splits``, ``n_inserts``, ``n_candidates`` (since the
             previous step returned, so emissions and deaths between steps are
             counted in the next step), ``max_cluster_size``, ``max_breadth``.
         """
@@ -356,23 +359,23 @@ class SLODLayer:
                              "(a force, dt or speed too large for the scale of the system); "
                              "the particles are left as they were before the step")
         t2 = clock()
+        # threads only pay off on big sets (the result does not depend on the count);
+        # the members' passes of drift and affine touch more per member: a higher grain
+        grain = _PARALLEL_MIN if motion == "rigid" else _PARALLEL_MIN_FOLLOW
+        nthreads = engine.nthreads if p.n >= grain else 1
         if motion == "rigid":
-            # threads only pay off on big sets (the result does not depend on the count)
-            nthreads = engine.nthreads if p.n >= _PARALLEL_MIN else 1
             core.scatter(order, com_pos, com_vel, pos, vel, nthreads)
         elif motion == "drift":
-            nthreads = engine.nthreads if p.n >= _PARALLEL_MIN_FOLLOW else 1
             core.scatter_motion(order, com_pos, com_vel, pos, vel, 1, dt, 1.0, dt,
                                 0.5 * dt * dt, _NO_JAC[p.d], _NO_JAC[p.d], False, nthreads)
         else:
-            nthreads = engine.nthreads if p.n >= _PARALLEL_MIN_FOLLOW else 1
             core.scatter_motion(order, com_pos, com_vel, pos, vel, 2, dt, *coef, jx,
                                 _NO_JAC[p.d] if jv is None else jv, jv is not None, nthreads)
         t3 = clock()
         n_coll = int(np.count_nonzero(hit_clusters))
         if engine.colliders:
             # members a cluster-level bounce did not keep out: correct and split them off
-            hits = np.concatenate([self._collide_members(core, col, pos, vel)
+            hits = np.concatenate([self._collide_members(core, col, pos, vel, order)
                                    for col in engine.colliders])
             if hits.size:
                 hit = np.zeros(p.n, dtype=np.uint8)  # only when some particle was corrected
