@@ -466,10 +466,10 @@ def _galaxy_regions(meta):
 _CONTROLLER_DEFAULTS = {
     # the source is full detail so new puffs spread before they are clustered. Under a
     # tight budget the controller may coarsen it down to clusters of 64 and then give up
-    # the affine motion for drift and rigid: at 1e6 with the source at K=4 the step
-    # cost 142 ms (46 000 clusters of 2-4 in the source, churning through maintenance)
-    # against a 37 ms budget, at K=64 and rigid motion 37 ms (a profile by hand,
-    # docs/benchmarks.md "Frame-rate budgets"); the motion goes back first when it can
+    # the affine motion for drift and rigid: at 1e6, with the source held at K=4, tens
+    # of thousands of clusters of 2-4 churned through maintenance and SLOD stayed slower
+    # than full detail; with both it comes to about a quarter of a full-detail step
+    # (docs/benchmarks.md, "Frame-rate budgets"). The motion goes back first when it can
     "smoke": {"detail_floor": 64, "motion_floor": "rigid"},
     # up to the coarsest setting of the fidelity runs (K=8192, B=4: still well under the
     # ballistic error with the affine motion); at 1e6 stars a budget of 1/20 of full
