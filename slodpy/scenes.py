@@ -465,12 +465,13 @@ def _galaxy_regions(meta):
 #: Frame-rate controller options per scene (bounds of the relaxation, detail floor).
 _CONTROLLER_DEFAULTS = {
     # the source is full detail so new puffs spread before they are clustered. Under a
-    # tight budget the controller may coarsen it down to clusters of 64 and then give up
-    # the affine motion for drift and rigid: at 1e6, with the source held at K=4, tens
-    # of thousands of clusters of 2-4 churned through maintenance and SLOD stayed slower
-    # than full detail; with both it comes to about a quarter of a full-detail step
-    # (docs/benchmarks.md, "Frame-rate budgets"). The motion goes back first when it can
-    "smoke": {"detail_floor": 64, "motion_floor": "rigid"},
+    # tight budget the controller may coarsen it as far as the background (1024) and then
+    # give up the affine motion for drift and rigid: at 1e6, with the source held at K=4,
+    # tens of thousands of clusters of 2-4 churned through maintenance and SLOD stayed
+    # slower than full detail; with the source at 64 and rigid motion it came to about a
+    # quarter of a full-detail step, at 1024 to the fifth (docs/benchmarks.md, "Frame-rate
+    # budgets"). The motion goes back first, then the source, when the budget allows
+    "smoke": {"detail_floor": 1024, "motion_floor": "rigid"},
     # up to the coarsest setting of the fidelity runs (K=8192, B=4: still well under the
     # ballistic error with the affine motion); at 1e6 stars a budget of 1/20 of full
     # detail saturated K=4096, B=3 late in the collision (ctrl_galaxy.json of fc02da1)

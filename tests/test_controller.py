@@ -578,9 +578,10 @@ def test_motion_floor_is_validated():
         FrameRateController(TARGET_FPS, motion_floor="frozen")
 
 
-def test_gives_back_tests_that_do_not_bind_all_at_once():
-    # PlantSim ignores the secondary tests: relaxing them bought nothing, so once a level
-    # given back is seen to cost nothing, the rest come back in one change
+def test_relaxes_and_gives_back_tests_that_do_not_bind_all_at_once():
+    # PlantSim ignores the secondary tests: once a level relaxed is seen to buy nothing,
+    # the rest are relaxed in one change; once a level given back is seen to cost
+    # nothing, the rest come back in one change
     bg = SLODParams(max_cluster_size=8, max_breadth=0.5, velocity_ratio=0.8,
                     relative_angle=15.0)
     rs = RegionSet(bg, [Region(Box([0.0, 0.0, 0.0], 1.0), full_detail(bg), "source")])
@@ -591,6 +592,31 @@ def test_gives_back_tests_that_do_not_bind_all_at_once():
     sim.run(ctrl, 1100)
     up = [h for h in ctrl.history if h["direction"] > 0 and h["stage"] == "tests"]
     down = [h for h in ctrl.history if h["direction"] < 0 and h["stage"] == "tests"]
-    assert len(up) == ctrl.relax_levels
+    assert [h["relax_level"] for h in up] == [1, ctrl.relax_levels]
     assert [h["relax_level"] for h in down] == [ctrl.relax_levels - 1, 0]
     assert rs.background.velocity_ratio == 0.8 and rs.background.relative_angle == 15.0
+
+
+def test_coarsens_the_full_detail_regions_by_as_many_doublings_as_needed():
+    # the source holds 90 % of the particles at full detail: at the loosest tests the
+    # frame is over four times the budget, so stage 4 jumps more than one doubling at
+    # once (proportional law), one at a time under the step law
+    sim, rs, ctrl, stats = _stage_run(N, source=0.9)
+    ups = [h["detail_level"] for h in ctrl.history if h["direction"] > 0
+           and h["stage"] == "detail"]
+    assert ups and ups[0] >= 2
+    bg = SLODParams(max_cluster_size=8, max_breadth=0.5, velocity_ratio=0.8,
+                    relative_angle=15.0)
+    rs2 = RegionSet(bg, [Region(Box([0.0, 0.0, 0.0], 1.0), full_detail(bg), "source")])
+    sim2 = SecondaryTestsPlant(rs2, N, A, B, shares={"background": 0.1, "source": 0.9},
+                               breadth_cap=64.0)
+    ctrl2 = FrameRateController(TARGET_FPS, window=10, mode="step", detail_floor=8,
+                                bounds={"max_cluster_size": (1, 256),
+                                        "max_breadth": (0.5, 1.0)})
+    sim2.run(ctrl2, 1500)
+    before, steps = 0, []
+    for h in ctrl2.history:
+        if h["direction"] > 0 and h["stage"] == "detail":
+            steps.append(h["detail_level"] - before)
+        before = h["detail_level"]
+    assert steps and all(st == 1 for st in steps)

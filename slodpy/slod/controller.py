@@ -177,7 +177,10 @@ class FrameRateController:
     already measured too slow (the memory above). A level of the tests given
     back that did not raise the frame time by half the dead band is taken as
     a sign that the tests do not bind: the next refinement gives back all the
-    remaining levels at once. The stage of each change
+    remaining levels at once; likewise a level relaxed that did not lower it
+    by half the dead band relaxes them all. Outside the step law, stage 4
+    coarsens by as many doublings as the frame time is halvings away from the
+    target (``floor(log2(mean / target))``, at least one). The stage of each change
     is in ``history`` and in ``stats["ctrl_stage"]`` (an index of
     :data:`STAGES`).
 
@@ -199,6 +202,7 @@ class FrameRateController:
     _motion_new = None
     _tests_stale = False
     _last_stage = 0
+    _ratio_now = 1.0
 
     def __init__(self, target_fps, window=10, mode="step", bounds=None, region_bounds=None,
                  hysteresis=0.05, region="all", holdoff=0, gain=1.0, kp=0.1, ki=0.7,
@@ -359,6 +363,10 @@ class FrameRateController:
         h = self.hysteresis
         self._seen[self._key()] = (mean, self._n_now)
         if ratio > 1.0 + h:
+            # did the last change, a level of the tests relaxed, buy anything?
+            self._tests_stale = (self._last_dir > 0 and self._last_stage == 2
+                                 and mean > self._mean_before * (1.0 - 0.5 * h))
+            self._ratio_now = ratio
             if self._sizes_exhausted() and self._coarsen_further():
                 return +1, 0
             if not self._coarsen(ratio, d):
@@ -409,11 +417,16 @@ class FrameRateController:
 
     def _coarsen_further(self) -> bool:
         if self._can_relax():
-            self._relax_new = self._relax + 1
+            # a level relaxed that bought nothing: the tests do not bind, relax them all
+            self._relax_new = self.relax_levels if self._tests_stale else self._relax + 1
             self._stage = 2
             return True
         if self._can_detail():
-            self._detail_new = self._detail + 1
+            # each level doubles the full-detail regions' size, about halving their
+            # bodies: far from the budget, as many levels as halvings it is away
+            # (one at a time under the paper's step law)
+            jump = 1 if self.mode == "step" else max(1, int(math.log2(self._ratio_now)))
+            self._detail_new = min(self._detail + jump, self._detail_levels)
             self._stage = 3
             return True
         if self._can_motion():
