@@ -469,8 +469,9 @@ _CONTROLLER_DEFAULTS = {
     # give up the affine motion for drift and rigid: at 1e6, with the source held at K=4,
     # tens of thousands of clusters of 2-4 churned through maintenance and SLOD stayed
     # slower than full detail; with the source at 64 and rigid motion it came to about a
-    # quarter of a full-detail step, at 1024 to the fifth (docs/benchmarks.md, "Frame-rate
-    # budgets"). The motion goes back first, then the source, when the budget allows
+    # quarter of a full-detail step, at 1024 to between a fifth and a quarter
+    # (docs/benchmarks.md, "Frame-rate budgets"). The motion goes back first, then the
+    # source, when the budget allows
     "smoke": {"detail_floor": 1024, "motion_floor": "rigid"},
     # up to the coarsest setting of the fidelity runs (K=8192, B=4: still well under the
     # ballistic error with the affine motion); at 1e6 stars a budget of 1/20 of full
