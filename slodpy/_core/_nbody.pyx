@@ -396,15 +396,6 @@ def simd_best():
     return slod_simd_available()
 
 
-def use_simd(bint on):
-    """Select the best vector kernels the CPU has (``on``) or the portable ones.
-
-    Returns whether vector kernels are now in use. For tests and benchmarks:
-    the vector kernels agree with the portable ones to about 1e-15 relative.
-    """
-    return slod_set_simd(slod_simd_available() if on else 0) > 0
-
-
 def set_simd_level(int level):
     """Select kernel ``level`` (0, 1, 2), or the best the CPU has below it; returns the level."""
     return slod_set_simd(level)

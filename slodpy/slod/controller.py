@@ -407,6 +407,16 @@ class FrameRateController:
             return kn.m0
         return max(kn.m0, min(level, MOTIONS.index(self.motion_floor)))
 
+    def _next_motion_level(self, direction) -> int:
+        """The nearest motion level in ``direction`` (+1 cheaper, -1 finer) at which some
+        region's mode changes (levels below a region's own mode change nothing); 0 at
+        the finest. Coarser: only called when :meth:`_can_motion` says one exists."""
+        level = self._motion + direction
+        while level > 0 and all(self._motion_at(kn, level) == self._motion_at(kn, self._motion)
+                                for kn in self._knobs.values()):
+            level += direction
+        return level
+
     def _can_motion(self) -> bool:
         if self.motion_floor is None:
             return False
@@ -430,13 +440,7 @@ class FrameRateController:
             self._stage = 3
             return True
         if self._can_motion():
-            # the level jumps to the next mode some region would take (levels below a
-            # region's own mode change nothing)
-            level = self._motion + 1
-            while all(self._motion_at(kn, level) == self._motion_at(kn, self._motion)
-                      for kn in self._knobs.values()):
-                level += 1
-            self._motion_new = level
+            self._motion_new = self._next_motion_level(+1)
             self._stage = 4
             return True
         return False
@@ -445,11 +449,7 @@ class FrameRateController:
         """Undo a level of stage 5, else 4, else 3, unless measured too slow there."""
         upper = self.target_frame_time * (1.0 + self.hysteresis)
         if self._motion > 0:
-            level = self._motion - 1
-            while level > 0 and all(self._motion_at(kn, level) == self._motion_at(kn, self._motion)
-                                    for kn in self._knobs.values()):
-                level -= 1
-            self._motion_new = level
+            self._motion_new = self._next_motion_level(-1)
             if not self._known_too_slow(upper):
                 self._stage = 4
                 return True
