@@ -12,16 +12,21 @@ same Cython directives); the installed ``slodpy._core._cluster`` is the new
 one. Both cores get the same states (``ClusterIndex`` is built on either
 class), and every workload alternates one round of the old core with one of
 the new, so both see the same machine load. Reported per workload: the median
-time of each arm (ms), the median of the per-pair ratios new / old, and
-whether both arms produced the same particle arrays bit for bit.
+time of each arm (ms) and its 95th percentile, the median of the per-pair
+ratios new / old, and whether both arms produced the same particle arrays
+bit for bit.
 
 Workloads: the ``benchmarks/bench_slod.py`` ones (one bookkeeping step, the
 maintenance alone, a 0.5 % kill with the index following, a build from
 scratch), the ``benchmarks/bench_motion.py`` members' passes (rigid, drift,
 affine on the prefilled smoke scene) and one whole SLOD step of
 ``Simulation`` on the smoke and fountain scenes (as ``slod_speed_error.py``
-steps them), and builds over heaps of coincident particles (every cluster in
-one kd leaf: the case the leaves' separate lists of full clusters are for).
+steps them), builds over heaps of coincident particles (every cluster in
+one kd leaf: the case the leaves' separate lists of full clusters are for),
+and whole steps of the smoke at its coarsest rigid setting after a run at
+fine clusters (the state a frame-rate controller leaves: many slots handed
+out, few clusters alive; ``--only churn`` runs it alone, and it uses the
+threads the run is given).
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import os
 import subprocess
 import sys
 import sysconfig
@@ -76,8 +82,17 @@ def build_old_core(commit: str, workdir: Path):
     spec.loader.exec_module(mod)
     old = mod.HybridIndex
     # counters the Python layer reads that an older core may lack read 0 there
-    missing = {k: 0 for k in ("n_candidates",) if not hasattr(old, k)}
-    return type("HybridIndexOld", (old,), missing) if missing else old
+    extra = {k: 0 for k in ("n_candidates",) if not hasattr(old, k)}
+
+    def reduce_into(self, *args):
+        # a core before the threaded refresh takes no thread count: it runs on one
+        try:
+            return old.reduce_into(self, *args)
+        except TypeError:
+            return old.reduce_into(self, *args[:8])
+
+    extra["reduce_into"] = reduce_into
+    return type("HybridIndexOld", (old,), extra)
 
 
 class core_class:  # noqa: N801  (a context manager used like a function)
@@ -236,6 +251,30 @@ def sim_step(scene, n, motion):
                                  s["sim"].particles.ids)
 
 
+def churned_smoke(n):
+    """The smoke after a controller-like history: fine clusters first (many slots
+    handed out), then the coarsest rigid setting, whole steps timed there."""
+    def make():
+        sim = slodpy.scenes.build("smoke", n=n, seed=0, prefill=True)
+        sim.slod = SLODParams(8, 0.3, velocity_ratio=0.3, relative_angle=60.0,
+                              rest_speed=0.1, motion="rigid")
+        for _ in range(10):  # about 180 000 clusters: slots handed out stay under n / 4
+            sim.step()
+        sim.slod = SLODParams(1024, 16.0, velocity_ratio=0.05, relative_angle=90.0,
+                              rest_speed=0.1, motion="rigid")
+        for _ in range(60):
+            sim.step()
+        return dict(sim=sim)
+
+    def run(s):
+        t = time.perf_counter()
+        s["sim"].step()
+        return t
+
+    return make, run, lambda s: (s["sim"].particles.pos, s["sim"].particles.vel,
+                                 s["sim"].particles.ids)
+
+
 def workloads(quick):
     sizes = [100_000] if quick else [100_000, 1_000_000]
     out = {}
@@ -251,6 +290,8 @@ def workloads(quick):
         out[f"coincident heap build K=8 n={n:.0e}"] = (heap(n, 8), 4)
     for scene, motion in (("smoke", "rigid"), ("smoke", "affine"), ("fountain", "rigid")):
         out[f"Simulation.step {scene} {motion} n=1e+05"] = (sim_step(scene, 100_000, motion), 12)
+    n = sizes[-1]
+    out[f"Simulation.step smoke rigid coarse after churn n={n:.0e}"] = (churned_smoke(n), 64)
     return out
 
 
@@ -260,6 +301,7 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, help="JSON results file")
     ap.add_argument("--quick", action="store_true", help="1e5 only")
     ap.add_argument("--repeat", type=int, default=1, help="whole passes over the workloads")
+    ap.add_argument("--only", help="run only the workloads whose name holds this text")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         old_cls = build_old_core(args.old, Path(tmp))
@@ -267,6 +309,8 @@ def main(argv=None):
         results = {}
         for rep in range(args.repeat):
             for name, ((make, run, arrays), rounds) in workloads(args.quick).items():
+                if args.only and args.only not in name:
+                    continue
                 states = {}
                 for arm, cls in (("old", old_cls), ("new", new_cls)):
                     with core_class(cls):
@@ -283,9 +327,11 @@ def main(argv=None):
                            zip(arrays(states["old"]), arrays(states["new"]), strict=True))
                 ratios = np.array(times["new"]) / np.array(times["old"])
                 row = results.setdefault(name, {"old_ms": [], "new_ms": [], "ratio": [],
+                                                "old_p95_ms": [], "new_p95_ms": [],
                                                 "bit_identical": True})
-                row["old_ms"].append(1e3 * float(np.median(times["old"])))
-                row["new_ms"].append(1e3 * float(np.median(times["new"])))
+                for arm in ("old", "new"):
+                    row[f"{arm}_ms"].append(1e3 * float(np.median(times[arm])))
+                    row[f"{arm}_p95_ms"].append(1e3 * float(np.percentile(times[arm], 95)))
                 row["ratio"].append(float(np.median(ratios)))
                 row["bit_identical"] &= bool(same)
                 print(f"[{rep}] {name:48s} old {row['old_ms'][-1]:9.3f} ms  new "
@@ -293,7 +339,9 @@ def main(argv=None):
                       f"same={same}", flush=True)
                 del states
             out = {"provenance": provenance(), "old_commit": args.old,
-                   "command": "OMP_NUM_THREADS=1 python benchmarks/core_split_ab.py " +
+                   "command": (f"OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']} "
+                               if os.environ.get("OMP_NUM_THREADS") else "") +
+                              "python benchmarks/core_split_ab.py " +
                               " ".join(argv if argv is not None else sys.argv[1:]),
                    "note": "ratio = median over interleaved round pairs of new / old time; "
                            "one entry per --repeat pass", "passes": rep + 1,

@@ -468,7 +468,8 @@ def test_a_state_of_format_1_reads_as_one_without_full_lists():
     state = idx.get_state()
     assert np.all(state["core"]["node_first_full"] == -1)
     old = {k: v for k, v in state["core"].items() if k not in ("node_first_full",
-                                                                "n_candidates")}
+                                                                "n_candidates",
+                                                                "cluster_high")}
     other = ClusterIndex.from_state({**state, "core": {**old, "state_format": 1}})
     other.check(p.pos, p.vel, p.mass)
     p.emit(pos[:20] + 0.1, np.zeros((20, 3)))
@@ -477,3 +478,18 @@ def test_a_state_of_format_1_reads_as_one_without_full_lists():
         x.check(p.pos, p.vel, p.mass)
     np.testing.assert_array_equal(idx.labels, other.labels)
     np.testing.assert_array_equal(idx.com_pos, other.com_pos)
+
+
+def test_a_state_of_format_2_reads_with_the_recent_high_at_the_clusters_alive():
+    # format 2 had no cluster_high (when to compact the slots): it is read as the
+    # clusters alive, and the index goes on as one that never compacted early
+    rng = np.random.default_rng(5)
+    p = slodpy.ParticleSet(rng.uniform(0.0, 4.0, (300, 3)))
+    idx = ClusterIndex.build(SLODParams(8, 0.5), p.pos, p.vel, p.mass)
+    state = idx.get_state()
+    old = {k: v for k, v in state["core"].items() if k != "cluster_high"}
+    other = ClusterIndex.from_state({**state, "core": {**old, "state_format": 2}})
+    assert other.get_state()["core"]["cluster_high"] == state["core"]["n_clusters"]
+    other.check(p.pos, p.vel, p.mass)
+    with pytest.raises(ValueError, match="cluster_high"):
+        ClusterIndex.from_state({**state, "core": {**old, "state_format": 3}})

@@ -41,6 +41,9 @@ cdef class HybridIndex:
     # ---- cluster pool (_cluster_pool.pxi); slots [0, s_used) have been handed out
     cdef public Py_ssize_t s_used, n_clusters   # slots handed out; of those, alive
     cdef Py_ssize_t cluster_cap, cluster_free_top
+    # most clusters alive at once lately (raised by cluster_new, decays by 1/32 per
+    # maintain): the slots are compacted when their range is far beyond it
+    cdef Py_ssize_t cluster_high
     cdef i64[::1] cluster_free           # stack of freed slots, top at cluster_free_top
     cdef unsigned char[::1] cluster_alive
     cdef i64[::1] cluster_first_member, cluster_last_member  # member list ends (rows)
@@ -67,6 +70,7 @@ cdef class HybridIndex:
 
     # ---- step scratch (_cluster_step.pxi): rows of 8 doubles, one 64-byte line per slot
     cdef double[:, ::1] cluster_sums     # reduce: mass, m x (d), m v (d) of the members
+    cdef double[:, ::1] cluster_sums_hi  # the same sums over the second half of the rows
     cdef double[:, ::1] cluster_shift    # rigid scatter: [_, dX (d), dV (d)] of the step
     cdef double[:, ::1] cluster_motion   # drift/affine scatter: per-slot table, 128-byte rows
     cdef double[:, :, ::1] thread_boxes  # threaded members' pass: boxes of threads 1.. (scratch)

@@ -89,6 +89,7 @@ cdef class HybridIndex:
         self.s_used = 0
         self.n_clusters = 0
         self.cluster_free_top = 0
+        self.cluster_high = 0
         alloc_clusters(self, 16)
         self.node_cap = 0
         self.nd_used = 0
@@ -174,14 +175,16 @@ cdef class HybridIndex:
 
     def reduce(self, const double[:, ::1] pos, const double[:, ::1] vel,
                const double[::1] mass):
-        """Centre of mass of every cluster: one pass over the particles, fixed order."""
+        """Centre of mass of every cluster: one pass over the particles, in two fixed halves."""
         with nogil:
             reduce_members(self, pos, vel, mass)
 
     def reduce_into(self, const double[:, ::1] pos, const double[:, ::1] vel,
                     const double[::1] mass, const i64[::1] order, double[:, ::1] out_pos,
-                    double[:, ::1] out_vel, double[::1] out_mass, bint refresh=True):
-        """:meth:`reduce` (if ``refresh``), then copy slot ``order[k]``'s state to row k.
+                    double[:, ::1] out_vel, double[::1] out_mass, bint refresh=True,
+                    int nthreads=1):
+        """:meth:`reduce` (if ``refresh``, on up to two threads: the result does not
+        depend on it), then copy slot ``order[k]``'s state to row k.
 
         Without ``refresh`` the stored centres of mass are used: every
         operation that changes a cluster's members or their state keeps them
@@ -192,7 +195,7 @@ cdef class HybridIndex:
         cdef i64 s
         with nogil:
             if refresh:
-                reduce_members(self, pos, vel, mass)
+                reduce_members(self, pos, vel, mass, nthreads)
             for k in range(m):
                 s = order[k]
                 out_mass[k] = self.cluster_mass[s]

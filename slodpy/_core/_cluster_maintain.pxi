@@ -331,10 +331,16 @@ cdef object maintain_queued(HybridIndex self, const double[:, ::1] pos, const do
         self.cluster_flags[self.contact_queue[k]] &= ~FLAG_CONTACT
     self.n_in_contact = 0
     # compacting relabels every particle, O(n): only worth it once the unused
-    # slots (which cost the slot loops a little each step) are many, not when
-    # a step's emissions briefly took slots that their merges gave back
-    if self.s_used > 2 * self.n_clusters + 64 and self.s_used - self.n_clusters > self.n // 4:
+    # slots are many, not when a step's emissions briefly took slots that their
+    # merges gave back. Many: a quarter of the rows, or four times the most
+    # clusters alive at once lately (``cluster_high``, which a step's emissions
+    # raise and which decays by 1/32 per call). The second rule is for a scene
+    # that coarsened: its few clusters scattered over a range of slots left by
+    # the many it had would miss the cache at every slot the emissions take
+    if (self.s_used > 2 * self.n_clusters + 64 and self.s_used - self.n_clusters > self.n // 4) \
+            or self.s_used > 4 * self.cluster_high + 4096:
         compact_slots(self)
+    self.cluster_high = max(self.n_clusters, self.cluster_high - self.cluster_high // 32)
 
 
 cdef int compact_slots(HybridIndex self) except -1:

@@ -15,7 +15,8 @@ Invariants (I1, I2 of ``_cluster.pyx``):
   singleton's are its particle's, bit for bit); its box holds every member;
 - a freed slot is on the ``cluster_free`` stack and reused before a new one
   is taken, so the slot range stays small; ``compact_slots`` renumbers the
-  slots when many are free;
+  slots when the range is far beyond the clusters alive at once lately
+  (``cluster_high``);
 - a slot is at most once in each of the three queues (pending, movers,
   contact): a flag bit (``FLAG_*``) marks it while it is queued, and is
   cleared when the slot is freed.
@@ -69,6 +70,7 @@ cdef int alloc_clusters(HybridIndex self, Py_ssize_t cap) except -1:
         self.cluster_hi = np.zeros((cap, d))
         self.cluster_flags = np.zeros(cap, dtype=np.uint8)
         self.cluster_sums = _rows64(cap)  # scratch, one cache line per slot
+        self.cluster_sums_hi = _rows64(cap)
         self.cluster_shift = _rows64(cap)
         self.cluster_home_lo = np.zeros((cap, d))
         self.cluster_home_hi = np.zeros((cap, d))
@@ -94,6 +96,7 @@ cdef int alloc_clusters(HybridIndex self, Py_ssize_t cap) except -1:
         self.cluster_hi = _grow(self.cluster_hi, cap, 0.0)
         self.cluster_flags = _grow(self.cluster_flags, cap, 0)
         self.cluster_sums = _rows64(cap)
+        self.cluster_sums_hi = _rows64(cap)
         self.cluster_shift = _rows64(cap)
         self.cluster_home_lo = _grow(self.cluster_home_lo, cap, 0.0)
         self.cluster_home_hi = _grow(self.cluster_home_hi, cap, 0.0)
@@ -149,6 +152,8 @@ cdef i64 cluster_new(HybridIndex self, i64 region) except -1:
     self.cluster_count[s] = 0
     self.cluster_region[s] = region
     self.n_clusters += 1
+    if self.n_clusters > self.cluster_high:
+        self.cluster_high = self.n_clusters
     return s
 
 

@@ -14,7 +14,9 @@ output equals ``x``'s, bit for bit (``tests/test_index_state.py``).
 #: 2: the leaves' lists of full clusters (``node_first_full``, ``FLAG_FULL``) and the count
 #: of merge candidates examined (``n_candidates``). A state of
 #: format 1 is read as one whose full clusters all sit in the candidate lists (allowed).
-STATE_FORMAT = 2
+#: 3: the most clusters alive at once lately (``cluster_high``, which decides when the
+#: slots are compacted); a state of format 1 or 2 is read with it at ``n_clusters``.
+STATE_FORMAT = 3
 
 # (key, dtype, rows: the scalar key giving the row count, columns: None, "d" or a number)
 _STATE_ARRAYS = (
@@ -76,7 +78,8 @@ _STATE_ARRAYS = (
     ("merge_log_region", np.int64, "n_merge_log", None),
 )
 _STATE_INTS = ("state_format", "d", "leaf_size", "n", "cluster_cap", "slots_used",
-               "n_clusters", "cluster_free_top", "node_cap", "nodes_used", "n_nodes",
+               "n_clusters", "cluster_high", "cluster_free_top", "node_cap", "nodes_used",
+               "n_nodes",
                "node_free_top", "cell_cap", "cells_used", "cell_tombstones", "n_regions",
                "n_pending", "n_movers", "n_in_contact", "n_merge_log", "n_moves", "n_merges",
                "n_splits", "n_inserts", "n_candidates", "version")
@@ -91,6 +94,12 @@ def _upgrade_state(state):
         state = dict(state)
         state["node_first_full"] = np.full(int(state["nodes_used"]), -1, dtype=np.int64)
         state["n_candidates"] = 0
+        state["state_format"] = 2
+    if isinstance(state, dict) and state.get("state_format") == 2 \
+            and "cluster_high" not in state \
+            and isinstance(state.get("n_clusters"), (int, np.integer)):
+        state = dict(state)
+        state["cluster_high"] = state["n_clusters"]
         state["state_format"] = STATE_FORMAT
     return state
 
@@ -242,7 +251,8 @@ cdef object state_of(HybridIndex self):
     out = {
         "state_format": STATE_FORMAT, "d": int(self.d), "leaf_size": int(self.leaf_size),
         "n": int(self.n), "cluster_cap": int(self.cluster_cap), "slots_used": int(self.s_used),
-        "n_clusters": int(self.n_clusters), "cluster_free_top": int(self.cluster_free_top),
+        "n_clusters": int(self.n_clusters), "cluster_high": int(self.cluster_high),
+        "cluster_free_top": int(self.cluster_free_top),
         "node_cap": int(self.node_cap), "nodes_used": int(self.nd_used),
         "n_nodes": int(self.n_nodes), "node_free_top": int(self.node_free_top),
         "cell_cap": int(self.h_cap), "cells_used": int(self.h_used),
@@ -305,6 +315,7 @@ cdef object restore_state(HybridIndex self, state):
     self.n = n
     self.s_used = int(state["slots_used"])
     self.n_clusters = int(state["n_clusters"])
+    self.cluster_high = int(state["cluster_high"])
     self.cluster_free_top = int(state["cluster_free_top"])
     self.nd_used = int(state["nodes_used"])
     self.n_nodes = int(state["n_nodes"])

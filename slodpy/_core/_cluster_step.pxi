@@ -1,10 +1,12 @@
 """Room: the step kernels (included by ``_cluster.pyx``).
 
-Holds the scratch rows ``cluster_sums``, ``cluster_shift``, ``cluster_motion``.
+Holds the scratch rows ``cluster_sums`` (and ``cluster_sums_hi``), ``cluster_shift``,
+``cluster_motion``.
 The kernels of one SLOD step, in the order the layer calls them:
 
-- ``reduce_members``: every cluster's centre of mass from its members, one
-  pass over the rows in a fixed order (deterministic, thread-count free);
+- ``reduce_members``: every cluster's centre of mass from its members, the
+  rows summed in two fixed halves (on two threads when given; the same result
+  on one);
 - the engine steps the clusters (not here);
 - ``scatter_rigid``: members move by their cluster's change of position and
   velocity (the paper); threaded over the rows, each row written once;
@@ -167,42 +169,72 @@ cdef void _affine_members(Py_ssize_t a, Py_ssize_t b, Py_ssize_t d, double e, do
             bx[d + j] = max(bx[d + j], x)
 
 
-cdef void reduce_members(HybridIndex self, const double[:, ::1] pos, const double[:, ::1] vel,
-                         const double[::1] mass) noexcept nogil:
-    # one interleaved accumulator row per slot: a member touches one cache line
-    cdef Py_ssize_t i, j, s, d = self.d, n = self.n, w = 2 * d + 1
-    cdef i64 c
+cdef inline void _sum_rows(Py_ssize_t a, Py_ssize_t b, Py_ssize_t d, const i64* lab,
+                           const unsigned char* sgl, const double* pos, const double* vel,
+                           const double* mass, double* acc) noexcept nogil:
+    """Add rows ``a:b`` into their slots' accumulator rows (8 doubles each: mass,
+    m x (d), m v (d)), skipping singletons (copied from their particle)."""
+    cdef Py_ssize_t i, j
     cdef double m
-    cdef double[:, ::1] acc = self.cluster_sums
-    cdef i64[::1] lab = self.member_slot
-    cdef unsigned char[::1] sgl = self.member_single
+    cdef double* r
+    if d == 3:
+        for i in range(a, b):
+            if sgl[i]:
+                continue
+            m = mass[i]
+            r = acc + 8 * lab[i]
+            r[0] += m
+            r[1] += m * pos[3 * i]
+            r[2] += m * pos[3 * i + 1]
+            r[3] += m * pos[3 * i + 2]
+            r[4] += m * vel[3 * i]
+            r[5] += m * vel[3 * i + 1]
+            r[6] += m * vel[3 * i + 2]
+        return
+    for i in range(a, b):
+        if sgl[i]:
+            continue
+        m = mass[i]
+        r = acc + 8 * lab[i]
+        r[0] += m
+        for j in range(d):
+            r[1 + j] += m * pos[d * i + j]
+            r[1 + d + j] += m * vel[d * i + j]
+
+
+cdef void reduce_members(HybridIndex self, const double[:, ::1] pos, const double[:, ::1] vel,
+                         const double[::1] mass, int nthreads=1) noexcept nogil:
+    """Every cluster's centre of mass and velocity from its members.
+
+    The rows are summed in two fixed halves, each into accumulators of its
+    own, added at the end: on two threads the halves run at once, and the
+    result is the same on one (the split does not depend on the count).
+    """
+    # one interleaved accumulator row per slot: a member touches one cache line
+    cdef Py_ssize_t j, s, d = self.d, n = self.n, w = 2 * d + 1, q
+    cdef Py_ssize_t half = n // 2
+    cdef i64 i
+    cdef double m
+    cdef double[:, ::1] acc = self.cluster_sums, acc_hi = self.cluster_sums_hi
+    cdef const i64* lab = &self.member_slot[0]
+    cdef const unsigned char* sgl = &self.member_single[0]
     cdef double[:, ::1] cp = self.cluster_pos, cv = self.cluster_vel
     for s in range(self.s_used):
         for j in range(w):
             acc[s, j] = 0.0
-    if d == 3:
-        for i in range(n):
-            if sgl[i]:
-                continue  # a singleton's state is copied from its particle below
-            c = lab[i]
-            m = mass[i]
-            acc[c, 0] += m
-            acc[c, 1] += m * pos[i, 0]
-            acc[c, 2] += m * pos[i, 1]
-            acc[c, 3] += m * pos[i, 2]
-            acc[c, 4] += m * vel[i, 0]
-            acc[c, 5] += m * vel[i, 1]
-            acc[c, 6] += m * vel[i, 2]
+            acc_hi[s, j] = 0.0
+    if n == 0:
+        return
+    if nthreads >= 2:
+        for q in prange(2, num_threads=2, schedule='static'):
+            if q == 0:
+                _sum_rows(0, half, d, lab, sgl, &pos[0, 0], &vel[0, 0], &mass[0], &acc[0, 0])
+            else:
+                _sum_rows(half, n, d, lab, sgl, &pos[0, 0], &vel[0, 0], &mass[0],
+                          &acc_hi[0, 0])
     else:
-        for i in range(n):
-            if sgl[i]:
-                continue
-            c = lab[i]
-            m = mass[i]
-            acc[c, 0] += m
-            for j in range(d):
-                acc[c, 1 + j] += m * pos[i, j]
-                acc[c, 1 + d + j] += m * vel[i, j]
+        _sum_rows(0, half, d, lab, sgl, &pos[0, 0], &vel[0, 0], &mass[0], &acc[0, 0])
+        _sum_rows(half, n, d, lab, sgl, &pos[0, 0], &vel[0, 0], &mass[0], &acc_hi[0, 0])
     for s in range(self.s_used):
         if not self.cluster_alive[s]:
             continue
@@ -212,10 +244,10 @@ cdef void reduce_members(HybridIndex self, const double[:, ::1] pos, const doubl
                 cp[s, j] = pos[i, j]
                 cv[s, j] = vel[i, j]
         else:
-            m = acc[s, 0]  # the mass itself changes only with the membership
+            m = acc[s, 0] + acc_hi[s, 0]  # the mass itself changes only with the membership
             for j in range(d):
-                cp[s, j] = acc[s, 1 + j] / m
-                cv[s, j] = acc[s, 1 + d + j] / m
+                cp[s, j] = (acc[s, 1 + j] + acc_hi[s, 1 + j]) / m
+                cv[s, j] = (acc[s, 1 + d + j] + acc_hi[s, 1 + d + j]) / m
 
 
 cdef inline void assign_singleton(HybridIndex self, i64 s, const double* new_pos,

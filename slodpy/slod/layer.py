@@ -343,7 +343,9 @@ class SLODLayer:
         refresh = self._since_refresh >= self.params.com_refresh
         if refresh:
             self._since_refresh = 0
-        core.reduce_into(pos, vel, mass, order, com_pos, com_vel, com_mass, refresh)
+        # the refresh reads every row, as the scatter does: threads on the same grain
+        core.reduce_into(pos, vel, mass, order, com_pos, com_vel, com_mass, refresh,
+                         engine.nthreads if p.n >= _PARALLEL_MIN else 1)
         t_reduce = clock()
         motion = self.params.motion
         size = self._body_size(engine, core, order)
