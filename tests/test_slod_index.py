@@ -344,6 +344,31 @@ def test_scatter_does_not_depend_on_the_thread_count(rng):
     assert all(np.array_equal(a, b) for a, b in zip(out[0], out[1], strict=True))
 
 
+@pytest.mark.parametrize("d", [2, 3])
+def test_refresh_on_two_threads_equals_one_and_the_members_means(rng, d):
+    # the core's refresh has no grain of its own (the layer's is 5e5 rows): two
+    # threads really run here, each on a fixed half of the rows
+    pos, vel, mass = _cloud(rng, 20_000, d)
+    idx = ClusterIndex.build(SLODParams(16, 0.4, relative_angle=60), pos, vel, mass)
+    core, order, lab = idx._core, idx.order, idx.labels
+    out = []
+    for threads in (1, 2):
+        cp, cv, cm = np.empty((order.size, d)), np.empty((order.size, d)), np.empty(order.size)
+        core.reduce_into(pos, vel, mass, order, cp, cv, cm, True, threads)
+        out.append((cp, cv, cm))
+    for a, b in zip(out[0], out[1], strict=True):
+        np.testing.assert_array_equal(a, b)
+    cp, cv, cm = out[0]
+    m = np.bincount(lab, weights=mass, minlength=order.size)
+    np.testing.assert_allclose(cm, m, rtol=1e-12)
+    for j in range(d):  # brute force: each cluster's mass-weighted mean of its members
+        np.testing.assert_allclose(cp[:, j], np.bincount(lab, mass * pos[:, j]) / m,
+                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(cv[:, j], np.bincount(lab, mass * vel[:, j]) / m,
+                                   rtol=1e-12, atol=1e-12)
+    assert (np.bincount(lab) > 1).sum() > 100  # many clusters with members to sum
+
+
 @pytest.mark.parametrize("fraction", [0.02, 0.5, 1.0])  # the list walk, then the label pass
 def test_members_of_picks_exactly_the_members_of_the_picked_clusters(rng, fraction):
     pos, vel, mass = _cloud(rng, 3000, 3)
