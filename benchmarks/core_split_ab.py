@@ -26,7 +26,8 @@ one kd leaf: the case the leaves' separate lists of full clusters are for),
 and whole steps of the smoke at its coarsest rigid setting after a run at
 fine clusters (the state a frame-rate controller leaves: many slots handed
 out, few clusters alive; ``--only churn`` runs it alone, and it uses the
-threads the run is given).
+threads the run is given), and of the smoke with affine clusters whose
+members spread (``--only spreading``: many clusters split every step).
 """
 
 from __future__ import annotations
@@ -275,6 +276,32 @@ def churned_smoke(n):
                                  s["sim"].particles.ids)
 
 
+def spreading_smoke(n):
+    """The smoke with affine clusters after 100 steps (background K=512, B=1, the
+    source at K=64, B=0.4): the turbulence spreads the clusters' members, and a
+    fifth of the clusters is split every step."""
+    def make():
+        from slodpy.slod import Box, Region, RegionSet
+
+        sim = slodpy.scenes.build("smoke", n=n, seed=0, prefill=True)
+        tests = dict(velocity_ratio=0.3, relative_angle=60.0, rest_speed=0.1)
+        rs = RegionSet(SLODParams(512, 1.0, **tests))
+        rs.add(Region(Box((0.0, 0.0, 0.4), (1.0, 1.0, 0.5)), SLODParams(64, 0.4, **tests),
+                      "source"))
+        sim.slod = rs
+        for _ in range(100):
+            sim.step()
+        return dict(sim=sim)
+
+    def run(s):
+        t = time.perf_counter()
+        s["sim"].step()
+        return t
+
+    return make, run, lambda s: (s["sim"].particles.pos, s["sim"].particles.vel,
+                                 s["sim"].particles.ids)
+
+
 def workloads(quick):
     sizes = [100_000] if quick else [100_000, 1_000_000]
     out = {}
@@ -292,6 +319,7 @@ def workloads(quick):
         out[f"Simulation.step {scene} {motion} n=1e+05"] = (sim_step(scene, 100_000, motion), 12)
     n = sizes[-1]
     out[f"Simulation.step smoke rigid coarse after churn n={n:.0e}"] = (churned_smoke(n), 64)
+    out[f"Simulation.step smoke affine spreading n={n:.0e}"] = (spreading_smoke(n), 16)
     return out
 
 

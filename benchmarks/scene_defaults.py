@@ -28,11 +28,13 @@ CASES = (("fountain", 100_000, {"prefill": True}), ("smoke", 100_000, {"prefill"
          ("streams", 20_000, {}), ("galaxy", 30_000, {"workers": 1}))
 
 
-def measure(steps, progress):
+def measure(steps, progress, only=None):
     from tqdm.auto import tqdm
 
     out = []
     for scene, n, kw in CASES:
+        if only and scene not in only:
+            continue
         arms = {}
         for arm in ("full", "slod", "auto"):
             sim = scenes.build(scene, n=n, seed=0, **kw)
@@ -60,6 +62,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=60)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--scenes", nargs="+", choices=[c[0] for c in CASES],
+                    help="only these scenes (all by default)")
     args = ap.parse_args(argv)
     from slodpy._core import _info
 
@@ -69,7 +73,7 @@ def main(argv=None):
     meta = {"commit": commit, "date": datetime.datetime.now(datetime.timezone.utc).isoformat(),
             "load_before": list(os.getloadavg()), "threads": _info.max_threads(),
             "argv": sys.argv[1:]}
-    rows = measure(args.steps, not os.environ.get("SLODPY_NO_PROGRESS"))
+    rows = measure(args.steps, not os.environ.get("SLODPY_NO_PROGRESS"), args.scenes)
     for r in rows:
         print(f"{r['scene']:>9} n={r['n']}: full {r['ms']['full']:.2f} ms, --slod "
               f"{r['ms']['slod']:.2f} ms ({r['slod_ratio']:.2f}x), auto {r['ms']['auto']:.2f} ms "

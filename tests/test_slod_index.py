@@ -369,6 +369,37 @@ def test_refresh_on_two_threads_equals_one_and_the_members_means(rng, d):
     assert (np.bincount(lab) > 1).sum() > 100  # many clusters with members to sum
 
 
+@pytest.mark.parametrize("d", [2, 3])
+def test_clusters_that_all_spread_at_once_are_split_within_the_limits(rng, d):
+    # every cluster outgrows its breadth in one drift step, so the maintenance
+    # gathers their members by one pass over the rows (more than a 32nd of them)
+    # instead of walking each member list; check() recomputes what it stores
+    n = 6000
+    pos = rng.uniform(-1.0, 1.0, (n, d))
+    vel = np.tile(rng.normal(0.0, 1.0, d), (n, 1))
+    mass = rng.uniform(0.5, 2.0, n)
+    prm = SLODParams(64, 0.5, velocity_ratio=0.5, relative_angle=60.0)
+    idx = ClusterIndex.build(prm, pos, vel, mass)
+    core = idx._core
+    before = idx.n_clusters
+    assert (idx.sizes > 1).sum() > 20
+    vel = vel + rng.normal(0.0, 0.5, (n, d))  # members drift apart, no merge keeps up
+    core.reduce(pos, vel, mass)
+    order = idx.order
+    cp, cv = idx.com_pos, idx.com_vel
+    nj = np.zeros((1, d, d))
+    core.scatter_motion(order, cp + 2.0 * cv, cv, pos, vel, 1, 2.0, 1.0, 2.0, 2.0, nj, nj,
+                        False)
+    lo, hi = core.slot_bounds()
+    alive = core.alive_mask().view(bool)
+    assert ((hi - lo)[alive].max(axis=1) > prm.max_breadth).sum() > 20
+    idx.maintain(pos, vel, mass)
+    idx.check(pos, vel, mass)
+    assert idx.take_counts()["n_splits"] > 20 and idx.n_clusters > before
+    sizes = np.bincount(idx.labels)
+    assert sizes.sum() == n and sizes.max() <= prm.max_cluster_size
+
+
 @pytest.mark.parametrize("fraction", [0.02, 0.5, 1.0])  # the list walk, then the label pass
 def test_members_of_picks_exactly_the_members_of_the_picked_clusters(rng, fraction):
     pos, vel, mass = _cloud(rng, 3000, 3)

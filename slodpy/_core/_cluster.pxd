@@ -22,6 +22,7 @@ cdef enum:
     FLAG_MOVER = 2     # in mover_queue: its centre left its home box or it broke the limits
     FLAG_CONTACT = 4   # in contact_queue: corrected by a collider, takes no merges this step
     FLAG_FULL = 8      # in its leaf's list of full clusters (node_first_full), not merge candidates
+    FLAG_SPLIT = 16    # maintain_queued: to be split, its members gathered by a pass over the rows
 
 
 cdef class HybridIndex:
@@ -116,6 +117,7 @@ cdef class HybridIndex:
     cdef bint movers_overflowed          # mover_queue was full: maintain scans every slot
     cdef i64[::1] insert_stack           # slots to insert, within one maintain
     cdef i64[::1] work_ids               # scratch: slots or rows of one operation
+    cdef i64[::1] split_rows             # scratch of maintain_queued: members of the FLAG_SPLIT
     cdef double[::1] work_values         # scratch: coordinates to sort (leaf_split)
 
     # ---- the particle arrays of the current call (bind_particles), read by recompute/split

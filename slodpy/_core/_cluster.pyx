@@ -85,6 +85,7 @@ cdef class HybridIndex:
         self.member_next = np.full(16, -1, dtype=np.int64)
         self.member_single = np.zeros(16, dtype=np.uint8)
         self.member_prev = np.full(16, -1, dtype=np.int64)
+        self.split_rows = np.zeros(16, dtype=np.int64)
         self.cluster_cap = 0
         self.s_used = 0
         self.n_clusters = 0

@@ -288,6 +288,7 @@ cdef object maintain_queued(HybridIndex self, const double[:, ::1] pos, const do
     the movers, not the number of clusters or particles.
     """
     cdef Py_ssize_t s, k
+    cdef bint gathered
     cdef i64 c
     bind_particles(self, pos, vel, mass)
     if self.movers_overflowed:  # more queued than slots (scatter without maintain): scan
@@ -310,6 +311,7 @@ cdef object maintain_queued(HybridIndex self, const double[:, ::1] pos, const do
             queue_pending(self, c)
     self.n_movers = 0
     self.n_insert_stack = 0
+    gathered = gather_split_members(self)
     for k in range(self.n_pending):
         c = self.pending_queue[k]
         if not (self.cluster_flags[c] & FLAG_PENDING):
@@ -320,7 +322,11 @@ cdef object maintain_queued(HybridIndex self, const double[:, ::1] pos, const do
         if not self.cluster_alive[c] or self.cluster_leaf[c] != -1:
             continue
         if over_limits(self, c):
-            split_cluster(self, c)
+            if gathered:
+                self.cluster_flags[c] &= ~FLAG_SPLIT
+                split_cluster(self, c, &self.split_rows[self.cluster_renumber[c]])
+            else:
+                split_cluster(self, c)
         else:
             push_insert(self, c)
     self.n_pending = 0
@@ -341,6 +347,47 @@ cdef object maintain_queued(HybridIndex self, const double[:, ::1] pos, const do
             or self.s_used > 4 * self.cluster_high + 4096:
         compact_slots(self)
     self.cluster_high = max(self.n_clusters, self.cluster_high - self.cluster_high // 32)
+
+
+cdef bint gather_split_members(HybridIndex self) except -1:
+    """Gather the members of the pending clusters that must be split, if they are many.
+
+    Walking a member list is a chain of dependent loads through rows spread
+    over memory; when the clusters to split hold more than a 32nd of the
+    rows, one pass over every row's label (sequential) finds them all
+    faster. Their rows then sit in ``split_rows``, cluster ``c``'s from
+    ``cluster_renumber[c]`` on, in increasing row order, and ``c`` carries
+    ``FLAG_SPLIT``. Returns whether it gathered (else nothing is changed).
+    """
+    cdef Py_ssize_t k, total = 0, nsplit = 0, i
+    cdef i64 c, off = 0
+    for k in range(self.n_pending):
+        c = self.pending_queue[k]
+        if (self.cluster_flags[c] & FLAG_PENDING) and self.cluster_alive[c] \
+                and self.cluster_leaf[c] == -1 and over_limits(self, c):
+            total += self.cluster_count[c]
+            nsplit += 1
+    if nsplit < 2 or total * 32 < self.n:
+        return False
+    if total > self.split_rows.shape[0]:
+        self.split_rows = _grow(self.split_rows, max(total, 2 * self.split_rows.shape[0]), 0)
+    for k in range(self.n_pending):
+        c = self.pending_queue[k]
+        if (self.cluster_flags[c] & FLAG_PENDING) and self.cluster_alive[c] \
+                and self.cluster_leaf[c] == -1 and over_limits(self, c):
+            self.cluster_renumber[c] = off  # the write cursor, then the start again
+            self.cluster_flags[c] |= FLAG_SPLIT
+            off += self.cluster_count[c]
+    for i in range(self.n):
+        c = self.member_slot[i]
+        if self.cluster_flags[c] & FLAG_SPLIT:
+            self.split_rows[self.cluster_renumber[c]] = i
+            self.cluster_renumber[c] += 1
+    for k in range(self.n_pending):
+        c = self.pending_queue[k]
+        if self.cluster_flags[c] & FLAG_SPLIT:
+            self.cluster_renumber[c] -= self.cluster_count[c]
+    return True
 
 
 cdef int compact_slots(HybridIndex self) except -1:

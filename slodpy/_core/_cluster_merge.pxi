@@ -209,8 +209,12 @@ cdef void quickselect_rows(HybridIndex self, Py_ssize_t a, Py_ssize_t b, Py_ssiz
             break
 
 
-cdef int split_cluster(HybridIndex self, i64 c) except -1:
-    """Split ``c`` (in no leaf) at the median of its longest axis until within limits."""
+cdef int split_cluster(HybridIndex self, i64 c, const i64* rows=NULL) except -1:
+    """Split ``c`` (in no leaf) at the median of its longest axis until within limits.
+
+    ``rows``: its members (``cluster_count[c]`` rows, in any order) if the
+    caller gathered them, else they are read by walking its member list.
+    """
     cdef i64 r = self.cluster_region[c], i, s
     cdef Py_ssize_t cnt = self.cluster_count[c], k, a, b, t, j, ax, top, mid
     cdef Py_ssize_t lo_st[MAXSTACK]
@@ -219,12 +223,16 @@ cdef int split_cluster(HybridIndex self, i64 c) except -1:
     cdef bint first = True
     cdef i64 parts = 0
     reserve_work(self, cnt)
-    i = self.cluster_first_member[c]
-    k = 0
-    while i != -1:
-        self.work_ids[k] = i
-        k += 1
-        i = self.member_next[i]
+    if rows != NULL:
+        for k in range(cnt):
+            self.work_ids[k] = rows[k]
+    else:
+        i = self.cluster_first_member[c]
+        k = 0
+        while i != -1:
+            self.work_ids[k] = i
+            k += 1
+            i = self.member_next[i]
     top = 0
     lo_st[0] = 0
     hi_st[0] = cnt
@@ -257,7 +265,9 @@ cdef int split_cluster(HybridIndex self, i64 c) except -1:
                 self.member_next[self.work_ids[t]] = self.work_ids[t + 1] if t + 1 < b else -1
                 self.member_prev[self.work_ids[t]] = self.work_ids[t - 1] if t > a else -1
             self.cluster_last_member[s] = self.work_ids[b - 1]
-            cluster_recompute(self, s)
+            # the list just linked, in the same order, but read from work_ids: the
+            # rows' loads do not wait on each other as a walk of member_next does
+            cluster_recompute_rows(self, s, &self.work_ids[a], b - a)
             push_insert(self, s)
             parts += 1
             continue

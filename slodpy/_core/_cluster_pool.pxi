@@ -206,6 +206,45 @@ cdef void cluster_recompute(HybridIndex self, i64 c) noexcept:
             self.cluster_vel[c, j] = self.cluster_vel[c, j] / M
 
 
+cdef void cluster_recompute_rows(HybridIndex self, i64 c, const i64* rows,
+                                 Py_ssize_t cnt) noexcept:
+    """:func:`cluster_recompute` of ``c`` whose member list is ``rows[:cnt]`` in this
+    order (the same sums in the same order, so the same bits), without the walk."""
+    cdef Py_ssize_t j, t, d = self.d
+    cdef i64 i
+    cdef double m, x, M = 0.0
+    for j in range(d):
+        self.cluster_pos[c, j] = 0.0
+        self.cluster_vel[c, j] = 0.0
+        self.cluster_lo[c, j] = INFINITY
+        self.cluster_hi[c, j] = -INFINITY
+    for t in range(cnt):
+        i = rows[t]
+        m = self.bound_mass[i]
+        M += m
+        self.member_single[i] = 0
+        for j in range(d):
+            x = self.bound_pos[i, j]
+            self.cluster_pos[c, j] += m * x
+            self.cluster_vel[c, j] += m * self.bound_vel[i, j]
+            if x < self.cluster_lo[c, j]:
+                self.cluster_lo[c, j] = x
+            if x > self.cluster_hi[c, j]:
+                self.cluster_hi[c, j] = x
+    self.cluster_mass[c] = M
+    self.cluster_count[c] = cnt
+    if cnt == 1:
+        i = rows[0]
+        self.member_single[i] = 1
+        for j in range(d):
+            self.cluster_pos[c, j] = self.bound_pos[i, j]
+            self.cluster_vel[c, j] = self.bound_vel[i, j]
+    else:
+        for j in range(d):
+            self.cluster_pos[c, j] = self.cluster_pos[c, j] / M
+            self.cluster_vel[c, j] = self.cluster_vel[c, j] / M
+
+
 cdef int push_insert(HybridIndex self, i64 c) except -1:
     if self.n_insert_stack == self.insert_stack.shape[0]:
         self.insert_stack = _grow(self.insert_stack, 2 * self.n_insert_stack + 16, 0)
