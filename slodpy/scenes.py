@@ -363,7 +363,7 @@ def configure_slod(sim, *, enabled=False, max_cluster_size=None, max_breadth=Non
 
     meta = sim.meta
     fps = given.pop("target_fps", None)
-    settings = _SLOD_DEFAULTS[meta["scene"]](meta)
+    settings = _SLOD_DEFAULTS[meta["scene"]](meta, controlled=fps is not None)
     if given:
         settings.set_params(BACKGROUND, dataclasses.replace(settings.background, **given))
     ctrl = None if fps is None else FrameRateController(fps, mode="proportional",
@@ -383,7 +383,7 @@ def configure_slod(sim, *, enabled=False, max_cluster_size=None, max_breadth=Non
     return sim
 
 
-def scene_regions(name: str, meta: dict | None = None):
+def scene_regions(name: str, meta: dict | None = None, *, controlled: bool = False):
     """The regions of interest a scene uses under SLOD, as a RegionSet.
 
     Parameters
@@ -392,15 +392,22 @@ def scene_regions(name: str, meta: dict | None = None):
         A scene name.
     meta : dict, optional
         ``sim.meta`` of the built scene (its defaults when omitted).
+    controlled : bool, default False
+        The regions a frame-rate controller starts from (``--target-fps``):
+        where a scene's static defaults coarsen a region the paper keeps at
+        full detail (the smoke's source), the controller starts it at full
+        detail and coarsens it only as far as the budget needs.
     """
     if name not in _SLOD_DEFAULTS:
         raise ValueError(f"unknown scene {name!r}; choose from {', '.join(names())}")
+    if not isinstance(controlled, bool):
+        raise TypeError(f"controlled must be a bool, got {type(controlled).__name__}")
     if meta is None:
         meta = build(name, n=0).meta
-    return _SLOD_DEFAULTS[name](meta)
+    return _SLOD_DEFAULTS[name](meta, controlled=controlled)
 
 
-def _fountain_regions(meta):
+def _fountain_regions(meta, controlled=False):
     from slodpy.slod import Box, Region, RegionSet, SLODParams, Sphere
 
     d = meta["d"]
@@ -421,7 +428,7 @@ def _fountain_regions(meta):
     return rs
 
 
-def _streams_regions(meta):
+def _streams_regions(meta, controlled=False):
     from slodpy.slod import Region, RegionSet, SLODParams, Sphere
 
     left, right = (np.asarray(c) for c in meta["cones"])
@@ -435,19 +442,26 @@ def _streams_regions(meta):
     return rs
 
 
-def _smoke_regions(meta):
+def _smoke_regions(meta, controlled=False):
     from slodpy.slod import Box, Region, RegionSet, SLODParams
 
     # puffs of one eddy move together but not in step: tests of 0.3 / 60 degrees let
     # clusters of hundreds form (the tighter 0.8 / 15 kept a cluster per 2-4 particles,
     # slower than full detail); the fidelity tables (docs/benchmarks.md) measured these
-    rs = RegionSet(SLODParams(512, 1.0, velocity_ratio=0.3, relative_angle=60.0,
-                              rest_speed=0.1))
-    rs.add(Region(Box((0.0, 0.0, 0.4), (1.0, 1.0, 0.5)), SLODParams(1, 0.4), "source"))
+    tests = dict(velocity_ratio=0.3, relative_angle=60.0, rest_speed=0.1)
+    rs = RegionSet(SLODParams(512, 1.0, **tests))
+    # the source. Under a frame-rate controller it starts at full detail, as the paper
+    # has it for emitters, and the controller coarsens it only as far as the budget needs
+    # (its detail stage). Without one it holds small clusters: at full detail it kept a
+    # seventh of the particles as singletons and --slod alone took 1.6x full detail's
+    # step at 1e6 (2x at 1e5); at K=64, B=0.4 it is faster than full detail at 1e6 for a
+    # density L1 7 % higher (docs/benchmarks.md, "Scene defaults")
+    source = SLODParams(1, 0.4) if controlled else SLODParams(64, 0.4, **tests)
+    rs.add(Region(Box((0.0, 0.0, 0.4), (1.0, 1.0, 0.5)), source, "source"))
     return rs
 
 
-def _galaxy_regions(meta):
+def _galaxy_regions(meta, controlled=False):
     from slodpy.slod import RegionSet, SLODParams
 
     # Stars in one cell of a virialised system move every which way, so the
@@ -464,14 +478,12 @@ def _galaxy_regions(meta):
 
 #: Frame-rate controller options per scene (bounds of the relaxation, detail floor).
 _CONTROLLER_DEFAULTS = {
-    # the source is full detail so new puffs spread before they are clustered. Under a
-    # tight budget the controller may coarsen it as far as the background (1024) and then
-    # give up the affine motion for drift and rigid: at 1e6, with the source held at K=4,
-    # tens of thousands of clusters of 2-4 churned through maintenance and SLOD stayed
-    # slower than full detail; with the source at 64 and rigid motion it came to about a
-    # quarter of a full-detail step, at 1024 to between a fifth and a quarter
-    # (docs/benchmarks.md, "Frame-rate budgets"). The motion goes back first, then the
-    # source, when the budget allows
+    # the source starts at full detail under the controller. Under a tight budget the
+    # controller may coarsen it as far as the background (1024) and then give up the
+    # affine motion for drift and rigid: at 1e6, with the source held at K=4, tens of
+    # thousands of clusters of 2-4 churned through maintenance and SLOD stayed slower
+    # than full detail (docs/benchmarks.md, "Frame-rate budgets"). The motion goes back
+    # first, then the source, when the budget allows
     "smoke": {"detail_floor": 1024, "motion_floor": "rigid"},
     # up to the coarsest setting of the fidelity runs (K=8192, B=4: still well under the
     # ballistic error with the affine motion); at 1e6 stars a budget of 1/20 of full

@@ -417,6 +417,27 @@ def test_relaxes_the_tests_after_size_and_breadth_and_leaves_full_detail_alone()
     assert 0.1 <= bg.velocity_ratio < 0.8 and 15.0 < bg.relative_angle <= 90.0
 
 
+@pytest.mark.parametrize("mode", ["proportional", "step"])
+def test_breadth_that_does_not_bind_is_widened_to_its_bound_at_once(mode):
+    # on this plant the tests cap the clusters: a widening buys nothing. Far over the
+    # budget (34.5 ms against 20), the widening after one that bought nothing goes to the
+    # bound (16x here); under the paper's step law each widening is one breadth factor
+    sim, rs = _tests_plant(N)
+    ctrl = FrameRateController(TARGET_FPS, window=10, mode=mode,
+                               bounds={"max_cluster_size": (1, 256), "max_breadth": (0.5, 8.0)})
+    sim.run(ctrl, 600)
+    widen = [h["settings"]["background"][1] for h in ctrl.history
+             if h["direction"] > 0 and h["stage"] == "breadth"]
+    assert widen and widen[-1] == 8.0
+    if mode == "step":
+        assert len(widen) >= 12  # 1.25 ** 12 < 16
+        steps = np.array(widen[1:]) / np.array(widen[:-1])
+        assert np.all(steps <= 1.25 + 1e-12)
+    else:
+        # a widening or two (the first after the sizes is not judged), then the bound
+        assert len(widen) <= 3 and widen[-1] / widen[-2] > 4.0
+
+
 def test_coarsens_full_detail_regions_last_down_to_the_floor_and_settles():
     # a full-detail source of 30 % costs 30 ms alone, over the 20 ms budget: after the tests
     # are at their loosest the source is coarsened (K = 2), then the rest refined back

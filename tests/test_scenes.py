@@ -44,3 +44,18 @@ def test_streams_coarse_cone_errs_more_than_the_fine_one():
                        sim.particles.ids)
     assert err["coarse"]["pos_rms"] > err["fine"]["pos_rms"]
     assert err["coarse"]["landing_w1_x"] > err["fine"]["landing_w1_x"]
+
+
+def test_smoke_source_is_full_detail_only_under_a_controller():
+    # static defaults that pay (small clusters at the source); under a frame-rate
+    # controller the source starts at full detail and is coarsened only as needed
+    scenes = slodpy.scenes
+    assert scenes.scene_regions("smoke").params_of("source").max_cluster_size == 64
+    assert scenes.scene_regions("smoke", controlled=True).params_of(
+        "source").max_cluster_size == 1
+    for fps, k in ((None, 64), (30.0, 1)):
+        sim = scenes.build("smoke", n=200, seed=0)
+        scenes.configure_slod(sim, enabled=True, target_fps=fps)
+        assert sim.slod.params_of("source").max_cluster_size == k
+    with pytest.raises(TypeError, match="controlled"):
+        scenes.scene_regions("smoke", controlled="yes")

@@ -178,7 +178,11 @@ class FrameRateController:
     back that did not raise the frame time by half the dead band is taken as
     a sign that the tests do not bind: the next refinement gives back all the
     remaining levels at once; likewise a level relaxed that did not lower it
-    by half the dead band relaxes them all. Outside the step law, stage 4
+    by half the dead band relaxes them all. Outside the step law, a breadth
+    widened that did not lower the frame time by half the dead band while the
+    frame is still more than five dead bands over the target (the tests or the
+    sizes bind, not the breadth) is followed by a widening to the bounds at
+    once, and stage 4
     coarsens by as many doublings as the frame time is halvings away from the
     target (``floor(log2(mean / target))``, at least one). The stage of each change
     is in ``history`` and in ``stats["ctrl_stage"]`` (an index of
@@ -201,6 +205,7 @@ class FrameRateController:
     _motion = 0
     _motion_new = None
     _tests_stale = False
+    _breadth_stale = False
     _last_stage = 0
     _ratio_now = 1.0
 
@@ -366,6 +371,14 @@ class FrameRateController:
             # did the last change, a level of the tests relaxed, buy anything?
             self._tests_stale = (self._last_dir > 0 and self._last_stage == 2
                                  and mean > self._mean_before * (1.0 - 0.5 * h))
+            # and a breadth widened? If not, and the frame is still far over (a quarter
+            # above the target with the default dead band), the breadth does not bind
+            # (the tests or the sizes do): outside the step law the next widening goes
+            # to the bound. Near the target a small widening may show its effect only
+            # after the window (clusters regroup as they are reinserted): no jump there
+            self._breadth_stale = (self.mode != "step" and self._last_dir > 0
+                                   and self._last_stage == 1 and ratio > 1.0 + 5.0 * h
+                                   and mean > self._mean_before * (1.0 - 0.5 * h))
             self._ratio_now = ratio
             if self._sizes_exhausted() and self._coarsen_further():
                 return +1, 0
@@ -510,7 +523,8 @@ class FrameRateController:
         if use_breadth:
             for kn in knobs:
                 if kn.b < kn.b_hi:
-                    kn.b_new = min(kn.b * self._breadth_factor(ratio, d), kn.b_hi)
+                    kn.b_new = kn.b_hi if self._breadth_stale else \
+                        min(kn.b * self._breadth_factor(ratio, d), kn.b_hi)
                     moved = True
             self._stale = 0
         self._last_change_was_size = bool(size_ok) and not use_breadth
