@@ -453,9 +453,9 @@ def _smoke_regions(meta, controlled=False):
     # the source. Under a frame-rate controller it starts at full detail, as the paper
     # has it for emitters, and the controller coarsens it only as far as the budget needs
     # (its detail stage). Without one it holds small clusters: at full detail it kept a
-    # seventh of the particles as singletons and --slod alone took 1.6x full detail's
-    # step at 1e6 (2x at 1e5); at K=64, B=0.4 it is faster than full detail at 1e6 for a
-    # density L1 7 % higher (docs/benchmarks.md, "Scene defaults")
+    # seventh of the particles as singletons and --slod alone took 1.75x full detail's
+    # step at 1e6 (1.91x at 1e5); at K=64, B=0.4 0.96x (1.11x) for a density L1 of
+    # 0.379 against 0.354 (benchmarks/results/smoke_source.json, docs/benchmarks.md)
     source = SLODParams(1, 0.4) if controlled else SLODParams(64, 0.4, **tests)
     rs.add(Region(Box((0.0, 0.0, 0.4), (1.0, 1.0, 0.5)), source, "source"))
     return rs
