@@ -1,12 +1,13 @@
 """The smoke's source region: full detail (the paper) against small clusters, under ``--slod``.
 
-Three arms from one seed, stepped **interleaved** in one process (the first arm
+Four arms from one seed, stepped **interleaved** in one process (the first arm
 rotates each step): full detail, the scene's regions with the source at full
 detail (``scene_regions("smoke", controlled=True)``, what a frame-rate
-controller starts from) and the scene's static regions (the source at K=64,
-B=0.4, what ``--slod`` runs). Reported per size: the median step over the
-second half, its ratio to full detail, the bodies stepped, and the density L1
-against full detail at the last step (robust extent, 8/16/32 bins) beside the
+controller starts from), the source at K=64, B=0.4, and the source with the
+background's parameters (K=512, B=1: as if there were no source region).
+Reported per size: the median step over the second half, its ratio to full
+detail, the bodies stepped, and the density L1 against full detail at the
+last step (robust extent, 8/16/32 bins) beside the
 baselines of :mod:`slodpy.baselines` (frozen, ballistic, the floor of another
 emitter seed).
 
@@ -33,16 +34,18 @@ def measure(n, steps, progress):
     from tqdm.auto import tqdm
 
     arms = {}
-    for arm in ("full", "source full detail", "source K=64"):
+    for arm in ("full", "source full detail", "source K=64", "source as background"):
         sim = scenes.build("smoke", n=n, seed=0, prefill=True)
         if arm != "full":
-            sim.slod = scenes.scene_regions("smoke", sim.meta,
-                                            controlled=arm == "source full detail")
+            rs = scenes.scene_regions("smoke", sim.meta, controlled=arm == "source full detail")
+            if arm == "source as background":  # as if there were no source region
+                rs.set_params("source", rs.background)
+            sim.slod = rs
         arms[arm] = sim
     times = {a: [] for a in arms}
     order = list(arms)
     for i in tqdm(range(steps), desc=f"smoke n={n:.0e}", disable=not progress):
-        for a in order[i % 3:] + order[: i % 3]:
+        for a in order[i % len(order):] + order[: i % len(order)]:
             times[a].append(arms[a].step()["wall_time"])
     half = steps // 2
     full_ms = 1e3 * float(np.median(times["full"][half:]))

@@ -168,81 +168,69 @@ cdef void cluster_release(HybridIndex self, i64 s) noexcept:
     self.n_clusters -= 1
 
 
-cdef void cluster_recompute(HybridIndex self, i64 c) noexcept:
-    """Mass, centre of mass and bounding box of ``c`` from its members."""
-    cdef Py_ssize_t j, d = self.d
-    cdef i64 i = self.cluster_first_member[c], cnt = 0
-    cdef double m, x, M = 0.0
-    for j in range(d):
+cdef inline void _box_reset(HybridIndex self, i64 c) noexcept:
+    cdef Py_ssize_t j
+    for j in range(self.d):
         self.cluster_pos[c, j] = 0.0
         self.cluster_vel[c, j] = 0.0
         self.cluster_lo[c, j] = INFINITY
         self.cluster_hi[c, j] = -INFINITY
-    while i != -1:
-        m = self.bound_mass[i]
-        M += m
-        cnt += 1
-        self.member_single[i] = 0
-        for j in range(d):
-            x = self.bound_pos[i, j]
-            self.cluster_pos[c, j] += m * x
-            self.cluster_vel[c, j] += m * self.bound_vel[i, j]
-            if x < self.cluster_lo[c, j]:
-                self.cluster_lo[c, j] = x
-            if x > self.cluster_hi[c, j]:
-                self.cluster_hi[c, j] = x
-        i = self.member_next[i]
+
+
+cdef inline double _box_add(HybridIndex self, i64 c, i64 i) noexcept:
+    """Add row ``i`` to the sums and box of ``c``; return its mass."""
+    cdef Py_ssize_t j
+    cdef double m = self.bound_mass[i], x
+    self.member_single[i] = 0
+    for j in range(self.d):
+        x = self.bound_pos[i, j]
+        self.cluster_pos[c, j] += m * x
+        self.cluster_vel[c, j] += m * self.bound_vel[i, j]
+        if x < self.cluster_lo[c, j]:
+            self.cluster_lo[c, j] = x
+        if x > self.cluster_hi[c, j]:
+            self.cluster_hi[c, j] = x
+    return m
+
+
+cdef inline void _box_end(HybridIndex self, i64 c, double M, i64 cnt, i64 first) noexcept:
+    """Mass, count and the means from the sums (a singleton's state copied exactly)."""
+    cdef Py_ssize_t j
     self.cluster_mass[c] = M
     self.cluster_count[c] = cnt
     if cnt == 1:
-        i = self.cluster_first_member[c]
-        self.member_single[i] = 1
-        for j in range(d):
-            self.cluster_pos[c, j] = self.bound_pos[i, j]
-            self.cluster_vel[c, j] = self.bound_vel[i, j]
+        self.member_single[first] = 1
+        for j in range(self.d):
+            self.cluster_pos[c, j] = self.bound_pos[first, j]
+            self.cluster_vel[c, j] = self.bound_vel[first, j]
     else:
-        for j in range(d):
+        for j in range(self.d):
             self.cluster_pos[c, j] = self.cluster_pos[c, j] / M
             self.cluster_vel[c, j] = self.cluster_vel[c, j] / M
+
+
+cdef void cluster_recompute(HybridIndex self, i64 c) noexcept:
+    """Mass, centre of mass and bounding box of ``c`` from its members."""
+    cdef i64 i = self.cluster_first_member[c], cnt = 0
+    cdef double M = 0.0
+    _box_reset(self, c)
+    while i != -1:
+        M += _box_add(self, c, i)
+        cnt += 1
+        i = self.member_next[i]
+    _box_end(self, c, M, cnt, self.cluster_first_member[c])
 
 
 cdef void cluster_recompute_rows(HybridIndex self, i64 c, const i64* rows,
                                  Py_ssize_t cnt) noexcept:
     """:func:`cluster_recompute` of ``c`` whose member list is ``rows[:cnt]`` in this
     order (the same sums in the same order, so the same bits), without the walk."""
-    cdef Py_ssize_t j, t, d = self.d
-    cdef i64 i
-    cdef double m, x, M = 0.0
-    for j in range(d):
-        self.cluster_pos[c, j] = 0.0
-        self.cluster_vel[c, j] = 0.0
-        self.cluster_lo[c, j] = INFINITY
-        self.cluster_hi[c, j] = -INFINITY
+    cdef Py_ssize_t t
+    cdef double M = 0.0
+    _box_reset(self, c)
     for t in range(cnt):
-        i = rows[t]
-        m = self.bound_mass[i]
-        M += m
-        self.member_single[i] = 0
-        for j in range(d):
-            x = self.bound_pos[i, j]
-            self.cluster_pos[c, j] += m * x
-            self.cluster_vel[c, j] += m * self.bound_vel[i, j]
-            if x < self.cluster_lo[c, j]:
-                self.cluster_lo[c, j] = x
-            if x > self.cluster_hi[c, j]:
-                self.cluster_hi[c, j] = x
-    self.cluster_mass[c] = M
-    self.cluster_count[c] = cnt
-    if cnt == 1:
-        i = rows[0]
-        self.member_single[i] = 1
-        for j in range(d):
-            self.cluster_pos[c, j] = self.bound_pos[i, j]
-            self.cluster_vel[c, j] = self.bound_vel[i, j]
-    else:
-        for j in range(d):
-            self.cluster_pos[c, j] = self.cluster_pos[c, j] / M
-            self.cluster_vel[c, j] = self.cluster_vel[c, j] / M
+        M += _box_add(self, c, rows[t])
+    _box_end(self, c, M, cnt, rows[0] if cnt > 0 else -1)
 
 
 cdef int push_insert(HybridIndex self, i64 c) except -1:
