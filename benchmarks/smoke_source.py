@@ -4,8 +4,8 @@ Four arms from one seed, stepped **interleaved** in one process (the first arm
 rotates each step): full detail, the scene's regions with the source at full
 detail (``scene_regions("smoke", controlled=True)``, what a frame-rate
 controller starts from), the source at K=64, B=0.4, and the scene's static
-regions, whose source has the background's parameters (K=512, B=1: what
-``--slod`` runs).
+regions, with no source region (the background's K=512, B=1 everywhere:
+what ``--slod`` runs).
 Reported per size: the median step over the second half, its ratio to full
 detail, the bodies stepped, and the density L1 against full detail at the
 last step (robust extent, 8/16/32 bins) beside the
@@ -36,16 +36,14 @@ def measure(n, steps, progress):
     from tqdm.auto import tqdm
 
     arms = {}
-    for arm in ("full", "source full detail", "source K=64", "source as background"):
+    for arm in ("full", "source full detail", "source K=64", "no source region"):
         sim = scenes.build("smoke", n=n, seed=0, prefill=True)
         if arm != "full":
-            rs = scenes.scene_regions("smoke", sim.meta, controlled=arm == "source full detail")
+            rs = scenes.scene_regions("smoke", sim.meta, controlled=arm != "no source region")
             if arm == "source K=64":
                 rs.set_params("source", dataclasses.replace(rs.background,
                                                             max_cluster_size=64,
                                                             max_breadth=0.4))
-            else:  # full detail (the controller's start) or the background's (--slod)
-                assert (rs.params_of("source") == rs.background) == (arm != "source full detail")
             sim.slod = rs
         arms[arm] = sim
     times = {a: [] for a in arms}

@@ -451,15 +451,15 @@ def _smoke_regions(meta, controlled=False):
     background = SLODParams(512, 1.0, velocity_ratio=0.3, relative_angle=60.0,
                             rest_speed=0.1)
     rs = RegionSet(background)
-    # the source. Under a frame-rate controller it starts at full detail, as the paper
-    # has it for emitters, and the controller coarsens it only as far as the budget needs
-    # (its detail stage). Without one it takes the background's limits, so that --slod
-    # alone pays: at full detail it kept a seventh of the particles as singletons and
-    # took 1.68x full detail's step at 1e6 (1.81x at 1e5), at K=64, B=0.4 0.91x (1.07x),
-    # at the background's 0.73x (0.91x), for a density L1 of 0.480 against 0.354 and
-    # 0.379 at 1e6, a third of the frozen baseline's (benchmarks/results/smoke_source.json)
-    source = SLODParams(1, 0.4) if controlled else background
-    rs.add(Region(Box((0.0, 0.0, 0.4), (1.0, 1.0, 0.5)), source, "source"))
+    # the source. Under a frame-rate controller it is a region that starts at full
+    # detail, as the paper has it for emitters, and the controller coarsens it only as
+    # far as the budget needs (its detail stage). Without one there is no source region,
+    # so that --slod alone pays: at full detail the source kept a seventh of the
+    # particles as singletons and --slod took 1.5-1.8x full detail's step, and even a
+    # region with the background's limits costs the reinsertion of every cluster that
+    # crosses its box (benchmarks/results/smoke_source.json, docs/benchmarks.md)
+    if controlled:
+        rs.add(Region(Box((0.0, 0.0, 0.4), (1.0, 1.0, 0.5)), SLODParams(1, 0.4), "source"))
     return rs
 
 

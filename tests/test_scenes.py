@@ -47,16 +47,16 @@ def test_streams_coarse_cone_errs_more_than_the_fine_one():
 
 
 def test_smoke_source_is_full_detail_only_under_a_controller():
-    # static defaults that pay (the source as coarse as the background); under a
-    # frame-rate controller the source starts at full detail, coarsened only as needed
+    # static defaults that pay (no source region: the background's limits everywhere);
+    # under a frame-rate controller the source is a region that starts at full detail
     scenes = slodpy.scenes
     static = scenes.scene_regions("smoke")
-    assert static.params_of("source") == static.background
+    assert "source" not in static.names
     assert scenes.scene_regions("smoke", controlled=True).params_of(
         "source").max_cluster_size == 1
-    for fps, k in ((None, 512), (30.0, 1)):
+    for fps in (None, 30.0):
         sim = scenes.build("smoke", n=200, seed=0)
         scenes.configure_slod(sim, enabled=True, target_fps=fps)
-        assert sim.slod.params_of("source").max_cluster_size == k
+        assert ("source" in sim.slod.names) == (fps is not None)
     with pytest.raises(TypeError, match="controlled"):
         scenes.scene_regions("smoke", controlled="yes")
