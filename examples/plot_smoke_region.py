@@ -4,10 +4,10 @@ Smoke with a region of interest
 
 A plume rises from a disk on the ground under buoyancy, wind and curl-noise
 turbulence (``slodpy.scenes.smoke``, started in its steady state). Under
-SLOD the plume is grouped coarsely (clusters of up to 512 particles, 1 m
-across), its source region too (under a frame-rate controller the source
-starts at full detail, as the paper prescribes for emitters): the scene's
-own :class:`~slodpy.slod.RegionSet`. A viewer looking closely at one part of
+SLOD the whole plume is grouped coarsely (clusters of up to 512 particles,
+1 m across; under a frame-rate controller the source is a region of its own
+that starts at full detail, as the paper prescribes for emitters): the
+scene's own :class:`~slodpy.slod.RegionSet`. A viewer looking closely at one part of
 the plume gets a *region of interest* there: a sphere at full detail
 (``max_cluster_size=1``), on top of the scene's regions.
 
