@@ -394,9 +394,10 @@ def scene_regions(name: str, meta: dict | None = None, *, controlled: bool = Fal
         ``sim.meta`` of the built scene (its defaults when omitted).
     controlled : bool, default False
         The regions a frame-rate controller starts from (``--target-fps``):
-        where a scene's static defaults coarsen a region the paper keeps at
-        full detail (the smoke's source), the controller starts it at full
-        detail and coarsens it only as far as the budget needs.
+        where a scene's static defaults leave out a region the paper keeps at
+        full detail (the smoke's source: without a controller it would cost
+        more than SLOD saves), these have it, at full detail, and the
+        controller coarsens it only as far as the budget needs.
     """
     if name not in _SLOD_DEFAULTS:
         raise ValueError(f"unknown scene {name!r}; choose from {', '.join(names())}")
