@@ -234,14 +234,10 @@ def members_pass(n, arm):
     return make, run, lambda c: (c["p"].pos, c["p"].vel)
 
 
-def sim_step(scene, n, motion):
+def whole_steps(setup):
+    """A workload of whole ``Simulation.step`` calls on the simulation ``setup()`` makes."""
     def make():
-        sim = slodpy.scenes.build(scene, n=n, seed=0, prefill=True)
-        sim.slod = SLODParams(128 if scene == "smoke" else 64, 0.6 if scene == "smoke" else 0.25,
-                              velocity_ratio=0.3 if scene == "smoke" else 0.5,
-                              relative_angle=60.0 if scene == "smoke" else 30.0,
-                              rest_speed=0.1 if scene == "smoke" else 0.05, motion=motion)
-        return dict(sim=sim)
+        return dict(sim=setup())
 
     def run(s):
         t = time.perf_counter()
@@ -252,10 +248,22 @@ def sim_step(scene, n, motion):
                                  s["sim"].particles.ids)
 
 
+def sim_step(scene, n, motion):
+    def setup():
+        sim = slodpy.scenes.build(scene, n=n, seed=0, prefill=True)
+        sim.slod = SLODParams(128 if scene == "smoke" else 64, 0.6 if scene == "smoke" else 0.25,
+                              velocity_ratio=0.3 if scene == "smoke" else 0.5,
+                              relative_angle=60.0 if scene == "smoke" else 30.0,
+                              rest_speed=0.1 if scene == "smoke" else 0.05, motion=motion)
+        return sim
+
+    return whole_steps(setup)
+
+
 def churned_smoke(n):
     """The smoke after a controller-like history: fine clusters first (many slots
     handed out), then the coarsest rigid setting, whole steps timed there."""
-    def make():
+    def setup():
         sim = slodpy.scenes.build("smoke", n=n, seed=0, prefill=True)
         sim.slod = SLODParams(8, 0.3, velocity_ratio=0.3, relative_angle=60.0,
                               rest_speed=0.1, motion="rigid")
@@ -265,22 +273,16 @@ def churned_smoke(n):
                               rest_speed=0.1, motion="rigid")
         for _ in range(60):
             sim.step()
-        return dict(sim=sim)
+        return sim
 
-    def run(s):
-        t = time.perf_counter()
-        s["sim"].step()
-        return t
-
-    return make, run, lambda s: (s["sim"].particles.pos, s["sim"].particles.vel,
-                                 s["sim"].particles.ids)
+    return whole_steps(setup)
 
 
 def spreading_smoke(n):
     """The smoke with affine clusters after 100 steps (background K=512, B=1, the
     source at K=64, B=0.4): the turbulence spreads the clusters' members, and a
     fifth of the clusters is split every step."""
-    def make():
+    def setup():
         from slodpy.slod import Box, Region, RegionSet
 
         sim = slodpy.scenes.build("smoke", n=n, seed=0, prefill=True)
@@ -291,15 +293,9 @@ def spreading_smoke(n):
         sim.slod = rs
         for _ in range(100):
             sim.step()
-        return dict(sim=sim)
+        return sim
 
-    def run(s):
-        t = time.perf_counter()
-        s["sim"].step()
-        return t
-
-    return make, run, lambda s: (s["sim"].particles.pos, s["sim"].particles.vel,
-                                 s["sim"].particles.ids)
+    return whole_steps(setup)
 
 
 def workloads(quick):

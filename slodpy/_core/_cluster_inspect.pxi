@@ -144,7 +144,7 @@ cdef object tree_structure_errors(HybridIndex self, bint geometry):
                 return f"empty leaf {x} kept"
             cnt = 0
             for full in range(2):
-                c = self.node_first_full[x] if full else self.node_first_cluster[x]
+                c = leaf_head(self, x, full)
                 prev = -1
                 while c != -1:
                     if not self.cluster_alive[c]:

@@ -144,6 +144,11 @@ cdef inline bint is_full(HybridIndex self, i64 c) noexcept:
     return self.cluster_count[c] >= self.region_max_size[self.cluster_region[c]]
 
 
+cdef inline i64 leaf_head(HybridIndex self, i64 L, bint full) noexcept:
+    """First cluster of leaf ``L``'s full list (``full``) or candidate list; -1 if empty."""
+    return self.node_first_full[L] if full else self.node_first_cluster[L]
+
+
 cdef void list_push(HybridIndex self, i64 L, i64 c) noexcept:
     """Put ``c`` at the head of the list of ``L`` its fullness says (no count, no home)."""
     cdef i64 f
@@ -214,18 +219,16 @@ cdef void set_home(HybridIndex self, i64 c) noexcept:
 cdef void rehome_below(HybridIndex self, i64 x) noexcept:
     """Refresh the home boxes of every cluster below node ``x``."""
     cdef i64 c
+    cdef int full
     if self.node_left[x] != -1:
         rehome_below(self, self.node_left[x])
         rehome_below(self, self.node_right[x])
         return
-    c = self.node_first_cluster[x]
-    while c != -1:
-        set_home(self, c)
-        c = self.cluster_leaf_next[c]
-    c = self.node_first_full[x]
-    while c != -1:
-        set_home(self, c)
-        c = self.cluster_leaf_next[c]
+    for full in range(2):
+        c = leaf_head(self, x, full)
+        while c != -1:
+            set_home(self, c)
+            c = self.cluster_leaf_next[c]
 
 
 cdef void leaf_remove(HybridIndex self, i64 c) noexcept:
@@ -269,18 +272,15 @@ cdef int leaf_split(HybridIndex self, i64 L) except -1:
     cdef Py_ssize_t m = self.node_count[L], k, j, best_j = -1
     cdef i64 c, left, right
     cdef double lo, hi, spread, best = 0.0, v, v0, x
+    cdef int full
     reserve_work(self, m)
     k = 0
-    c = self.node_first_cluster[L]
-    while c != -1:
-        self.work_ids[k] = c
-        k += 1
-        c = self.cluster_leaf_next[c]
-    c = self.node_first_full[L]
-    while c != -1:
-        self.work_ids[k] = c
-        k += 1
-        c = self.cluster_leaf_next[c]
+    for full in range(2):  # the candidates, then the full ones
+        c = leaf_head(self, L, full)
+        while c != -1:
+            self.work_ids[k] = c
+            k += 1
+            c = self.cluster_leaf_next[c]
     for j in range(self.d):
         lo = INFINITY
         hi = -INFINITY

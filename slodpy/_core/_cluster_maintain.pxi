@@ -349,6 +349,12 @@ cdef object maintain_queued(HybridIndex self, const double[:, ::1] pos, const do
     self.cluster_high = max(self.n_clusters, self.cluster_high - self.cluster_high // 32)
 
 
+cdef inline bint will_split(HybridIndex self, i64 c) noexcept nogil:
+    """Will ``maintain_queued`` split pending cluster ``c`` (its test, before the loop)?"""
+    return (self.cluster_flags[c] & FLAG_PENDING) and self.cluster_alive[c] \
+        and self.cluster_leaf[c] == -1 and over_limits(self, c)
+
+
 cdef bint gather_split_members(HybridIndex self) except -1:
     """Gather the members of the pending clusters that must be split, if they are many.
 
@@ -363,8 +369,7 @@ cdef bint gather_split_members(HybridIndex self) except -1:
     cdef i64 c, off = 0
     for k in range(self.n_pending):
         c = self.pending_queue[k]
-        if (self.cluster_flags[c] & FLAG_PENDING) and self.cluster_alive[c] \
-                and self.cluster_leaf[c] == -1 and over_limits(self, c):
+        if will_split(self, c):
             total += self.cluster_count[c]
             nsplit += 1
     if nsplit < 2 or total * 32 < self.n:
@@ -373,8 +378,7 @@ cdef bint gather_split_members(HybridIndex self) except -1:
         self.split_rows = _grow(self.split_rows, max(total, 2 * self.split_rows.shape[0]), 0)
     for k in range(self.n_pending):
         c = self.pending_queue[k]
-        if (self.cluster_flags[c] & FLAG_PENDING) and self.cluster_alive[c] \
-                and self.cluster_leaf[c] == -1 and over_limits(self, c):
+        if will_split(self, c):
             self.cluster_renumber[c] = off  # the write cursor, then the start again
             self.cluster_flags[c] |= FLAG_SPLIT
             off += self.cluster_count[c]
