@@ -393,14 +393,17 @@ def plain_plummer(n, seed=0):
 
 HARD_CASES = {"plummer": plain_plummer, "off-centre clump": off_centre_clump,
               "two spheres": two_spheres, "thin disk": thin_disk}
-#: arms of the hard-case run: (code, theta, quadrupole)
-HARD_SLOD = [(t, False) for t in (0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)] + \
-            [(t, True) for t in (0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1)]
+#: arms of the hard-case run: (theta, quadrupole), each in double and mixed precision
+HARD_SLOD = [(t, False) for t in (0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2)] + \
+            [(t, True) for t in (0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2)]
+#: the codes of the hard-case run: double, precision="mixed", the old opening test
+HARD_CODES = ("slodpy", "slodpy-mixed", "slodpy-old")
 HARD_PTG = (0.9, 0.7, 0.5, 0.4, 0.3)
 
 
 def hard_cases(n, threads, repeats, seed=2024, with_old=True):
-    """slodpy (robust and, for reference, the old opening test) against pytreegrav.
+    """slodpy (robust, in double and in mixed precision, and for reference the old
+    opening test in double) against pytreegrav.
 
     Every arm of a case runs once per round, the rounds interleave the codes;
     time is the best round. Error: median, p99 and max of the relative
@@ -428,7 +431,11 @@ def hard_cases(n, threads, repeats, seed=2024, with_old=True):
         for th, q in HARD_SLOD:
             jobs["slodpy", th, q] = partial(nb.accelerations, pos, mass, method="barnes-hut",
                                             theta=th, quadrupole=q, workers=threads)
-            if with_old:
+            jobs["slodpy-mixed", th, q] = partial(nb.accelerations, pos, mass,
+                                                  method="barnes-hut", theta=th,
+                                                  quadrupole=q, workers=threads,
+                                                  precision="mixed")
+            if with_old and th <= 1.0:
                 jobs["slodpy-old", th, q] = partial(_old_opening, pos, mass, theta=th,
                                                     quadrupole=q, workers=threads)
         best = dict.fromkeys(jobs, np.inf)
@@ -448,7 +455,7 @@ def hard_cases(n, threads, repeats, seed=2024, with_old=True):
                  "time_s": best[key], "median_err": errs[key][0], "p99_err": errs[key][1],
                  "max_err": errs[key][2]}
             runs.append(r)
-            print(f"  {name:>16s} {key[0]:>10s} theta={key[1]} quad={key[2]:d}: "
+            print(f"  {name:>16s} {key[0]:>12s} theta={key[1]} quad={key[2]:d}: "
                   f"{r['time_s']:.3f} s  median {r['median_err']:.1e}  p99 {r['p99_err']:.2e}"
                   f"  max {r['max_err']:.1e}", flush=True)
     return runs
@@ -472,7 +479,7 @@ def hard_summary(runs):
         at = [r for r in runs if r["case"] == case]
         for ptg in (r for r in at if r["code"] == "pytreegrav"):
             row = {"case": case, "pytreegrav": ptg}
-            for code in ("slodpy", "slodpy-old"):
+            for code in HARD_CODES:
                 for q in (False, True):
                     same = [r for r in at if r["code"] == code and r["quadrupole"] == q
                             and r["theta"] == ptg["theta"]]
@@ -501,22 +508,25 @@ def hard_markdown(result) -> str:
            "error = median / p99 / max of |a - a_exact| / |a_exact| on "
            f"{N_CHECK} bodies.", "", "Equal theta:", "",
            "| case | θ | pytreegrav | slodpy monopole | slodpy quadrupole | "
-           "slodpy monopole, old test |", "| --- | --- | --- | --- | --- | --- |"]
+           "slodpy monopole, mixed | slodpy monopole, old test |",
+           "| --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         out.append(f"| {r['case']} | {r['pytreegrav']['theta']} | {e(r['pytreegrav'])} | "
                    f"{e(r['slodpy@theta'])} | {e(r['slodpy-quad@theta'])} | "
-                   f"{e(r.get('slodpy-old@theta'))} |")
-    out += ["", "Equal p99 (fastest slodpy arm with p99 <= pytreegrav's):", "",
-            "| case | pytreegrav θ, time (p99) | slodpy arm | time ratio | "
-            "slodpy arm, old test | time ratio |", "| --- | --- | --- | --- | --- | --- |"]
+                   f"{e(r.get('slodpy-mixed@theta'))} | {e(r.get('slodpy-old@theta'))} |")
+
+    def ratio(x):
+        return "-" if x is None else f"{x:.2f}x"
+
+    out += ["", "Equal p99 (fastest slodpy arm of each code with p99 <= pytreegrav's):", "",
+            "| case | pytreegrav θ, time (p99) | double: arm | ratio | mixed: arm | ratio | "
+            "old test: arm | ratio |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         p = r["pytreegrav"]
-        ratio = r["slodpy@p99_ratio"]
-        old = r.get("slodpy-old@p99_ratio")
+        cells = " | ".join(f"{arm(r.get(f'{c}@p99'))} | {ratio(r.get(f'{c}@p99_ratio'))}"
+                           for c in HARD_CODES)
         out.append(f"| {r['case']} | {p['theta']}, {p['time_s']:.3f} s (p99 {p['p99_err']:.1e})"
-                   f" | {arm(r['slodpy@p99'])} | {'-' if ratio is None else f'{ratio:.2f}x'} | "
-                   f"{arm(r.get('slodpy-old@p99'))} | "
-                   f"{'-' if old is None else f'{old:.2f}x'} |")
+                   f" | {cells} |")
     return "\n".join(out)
 
 

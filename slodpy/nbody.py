@@ -95,6 +95,7 @@ __all__ = [
     "plummer_potential",
     "total_energy",
     "METHODS",
+    "PRECISIONS",
     "AUTO_DIRECT_MAX",
     "SIMD_LEVELS",
     "simd_level",
@@ -104,6 +105,9 @@ __all__ = [
 
 #: Names accepted by the ``method`` argument.
 METHODS = ("auto", "direct", "barnes-hut")
+
+#: Names accepted by the ``precision`` argument of :func:`accelerations`.
+PRECISIONS = ("double", "mixed")
 
 #: ``method="auto"`` sums directly up to this many bodies (times targets over
 #: bodies, for a subset of targets), and uses Barnes-Hut above. Measured on
@@ -345,7 +349,7 @@ def _barnes_hut(p, tx, ty, tz, te2, tself, want_pot, want_tidal=False):
         tsorted = np.arange(n, dtype=np.int64)
         res = _nbody.tree_eval(tree, tree.x, tree.y, tree.z, tree.e2, tsorted, p["theta"],
                                p["quad"], want_pot, _GROUP_SIZE, p["G"], p["nthreads"],
-                               want_tidal, _ROBUST_OPENING)
+                               want_tidal, _ROBUST_OPENING, p.get("mixed", False))
         return _unsort(res, order)
     # a subset, or free points: sort them into Morton order of the same grid
     tkeys = _nbody.morton_keys(np.ascontiguousarray(tx), np.ascontiguousarray(ty),
@@ -360,7 +364,7 @@ def _barnes_hut(p, tx, ty, tz, te2, tself, want_pot, want_tidal=False):
                            np.ascontiguousarray(ty[torder]), np.ascontiguousarray(tz[torder]),
                            np.ascontiguousarray(te2[torder]), np.ascontiguousarray(own),
                            p["theta"], p["quad"], want_pot, _GROUP_SIZE, p["G"], p["nthreads"],
-                           want_tidal, _ROBUST_OPENING)
+                           want_tidal, _ROBUST_OPENING, p.get("mixed", False))
     return _unsort(res, torder)
 
 
@@ -402,11 +406,22 @@ _COMMON_DOC = """
 """
 
 
+def _precision(precision):
+    """Validated ``precision`` argument: True for ``"mixed"``."""
+    if not isinstance(precision, str):
+        raise TypeError(f"precision must be a str, got {type(precision).__name__}")
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    return precision == "mixed"
+
+
 def accelerations(pos, mass, *, method="auto", theta=0.7, softening=0.0, G=1.0,
-                  quadrupole=False, targets=None, workers=None, tidal=False):
+                  quadrupole=False, targets=None, workers=None, tidal=False,
+                  precision="double"):
     p = _prepare(pos, mass, method, theta, softening, G, quadrupole, targets, workers)
     if not isinstance(tidal, bool | np.bool_):
         raise TypeError(f"tidal must be a bool, got {type(tidal).__name__}")
+    p["mixed"] = _precision(precision)
     return _evaluate(p, want_pot=False, want_tidal=bool(tidal))
 
 
@@ -432,6 +447,20 @@ accelerations.__doc__ = """Gravitational acceleration of each target, from all b
         so ``T`` is the Jacobian of the approximated field itself. Costs
         about one more pass over the interaction lists (portable kernels),
         and nothing when False; ``acc`` is bit-identical either way.
+    precision : {"double", "mixed"}, default "double"
+        ``"mixed"`` (Barnes-Hut only; ignored by ``"direct"``): each
+        monopole pair (bodies and accepted cells; with ``quadrupole=True``
+        the bodies, the cells staying double) is computed in single
+        precision and summed in double. Positions enter relative to the
+        walk group's centre as a pair of floats (hi + lo), so each pair's
+        separation keeps single precision relative to itself wherever the
+        bodies are: about 1e-7 relative error per pair, far under
+        Barnes-Hut's own error at any useful ``theta`` (see
+        ``docs/nbody.md``, *Mixed precision*), for about 1.4x the speed on
+        AVX2. A target with a pair outside float's safe range (scaled
+        ``r^2`` outside [1e-24, 1e24]) is summed in double; the tidal
+        tensor is always double. Deterministic and independent of the
+        thread count, like ``"double"``.
 
     Returns
     -------
@@ -620,6 +649,11 @@ class NBodyGravity(Force):
         Quadrupole moments in the Barnes-Hut cells.
     workers : int, optional
         Threads (all by default).
+    precision : {"double", "mixed"}, default "double"
+        Of the accelerations (see :func:`accelerations`): ``"mixed"`` sums
+        Barnes-Hut's monopole pairs in single precision, about 1.2x faster
+        on AVX2 at about 1e-6 relative error. The tidal tensor
+        (:meth:`jacobian`) is always double.
     cluster_softening : float, optional
         Treat bodies as extended (under SLOD a body is a cluster of stars, not a
         point): a body of size ``s`` (the ``body_size`` SLOD passes, a cluster's
@@ -641,9 +675,11 @@ class NBodyGravity(Force):
     # gravity depends on positions only: velocity Verlet reuses the closing
     # acceleration of the previous step, one tree walk per step instead of two
     velocity_dependent = False
+    #: class default, so a force restored from a checkpoint written before it sums in double
+    precision = "double"
 
     def __init__(self, G=1.0, softening=0.0, theta=0.7, method="auto", quadrupole=False,
-                 workers=None, cluster_softening=None):
+                 workers=None, cluster_softening=None, precision="double"):
         self.G = V.positive(G, "G", allow_zero=True)
         self.cluster_softening = (None if cluster_softening is None else
                                   V.positive(cluster_softening, "cluster_softening",
@@ -661,6 +697,8 @@ class NBodyGravity(Force):
         if not isinstance(quadrupole, bool | np.bool_):
             raise TypeError(f"quadrupole must be a bool, got {type(quadrupole).__name__}")
         self.quadrupole = bool(quadrupole)
+        _precision(precision)
+        self.precision = precision
         self.workers = None if workers is None else V.threads(workers)
 
     def _softening_for(self, n, body_softening, body_size=None):
@@ -710,7 +748,7 @@ class NBodyGravity(Force):
         eps = self._softening_for(pos.shape[0], body_softening, body_size)
         out += accelerations(pos, mass, method=self.method, theta=self.theta,
                              softening=eps, G=self.G, quadrupole=self.quadrupole,
-                             workers=self.workers)
+                             workers=self.workers, precision=self.precision)
 
     def jacobian(self, pos, vel, mass, t, *, body_softening=None, body_size=None):
         """Jacobians of each body's gravitational acceleration: the tidal tensor.
@@ -760,4 +798,4 @@ class NBodyGravity(Force):
     def __repr__(self):
         return (f"NBodyGravity(G={self.G}, softening={self.softening}, theta={self.theta}, "
                 f"method={self.method!r}, quadrupole={self.quadrupole}, "
-                f"cluster_softening={self.cluster_softening})")
+                f"cluster_softening={self.cluster_softening}, precision={self.precision!r})")

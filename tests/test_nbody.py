@@ -948,3 +948,157 @@ def test_hard_case_does_not_depend_on_thread_count(quad):
     a1, t1 = accelerations(pos, mass, workers=1, **kw)
     a2, t2 = accelerations(pos, mass, workers=2, **kw)
     assert np.array_equal(a1, a2) and np.array_equal(t1, t2)
+
+
+# ---------------------------------------------------------------------------
+# precision="mixed": single-precision pairs, double sums. References: the exact
+# pair sums, the double-precision tree over the same interaction lists (the
+# mixed sum differs from it by float rounding only), and the double path itself
+# where float's range cannot hold a pair (bit for bit there)
+# ---------------------------------------------------------------------------
+
+BH = dict(method="barnes-hut")
+
+
+def float_close(a32, a64):
+    """Float rounding of each pair (~1e-7), summed in double: per body ~1e-7 of the
+    summed pulls, so bounded by the field's rms scale where a body's pulls cancel."""
+    err = rel_err(a32, a64)
+    assert np.median(err) < 1e-6 and np.percentile(err, 99) < 1e-5, err
+    scale = np.sqrt(np.mean(np.sum(a64 ** 2, axis=1)))
+    assert np.max(np.linalg.norm(a32 - a64, axis=1)) < 1e-5 * scale
+
+
+def _plummer(n, seed=3, d=3):
+    pos, _, mass = plummer_sphere(n, seed=seed, d=d)
+    return pos, mass
+
+
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("quad", [False, True])
+@pytest.mark.parametrize("theta", [0.3, 0.7, 1.0])
+def test_mixed_is_the_double_tree_to_float_rounding(d, quad, theta):
+    pos, mass = _plummer(6000, d=d)
+    a64 = accelerations(pos, mass, theta=theta, quadrupole=quad, **BH)
+    a32 = accelerations(pos, mass, theta=theta, quadrupole=quad, precision="mixed", **BH)
+    float_close(a32, a64)
+    assert not np.array_equal(a32, a64)   # the float path ran
+
+
+def test_mixed_error_against_exact_sums_is_the_trees():
+    pos, mass = _plummer(4000, seed=7)
+    idx = np.arange(0, 4000, 7)
+    ref, _ = ref_fields(pos, mass, targets=idx)
+    for theta in (0.2, 0.5, 0.9):
+        a64 = accelerations(pos, mass, theta=theta, targets=idx, **BH)
+        a32 = accelerations(pos, mass, theta=theta, targets=idx, precision="mixed", **BH)
+        e64, e32 = rel_err(a64, ref), rel_err(a32, ref)
+        # float rounding adds ~1e-6 at most: under the tree's own error from
+        # theta ~ 0.3 (at 0.2 many of these 4000 bodies are summed pair by pair)
+        assert np.percentile(e32, 99) <= np.percentile(e64, 99) + 2e-6
+        assert np.median(e32) <= np.median(e64) + 1e-6
+        float_close(a32, a64)
+
+
+@pytest.mark.parametrize("scale", [1e-150, 1e-20, 1.0, 1e20, 1e150])
+def test_mixed_at_extreme_scales(scale):
+    """Lengths in units of the tree's size and masses of its total: any scale works."""
+    pos, mass = _plummer(3000, seed=5)
+    a64 = accelerations(pos * scale, mass * scale, theta=0.6, **BH)
+    a32 = accelerations(pos * scale, mass * scale, theta=0.6, precision="mixed", **BH)
+    assert np.isfinite(a32).all()
+    float_close(a32, a64)
+
+
+def test_mixed_close_pair_is_summed_in_double():
+    """A pair far under float's safe range (r ~ 1e-14 of the system) falls back to double."""
+    pos, mass = _plummer(3000, seed=11)
+    pos[1] = pos[0] + np.array([3e-14, 0.0, 0.0])
+    a64 = accelerations(pos, mass, theta=0.6, **BH)
+    a32 = accelerations(pos, mass, theta=0.6, precision="mixed", **BH)
+    # the two close bodies: the double path bit for bit (their pull is 1e27 x the rest)
+    np.testing.assert_array_equal(a32[:2], a64[:2])
+    assert np.isfinite(a32).all()
+    float_close(a32[2:], a64[2:])
+
+
+def test_mixed_masses_beyond_float_range_use_double():
+    pos, mass = _plummer(3000, seed=13)
+    mass = mass.copy()
+    mass[:10] *= 1e-35   # under 1e-30 of the total: m / M would not fit a float
+    a64 = accelerations(pos, mass, theta=0.6, **BH)
+    a32 = accelerations(pos, mass, theta=0.6, precision="mixed", **BH)
+    np.testing.assert_array_equal(a32, a64)
+
+
+def test_mixed_coincident_and_softened_bodies():
+    rng = np.random.default_rng(2)
+    pos = np.repeat(rng.normal(size=(600, 3)), 5, axis=0)   # five bodies on each point
+    mass = np.full(len(pos), 1.0 / len(pos))
+    for eps in (0.0, 0.05):
+        a64 = accelerations(pos, mass, theta=0.7, softening=eps, **BH)
+        a32 = accelerations(pos, mass, theta=0.7, softening=eps, precision="mixed", **BH)
+        assert np.isfinite(a32).all()
+        float_close(a32, a64)
+
+
+def test_mixed_free_points_and_subsets():
+    pos, mass = _plummer(5000, seed=17)
+    pts = np.random.default_rng(4).normal(size=(300, 3))
+    for targets in (pts, np.arange(0, 5000, 3)):
+        a64 = accelerations(pos, mass, theta=0.6, targets=targets, **BH)
+        a32 = accelerations(pos, mass, theta=0.6, targets=targets, precision="mixed", **BH)
+        float_close(a32, a64)
+
+
+def test_mixed_does_not_depend_on_thread_count():
+    # 2e4 targets: ten walk groups per thread above the 2048-target grain
+    pos, mass = _plummer(20000, seed=19)
+    one = accelerations(pos, mass, theta=0.7, precision="mixed", workers=1, **BH)
+    two = accelerations(pos, mass, theta=0.7, precision="mixed", workers=2, **BH)
+    np.testing.assert_array_equal(one, two)
+
+
+@pytest.mark.parametrize("level", VECTOR_LEVELS)
+def test_mixed_kernels_agree_across_levels(level, kernel_level):
+    """Portable (float sqrt and divide) against vector (estimate + Newton step) kernels."""
+    pos, mass = _plummer(5000, seed=23)
+    got, ref = by_level(level, accelerations, pos, mass, theta=0.6, precision="mixed", **BH)
+    float_close(got, ref)
+
+
+def test_mixed_with_tidal():
+    pos, mass = _plummer(4000, seed=29)
+    acc = accelerations(pos, mass, theta=0.6, precision="mixed", **BH)
+    acc_t, tid = accelerations(pos, mass, theta=0.6, precision="mixed", tidal=True, **BH)
+    np.testing.assert_array_equal(acc, acc_t)   # acc is the same with the tensor
+    _, tid64 = accelerations(pos, mass, theta=0.6, tidal=True, **BH)
+    np.testing.assert_array_equal(tid, tid64)   # the tensor is always double
+
+
+def test_mixed_is_ignored_by_direct():
+    pos, mass = _plummer(500, seed=31)
+    np.testing.assert_array_equal(
+        accelerations(pos, mass, method="direct", precision="mixed"),
+        accelerations(pos, mass, method="direct"))
+
+
+def test_nbody_gravity_precision():
+    pos, mass = _plummer(4000, seed=37)
+    f = NBodyGravity(theta=0.6, method="barnes-hut", precision="mixed")
+    out = np.zeros_like(pos)
+    f.accumulate(pos, None, mass, 0.0, out)
+    np.testing.assert_array_equal(
+        out, accelerations(pos, mass, theta=0.6, precision="mixed", **BH))
+    assert "precision='mixed'" in repr(f)
+    assert NBodyGravity().precision == "double"
+
+
+@pytest.mark.parametrize("bad, exc", [("single", ValueError), ("float32", ValueError),
+                                      (32, TypeError), (None, TypeError)])
+def test_bad_precision(bad, exc):
+    pos, mass = _plummer(50)
+    with pytest.raises(exc, match="precision"):
+        accelerations(pos, mass, precision=bad)
+    with pytest.raises(exc, match="precision"):
+        NBodyGravity(precision=bad)

@@ -164,6 +164,54 @@ cdef extern from *:
         }
     }
 
+    /* ---------- mixed precision: single-precision pairs, double sums ----------
+       Monopole accelerations of a list of sources held in float: coordinates
+       as hi + lo pairs of (x - c) / L (c a point near the targets, L the
+       tree's size), masses m / M, squared softenings e2 / L^2; the list is
+       padded to a multiple of 8 with m = 0, e2 = 1. Per pair d = (h_j - H)
+       + (l_j - L_t) in float (the hi parts cancel to the pair's own scale,
+       so d keeps single precision relative to |d| wherever the bodies are),
+       r2 = |d|^2 + max(e2_j, E), 1 / sqrt(r2) (here a float sqrt and
+       divide; the AVX2 kernels use the hardware estimate and a Newton step),
+       w = m / r^3; 8 float
+       partial sums per component, added to the double lanes every 64
+       sources. t: target H (3), L_t (3), E. Returns nonzero when a pair
+       that counts (r2 > 0) has r2 outside [1e-24, 1e24], where m / r^3
+       could leave float's range: the caller then sums that target in
+       double. Scaled result: multiply by M / L^2. */
+    #define SLOD_FLUSH 64
+    #define SLOD_F_LO 1e-24f
+    #define SLOD_F_HI 1e24f
+    static int pf_acc_c(const float *f, int64_t fs, int64_t n, const float *t,
+                        double *lanes) {
+        const float *xh = f, *yh = f + fs, *zh = f + 2 * fs, *xl = f + 3 * fs,
+                    *yl = f + 4 * fs, *zl = f + 5 * fs, *m = f + 6 * fs, *e2 = f + 7 * fs;
+        float acc[3 * SLOD_L];
+        int bad = 0;
+        for (int64_t j0 = 0; j0 < n; j0 += SLOD_FLUSH) {
+            int64_t j1 = j0 + SLOD_FLUSH < n ? j0 + SLOD_FLUSH : n;
+            for (int k = 0; k < 3 * SLOD_L; k++) acc[k] = 0.0f;
+            for (int64_t j = j0; j < j1; j++) {
+                int k = (int)(j & (SLOD_L - 1));
+                float dx = (xh[j] - t[0]) + (xl[j] - t[3]);
+                float dy = (yh[j] - t[1]) + (yl[j] - t[4]);
+                float dz = (zh[j] - t[2]) + (zl[j] - t[5]);
+                float s = e2[j] > t[6] ? e2[j] : t[6];
+                float r2 = dx * dx + dy * dy + dz * dz + s;
+                if (r2 > 0.0f) {
+                    if (!(r2 >= SLOD_F_LO && r2 <= SLOD_F_HI)) bad = 1;
+                    float inv = 1.0f / sqrtf(r2);
+                    float w = m[j] * inv * inv * inv;
+                    acc[k] += w * dx;
+                    acc[SLOD_L + k] += w * dy;
+                    acc[2 * SLOD_L + k] += w * dz;
+                }
+            }
+            for (int k = 0; k < 3 * SLOD_L; k++) lanes[k] += (double)acc[k];
+        }
+        return bad;
+    }
+
     /* ---------- tidal tensor kernels (portable; only run when asked) ----------
        T += m [3 d d^T / r^5 - I / r^3], r^2 = |d|^2 + eps^2, six components
        (xx, yy, zz, xy, xz, yz) striped over the lanes like the others: lanes
@@ -323,6 +371,22 @@ cdef extern from *:
         cq_tid_c(x, y, z, m, e2, q, n, qs, xi, yi, zi, e2i, lanes);
     }
 
+    static int slod_pf_acc2(const float *f, int64_t fs, int64_t n, const float *t0,
+                            const float *t1, double *lanes0, double *lanes1) {
+    #if SLOD_X86
+        if (slod_simd >= SLOD_AVX2) return pf_acc2_a(f, fs, n, t0, t1, lanes0, lanes1);
+    #endif
+        return pf_acc_c(f, fs, n, t0, lanes0) | (pf_acc_c(f, fs, n, t1, lanes1) << 1);
+    }
+    static int slod_pf_acc(const float *f, int64_t fs, int64_t n, const float *t,
+                           double *lanes) {
+    #if SLOD_X86
+        /* AVX2 on AVX-512 CPUs too (there is no AVX-512 version of this one) */
+        if (slod_simd >= SLOD_AVX2) return pf_acc_a(f, fs, n, t, lanes);
+    #endif
+        return pf_acc_c(f, fs, n, t, lanes);
+    }
+
     /* Add the 8 lanes in a fixed tree. */
     static inline double slod_lanesum(const double *l) {
         return ((l[0] + l[1]) + (l[2] + l[3])) + ((l[4] + l[5]) + (l[6] + l[7]));
@@ -355,6 +419,10 @@ cdef extern from *:
     void slod_cq_pot(const double *x, const double *y, const double *z, const double *e2,
                      const double *q, int64_t n, int64_t qs, double xi, double yi, double zi,
                      double e2i, double *lanes) noexcept nogil
+    int slod_pf_acc(const float *f, int64_t fs, int64_t n, const float *t,
+                    double *lanes) noexcept nogil
+    int slod_pf_acc2(const float *f, int64_t fs, int64_t n, const float *t0,
+                     const float *t1, double *lanes0, double *lanes1) noexcept nogil
     double slod_lanesum(const double *l) noexcept nogil
     void slod_pp_tid(const double *x, const double *y, const double *z, const double *m,
                      const double *e2, const int64_t *idx, int64_t skip, int64_t n,

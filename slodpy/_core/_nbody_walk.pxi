@@ -34,6 +34,13 @@ ctypedef struct Work:
     double *ce
     double *cq
     int64_t cn, ccap
+    # mixed precision: both lists in float (8 rows of fcap: x, y, z hi, x, y, z
+    # lo, mass, squared softening; see pf_acc_c)
+    float *f
+    int64_t fcap
+    # per target of the group: 1 if its mixed sum left float's safe range
+    unsigned char *fbad
+    int64_t fbcap
     int err
 
 
@@ -81,6 +88,75 @@ cdef int _grow_c(Work *w, int64_t need) noexcept nogil:
     return 0
 
 
+cdef int _grow_f(Work *w, int64_t need) noexcept nogil:
+    # the rows move with the capacity, so nothing is kept across a growth
+    cdef int64_t cap = w.fcap
+    if need <= cap:
+        return 0
+    while cap < need:
+        cap = 2 * cap + 256
+    free(w.f)
+    w.f = <float*>malloc(8 * cap * sizeof(float))
+    if w.f == NULL:
+        w.fcap = 0
+        w.err = 1
+        return -1
+    w.fcap = cap
+    return 0
+
+
+cdef int _grow_fbad(Work *w, int64_t need) noexcept nogil:
+    if need <= w.fbcap:
+        return 0
+    free(w.fbad)
+    w.fbad = <unsigned char*>malloc(need * sizeof(unsigned char))
+    if w.fbad == NULL:
+        w.fbcap = 0
+        w.err = 1
+        return -1
+    w.fbcap = need
+    return 0
+
+
+cdef inline void _target_f(float *tf, double x, double y, double z, double e2,
+                           const double *c, double invL) noexcept nogil:
+    # a target of the float list: (x - c) / L as hi (0-2) + lo (3-5), e2 / L^2 (6)
+    cdef double s
+    s = (x - c[0]) * invL
+    tf[0] = <float>s
+    tf[3] = <float>(s - tf[0])
+    s = (y - c[1]) * invL
+    tf[1] = <float>s
+    tf[4] = <float>(s - tf[1])
+    s = (z - c[2]) * invL
+    tf[2] = <float>s
+    tf[5] = <float>(s - tf[2])
+    tf[6] = <float>(e2 * invL * invL)
+
+
+cdef inline void _put_f(Work *w, int64_t i, double x, double y, double z, double m,
+                        double e2, const double *c, double invL, double invM) noexcept nogil:
+    # source i of the float list: (x - c) / L as hi + lo, m / M, e2 / L^2
+    cdef float *f = w.f
+    cdef int64_t fs = w.fcap
+    cdef double s
+    cdef float h
+    s = (x - c[0]) * invL
+    h = <float>s
+    f[i] = h
+    f[3 * fs + i] = <float>(s - h)
+    s = (y - c[1]) * invL
+    h = <float>s
+    f[fs + i] = h
+    f[4 * fs + i] = <float>(s - h)
+    s = (z - c[2]) * invL
+    h = <float>s
+    f[2 * fs + i] = h
+    f[5 * fs + i] = <float>(s - h)
+    f[6 * fs + i] = <float>(m * invM)
+    f[7 * fs + i] = <float>(e2 * invL * invL)
+
+
 cdef inline void memcpy_d(double *dst, const double *src, int64_t n) noexcept nogil:
     cdef int64_t i
     for i in range(n):
@@ -100,6 +176,8 @@ cdef void _free_work(Work *w) noexcept nogil:
     free(w.cm)
     free(w.ce)
     free(w.cq)
+    free(w.f)
+    free(w.fbad)
 
 
 cdef inline double _gap(double v, double lo, double hi) noexcept nogil:
@@ -120,14 +198,20 @@ cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
                       const double *sx, const double *sy, const double *sz,
                       const double *sm, const double *se2,
                       bint check_overlap, bint quad, bint want_pot, double G,
-                      double *out, double *tid) noexcept nogil:
+                      double *out, double *tid, bint mixed, double invL,
+                      double invM) noexcept nogil:
     """Targets [g0, g1) share one walk: build their interaction lists, then sum.
 
     ``wn`` holds one record of WN doubles per node: centre of mass (3), the
     squared opening radius (:func:`opening_radius`), box lo (3), box hi
     (3), mass, largest squared softening. ``tid`` (NULL unless asked, and
     only with accelerations) receives six tidal components per target from
-    the same interaction lists.
+    the same interaction lists. ``mixed`` (accelerations only) sums the
+    monopole pairs in single precision (``pf_acc_c``: both lists, or the
+    bodies alone with ``quad``, whose cells stay double), positions relative
+    to the group's box centre in units of the tree's size ``1 / invL``,
+    masses in units of its mass ``1 / invM``; a target with a pair outside
+    float's safe range is summed again in double.
     """
     cdef double glo0, glo1, glo2, ghi0, ghi1, ghi2, gx, gy, gz, r2
     cdef const double *nd
@@ -137,6 +221,12 @@ cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
     cdef double tlanes[6 * LANES]
     cdef double *cq
     cdef int j
+    cdef int64_t nf = 0
+    cdef double gc[3]
+    cdef float tf[14]
+    cdef double flanes[6 * LANES]
+    cdef double fscale = 0.0
+    cdef int bad
     glo0 = tx[g0]
     ghi0 = tx[g0]
     glo1 = ty[g0]
@@ -200,6 +290,46 @@ cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
         else:
             k = k + 1
     cq = w.cq
+    if mixed and not want_pot:
+        gc[0] = 0.5 * (glo0 + ghi0)
+        gc[1] = 0.5 * (glo1 + ghi1)
+        gc[2] = 0.5 * (glo2 + ghi2)
+        nf = w.pn if quad else w.pn + w.cn
+        if _grow_f(w, ((nf + 7) // 8) * 8):
+            return
+        for i in range(w.pn):
+            _put_f(w, i, w.px[i], w.py[i], w.pz[i], w.pm[i], w.pe[i], gc, invL, invM)
+        if not quad:
+            for i in range(w.cn):
+                _put_f(w, w.pn + i, w.cx[i], w.cy[i], w.cz[i], w.cm[i], w.ce[i], gc,
+                       invL, invM)
+        # padding: no mass, unit softening (r2 >= 1: never out of range)
+        while nf % 8:
+            for j in range(6):
+                w.f[j * w.fcap + nf] = 0.0
+            w.f[6 * w.fcap + nf] = 0.0
+            w.f[7 * w.fcap + nf] = 1.0
+            nf += 1
+        fscale = G * invL * invL / invM
+        # the monopole sums of two targets per pass over the float list
+        if _grow_fbad(w, g1 - g0):
+            return
+        t = g0
+        while t < g1:
+            cnt = 2 if t + 1 < g1 else 1
+            for j in range(6 * LANES):
+                flanes[j] = 0.0
+            _target_f(tf, tx[t], ty[t], tz[t], te2[t], gc, invL)
+            if cnt == 2:
+                _target_f(tf + 7, tx[t + 1], ty[t + 1], tz[t + 1], te2[t + 1], gc, invL)
+                bad = slod_pf_acc2(w.f, w.fcap, nf, tf, tf + 7, flanes, flanes + 3 * LANES)
+            else:
+                bad = slod_pf_acc(w.f, w.fcap, nf, tf, flanes)
+            for i in range(cnt):
+                w.fbad[t + i - g0] = (bad >> i) & 1
+                for j in range(3):
+                    out[3 * (t + i) + j] = fscale * slod_lanesum(flanes + (3 * i + j) * LANES)
+            t += cnt
     for t in range(g0, g1):
         for j in range(3 * LANES):
             lanes[j] = 0.0
@@ -213,17 +343,25 @@ cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
                             tx[t], ty[t], tz[t], te2[t], lanes)
             out[t] = G * slod_lanesum(lanes)
         else:
-            slod_pp_acc(w.px, w.py, w.pz, w.pm, w.pe, w.pn,
-                        tx[t], ty[t], tz[t], te2[t], lanes)
-            if quad:
-                slod_cq_acc(w.cx, w.cy, w.cz, w.cm, w.ce, cq, w.cn, w.ccap,
-                            tx[t], ty[t], tz[t], te2[t], lanes)
+            if mixed and not w.fbad[t - g0]:
+                # the monopole sums are in out already; the cells' quadrupoles in double
+                if quad:
+                    slod_cq_acc(w.cx, w.cy, w.cz, w.cm, w.ce, cq, w.cn, w.ccap,
+                                tx[t], ty[t], tz[t], te2[t], lanes)
+                    for j in range(3):
+                        out[3 * t + j] += G * slod_lanesum(lanes + j * LANES)
             else:
-                slod_pp_acc(w.cx, w.cy, w.cz, w.cm, w.ce, w.cn,
+                slod_pp_acc(w.px, w.py, w.pz, w.pm, w.pe, w.pn,
                             tx[t], ty[t], tz[t], te2[t], lanes)
-            out[3 * t] = G * slod_lanesum(lanes)
-            out[3 * t + 1] = G * slod_lanesum(lanes + LANES)
-            out[3 * t + 2] = G * slod_lanesum(lanes + 2 * LANES)
+                if quad:
+                    slod_cq_acc(w.cx, w.cy, w.cz, w.cm, w.ce, cq, w.cn, w.ccap,
+                                tx[t], ty[t], tz[t], te2[t], lanes)
+                else:
+                    slod_pp_acc(w.cx, w.cy, w.cz, w.cm, w.ce, w.cn,
+                                tx[t], ty[t], tz[t], te2[t], lanes)
+                out[3 * t] = G * slod_lanesum(lanes)
+                out[3 * t + 1] = G * slod_lanesum(lanes + LANES)
+                out[3 * t + 2] = G * slod_lanesum(lanes + 2 * LANES)
             if tid != NULL:
                 for j in range(6 * LANES):
                     tlanes[j] = 0.0
@@ -292,7 +430,7 @@ def opening_radius(Tree tree, double theta, bint quad, bint robust=True):
 def tree_eval(Tree tree, const double[::1] tx, const double[::1] ty, const double[::1] tz,
               const double[::1] te2, const int64_t[::1] tself, double theta,
               bint quad, bint want_pot, int64_t group_size, double G, int nthreads,
-              bint want_tidal=False, bint robust=True):
+              bint want_tidal=False, bint robust=True, bint mixed=False):
     """Barnes-Hut field of ``tree`` at the targets, in the targets' order.
 
     The targets should be in Morton order (consecutive runs of
@@ -301,6 +439,9 @@ def tree_eval(Tree tree, const double[::1] tx, const double[::1] ty, const doubl
     Returns (m, 3) accelerations or (m,) potentials, times ``G``; with
     ``want_tidal`` (accelerations only) a pair ``(acc, tidal)``, tidal of
     shape (m, 6): xx, yy, zz, xy, xz, yz, from the same interaction lists.
+    ``mixed``: accelerations from single-precision pairs (see
+    ``_walk_group``); ignored for potentials, and where float's range cannot
+    hold the bodies' masses (a lightest body under 1e-30 of the total).
     """
     cdef int64_t m = tx.shape[0], ngroups, gi, g0, g1
     want_tidal = want_tidal and not want_pot
@@ -327,6 +468,17 @@ def tree_eval(Tree tree, const double[::1] tx, const double[::1] ty, const doubl
     cdef Work *w
     cdef int err = 0
     cdef int64_t npp = 0, ncell = 0
+    # mixed precision: lengths in units of the root's size, masses of the total
+    cdef double invL = 0.0, invM = 0.0
+    mixed = mixed and not want_pot
+    if mixed:
+        size0 = float(tree.size[0])
+        mass0 = float(tree.mass[0])
+        mixed = (size0 > 0.0 and mass0 > 0.0 and np.isfinite(1.0 / size0)
+                 and float(np.min(tree.m)) >= 1e-30 * mass0)
+        if mixed:
+            invL = 1.0 / size0
+            invM = 1.0 / mass0
     ngroups = (m + group_size - 1) // group_size
     with nogil:
         slod_get_simd()
@@ -344,7 +496,8 @@ def tree_eval(Tree tree, const double[::1] tx, const double[::1] ty, const doubl
                                 nn, &nstart[0], &nend[0], &nnext[0], &nleaf[0],
                                 &wn[0, 0], &nquad[0, 0],
                                 &sx[0], &sy[0], &sz[0], &sm[0], &se2[0],
-                                check_overlap, quad, want_pot, G, &out[0], tid)
+                                check_overlap, quad, want_pot, G, &out[0], tid,
+                                mixed, invL, invM)
                     if w.err:
                         err |= 1
                     npp += w.pn * (g1 - g0)
@@ -380,4 +533,8 @@ cdef void memset_work(Work *w) noexcept nogil:
     w.cq = NULL
     w.cn = 0
     w.ccap = 0
+    w.f = NULL
+    w.fcap = 0
+    w.fbad = NULL
+    w.fbcap = 0
     w.err = 0
