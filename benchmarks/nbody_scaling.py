@@ -394,7 +394,9 @@ def plain_plummer(n, seed=0):
 HARD_CASES = {"plummer": plain_plummer, "off-centre clump": off_centre_clump,
               "two spheres": two_spheres, "thin disk": thin_disk}
 #: arms of the hard-case run: (theta, quadrupole), each in double and mixed precision
-HARD_SLOD = [(t, False) for t in (0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2)] + \
+#: (the monopole in steps of 0.05: at coarse theta a step of 0.1 moves p99 by half,
+#: so the equal-p99 search would otherwise stop well short of pytreegrav's p99)
+HARD_SLOD = [(round(0.3 + 0.05 * k, 2), False) for k in range(19)] + \
             [(t, True) for t in (0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2)]
 #: the codes of the hard-case run: double, precision="mixed", the old opening test
 HARD_CODES = ("slodpy", "slodpy-mixed", "slodpy-old")
@@ -435,7 +437,7 @@ def hard_cases(n, threads, repeats, seed=2024, with_old=True):
                                                   method="barnes-hut", theta=th,
                                                   quadrupole=q, workers=threads,
                                                   precision="mixed")
-            if with_old and th <= 1.0:
+            if with_old and th <= 1.0 and round(th, 1) == th:   # the old test: every 0.1
                 jobs["slodpy-old", th, q] = partial(_old_opening, pos, mass, theta=th,
                                                     quadrupole=q, workers=threads)
         best = dict.fromkeys(jobs, np.inf)
