@@ -87,6 +87,22 @@ def test_tree_slodpy(benchmark, plummer):
     assert p99 <= _p99(ref, idx, exact)
 
 
+def test_tree_slodpy_mixed(benchmark, plummer):
+    """The same theta with ``precision="mixed"`` (single-precision monopole pairs)."""
+    n, pos, mass, idx, exact = plummer
+    theta = SLOD_THETA[n]
+    benchmark.group = f"tree N={n:.0e}"
+    a = benchmark.pedantic(nb.accelerations, args=(pos, mass),
+                           kwargs=dict(method="barnes-hut", theta=theta, workers=THREADS,
+                                       precision="mixed"),
+                           rounds=_rounds(n), iterations=1)
+    p99 = _p99(a, idx, exact)
+    benchmark.extra_info.update(p99_err=p99, theta=theta, precision="mixed")
+    h = np.zeros(n)
+    ref = pytreegrav.Accel(pos, mass, h, theta=0.7, parallel=True, method="tree")
+    assert p99 <= _p99(ref, idx, exact)
+
+
 @pytest.mark.parametrize("tidal", [False, True], ids=["acc", "acc+tidal"])
 def test_tree_slodpy_tidal_cost(benchmark, plummer, tidal):
     """What ``tidal=True`` adds to a Barnes-Hut evaluation (quadrupole, theta = 0.7)."""

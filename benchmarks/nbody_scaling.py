@@ -115,6 +115,11 @@ def measure(sizes, threads, repeats, seed=2024):
         for th, q in SLOD_GRID:
             jobs["slodpy", th, q] = partial(nb.accelerations, pos, mass, method="barnes-hut",
                                             theta=th, quadrupole=q, workers=threads)
+        for th, q in SLOD_GRID:
+            if not q:   # mixed precision: the monopole (quadrupole cells stay double)
+                jobs["slodpy-mixed", th, q] = partial(
+                    nb.accelerations, pos, mass, method="barnes-hut", theta=th,
+                    quadrupole=q, workers=threads, precision="mixed")
         if n <= DIRECT_MAX_N:
             jobs["pytreegrav-brute", None, False] = partial(
                 pytreegrav.Accel, pos, mass, h, parallel=True, method="bruteforce")
@@ -154,15 +159,21 @@ def summarize(runs, sizes):
         ptg = next(r for r in at if r["code"] == "pytreegrav" and r["theta"] == 0.7)
         ok = [r for r in at if r["code"] == "slodpy" and r["p99_err"] <= ptg["p99_err"]]
         slod = min(ok, key=lambda r: r["time_s"]) if ok else None
+        okm = [r for r in at if r["code"] == "slodpy-mixed" and r["p99_err"] <= ptg["p99_err"]]
+        mixed = min(okm, key=lambda r: r["time_s"]) if okm else None
         brute = next((r for r in at if r["code"] == "pytreegrav-brute"), None)
         direct = next((r for r in at if r["code"] == "slodpy-direct"), None)
         rows.append({"n": n, "pytreegrav": ptg, "slodpy": slod, "pytreegrav_brute": brute,
                      "slodpy_direct": direct,
                      "tree_ratio": slod["time_s"] / ptg["time_s"] if slod else None,
+                     "slodpy_mixed": mixed,
+                     "mixed_ratio": mixed["time_s"] / ptg["time_s"] if mixed else None,
                      "direct_ratio": (direct["time_s"] / brute["time_s"]
                                       if brute and direct else None)})
     slopes = {}
     for name, pick in (("slodpy barnes-hut (matched theta)", lambda r: r["slodpy"]),
+                       ("slodpy barnes-hut, mixed precision (matched theta)",
+                        lambda r: r["slodpy_mixed"]),
                        ("pytreegrav tree (theta 0.7)", lambda r: r["pytreegrav"]),
                        ("slodpy direct", lambda r: r["slodpy_direct"]),
                        ("pytreegrav brute force", lambda r: r["pytreegrav_brute"])):
@@ -179,19 +190,25 @@ def markdown(result) -> str:
            f"{result['repeats']}; error = relative acceleration error on {N_CHECK} bodies "
            "against exact direct summation.", "",
            "| N | pytreegrav tree θ=0.7: time (p99) | slodpy Barnes-Hut: θ, time (p99) | "
-           "ratio | pytreegrav brute | slodpy direct | ratio |",
-           "| --- | --- | --- | --- | --- | --- | --- |"]
+           "ratio | mixed precision: θ, time (p99) | ratio | pytreegrav brute | "
+           "slodpy direct | ratio |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+
+    def arm(s):
+        return (f"{s['theta']}{' quad' if s['quadrupole'] else ''}, {s['time_s']:.3f} s "
+                f"({s['p99_err']:.1e})") if s else "none matched"
+
     for r in rows:
-        p, s = r["pytreegrav"], r["slodpy"]
-        sl = (f"{s['theta']}{' quad' if s['quadrupole'] else ''}, {s['time_s']:.3f} s "
-              f"({s['p99_err']:.1e})") if s else "none matched"
+        p = r["pytreegrav"]
         ratio = f"{r['tree_ratio']:.2f}x" if r["tree_ratio"] else "-"
+        mratio = f"{r['mixed_ratio']:.2f}x" if r.get("mixed_ratio") else "-"
         b, d = r["pytreegrav_brute"], r["slodpy_direct"]
         bt = f"{b['time_s']:.3f} s" if b else "-"
         dt = f"{d['time_s']:.3f} s" if d else "-"
         dr = f"{r['direct_ratio']:.2f}x" if r["direct_ratio"] else "-"
-        out.append(f"| {r['n']:.0e} | {p['time_s']:.3f} s ({p['p99_err']:.1e}) | {sl} | "
-                   f"{ratio} | {bt} | {dt} | {dr} |")
+        out.append(f"| {r['n']:.0e} | {p['time_s']:.3f} s ({p['p99_err']:.1e}) | "
+                   f"{arm(r['slodpy'])} | {ratio} | {arm(r.get('slodpy_mixed'))} | {mratio} | "
+                   f"{bt} | {dt} | {dr} |")
     out += ["", "Slope of log time against log N:", ""]
     out += [f"- {k}: {v:.2f}" for k, v in slopes.items()]
     out += ["", f"First call in a fresh process (N = {fc['slodpy']['n']}, seconds):", "",
@@ -212,11 +229,12 @@ def plot(result, path=PNG_PATH):
     runs, rows = result["runs"], result["summary"]
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.3))
     series = (("slodpy Barnes-Hut (matched θ)", "slodpy", "C0", "o-"),
+              ("slodpy Barnes-Hut, mixed precision (matched θ)", "slodpy_mixed", "C3", "d-"),
               ("pytreegrav tree (θ = 0.7)", "pytreegrav", "C1", "s-"),
               ("slodpy direct", "slodpy_direct", "C0", "o--"),
               ("pytreegrav brute force", "pytreegrav_brute", "C1", "s--"))
     for label, key, color, style in series:
-        pts = [(r["n"], r[key]["time_s"]) for r in rows if r[key]]
+        pts = [(r["n"], r[key]["time_s"]) for r in rows if r.get(key)]
         if pts:
             x, y = zip(*pts, strict=True)
             slope = result["slopes"].get(_slope_name(key))
@@ -231,6 +249,7 @@ def plot(result, path=PNG_PATH):
     for code, quad, color, style, label in (
             ("slodpy", False, "C0", "o-", "slodpy monopole"),
             ("slodpy", True, "C2", "^-", "slodpy quadrupole"),
+            ("slodpy-mixed", False, "C3", "d-", "slodpy monopole, mixed precision"),
             ("pytreegrav", False, "C1", "s-", "pytreegrav")):
         pts = sorted((r["time_s"], r["p99_err"], r["theta"]) for r in runs
                      if r["n"] == nmax and r["code"] == code and r["quadrupole"] == quad)
@@ -253,6 +272,7 @@ def plot(result, path=PNG_PATH):
 
 def _slope_name(key):
     return {"slodpy": "slodpy barnes-hut (matched theta)",
+            "slodpy_mixed": "slodpy barnes-hut, mixed precision (matched theta)",
             "pytreegrav": "pytreegrav tree (theta 0.7)",
             "slodpy_direct": "slodpy direct",
             "pytreegrav_brute": "pytreegrav brute force"}[key]
