@@ -454,10 +454,10 @@ accelerations.__doc__ = """Gravitational acceleration of each target, from all b
         precision and summed in double. Positions enter relative to the
         walk group's centre as a pair of floats (hi + lo), so each pair's
         separation keeps single precision relative to itself wherever the
-        bodies are: about 1e-7 relative error per pair, far under
-        Barnes-Hut's own error at any useful ``theta`` (see
-        ``docs/nbody.md``, *Mixed precision*), for about 1.4x the speed on
-        AVX2. A target with a pair outside float's safe range (scaled
+        bodies are: about 1e-7 relative error per pair (1e-6 per body at
+        most), under Barnes-Hut's own error from ``theta`` ~ 0.3 up (see
+        ``docs/nbody.md``, *Mixed precision*), for about 1.25x the speed of
+        the monopole evaluation with the AVX2 kernels. A target with a pair outside float's safe range (scaled
         ``r^2`` outside [1e-24, 1e24]) is summed in double; the tidal
         tensor is always double. Deterministic and independent of the
         thread count, like ``"double"``.

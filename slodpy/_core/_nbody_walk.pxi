@@ -118,43 +118,32 @@ cdef int _grow_fbad(Work *w, int64_t need) noexcept nogil:
     return 0
 
 
+cdef inline void _hilo(double s, float *hi, float *lo) noexcept nogil:
+    # s as a float and the float nearest its remainder
+    hi[0] = <float>s
+    lo[0] = <float>(s - hi[0])
+
+
 cdef inline void _target_f(float *tf, double x, double y, double z, double e2,
                            const double *c, double invL) noexcept nogil:
     # a target of the float list: (x - c) / L as hi (0-2) + lo (3-5), e2 / L^2 (6)
-    cdef double s
-    s = (x - c[0]) * invL
-    tf[0] = <float>s
-    tf[3] = <float>(s - tf[0])
-    s = (y - c[1]) * invL
-    tf[1] = <float>s
-    tf[4] = <float>(s - tf[1])
-    s = (z - c[2]) * invL
-    tf[2] = <float>s
-    tf[5] = <float>(s - tf[2])
+    _hilo((x - c[0]) * invL, tf, tf + 3)
+    _hilo((y - c[1]) * invL, tf + 1, tf + 4)
+    _hilo((z - c[2]) * invL, tf + 2, tf + 5)
     tf[6] = <float>(e2 * invL * invL)
 
 
 cdef inline void _put_f(Work *w, int64_t i, double x, double y, double z, double m,
                         double e2, const double *c, double invL, double invM) noexcept nogil:
-    # source i of the float list: (x - c) / L as hi + lo, m / M, e2 / L^2
-    cdef float *f = w.f
+    # source i of the float list (rows of stride fcap): (x - c) / L as hi + lo,
+    # m / M, e2 / L^2
+    cdef float *f = w.f + i
     cdef int64_t fs = w.fcap
-    cdef double s
-    cdef float h
-    s = (x - c[0]) * invL
-    h = <float>s
-    f[i] = h
-    f[3 * fs + i] = <float>(s - h)
-    s = (y - c[1]) * invL
-    h = <float>s
-    f[fs + i] = h
-    f[4 * fs + i] = <float>(s - h)
-    s = (z - c[2]) * invL
-    h = <float>s
-    f[2 * fs + i] = h
-    f[5 * fs + i] = <float>(s - h)
-    f[6 * fs + i] = <float>(m * invM)
-    f[7 * fs + i] = <float>(e2 * invL * invL)
+    _hilo((x - c[0]) * invL, f, f + 3 * fs)
+    _hilo((y - c[1]) * invL, f + fs, f + 4 * fs)
+    _hilo((z - c[2]) * invL, f + 2 * fs, f + 5 * fs)
+    f[6 * fs] = <float>(m * invM)
+    f[7 * fs] = <float>(e2 * invL * invL)
 
 
 cdef inline void memcpy_d(double *dst, const double *src, int64_t n) noexcept nogil:
