@@ -456,11 +456,12 @@ accelerations.__doc__ = """Gravitational acceleration of each target, from all b
         separation keeps single precision relative to itself wherever the
         bodies are: about 1e-7 relative error per pair (1e-6 per body at
         most), under Barnes-Hut's own error from ``theta`` ~ 0.3 up (see
-        ``docs/nbody.md``, *Mixed precision*), for about 1.25x the speed of
-        the monopole evaluation with the AVX2 kernels. A target with a pair outside float's safe range (scaled
-        ``r^2`` outside [1e-24, 1e24]) is summed in double; the tidal
-        tensor is always double. Deterministic and independent of the
-        thread count, like ``"double"``.
+        ``docs/nbody.md``, *Mixed precision*), for about 1.25x the speed
+        of the monopole evaluation with the AVX2 kernels. A target with a
+        pair closer than 1e-8 of the system's size, or out of float's
+        range, is summed in double, as are targets far outside the bodies'
+        box; the tidal tensor is always double. Deterministic and
+        independent of the thread count, like ``"double"``.
 
     Returns
     -------

@@ -1022,6 +1022,40 @@ def test_mixed_close_pair_is_summed_in_double():
     float_close(a32[2:], a64[2:])
 
 
+def test_mixed_far_targets_and_huge_softening():
+    """Free points 1e12 system sizes away, and softenings 1e11 and 1e13 times the
+    system: the cells are range-checked too, and pairs past float's range (scaled
+    r^2 > 1e24) are summed in double, bit for bit."""
+    pos, mass = _plummer(3000, seed=41)
+    size = np.ptp(pos, axis=0).max()
+    far = np.array([[2e12 * size, 0.0, 0.0], [0.0, -3e13 * size, 1.0], [1e11 * size, 0, 0]])
+    pts = np.vstack([far, pos[:50] * 1.01])
+    a64 = accelerations(pos, mass, theta=0.6, targets=pts, **BH)
+    a32 = accelerations(pos, mass, theta=0.6, targets=pts, precision="mixed", **BH)
+    np.testing.assert_array_equal(a32[:2], a64[:2])   # r^2 beyond 1e24: double
+    assert rel_err(a32[2:3], a64[2:3]).max() < 1e-6   # 1e11 away: float, in range
+    float_close(a32[3:], a64[3:])
+    a64 = accelerations(pos, mass, theta=0.6, softening=1e11 * size, **BH)
+    a32 = accelerations(pos, mass, theta=0.6, softening=1e11 * size, precision="mixed", **BH)
+    float_close(a32, a64)
+    a64 = accelerations(pos, mass, theta=0.6, softening=1e13 * size, **BH)
+    a32 = accelerations(pos, mass, theta=0.6, softening=1e13 * size, precision="mixed", **BH)
+    np.testing.assert_array_equal(a32, a64)
+
+
+def test_mixed_close_pair_in_float_keeps_its_precision():
+    """A pair 3e-7 of the system apart, in the outskirts (far from any group's
+    centre in float's terms): summed in float, its separation still to ~1e-7."""
+    pos, mass = _plummer(3000, seed=43)
+    far = np.argmax(np.linalg.norm(pos, axis=1))
+    size = np.ptp(pos, axis=0).max()
+    pos[far - 1 if far else 1] = pos[far] + np.array([0.0, 3e-7 * size, 0.0])
+    mass = mass * 1e3 ** (np.arange(3000) == far)   # the pair dominates its own pull
+    a64 = accelerations(pos, mass, theta=0.6, **BH)
+    a32 = accelerations(pos, mass, theta=0.6, precision="mixed", **BH)
+    assert rel_err(a32, a64).max() < 1e-5
+
+
 def test_mixed_masses_beyond_float_range_use_double():
     pos, mass = _plummer(3000, seed=13)
     mass = mass.copy()

@@ -40,7 +40,7 @@ Tree invariants (flat arrays in depth-first preorder, as scikit-learn's trees):
 from cython.parallel cimport prange, parallel
 from libc.stdint cimport int64_t, uint64_t
 from libc.stdlib cimport malloc, realloc, free
-from libc.math cimport sqrt
+from libc.math cimport sqrt, INFINITY
 
 import numpy as np
 
@@ -175,39 +175,48 @@ cdef extern from *:
        divide; the AVX2 kernels use the hardware estimate and a Newton step),
        w = m / r^3; 8 float
        partial sums per component, added to the double lanes every 64
-       sources. t: target H (3), L_t (3), E. Returns nonzero when a pair
-       that counts (r2 > 0) has r2 outside [1e-24, 1e24], where m / r^3
-       could leave float's range: the caller then sums that target in
-       double. Scaled result: multiply by M / L^2. */
+       sources of a range. t: target H (3), L_t (3), E. Sources [0, nchk)
+       are checked (bodies: r2 = 0 for the target itself, close pairs);
+       [nchk, n) are cells the walk has found inside float's safe range for
+       every target of the group (the vector kernels skip the check there).
+       Returns nonzero when a pair that counts (r2 > 0) has r2 outside
+       [1e-16, 1e24]: below, the lo parts' rounding (~3e-15 of |x - c| / L,
+       which the walk keeps under 2) would reach 1e-6 of the separation;
+       above, m / r^3 could leave float's range. The caller then sums that
+       target in double. Scaled result: multiply by M / L^2. */
     #define SLOD_FLUSH 64
-    #define SLOD_F_LO 1e-24f
+    #define SLOD_F_LO 1e-16f
+    #define SLOD_F_LO_D 1e-16
     #define SLOD_F_HI 1e24f
-    static int pf_acc_c(const float *f, int64_t fs, int64_t n, const float *t,
+    static int pf_acc_c(const float *f, int64_t fs, int64_t nchk, int64_t n, const float *t,
                         double *lanes) {
         const float *xh = f, *yh = f + fs, *zh = f + 2 * fs, *xl = f + 3 * fs,
                     *yl = f + 4 * fs, *zl = f + 5 * fs, *m = f + 6 * fs, *e2 = f + 7 * fs;
         float acc[3 * SLOD_L];
         int bad = 0;
-        for (int64_t j0 = 0; j0 < n; j0 += SLOD_FLUSH) {
-            int64_t j1 = j0 + SLOD_FLUSH < n ? j0 + SLOD_FLUSH : n;
-            for (int k = 0; k < 3 * SLOD_L; k++) acc[k] = 0.0f;
-            for (int64_t j = j0; j < j1; j++) {
-                int k = (int)(j & (SLOD_L - 1));
-                float dx = (xh[j] - t[0]) + (xl[j] - t[3]);
-                float dy = (yh[j] - t[1]) + (yl[j] - t[4]);
-                float dz = (zh[j] - t[2]) + (zl[j] - t[5]);
-                float s = e2[j] > t[6] ? e2[j] : t[6];
-                float r2 = dx * dx + dy * dy + dz * dz + s;
-                if (r2 > 0.0f) {
-                    if (!(r2 >= SLOD_F_LO && r2 <= SLOD_F_HI)) bad = 1;
-                    float inv = 1.0f / sqrtf(r2);
-                    float w = m[j] * inv * inv * inv;
-                    acc[k] += w * dx;
-                    acc[SLOD_L + k] += w * dy;
-                    acc[2 * SLOD_L + k] += w * dz;
+        for (int range = 0; range < 2; range++) {
+            int64_t a = range ? nchk : 0, b = range ? n : nchk;
+            for (int64_t j0 = a; j0 < b; j0 += SLOD_FLUSH) {
+                int64_t j1 = j0 + SLOD_FLUSH < b ? j0 + SLOD_FLUSH : b;
+                for (int k = 0; k < 3 * SLOD_L; k++) acc[k] = 0.0f;
+                for (int64_t j = j0; j < j1; j++) {
+                    int k = (int)(j & (SLOD_L - 1));
+                    float dx = (xh[j] - t[0]) + (xl[j] - t[3]);
+                    float dy = (yh[j] - t[1]) + (yl[j] - t[4]);
+                    float dz = (zh[j] - t[2]) + (zl[j] - t[5]);
+                    float s = e2[j] > t[6] ? e2[j] : t[6];
+                    float r2 = dx * dx + dy * dy + dz * dz + s;
+                    if (r2 > 0.0f) {
+                        if (!(r2 >= SLOD_F_LO && r2 <= SLOD_F_HI)) bad = 1;
+                        float inv = 1.0f / sqrtf(r2);
+                        float w = m[j] * inv * inv * inv;
+                        acc[k] += w * dx;
+                        acc[SLOD_L + k] += w * dy;
+                        acc[2 * SLOD_L + k] += w * dz;
+                    }
                 }
+                for (int k = 0; k < 3 * SLOD_L; k++) lanes[k] += (double)acc[k];
             }
-            for (int k = 0; k < 3 * SLOD_L; k++) lanes[k] += (double)acc[k];
         }
         return bad;
     }
@@ -371,20 +380,13 @@ cdef extern from *:
         cq_tid_c(x, y, z, m, e2, q, n, qs, xi, yi, zi, e2i, lanes);
     }
 
-    static int slod_pf_acc2(const float *f, int64_t fs, int64_t n, const float *t0,
-                            const float *t1, double *lanes0, double *lanes1) {
-    #if SLOD_X86
-        if (slod_simd >= SLOD_AVX2) return pf_acc2_a(f, fs, n, t0, t1, lanes0, lanes1);
-    #endif
-        return pf_acc_c(f, fs, n, t0, lanes0) | (pf_acc_c(f, fs, n, t1, lanes1) << 1);
-    }
-    static int slod_pf_acc(const float *f, int64_t fs, int64_t n, const float *t,
-                           double *lanes) {
+    static int slod_pf_acc2(const float *f, int64_t fs, int64_t nchk, int64_t n,
+                            const float *t0, const float *t1, double *lanes0, double *lanes1) {
     #if SLOD_X86
         /* AVX2 on AVX-512 CPUs too (there is no AVX-512 version of this one) */
-        if (slod_simd >= SLOD_AVX2) return pf_acc_a(f, fs, n, t, lanes);
+        if (slod_simd >= SLOD_AVX2) return pf_acc2_a(f, fs, nchk, n, t0, t1, lanes0, lanes1);
     #endif
-        return pf_acc_c(f, fs, n, t, lanes);
+        return pf_acc_c(f, fs, nchk, n, t0, lanes0) | (pf_acc_c(f, fs, nchk, n, t1, lanes1) << 1);
     }
 
     /* Add the 8 lanes in a fixed tree. */
@@ -419,9 +421,8 @@ cdef extern from *:
     void slod_cq_pot(const double *x, const double *y, const double *z, const double *e2,
                      const double *q, int64_t n, int64_t qs, double xi, double yi, double zi,
                      double e2i, double *lanes) noexcept nogil
-    int slod_pf_acc(const float *f, int64_t fs, int64_t n, const float *t,
-                    double *lanes) noexcept nogil
-    int slod_pf_acc2(const float *f, int64_t fs, int64_t n, const float *t0,
+    double SLOD_F_LO_D
+    int slod_pf_acc2(const float *f, int64_t fs, int64_t nchk, int64_t n, const float *t0,
                      const float *t1, double *lanes0, double *lanes1) noexcept nogil
     double slod_lanesum(const double *l) noexcept nogil
     void slod_pp_tid(const double *x, const double *y, const double *z, const double *m,

@@ -591,79 +591,19 @@ cdef extern from *:
         slod_store_tid4(lanes, &t0);
         slod_store_tid4(lanes + 4, &t1);
     }
-    /* pf_acc_c in 256-bit float registers: 8 sources per step (the list is
-       padded to a multiple of 8), lane k of each float sum is source
-       j % 8 == k, flushed into the double lanes every SLOD_FLUSH sources.
+    /* pf_acc_c in 256-bit float registers, for two targets in one pass over
+       the list (it does not fit in L1: each source's eight floats are loaded
+       once for both). 8 sources per step (both ranges of the list are padded
+       to multiples of 8), lane k of each float sum is source j % 8 == k,
+       flushed into the double lanes every SLOD_FLUSH sources of a range.
        1 / sqrt(r2) is the 12-bit estimate and one Newton step (relative
        error about 1e-7; the estimate's table differs between CPU vendors, so
        results agree across vendors to that, not bit for bit). On Zen 1 in a
-       Plummer sphere of 1e5 at theta = 0.8, one thread: the pair costs
-       1.85 ns against 2.87 ns for pp_acc_a (perf); a correctly rounded float
-       sqrt and divide made the whole evaluation 9 % slower than the estimate. */
-    SLOD_AI __m256 slod_fd(const float *h, const float *l, int64_t j, __m256 H, __m256 L) {
-        return _mm256_add_ps(_mm256_sub_ps(_mm256_loadu_ps(h + j), H),
-                             _mm256_sub_ps(_mm256_loadu_ps(l + j), L));
-    }
-    SLOD_AI __m256d slod_lo4(__m256 v) { return _mm256_cvtps_pd(_mm256_castps256_ps128(v)); }
-    SLOD_AI __m256d slod_hi4(__m256 v) { return _mm256_cvtps_pd(_mm256_extractf128_ps(v, 1)); }
-    SLOD_A static int pf_acc_a(const float *f, int64_t fs, int64_t n, const float *t,
-                               double *lanes) {
-        const float *xh = f, *yh = f + fs, *zh = f + 2 * fs, *xl = f + 3 * fs,
-                    *yl = f + 4 * fs, *zl = f + 5 * fs, *m = f + 6 * fs, *e2 = f + 7 * fs;
-        const __m256 XH = _mm256_set1_ps(t[0]), YH = _mm256_set1_ps(t[1]),
-                     ZH = _mm256_set1_ps(t[2]), XL = _mm256_set1_ps(t[3]),
-                     YL = _mm256_set1_ps(t[4]), ZL = _mm256_set1_ps(t[5]),
-                     E = _mm256_set1_ps(t[6]), one = _mm256_set1_ps(1.0f),
-                     zero = _mm256_setzero_ps(), lo = _mm256_set1_ps(SLOD_F_LO),
-                     hi = _mm256_set1_ps(SLOD_F_HI), half = _mm256_set1_ps(0.5f),
-                     three2 = _mm256_set1_ps(1.5f);
-        __m256d ax0 = _mm256_loadu_pd(lanes), ax1 = _mm256_loadu_pd(lanes + 4),
-                ay0 = _mm256_loadu_pd(lanes + 8), ay1 = _mm256_loadu_pd(lanes + 12),
-                az0 = _mm256_loadu_pd(lanes + 16), az1 = _mm256_loadu_pd(lanes + 20);
-        __m256 bad = zero;
-        for (int64_t j0 = 0; j0 < n; j0 += SLOD_FLUSH) {
-            int64_t j1 = j0 + SLOD_FLUSH < n ? j0 + SLOD_FLUSH : n;
-            __m256 fx = zero, fy = zero, fz = zero;
-            for (int64_t j = j0; j < j1; j += 8) {
-                __m256 dx = slod_fd(xh, xl, j, XH, XL);
-                __m256 dy = slod_fd(yh, yl, j, YH, YL);
-                __m256 dz = slod_fd(zh, zl, j, ZH, ZL);
-                __m256 s = _mm256_max_ps(_mm256_loadu_ps(e2 + j), E);
-                __m256 r2 = _mm256_fmadd_ps(dx, dx, _mm256_fmadd_ps(dy, dy,
-                            _mm256_fmadd_ps(dz, dz, s)));
-                __m256 ok = _mm256_cmp_ps(r2, zero, _CMP_GT_OQ);
-                bad = _mm256_or_ps(bad, _mm256_and_ps(ok, _mm256_or_ps(
-                          _mm256_cmp_ps(r2, lo, _CMP_LT_OQ), _mm256_cmp_ps(r2, hi, _CMP_GT_OQ))));
-                __m256 sr = _mm256_blendv_ps(one, r2, ok);
-                __m256 y0 = _mm256_rsqrt_ps(sr);
-                __m256 inv = _mm256_and_ps(ok, _mm256_mul_ps(y0, _mm256_fnmadd_ps(
-                             _mm256_mul_ps(half, sr), _mm256_mul_ps(y0, y0), three2)));
-                __m256 w = _mm256_mul_ps(_mm256_mul_ps(_mm256_mul_ps(
-                           _mm256_loadu_ps(m + j), inv), inv), inv);
-                fx = _mm256_fmadd_ps(w, dx, fx);
-                fy = _mm256_fmadd_ps(w, dy, fy);
-                fz = _mm256_fmadd_ps(w, dz, fz);
-            }
-            ax0 = _mm256_add_pd(ax0, slod_lo4(fx));
-            ax1 = _mm256_add_pd(ax1, slod_hi4(fx));
-            ay0 = _mm256_add_pd(ay0, slod_lo4(fy));
-            ay1 = _mm256_add_pd(ay1, slod_hi4(fy));
-            az0 = _mm256_add_pd(az0, slod_lo4(fz));
-            az1 = _mm256_add_pd(az1, slod_hi4(fz));
-        }
-        _mm256_storeu_pd(lanes, ax0);
-        _mm256_storeu_pd(lanes + 4, ax1);
-        _mm256_storeu_pd(lanes + 8, ay0);
-        _mm256_storeu_pd(lanes + 12, ay1);
-        _mm256_storeu_pd(lanes + 16, az0);
-        _mm256_storeu_pd(lanes + 20, az1);
-        return _mm256_movemask_ps(bad) != 0;
-    }
-
-    /* pf_acc_a for two targets in one pass over the list: each source's
-       eight floats are loaded once for both (the list does not fit in L1, so
-       the single pass was bound by loads from L2). Each target's sums are
-       those pf_acc_a gives it alone, bit for bit. */
+       Plummer sphere of 1e5 at theta = 0.8, one thread, one target per pass:
+       the pair cost 1.85 ns against 2.87 ns for pp_acc_a (perf); a correctly
+       rounded float sqrt and divide made the whole evaluation 9 % slower than
+       the estimate, and two targets per pass made it 5 % faster. Each
+       target's sums do not depend on its partner. */
     typedef struct { __m256 h[3], l[3], e; } slod_ftgt;
     SLOD_AI void slod_ftgt_set(slod_ftgt *T, const float *t) {
         for (int c = 0; c < 3; c++) {
@@ -672,25 +612,33 @@ cdef extern from *:
         }
         T->e = _mm256_set1_ps(t[6]);
     }
-    SLOD_AI void slod_fpair(const slod_ftgt *T, __m256 xh, __m256 yh, __m256 zh,
-                            __m256 xl, __m256 yl, __m256 zl, __m256 m, __m256 e2,
+    SLOD_AI __m256d slod_lo4(__m256 v) { return _mm256_cvtps_pd(_mm256_castps256_ps128(v)); }
+    SLOD_AI __m256d slod_hi4(__m256 v) { return _mm256_cvtps_pd(_mm256_extractf128_ps(v, 1)); }
+    /* one step of 8 sources for one target; `check` (a constant at each call):
+       the range may hold r2 = 0 (the target itself) and pairs out of float's
+       safe range (bodies); unchecked ranges (cells) have neither */
+    SLOD_AI void slod_fpair(const slod_ftgt *T, const __m256 *S, int check,
                             __m256 *fx, __m256 *fy, __m256 *fz, __m256 *bad) {
-        const __m256 one = _mm256_set1_ps(1.0f), zero = _mm256_setzero_ps();
-        __m256 dx = _mm256_add_ps(_mm256_sub_ps(xh, T->h[0]), _mm256_sub_ps(xl, T->l[0]));
-        __m256 dy = _mm256_add_ps(_mm256_sub_ps(yh, T->h[1]), _mm256_sub_ps(yl, T->l[1]));
-        __m256 dz = _mm256_add_ps(_mm256_sub_ps(zh, T->h[2]), _mm256_sub_ps(zl, T->l[2]));
-        __m256 s = _mm256_max_ps(e2, T->e);
+        const __m256 one = _mm256_set1_ps(1.0f);
+        __m256 dx = _mm256_add_ps(_mm256_sub_ps(S[0], T->h[0]), _mm256_sub_ps(S[3], T->l[0]));
+        __m256 dy = _mm256_add_ps(_mm256_sub_ps(S[1], T->h[1]), _mm256_sub_ps(S[4], T->l[1]));
+        __m256 dz = _mm256_add_ps(_mm256_sub_ps(S[2], T->h[2]), _mm256_sub_ps(S[5], T->l[2]));
+        __m256 s = _mm256_max_ps(S[7], T->e);
         __m256 r2 = _mm256_fmadd_ps(dx, dx, _mm256_fmadd_ps(dy, dy, _mm256_fmadd_ps(dz, dz, s)));
-        __m256 ok = _mm256_cmp_ps(r2, zero, _CMP_GT_OQ);
-        *bad = _mm256_or_ps(*bad, _mm256_and_ps(ok, _mm256_or_ps(
-                   _mm256_cmp_ps(r2, _mm256_set1_ps(SLOD_F_LO), _CMP_LT_OQ),
-                   _mm256_cmp_ps(r2, _mm256_set1_ps(SLOD_F_HI), _CMP_GT_OQ))));
-        __m256 sr = _mm256_blendv_ps(one, r2, ok);
-        __m256 y0 = _mm256_rsqrt_ps(sr);
-        __m256 inv = _mm256_and_ps(ok, _mm256_mul_ps(y0, _mm256_fnmadd_ps(
-                     _mm256_mul_ps(_mm256_set1_ps(0.5f), sr), _mm256_mul_ps(y0, y0),
-                     _mm256_set1_ps(1.5f))));
-        __m256 w = _mm256_mul_ps(_mm256_mul_ps(_mm256_mul_ps(m, inv), inv), inv);
+        __m256 ok = one;
+        if (check) {
+            ok = _mm256_cmp_ps(r2, _mm256_setzero_ps(), _CMP_GT_OQ);
+            *bad = _mm256_or_ps(*bad, _mm256_and_ps(ok, _mm256_or_ps(
+                       _mm256_cmp_ps(r2, _mm256_set1_ps(SLOD_F_LO), _CMP_LT_OQ),
+                       _mm256_cmp_ps(r2, _mm256_set1_ps(SLOD_F_HI), _CMP_GT_OQ))));
+            r2 = _mm256_blendv_ps(one, r2, ok);
+        }
+        __m256 y0 = _mm256_rsqrt_ps(r2);
+        __m256 inv = _mm256_mul_ps(y0, _mm256_fnmadd_ps(
+                     _mm256_mul_ps(_mm256_set1_ps(0.5f), r2), _mm256_mul_ps(y0, y0),
+                     _mm256_set1_ps(1.5f)));
+        if (check) inv = _mm256_and_ps(ok, inv);
+        __m256 w = _mm256_mul_ps(_mm256_mul_ps(_mm256_mul_ps(S[6], inv), inv), inv);
         *fx = _mm256_fmadd_ps(w, dx, *fx);
         *fy = _mm256_fmadd_ps(w, dy, *fy);
         *fz = _mm256_fmadd_ps(w, dz, *fz);
@@ -703,28 +651,31 @@ cdef extern from *:
         _mm256_storeu_pd(lanes + 16, _mm256_add_pd(_mm256_loadu_pd(lanes + 16), slod_lo4(fz)));
         _mm256_storeu_pd(lanes + 20, _mm256_add_pd(_mm256_loadu_pd(lanes + 20), slod_hi4(fz)));
     }
-    SLOD_A static int pf_acc2_a(const float *f, int64_t fs, int64_t n, const float *t0,
-                                const float *t1, double *lanes0, double *lanes1) {
-        const float *xh = f, *yh = f + fs, *zh = f + 2 * fs, *xl = f + 3 * fs,
-                    *yl = f + 4 * fs, *zl = f + 5 * fs, *m = f + 6 * fs, *e2 = f + 7 * fs;
-        slod_ftgt T0, T1;
-        slod_ftgt_set(&T0, t0);
-        slod_ftgt_set(&T1, t1);
-        __m256 bad0 = _mm256_setzero_ps(), bad1 = bad0;
-        for (int64_t j0 = 0; j0 < n; j0 += SLOD_FLUSH) {
-            int64_t j1 = j0 + SLOD_FLUSH < n ? j0 + SLOD_FLUSH : n;
+    SLOD_AI void slod_frange(const float *f, int64_t fs, int64_t a, int64_t b, int check,
+                             const slod_ftgt *T0, const slod_ftgt *T1,
+                             double *lanes0, double *lanes1, __m256 *bad0, __m256 *bad1) {
+        for (int64_t j0 = a; j0 < b; j0 += SLOD_FLUSH) {
+            int64_t j1 = j0 + SLOD_FLUSH < b ? j0 + SLOD_FLUSH : b;
             __m256 ax = _mm256_setzero_ps(), ay = ax, az = ax, bx = ax, by = ax, bz = ax;
             for (int64_t j = j0; j < j1; j += 8) {
-                __m256 vxh = _mm256_loadu_ps(xh + j), vyh = _mm256_loadu_ps(yh + j),
-                       vzh = _mm256_loadu_ps(zh + j), vxl = _mm256_loadu_ps(xl + j),
-                       vyl = _mm256_loadu_ps(yl + j), vzl = _mm256_loadu_ps(zl + j),
-                       vm = _mm256_loadu_ps(m + j), ve = _mm256_loadu_ps(e2 + j);
-                slod_fpair(&T0, vxh, vyh, vzh, vxl, vyl, vzl, vm, ve, &ax, &ay, &az, &bad0);
-                slod_fpair(&T1, vxh, vyh, vzh, vxl, vyl, vzl, vm, ve, &bx, &by, &bz, &bad1);
+                __m256 S[8];
+                for (int r = 0; r < 8; r++) S[r] = _mm256_loadu_ps(f + r * fs + j);
+                slod_fpair(T0, S, check, &ax, &ay, &az, bad0);
+                slod_fpair(T1, S, check, &bx, &by, &bz, bad1);
             }
             slod_fflush(lanes0, ax, ay, az);
             slod_fflush(lanes1, bx, by, bz);
         }
+    }
+    SLOD_A static int pf_acc2_a(const float *f, int64_t fs, int64_t nchk, int64_t n,
+                                const float *t0, const float *t1,
+                                double *lanes0, double *lanes1) {
+        slod_ftgt T0, T1;
+        slod_ftgt_set(&T0, t0);
+        slod_ftgt_set(&T1, t1);
+        __m256 bad0 = _mm256_setzero_ps(), bad1 = bad0;
+        slod_frange(f, fs, 0, nchk, 1, &T0, &T1, lanes0, lanes1, &bad0, &bad1);
+        slod_frange(f, fs, nchk, n, 0, &T0, &T1, lanes0, lanes1, &bad0, &bad1);
         return (_mm256_movemask_ps(bad0) != 0) | ((_mm256_movemask_ps(bad1) != 0) << 1);
     }
 

@@ -146,6 +146,17 @@ cdef inline void _put_f(Work *w, int64_t i, double x, double y, double z, double
     f[7 * fs] = <float>(e2 * invL * invL)
 
 
+cdef inline void _pad_f(Work *w, int64_t a, int64_t b) noexcept nogil:
+    # entries [a, b) of the float list: no mass, unit softening (r2 >= 1: in range)
+    cdef int64_t i
+    cdef int j
+    for i in range(a, b):
+        for j in range(6):
+            w.f[j * w.fcap + i] = 0.0
+        w.f[6 * w.fcap + i] = 0.0
+        w.f[7 * w.fcap + i] = 1.0
+
+
 cdef inline void memcpy_d(double *dst, const double *src, int64_t n) noexcept nogil:
     cdef int64_t i
     for i in range(n):
@@ -188,7 +199,7 @@ cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
                       const double *sm, const double *se2,
                       bint check_overlap, bint quad, bint want_pot, double G,
                       double *out, double *tid, bint mixed, double invL,
-                      double invM) noexcept nogil:
+                      double invM, bint cells_free, const double *rbox) noexcept nogil:
     """Targets [g0, g1) share one walk: build their interaction lists, then sum.
 
     ``wn`` holds one record of WN doubles per node: centre of mass (3), the
@@ -200,7 +211,13 @@ cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
     bodies alone with ``quad``, whose cells stay double), positions relative
     to the group's box centre in units of the tree's size ``1 / invL``,
     masses in units of its mass ``1 / invM``; a target with a pair outside
-    float's safe range is summed again in double.
+    float's safe range is summed again in double, and so is a group whose
+    box leaves ``rbox`` (lo 3, hi 3: the tree's box grown by half its size
+    on every side, so every ``|x - c| / L`` of the lists stays under 2).
+    ``cells_free``: every
+    target's and node's scaled softening and distance are in float's range,
+    so the cells need no range check when the group's nearest accepted cell
+    is far enough (their float list follows the bodies', unchecked).
     """
     cdef double glo0, glo1, glo2, ghi0, ghi1, ghi2, gx, gy, gz, r2
     cdef const double *nd
@@ -214,8 +231,9 @@ cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
     cdef double gc[3]
     cdef float tf[14]
     cdef double flanes[6 * LANES]
-    cdef double fscale = 0.0
+    cdef double fscale = 0.0, cmin = INFINITY
     cdef int bad
+    cdef int64_t nchk = 0
     glo0 = tx[g0]
     ghi0 = tx[g0]
     glo1 = ty[g0]
@@ -250,6 +268,7 @@ cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
         if accept:
             if _grow_c(w, w.cn + 1):
                 return
+            cmin = min(cmin, r2)
             c = w.cn
             w.cx[c] = nd[0]
             w.cy[c] = nd[1]
@@ -279,26 +298,29 @@ cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
         else:
             k = k + 1
     cq = w.cq
+    if mixed and not (glo0 >= rbox[0] and glo1 >= rbox[1] and glo2 >= rbox[2]
+                      and ghi0 <= rbox[3] and ghi1 <= rbox[4] and ghi2 <= rbox[5]):
+        mixed = False
     if mixed and not want_pot:
         gc[0] = 0.5 * (glo0 + ghi0)
         gc[1] = 0.5 * (glo1 + ghi1)
         gc[2] = 0.5 * (glo2 + ghi2)
-        nf = w.pn if quad else w.pn + w.cn
-        if _grow_f(w, ((nf + 7) // 8) * 8):
+        # bodies [0, nchk), padded to a multiple of 8, then the cells (monopole only)
+        nchk = ((w.pn + 7) // 8) * 8
+        nf = nchk if quad else nchk + ((w.cn + 7) // 8) * 8
+        if _grow_f(w, nf):
             return
         for i in range(w.pn):
             _put_f(w, i, w.px[i], w.py[i], w.pz[i], w.pm[i], w.pe[i], gc, invL, invM)
+        _pad_f(w, w.pn, nchk)
         if not quad:
             for i in range(w.cn):
-                _put_f(w, w.pn + i, w.cx[i], w.cy[i], w.cz[i], w.cm[i], w.ce[i], gc,
+                _put_f(w, nchk + i, w.cx[i], w.cy[i], w.cz[i], w.cm[i], w.ce[i], gc,
                        invL, invM)
-        # padding: no mass, unit softening (r2 >= 1: never out of range)
-        while nf % 8:
-            for j in range(6):
-                w.f[j * w.fcap + nf] = 0.0
-            w.f[6 * w.fcap + nf] = 0.0
-            w.f[7 * w.fcap + nf] = 1.0
-            nf += 1
+            _pad_f(w, nchk + w.cn, nf)
+            # no target is nearer an accepted cell's centre than the group's box
+            if not (cells_free and cmin * invL * invL >= 100.0 * SLOD_F_LO_D):
+                nchk = nf
         fscale = G * invL * invL / invM
         # the monopole sums of two targets per pass over the float list
         if _grow_fbad(w, g1 - g0):
@@ -311,9 +333,10 @@ cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
             _target_f(tf, tx[t], ty[t], tz[t], te2[t], gc, invL)
             if cnt == 2:
                 _target_f(tf + 7, tx[t + 1], ty[t + 1], tz[t + 1], te2[t + 1], gc, invL)
-                bad = slod_pf_acc2(w.f, w.fcap, nf, tf, tf + 7, flanes, flanes + 3 * LANES)
             else:
-                bad = slod_pf_acc(w.f, w.fcap, nf, tf, flanes)
+                # an odd target out: its own sums twice (they do not depend on the partner)
+                _target_f(tf + 7, tx[t], ty[t], tz[t], te2[t], gc, invL)
+            bad = slod_pf_acc2(w.f, w.fcap, nchk, nf, tf, tf + 7, flanes, flanes + 3 * LANES)
             for i in range(cnt):
                 w.fbad[t + i - g0] = (bad >> i) & 1
                 for j in range(3):
@@ -459,6 +482,8 @@ def tree_eval(Tree tree, const double[::1] tx, const double[::1] ty, const doubl
     cdef int64_t npp = 0, ncell = 0
     # mixed precision: lengths in units of the root's size, masses of the total
     cdef double invL = 0.0, invM = 0.0
+    cdef bint cells_free = False
+    cdef double rbox[6]
     mixed = mixed and not want_pot
     if mixed:
         size0 = float(tree.size[0])
@@ -468,6 +493,14 @@ def tree_eval(Tree tree, const double[::1] tx, const double[::1] ty, const doubl
         if mixed:
             invL = 1.0 / size0
             invM = 1.0 / mass0
+            # groups inside the tree's box grown by half its size: distances
+            # in the lists stay under ~6 L, so with softenings under 1e20 L^2
+            # the cells' float sums need no range check
+            for k in range(3):
+                rbox[k] = float(tree.lo[0, k]) - 0.5 * size0
+                rbox[3 + k] = float(tree.hi[0, k]) + 0.5 * size0
+            e2top = max(float(np.max(tree.e2)), float(np.max(te2)))
+            cells_free = e2top * invL * invL <= 1e20
     ngroups = (m + group_size - 1) // group_size
     with nogil:
         slod_get_simd()
@@ -486,7 +519,7 @@ def tree_eval(Tree tree, const double[::1] tx, const double[::1] ty, const doubl
                                 &wn[0, 0], &nquad[0, 0],
                                 &sx[0], &sy[0], &sz[0], &sm[0], &se2[0],
                                 check_overlap, quad, want_pot, G, &out[0], tid,
-                                mixed, invL, invM)
+                                mixed, invL, invM, cells_free, rbox)
                     if w.err:
                         err |= 1
                     npp += w.pn * (g1 - g0)
