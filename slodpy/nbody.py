@@ -75,6 +75,12 @@ an off-centre clump, two spheres of very different density, a thin disk).
 For reference, pytreegrav at its default theta = 0.7 has p99 = 6.0e-3 at
 this N. The kernels evaluate ``1/sqrt`` to ~1e-16 relative, so theta -> 0
 converges to direct summation.
+
+``accelerations(..., precision="mixed")`` computes Barnes-Hut's monopole
+pairs in single precision and sums them in double: about 1e-7 relative error
+a pair (1e-6 a body at most), below the table's errors from theta ~ 0.3 up,
+for about 1.25x the speed with the AVX2 kernels (``docs/nbody.md``, *Mixed
+precision*). The default is double.
 """
 
 from __future__ import annotations
