@@ -72,35 +72,31 @@ def test_tree_pytreegrav(benchmark, plummer):
     benchmark.extra_info["p99_err"] = _p99(a, idx, exact)
 
 
-def test_tree_slodpy(benchmark, plummer):
+def _tree_slodpy(benchmark, plummer, **extra):
+    """slodpy's tree at the theta matching pytreegrav's p99 (``extra``: more arguments,
+    recorded in the benchmark's extra info)."""
     n, pos, mass, idx, exact = plummer
     theta = SLOD_THETA[n]
     benchmark.group = f"tree N={n:.0e}"
     a = benchmark.pedantic(nb.accelerations, args=(pos, mass),
-                           kwargs=dict(method="barnes-hut", theta=theta, workers=THREADS),
+                           kwargs=dict(method="barnes-hut", theta=theta, workers=THREADS,
+                                       **extra),
                            rounds=_rounds(n), iterations=1)
     p99 = _p99(a, idx, exact)
-    benchmark.extra_info.update(p99_err=p99, theta=theta)
+    benchmark.extra_info.update(p99_err=p99, theta=theta, **extra)
     # the comparison is only fair at equal accuracy: no worse than pytreegrav at 0.7
     h = np.zeros(n)
     ref = pytreegrav.Accel(pos, mass, h, theta=0.7, parallel=True, method="tree")
     assert p99 <= _p99(ref, idx, exact)
 
 
+def test_tree_slodpy(benchmark, plummer):
+    _tree_slodpy(benchmark, plummer)
+
+
 def test_tree_slodpy_mixed(benchmark, plummer):
     """The same theta with ``precision="mixed"`` (single-precision monopole pairs)."""
-    n, pos, mass, idx, exact = plummer
-    theta = SLOD_THETA[n]
-    benchmark.group = f"tree N={n:.0e}"
-    a = benchmark.pedantic(nb.accelerations, args=(pos, mass),
-                           kwargs=dict(method="barnes-hut", theta=theta, workers=THREADS,
-                                       precision="mixed"),
-                           rounds=_rounds(n), iterations=1)
-    p99 = _p99(a, idx, exact)
-    benchmark.extra_info.update(p99_err=p99, theta=theta, precision="mixed")
-    h = np.zeros(n)
-    ref = pytreegrav.Accel(pos, mass, h, theta=0.7, parallel=True, method="tree")
-    assert p99 <= _p99(ref, idx, exact)
+    _tree_slodpy(benchmark, plummer, precision="mixed")
 
 
 @pytest.mark.parametrize("tidal", [False, True], ids=["acc", "acc+tidal"])

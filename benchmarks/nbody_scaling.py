@@ -112,14 +112,13 @@ def measure(sizes, threads, repeats, seed=2024):
         for th in PTG_THETAS:
             jobs["pytreegrav", th, False] = partial(pytreegrav.Accel, pos, mass, h, theta=th,
                                                     parallel=True, method="tree")
-        for th, q in SLOD_GRID:
-            jobs["slodpy", th, q] = partial(nb.accelerations, pos, mass, method="barnes-hut",
-                                            theta=th, quadrupole=q, workers=threads)
-        for th, q in SLOD_GRID:
-            if not q:   # mixed precision: the monopole (quadrupole cells stay double)
-                jobs["slodpy-mixed", th, q] = partial(
-                    nb.accelerations, pos, mass, method="barnes-hut", theta=th,
-                    quadrupole=q, workers=threads, precision="mixed")
+        # mixed precision: the monopole only (the quadrupole's cells stay double)
+        for code, extra in (("slodpy", {}), ("slodpy-mixed", {"precision": "mixed"})):
+            for th, q in SLOD_GRID:
+                if not (q and extra):
+                    jobs[code, th, q] = partial(nb.accelerations, pos, mass,
+                                                method="barnes-hut", theta=th, quadrupole=q,
+                                                workers=threads, **extra)
         if n <= DIRECT_MAX_N:
             jobs["pytreegrav-brute", None, False] = partial(
                 pytreegrav.Accel, pos, mass, h, parallel=True, method="bruteforce")
@@ -149,6 +148,12 @@ def measure(sizes, threads, repeats, seed=2024):
     return runs
 
 
+def _fastest_within(runs, code, p99):
+    """The fastest of ``code``'s runs whose p99 error is at most ``p99``, or None."""
+    ok = [r for r in runs if r["code"] == code and r["p99_err"] <= p99]
+    return min(ok, key=lambda r: r["time_s"]) if ok else None
+
+
 def summarize(runs, sizes):
     """Per N: pytreegrav at 0.7, slodpy's matched configuration, and the direct sums."""
     import numpy as np
@@ -157,10 +162,8 @@ def summarize(runs, sizes):
     for n in sizes:
         at = [r for r in runs if r["n"] == n]
         ptg = next(r for r in at if r["code"] == "pytreegrav" and r["theta"] == 0.7)
-        ok = [r for r in at if r["code"] == "slodpy" and r["p99_err"] <= ptg["p99_err"]]
-        slod = min(ok, key=lambda r: r["time_s"]) if ok else None
-        okm = [r for r in at if r["code"] == "slodpy-mixed" and r["p99_err"] <= ptg["p99_err"]]
-        mixed = min(okm, key=lambda r: r["time_s"]) if okm else None
+        slod = _fastest_within(at, "slodpy", ptg["p99_err"])
+        mixed = _fastest_within(at, "slodpy-mixed", ptg["p99_err"])
         brute = next((r for r in at if r["code"] == "pytreegrav-brute"), None)
         direct = next((r for r in at if r["code"] == "slodpy-direct"), None)
         rows.append({"n": n, "pytreegrav": ptg, "slodpy": slod, "pytreegrav_brute": brute,
@@ -506,8 +509,7 @@ def hard_summary(runs):
                     same = [r for r in at if r["code"] == code and r["quadrupole"] == q
                             and r["theta"] == ptg["theta"]]
                     row[f"{code}{'-quad' if q else ''}@theta"] = same[0] if same else None
-                ok = [r for r in at if r["code"] == code and r["p99_err"] <= ptg["p99_err"]]
-                fast = min(ok, key=lambda r: r["time_s"]) if ok else None
+                fast = _fastest_within(at, code, ptg["p99_err"])
                 row[f"{code}@p99"] = fast
                 row[f"{code}@p99_ratio"] = fast["time_s"] / ptg["time_s"] if fast else None
             out.append(row)

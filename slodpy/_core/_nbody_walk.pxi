@@ -301,7 +301,7 @@ cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
     if mixed and not (glo0 >= rbox[0] and glo1 >= rbox[1] and glo2 >= rbox[2]
                       and ghi0 <= rbox[3] and ghi1 <= rbox[4] and ghi2 <= rbox[5]):
         mixed = False
-    if mixed and not want_pot:
+    if mixed:  # tree_eval clears it for potentials
         gc[0] = 0.5 * (glo0 + ghi0)
         gc[1] = 0.5 * (glo1 + ghi1)
         gc[2] = 0.5 * (glo2 + ghi2)
