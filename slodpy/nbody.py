@@ -331,20 +331,13 @@ def _box(x, y, z):
 def _build_tree(p):
     x, y, z, mass, e2 = p["src"]
     lo, scale = _box(x, y, z)
-    keys = _nbody.morton_keys(x, y, z, lo[0], lo[1], lo[2], scale, p["nthreads"])
-    order = np.argsort(keys, kind="stable")
-    tree = _nbody.Tree(x[order], y[order], z[order], mass[order], e2[order],
-                       keys[order], _LEAF_SIZE)
+    nt = p["nthreads"]
+    keys = _nbody.morton_keys(x, y, z, lo[0], lo[1], lo[2], scale, nt)
+    # order: np.argsort(keys, kind="stable"), by radix sort
+    order, skeys = _nbody.sort_keys(keys)
+    tree = _nbody.Tree(*(_nbody.take(a, order, nt) for a in (x, y, z, mass, e2)),
+                       skeys, _LEAF_SIZE)
     return tree, order, lo, scale
-
-
-def _unsort(res, order):
-    """Results in sorted order (an array, or a pair of arrays) back to the input order."""
-    if isinstance(res, tuple):
-        return tuple(_unsort(r, order) for r in res)
-    out = np.empty_like(res)
-    out[order] = res
-    return out
 
 
 def _barnes_hut(p, tx, ty, tz, te2, tself, want_pot, want_tidal=False):
@@ -353,25 +346,25 @@ def _barnes_hut(p, tx, ty, tz, te2, tself, want_pot, want_tidal=False):
     if p["tidx"] is None and p["tpos"] is None:
         # every body is a target: the tree's own Morton order groups them
         tsorted = np.arange(n, dtype=np.int64)
-        res = _nbody.tree_eval(tree, tree.x, tree.y, tree.z, tree.e2, tsorted, p["theta"],
-                               p["quad"], want_pot, _GROUP_SIZE, p["G"], p["nthreads"],
-                               want_tidal, _ROBUST_OPENING, p.get("mixed", False))
-        return _unsort(res, order)
+        # results straight into the input's rows (order[t]: the body of sorted index t)
+        return _nbody.tree_eval(tree, tree.x, tree.y, tree.z, tree.e2, tsorted, p["theta"],
+                                p["quad"], want_pot, _GROUP_SIZE, p["G"], p["nthreads"],
+                                want_tidal, _ROBUST_OPENING, p.get("mixed", False), order)
     # a subset, or free points: sort them into Morton order of the same grid
     tkeys = _nbody.morton_keys(np.ascontiguousarray(tx), np.ascontiguousarray(ty),
                                np.ascontiguousarray(tz), lo[0], lo[1], lo[2], scale,
                                p["nthreads"])
-    torder = np.argsort(tkeys, kind="stable")
+    torder = _nbody.sort_keys(tkeys)[0]
     rank = np.empty(n, dtype=np.int64)
     rank[order] = np.arange(n, dtype=np.int64)
     own = tself[torder]
     own = np.where(own >= 0, rank[np.maximum(own, 0)], -1)
-    res = _nbody.tree_eval(tree, np.ascontiguousarray(tx[torder]),
-                           np.ascontiguousarray(ty[torder]), np.ascontiguousarray(tz[torder]),
-                           np.ascontiguousarray(te2[torder]), np.ascontiguousarray(own),
-                           p["theta"], p["quad"], want_pot, _GROUP_SIZE, p["G"], p["nthreads"],
-                           want_tidal, _ROBUST_OPENING, p.get("mixed", False))
-    return _unsort(res, torder)
+    return _nbody.tree_eval(tree, np.ascontiguousarray(tx[torder]),
+                            np.ascontiguousarray(ty[torder]), np.ascontiguousarray(tz[torder]),
+                            np.ascontiguousarray(te2[torder]), np.ascontiguousarray(own),
+                            p["theta"], p["quad"], want_pot, _GROUP_SIZE, p["G"],
+                            p["nthreads"], want_tidal, _ROBUST_OPENING, p.get("mixed", False),
+                            torder)
 
 
 # ---------------------------------------------------------------------------
@@ -457,10 +450,11 @@ accelerations.__doc__ = """Gravitational acceleration of each target, from all b
         ``"mixed"`` (Barnes-Hut only; ignored by ``"direct"``): each
         monopole pair (bodies and accepted cells; with ``quadrupole=True``
         the bodies, the cells staying double) is computed in single
-        precision and summed in double. Positions enter relative to the
-        walk group's centre as a pair of floats (hi + lo), so each pair's
-        separation keeps single precision relative to itself wherever the
-        bodies are: about 1e-7 relative error per pair (1e-6 per body at
+        precision and summed in double. Positions enter as a pair of floats
+        (hi + lo) relative to the tree's centre, or, for cells far from a
+        walk group, as one float relative to the group's centre, so each
+        pair's separation keeps single precision relative to itself
+        wherever the bodies are: about 1e-7 relative error per pair (1e-6 per body at
         most), under Barnes-Hut's own error from ``theta`` ~ 0.3 up (see
         ``docs/nbody.md``, *Mixed precision*), for about 1.3x the speed
         of the monopole evaluation with the AVX2 kernels. A target with a

@@ -1136,3 +1136,56 @@ def test_bad_precision(bad, exc):
         accelerations(pos, mass, precision=bad)
     with pytest.raises(exc, match="precision"):
         NBodyGravity(precision=bad)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 2**63 - 1), min_size=0, max_size=300),
+       st.integers(0, 62), st.integers(1, 8))
+def test_sort_keys_is_numpys_stable_argsort(raw, shift, spread):
+    """The radix sort against NumPy's stable argsort, on keys with many ties
+    (a few distinct values) and digits every key shares (a common shift)."""
+    keys = (np.array(raw, dtype=np.uint64) % np.uint64(spread)) << np.uint64(shift)
+    keys = keys | np.uint64(1) if shift else keys
+    order, skeys = _nbody.sort_keys(keys)
+    ref = np.argsort(keys, kind="stable")
+    np.testing.assert_array_equal(order, ref)
+    np.testing.assert_array_equal(skeys, keys[ref])
+    full = np.array(raw, dtype=np.uint64)
+    order, skeys = _nbody.sort_keys(full)
+    np.testing.assert_array_equal(order, np.argsort(full, kind="stable"))
+
+
+def test_take_is_fancy_indexing_on_any_thread_count():
+    rng = np.random.default_rng(5)
+    a = rng.normal(size=50_000)
+    idx = rng.permutation(50_000).astype(np.int64)
+    for nt in (1, 2, 4):
+        np.testing.assert_array_equal(_nbody.take(a, idx, nt), a[idx])
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_mixed_three_softened_bodies_every_axis(d):
+    """Three softened bodies, separated along every axis: each component to
+    float rounding. (A compiler folding the float round trip of the hi + lo
+    split had zeroed the y and z remainders: 0.6 % errors in y and z.)"""
+    pos = np.random.default_rng(1).normal(size=(3, d))
+    m = np.full(3, 1 / 3)
+    a64 = accelerations(pos, m, theta=0.01, softening=0.01, **BH)
+    a32 = accelerations(pos, m, theta=0.01, softening=0.01, precision="mixed", **BH)
+    assert np.all(np.abs(a32 - a64) <= 2e-6 * np.abs(a64).max())
+
+
+def test_mixed_plain_cells_at_the_diagonal_boundary():
+    """Far cells go to the plain list (single floats about the group's centre)
+    only beyond the group box's diagonal: a grid of groups against a distant
+    clump at every distance from 0.5 to 40 group sizes keeps float rounding."""
+    rng = np.random.default_rng(9)
+    pos, mass = _plummer(4000, seed=47)
+    clump = rng.normal(scale=0.002, size=(400, 3)) + np.array([0.05, 0.0, 0.0])
+    pos = np.vstack([pos * 0.02, clump])
+    mass = np.r_[mass, np.full(400, 1.0 / 400)]
+    for theta in (0.4, 0.7, 1.0):
+        a64 = accelerations(pos, mass, theta=theta, **BH)
+        a32 = accelerations(pos, mass, theta=theta, precision="mixed", **BH)
+        err = rel_err(a32, a64)
+        assert np.median(err) < 1e-6 and err.max() < 2e-5, (theta, err.max())

@@ -166,7 +166,7 @@ cdef extern from *:
 
     /* ---------- mixed precision: single-precision pairs, double sums ----------
        Monopole accelerations of a list of sources held in float: coordinates
-       as hi + lo pairs of (x - c) / L (c a point near the targets, L the
+       as hi + lo pairs of (x - c) / L (c the centre of the tree's box, L the
        tree's size), masses m / M, squared softenings e2 / L^2; the list is
        padded to a multiple of 8 with m = 0, e2 = 1. Per pair d = (h_j - H)
        + (l_j - L_t) in float (the hi parts cancel to the pair's own scale,
@@ -181,7 +181,7 @@ cdef extern from *:
        every target of the group (the vector kernels skip the check there).
        Returns nonzero when a pair that counts (r2 > 0) has r2 outside
        [1e-16, 1e24]: below, the lo parts' rounding (~3e-15 of |x - c| / L,
-       which the walk keeps under 2) would reach 1e-6 of the separation;
+       which the walk keeps under 1) would reach 1e-6 of the separation;
        above, m / r^3 could leave float's range. The caller then sums that
        target in double. Scaled result: multiply by M / L^2. */
     #define SLOD_FLUSH 64
@@ -217,6 +217,40 @@ cdef extern from *:
                 }
                 for (int k = 0; k < 3 * SLOD_L; k++) lanes[k] += (double)acc[k];
             }
+        }
+        return bad;
+    }
+
+    /* The plain range of a group's float list: far cells as single floats
+       relative to the group's box centre gc, d = x_j - X in float (5 rows
+       of fs: x, y, z, m, e2, positions (x - gc) / L); t: the target's X (3)
+       and E. A cell goes here only when its distance to the group's box is
+       at least the box's diagonal, so every |x - gc| is within 1.5 times
+       the pair's distance and a float's rounding of both ends stays ~1e-7
+       of it. check: as for [0, nchk) of pf_acc_c. */
+    static int pf_plain_c(const float *f, int64_t fs, int64_t n, int check, const float *t,
+                          double *lanes) {
+        const float *x = f, *y = f + fs, *z = f + 2 * fs, *m = f + 3 * fs, *e2 = f + 4 * fs;
+        float acc[3 * SLOD_L];
+        int bad = 0;
+        for (int64_t j0 = 0; j0 < n; j0 += SLOD_FLUSH) {
+            int64_t j1 = j0 + SLOD_FLUSH < n ? j0 + SLOD_FLUSH : n;
+            for (int k = 0; k < 3 * SLOD_L; k++) acc[k] = 0.0f;
+            for (int64_t j = j0; j < j1; j++) {
+                int k = (int)(j & (SLOD_L - 1));
+                float dx = x[j] - t[0], dy = y[j] - t[1], dz = z[j] - t[2];
+                float s = e2[j] > t[3] ? e2[j] : t[3];
+                float r2 = dx * dx + dy * dy + dz * dz + s;
+                if (r2 > 0.0f) {
+                    if (check && !(r2 >= SLOD_F_LO && r2 <= SLOD_F_HI)) bad = 1;
+                    float inv = 1.0f / sqrtf(r2);
+                    float w = m[j] * inv * inv * inv;
+                    acc[k] += w * dx;
+                    acc[SLOD_L + k] += w * dy;
+                    acc[2 * SLOD_L + k] += w * dz;
+                }
+            }
+            for (int k = 0; k < 3 * SLOD_L; k++) lanes[k] += (double)acc[k];
         }
         return bad;
     }
@@ -380,13 +414,23 @@ cdef extern from *:
         cq_tid_c(x, y, z, m, e2, q, n, qs, xi, yi, zi, e2i, lanes);
     }
 
+    /* Two targets' monopole sums over a group's float lists: f (hi + lo,
+       [0, nchk) checked, [nchk, n) not) and the plain list g ([0, ng),
+       checked if gcheck); t0, t1: hi + lo targets, p0, p1: plain ones.
+       Bit i of the result: target i had a pair out of float's range. */
     static int slod_pf_acc2(const float *f, int64_t fs, int64_t nchk, int64_t n,
-                            const float *t0, const float *t1, double *lanes0, double *lanes1) {
+                            const float *g, int64_t gs, int64_t ng, int gcheck,
+                            const float *t0, const float *t1, const float *p0,
+                            const float *p1, double *lanes0, double *lanes1) {
     #if SLOD_X86
         /* AVX2 on AVX-512 CPUs too (there is no AVX-512 version of this one) */
-        if (slod_simd >= SLOD_AVX2) return pf_acc2_a(f, fs, nchk, n, t0, t1, lanes0, lanes1);
+        if (slod_simd >= SLOD_AVX2)
+            return pf_acc2_a(f, fs, nchk, n, g, gs, ng, gcheck, t0, t1, p0, p1,
+                             lanes0, lanes1);
     #endif
-        return pf_acc_c(f, fs, nchk, n, t0, lanes0) | (pf_acc_c(f, fs, nchk, n, t1, lanes1) << 1);
+        int b0 = pf_acc_c(f, fs, nchk, n, t0, lanes0) | pf_plain_c(g, gs, ng, gcheck, p0, lanes0);
+        int b1 = pf_acc_c(f, fs, nchk, n, t1, lanes1) | pf_plain_c(g, gs, ng, gcheck, p1, lanes1);
+        return b0 | (b1 << 1);
     }
 
     /* Add the 8 lanes in a fixed tree. */
@@ -405,6 +449,17 @@ cdef extern from *:
         return v;
     }
     static inline int slod_clz64(uint64_t v) { return __builtin_clzll(v); }
+
+    /* s as a float (hi) and the float nearest the remainder s - hi (lo).
+       hi goes through a volatile so that the compiler cannot fold the round
+       trip (double)(float)s into s: GCC 12's SLP vectorizer does, at -O2
+       and -O3, when three such splits sit side by side (lo came out 0). */
+    static inline void slod_hilo(double s, float *hi, float *lo) {
+        volatile float h = (float)s;
+        float hv = h;
+        *hi = hv;
+        *lo = (float)(s - (double)hv);
+    }
     """
     int slod_get_simd() noexcept nogil
     int slod_set_simd(int level) noexcept nogil
@@ -422,8 +477,10 @@ cdef extern from *:
                      const double *q, int64_t n, int64_t qs, double xi, double yi, double zi,
                      double e2i, double *lanes) noexcept nogil
     double SLOD_F_LO_D
-    int slod_pf_acc2(const float *f, int64_t fs, int64_t nchk, int64_t n, const float *t0,
-                     const float *t1, double *lanes0, double *lanes1) noexcept nogil
+    int slod_pf_acc2(const float *f, int64_t fs, int64_t nchk, int64_t n, const float *g,
+                     int64_t gs, int64_t ng, int gcheck, const float *t0, const float *t1,
+                     const float *p0, const float *p1, double *lanes0,
+                     double *lanes1) noexcept nogil
     double slod_lanesum(const double *l) noexcept nogil
     void slod_pp_tid(const double *x, const double *y, const double *z, const double *m,
                      const double *e2, const int64_t *idx, int64_t skip, int64_t n,
@@ -433,17 +490,20 @@ cdef extern from *:
                      double xi, double yi, double zi, double e2i, double *lanes) noexcept nogil
     uint64_t slod_spread3(uint64_t v) noexcept nogil
     int slod_clz64(uint64_t v) noexcept nogil
+    void slod_hilo(double s, float *hi, float *lo) noexcept nogil
 
 
 # LANES: partial sums per component (must match SLOD_L). TILE: targets per
 # tile of the blocked direct sum; BLOCK: sources per block (5 arrays x 2048
 # doubles = 80 kB stays in L2 while a tile sweeps it). MAXLEVEL: key bits per axis.
+# WN, WT: doubles of a node's record for the walk (all of it; its test, one cache line).
 cdef enum:
     LANES = 8
     TILE = 32
     BLOCK = 2048
     MAXLEVEL = 21
     WN = 12
+    WT = 8
 
 
 #: kernel level names, indexed by level (0 portable, 1 AVX2, 2 AVX-512)

@@ -667,8 +667,53 @@ cdef extern from *:
             slod_fflush(lanes1, bx, by, bz);
         }
     }
+    /* the plain range (pf_plain_c): 5 rows, d = x_j - X */
+    SLOD_AI void slod_ppair(const __m256 *T, const __m256 *S, int check,
+                            __m256 *fx, __m256 *fy, __m256 *fz, __m256 *bad) {
+        const __m256 one = _mm256_set1_ps(1.0f);
+        __m256 dx = _mm256_sub_ps(S[0], T[0]);
+        __m256 dy = _mm256_sub_ps(S[1], T[1]);
+        __m256 dz = _mm256_sub_ps(S[2], T[2]);
+        __m256 s = _mm256_max_ps(S[4], T[3]);
+        __m256 r2 = _mm256_fmadd_ps(dx, dx, _mm256_fmadd_ps(dy, dy, _mm256_fmadd_ps(dz, dz, s)));
+        __m256 ok = one;
+        if (check) {
+            ok = _mm256_cmp_ps(r2, _mm256_setzero_ps(), _CMP_GT_OQ);
+            *bad = _mm256_or_ps(*bad, _mm256_and_ps(ok, _mm256_or_ps(
+                       _mm256_cmp_ps(r2, _mm256_set1_ps(SLOD_F_LO), _CMP_LT_OQ),
+                       _mm256_cmp_ps(r2, _mm256_set1_ps(SLOD_F_HI), _CMP_GT_OQ))));
+            r2 = _mm256_blendv_ps(one, r2, ok);
+        }
+        __m256 y0 = _mm256_rsqrt_ps(r2);
+        __m256 inv = _mm256_mul_ps(y0, _mm256_fnmadd_ps(
+                     _mm256_mul_ps(_mm256_set1_ps(0.5f), r2), _mm256_mul_ps(y0, y0),
+                     _mm256_set1_ps(1.5f)));
+        if (check) inv = _mm256_and_ps(ok, inv);
+        __m256 w = _mm256_mul_ps(_mm256_mul_ps(_mm256_mul_ps(S[3], inv), inv), inv);
+        *fx = _mm256_fmadd_ps(w, dx, *fx);
+        *fy = _mm256_fmadd_ps(w, dy, *fy);
+        *fz = _mm256_fmadd_ps(w, dz, *fz);
+    }
+    SLOD_AI void slod_prange(const float *g, int64_t gs, int64_t n, int check,
+                             const __m256 *P0, const __m256 *P1,
+                             double *lanes0, double *lanes1, __m256 *bad0, __m256 *bad1) {
+        for (int64_t j0 = 0; j0 < n; j0 += SLOD_FLUSH) {
+            int64_t j1 = j0 + SLOD_FLUSH < n ? j0 + SLOD_FLUSH : n;
+            __m256 ax = _mm256_setzero_ps(), ay = ax, az = ax, bx = ax, by = ax, bz = ax;
+            for (int64_t j = j0; j < j1; j += 8) {
+                __m256 S[5];
+                for (int r = 0; r < 5; r++) S[r] = _mm256_loadu_ps(g + r * gs + j);
+                slod_ppair(P0, S, check, &ax, &ay, &az, bad0);
+                slod_ppair(P1, S, check, &bx, &by, &bz, bad1);
+            }
+            slod_fflush(lanes0, ax, ay, az);
+            slod_fflush(lanes1, bx, by, bz);
+        }
+    }
     SLOD_A static int pf_acc2_a(const float *f, int64_t fs, int64_t nchk, int64_t n,
+                                const float *g, int64_t gs, int64_t ng, int gcheck,
                                 const float *t0, const float *t1,
+                                const float *p0, const float *p1,
                                 double *lanes0, double *lanes1) {
         slod_ftgt T0, T1;
         slod_ftgt_set(&T0, t0);
@@ -676,6 +721,15 @@ cdef extern from *:
         __m256 bad0 = _mm256_setzero_ps(), bad1 = bad0;
         slod_frange(f, fs, 0, nchk, 1, &T0, &T1, lanes0, lanes1, &bad0, &bad1);
         slod_frange(f, fs, nchk, n, 0, &T0, &T1, lanes0, lanes1, &bad0, &bad1);
+        __m256 P0[4], P1[4];
+        for (int c = 0; c < 4; c++) {
+            P0[c] = _mm256_set1_ps(p0[c]);
+            P1[c] = _mm256_set1_ps(p1[c]);
+        }
+        if (gcheck)
+            slod_prange(g, gs, ng, 1, P0, P1, lanes0, lanes1, &bad0, &bad1);
+        else
+            slod_prange(g, gs, ng, 0, P0, P1, lanes0, lanes1, &bad0, &bad1);
         return (_mm256_movemask_ps(bad0) != 0) | ((_mm256_movemask_ps(bad1) != 0) << 1);
     }
 

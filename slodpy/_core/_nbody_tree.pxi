@@ -37,6 +37,89 @@ def morton_keys(const double[::1] x, const double[::1] y, const double[::1] z,
     return keys_arr
 
 
+# digits of sort_keys: 11 bits, six passes cover the 63-bit keys
+cdef enum:
+    RADIX_BITS = 8
+    RADIX = 256
+    RADIX_PASSES = 8
+
+
+def sort_keys(const uint64_t[::1] keys):
+    """Stable sort of 64-bit keys (Morton keys use 63): ``(order, keys[order])``.
+
+    The same ``order`` as ``np.argsort(keys, kind="stable")`` (a stable sort
+    has one answer), by least-significant-digit radix sort of 8-bit digits
+    over (key, index) pairs; a digit every key shares is skipped. Linear in
+    ``n``: about half NumPy's time at 1e5-1e6 keys.
+    """
+    cdef int64_t n = keys.shape[0], i
+    order_arr = np.empty(n, dtype=np.int64)
+    sorted_arr = np.empty(n, dtype=np.uint64)
+    if n == 0:
+        return order_arr, sorted_arr
+    pairs_arr = np.empty(4 * n, dtype=np.uint64)
+    hist_arr = np.zeros(RADIX_PASSES * RADIX, dtype=np.int64)
+    cdef int64_t[::1] order = order_arr, hist = hist_arr
+    cdef uint64_t[::1] out = sorted_arr, pairs = pairs_arr
+    cdef uint64_t *res
+    with nogil:
+        res = _radix_sort(&keys[0], n, &pairs[0], &hist[0])
+        for i in range(n):
+            out[i] = res[2 * i]
+            order[i] = <int64_t>res[2 * i + 1]
+    return order_arr, sorted_arr
+
+
+cdef uint64_t *_radix_sort(const uint64_t *keys, int64_t n, uint64_t *pairs,
+                           int64_t *hist) noexcept nogil:
+    # pairs: 4 n (two buffers of n (key, index) pairs); hist: RADIX_PASSES x
+    # RADIX zeros. Returns the buffer holding the sorted pairs.
+    cdef int64_t i, s, c, dst
+    cdef int d, shift
+    cdef uint64_t kv
+    cdef int64_t *h
+    cdef uint64_t *src = pairs
+    cdef uint64_t *dstp = pairs + 2 * n
+    cdef uint64_t *tmp
+    for i in range(n):
+        kv = keys[i]
+        src[2 * i] = kv
+        src[2 * i + 1] = <uint64_t>i
+        for d in range(RADIX_PASSES):
+            hist[d * RADIX + <int64_t>((kv >> (RADIX_BITS * d)) & (RADIX - 1))] += 1
+    for d in range(RADIX_PASSES):
+        shift = RADIX_BITS * d
+        h = hist + d * RADIX
+        if h[(keys[0] >> shift) & (RADIX - 1)] == n:
+            continue   # every key has this digit
+        s = 0
+        for c in range(RADIX):
+            i = h[c]
+            h[c] = s
+            s += i
+        for i in range(n):
+            kv = src[2 * i]
+            c = (kv >> shift) & (RADIX - 1)
+            dst = h[c]
+            h[c] = dst + 1
+            dstp[2 * dst] = kv
+            dstp[2 * dst + 1] = src[2 * i + 1]
+        tmp = src
+        src = dstp
+        dstp = tmp
+    return src
+
+
+def take(const double[::1] a, const int64_t[::1] idx, int nthreads):
+    """``a[idx]`` (float64; every index must be in range: the caller's sort made them)."""
+    cdef int64_t n = idx.shape[0], i
+    out_arr = np.empty(n, dtype=np.float64)
+    cdef double[::1] out = out_arr
+    for i in prange(n, nogil=True, num_threads=nthreads, schedule='static'):
+        out[i] = a[idx[i]]
+    return out_arr
+
+
 cdef class Tree:
     """A Barnes-Hut octree over bodies already in Morton order (see the module notes).
 
