@@ -439,9 +439,9 @@ cdef void _walk_group(Work *w, int64_t g0, int64_t g1,
     w.npair = nb if mixed else w.pn
     w.ncell = w.cidn if mixed else w.cn
     if mixed:  # tree_eval clears it for potentials
-        # bodies [0, nchk), padded to a multiple of 8, then the cells (monopole
-        # only): rows of the tree's float tables fb (bodies) and fnode (nodes),
-        # positions (x - c0) / L, c0 the centre of the tree's box
+        # bodies [0, nchk), padded to a multiple of 8, then the near cells
+        # (monopole only): rows of the float tables fb (bodies) and wt
+        # (nodes), positions (x - c0) / L, c0 the centre of the tree's box
         nchk = ((nb + 7) // 8) * 8
         nf = nchk if quad else nchk + ((w.cidn - nplain + 7) // 8) * 8
         ng = ((nplain + 7) // 8) * 8
