@@ -79,7 +79,7 @@ converges to direct summation.
 ``accelerations(..., precision="mixed")`` computes Barnes-Hut's monopole
 pairs in single precision and sums them in double: about 1e-7 relative error
 a pair (1e-6 a body at most), below the table's errors from theta ~ 0.3 up,
-for about 1.4-1.5x the speed with the AVX2 kernels (``docs/nbody.md``, *Mixed
+for about 1.5x the speed with the AVX2 kernels (``docs/nbody.md``, *Mixed
 precision*). The default is double.
 """
 
@@ -456,7 +456,7 @@ accelerations.__doc__ = """Gravitational acceleration of each target, from all b
         pair's separation keeps single precision relative to itself
         wherever the bodies are: about 1e-7 relative error per pair (1e-6 per body at
         most), under Barnes-Hut's own error from ``theta`` ~ 0.3 up (see
-        ``docs/nbody.md``, *Mixed precision*), for about 1.4-1.5x the speed
+        ``docs/nbody.md``, *Mixed precision*), for about 1.5x the speed
         of the monopole evaluation with the AVX2 kernels. A target with a
         pair closer than 1e-8 of the system's size, or out of float's
         range, is summed in double, as are targets far outside the bodies'
