@@ -188,6 +188,21 @@ cdef extern from *:
     #define SLOD_F_LO 1e-16f
     #define SLOD_F_LO_D 1e-16
     #define SLOD_F_HI 1e24f
+    /* One pair of the portable mixed kernels: separation d, softening s,
+       source mass mj into lane k of acc; *bad = 1 if check and r2 is out of
+       float's safe range. */
+    static inline void pf_pair(float dx, float dy, float dz, float s, float mj, int k,
+                               int check, float *acc, int *bad) {
+        float r2 = dx * dx + dy * dy + dz * dz + s;
+        if (r2 > 0.0f) {
+            if (check && !(r2 >= SLOD_F_LO && r2 <= SLOD_F_HI)) *bad = 1;
+            float inv = 1.0f / sqrtf(r2);
+            float w = mj * inv * inv * inv;
+            acc[k] += w * dx;
+            acc[SLOD_L + k] += w * dy;
+            acc[2 * SLOD_L + k] += w * dz;
+        }
+    }
     static int pf_acc_c(const float *f, int64_t fs, int64_t nchk, int64_t n, const float *t,
                         double *lanes) {
         const float *xh = f, *yh = f + fs, *zh = f + 2 * fs, *xl = f + 3 * fs,
@@ -199,22 +214,10 @@ cdef extern from *:
             for (int64_t j0 = a; j0 < b; j0 += SLOD_FLUSH) {
                 int64_t j1 = j0 + SLOD_FLUSH < b ? j0 + SLOD_FLUSH : b;
                 for (int k = 0; k < 3 * SLOD_L; k++) acc[k] = 0.0f;
-                for (int64_t j = j0; j < j1; j++) {
-                    int k = (int)(j & (SLOD_L - 1));
-                    float dx = (xh[j] - t[0]) + (xl[j] - t[3]);
-                    float dy = (yh[j] - t[1]) + (yl[j] - t[4]);
-                    float dz = (zh[j] - t[2]) + (zl[j] - t[5]);
-                    float s = e2[j] > t[6] ? e2[j] : t[6];
-                    float r2 = dx * dx + dy * dy + dz * dz + s;
-                    if (r2 > 0.0f) {
-                        if (!(r2 >= SLOD_F_LO && r2 <= SLOD_F_HI)) bad = 1;
-                        float inv = 1.0f / sqrtf(r2);
-                        float w = m[j] * inv * inv * inv;
-                        acc[k] += w * dx;
-                        acc[SLOD_L + k] += w * dy;
-                        acc[2 * SLOD_L + k] += w * dz;
-                    }
-                }
+                for (int64_t j = j0; j < j1; j++)
+                    pf_pair((xh[j] - t[0]) + (xl[j] - t[3]), (yh[j] - t[1]) + (yl[j] - t[4]),
+                            (zh[j] - t[2]) + (zl[j] - t[5]), e2[j] > t[6] ? e2[j] : t[6],
+                            m[j], (int)(j & (SLOD_L - 1)), 1, acc, &bad);
                 for (int k = 0; k < 3 * SLOD_L; k++) lanes[k] += (double)acc[k];
             }
         }
@@ -236,20 +239,9 @@ cdef extern from *:
         for (int64_t j0 = 0; j0 < n; j0 += SLOD_FLUSH) {
             int64_t j1 = j0 + SLOD_FLUSH < n ? j0 + SLOD_FLUSH : n;
             for (int k = 0; k < 3 * SLOD_L; k++) acc[k] = 0.0f;
-            for (int64_t j = j0; j < j1; j++) {
-                int k = (int)(j & (SLOD_L - 1));
-                float dx = x[j] - t[0], dy = y[j] - t[1], dz = z[j] - t[2];
-                float s = e2[j] > t[3] ? e2[j] : t[3];
-                float r2 = dx * dx + dy * dy + dz * dz + s;
-                if (r2 > 0.0f) {
-                    if (check && !(r2 >= SLOD_F_LO && r2 <= SLOD_F_HI)) bad = 1;
-                    float inv = 1.0f / sqrtf(r2);
-                    float w = m[j] * inv * inv * inv;
-                    acc[k] += w * dx;
-                    acc[SLOD_L + k] += w * dy;
-                    acc[2 * SLOD_L + k] += w * dz;
-                }
-            }
+            for (int64_t j = j0; j < j1; j++)
+                pf_pair(x[j] - t[0], y[j] - t[1], z[j] - t[2], e2[j] > t[3] ? e2[j] : t[3],
+                        m[j], (int)(j & (SLOD_L - 1)), check, acc, &bad);
             for (int k = 0; k < 3 * SLOD_L; k++) lanes[k] += (double)acc[k];
         }
         return bad;

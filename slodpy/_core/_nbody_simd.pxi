@@ -614,16 +614,13 @@ cdef extern from *:
     }
     SLOD_AI __m256d slod_lo4(__m256 v) { return _mm256_cvtps_pd(_mm256_castps256_ps128(v)); }
     SLOD_AI __m256d slod_hi4(__m256 v) { return _mm256_cvtps_pd(_mm256_extractf128_ps(v, 1)); }
-    /* one step of 8 sources for one target; `check` (a constant at each call):
-       the range may hold r2 = 0 (the target itself) and pairs out of float's
-       safe range (bodies); unchecked ranges (cells) have neither */
-    SLOD_AI void slod_fpair(const slod_ftgt *T, const __m256 *S, int check,
-                            __m256 *fx, __m256 *fy, __m256 *fz, __m256 *bad) {
+    /* one step of 8 pairs for one target, from their separation d, softening
+       s and source mass m; `check` (a constant at each call): the range may
+       hold r2 = 0 (the target itself) and pairs out of float's safe range
+       (bodies); unchecked ranges (cells) have neither */
+    SLOD_AI void slod_fsum(__m256 dx, __m256 dy, __m256 dz, __m256 s, __m256 m, int check,
+                           __m256 *fx, __m256 *fy, __m256 *fz, __m256 *bad) {
         const __m256 one = _mm256_set1_ps(1.0f);
-        __m256 dx = _mm256_add_ps(_mm256_sub_ps(S[0], T->h[0]), _mm256_sub_ps(S[3], T->l[0]));
-        __m256 dy = _mm256_add_ps(_mm256_sub_ps(S[1], T->h[1]), _mm256_sub_ps(S[4], T->l[1]));
-        __m256 dz = _mm256_add_ps(_mm256_sub_ps(S[2], T->h[2]), _mm256_sub_ps(S[5], T->l[2]));
-        __m256 s = _mm256_max_ps(S[7], T->e);
         __m256 r2 = _mm256_fmadd_ps(dx, dx, _mm256_fmadd_ps(dy, dy, _mm256_fmadd_ps(dz, dz, s)));
         __m256 ok = one;
         if (check) {
@@ -638,10 +635,18 @@ cdef extern from *:
                      _mm256_mul_ps(_mm256_set1_ps(0.5f), r2), _mm256_mul_ps(y0, y0),
                      _mm256_set1_ps(1.5f)));
         if (check) inv = _mm256_and_ps(ok, inv);
-        __m256 w = _mm256_mul_ps(_mm256_mul_ps(_mm256_mul_ps(S[6], inv), inv), inv);
+        __m256 w = _mm256_mul_ps(_mm256_mul_ps(_mm256_mul_ps(m, inv), inv), inv);
         *fx = _mm256_fmadd_ps(w, dx, *fx);
         *fy = _mm256_fmadd_ps(w, dy, *fy);
         *fz = _mm256_fmadd_ps(w, dz, *fz);
+    }
+    /* the hi + lo range: d = (h_j - H) + (l_j - L_t) */
+    SLOD_AI void slod_fpair(const slod_ftgt *T, const __m256 *S, int check,
+                            __m256 *fx, __m256 *fy, __m256 *fz, __m256 *bad) {
+        __m256 dx = _mm256_add_ps(_mm256_sub_ps(S[0], T->h[0]), _mm256_sub_ps(S[3], T->l[0]));
+        __m256 dy = _mm256_add_ps(_mm256_sub_ps(S[1], T->h[1]), _mm256_sub_ps(S[4], T->l[1]));
+        __m256 dz = _mm256_add_ps(_mm256_sub_ps(S[2], T->h[2]), _mm256_sub_ps(S[5], T->l[2]));
+        slod_fsum(dx, dy, dz, _mm256_max_ps(S[7], T->e), S[6], check, fx, fy, fz, bad);
     }
     SLOD_AI void slod_fflush(double *lanes, __m256 fx, __m256 fy, __m256 fz) {
         _mm256_storeu_pd(lanes, _mm256_add_pd(_mm256_loadu_pd(lanes), slod_lo4(fx)));
@@ -670,29 +675,8 @@ cdef extern from *:
     /* the plain range (pf_plain_c): 5 rows, d = x_j - X */
     SLOD_AI void slod_ppair(const __m256 *T, const __m256 *S, int check,
                             __m256 *fx, __m256 *fy, __m256 *fz, __m256 *bad) {
-        const __m256 one = _mm256_set1_ps(1.0f);
-        __m256 dx = _mm256_sub_ps(S[0], T[0]);
-        __m256 dy = _mm256_sub_ps(S[1], T[1]);
-        __m256 dz = _mm256_sub_ps(S[2], T[2]);
-        __m256 s = _mm256_max_ps(S[4], T[3]);
-        __m256 r2 = _mm256_fmadd_ps(dx, dx, _mm256_fmadd_ps(dy, dy, _mm256_fmadd_ps(dz, dz, s)));
-        __m256 ok = one;
-        if (check) {
-            ok = _mm256_cmp_ps(r2, _mm256_setzero_ps(), _CMP_GT_OQ);
-            *bad = _mm256_or_ps(*bad, _mm256_and_ps(ok, _mm256_or_ps(
-                       _mm256_cmp_ps(r2, _mm256_set1_ps(SLOD_F_LO), _CMP_LT_OQ),
-                       _mm256_cmp_ps(r2, _mm256_set1_ps(SLOD_F_HI), _CMP_GT_OQ))));
-            r2 = _mm256_blendv_ps(one, r2, ok);
-        }
-        __m256 y0 = _mm256_rsqrt_ps(r2);
-        __m256 inv = _mm256_mul_ps(y0, _mm256_fnmadd_ps(
-                     _mm256_mul_ps(_mm256_set1_ps(0.5f), r2), _mm256_mul_ps(y0, y0),
-                     _mm256_set1_ps(1.5f)));
-        if (check) inv = _mm256_and_ps(ok, inv);
-        __m256 w = _mm256_mul_ps(_mm256_mul_ps(_mm256_mul_ps(S[3], inv), inv), inv);
-        *fx = _mm256_fmadd_ps(w, dx, *fx);
-        *fy = _mm256_fmadd_ps(w, dy, *fy);
-        *fz = _mm256_fmadd_ps(w, dz, *fz);
+        slod_fsum(_mm256_sub_ps(S[0], T[0]), _mm256_sub_ps(S[1], T[1]), _mm256_sub_ps(S[2], T[2]),
+                  _mm256_max_ps(S[4], T[3]), S[3], check, fx, fy, fz, bad);
     }
     SLOD_AI void slod_prange(const float *g, int64_t gs, int64_t n, int check,
                              const __m256 *P0, const __m256 *P1,
