@@ -33,12 +33,9 @@ members spread (``--only spreading``: many clusters split every step).
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import os
-import subprocess
 import sys
-import sysconfig
 import tempfile
 import time
 from pathlib import Path
@@ -50,37 +47,13 @@ import slodpy.slod.index as index_mod
 from slodpy.log import provenance
 from slodpy.slod import ClusterIndex, SLODLayer, SLODParams
 
-ROOT = Path(__file__).resolve().parents[1]
-DIRECTIVES = ["-X", "boundscheck=False", "-X", "wraparound=False", "-X", "cdivision=True",
-              "-X", "initializedcheck=False", "-X", "nonecheck=False"]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from old_build import compile_old_extension  # noqa: E402
 
 
 def build_old_core(commit: str, workdir: Path):
     """Compile the core of ``commit`` as module ``_cluster_old``; return its HybridIndex."""
-    names = subprocess.run(["git", "-C", str(ROOT), "ls-tree", "--name-only", commit,
-                            "slodpy/_core/"], check=True, capture_output=True,
-                           text=True).stdout.split()
-    for name in names:
-        base = Path(name).name
-        if base.startswith("_cluster") and base.endswith((".pyx", ".pxi", ".pxd")):
-            text = subprocess.run(["git", "-C", str(ROOT), "show", f"{commit}:{name}"],
-                                  check=True, capture_output=True, text=True).stdout
-            (workdir / base.replace("_cluster", "_cluster_old", 1)
-             if base in ("_cluster.pyx", "_cluster.pxd") else workdir / base).write_text(text)
-    pyx = workdir / "_cluster_old.pyx"
-    so = workdir / ("_cluster_old" + sysconfig.get_config_var("EXT_SUFFIX"))
-    for cmd in ([sys.executable, "-m", "cython", "-3", *DIRECTIVES, str(pyx),
-                 "-o", str(workdir / "_cluster_old.c")],
-                ["cc", "-shared", "-fPIC", "-O3", "-std=c11", "-DNDEBUG", "-fopenmp",
-                 "-DNPY_NO_DEPRECATED_API=NPY_1_9_API_VERSION", "-DSLODPY_HAVE_OPENMP=1",
-                 f"-I{sysconfig.get_paths()['include']}", str(workdir / "_cluster_old.c"),
-                 "-o", str(so)]):
-        done = subprocess.run(cmd, capture_output=True, text=True)
-        if done.returncode:
-            raise RuntimeError(f"{cmd[0]} failed:\n{done.stderr}")
-    spec = importlib.util.spec_from_file_location("_cluster_old", so)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = compile_old_extension(commit, "_cluster", workdir)
     old = mod.HybridIndex
     # counters the Python layer reads that an older core may lack read 0 there
     extra = {k: 0 for k in ("n_candidates",) if not hasattr(old, k)}

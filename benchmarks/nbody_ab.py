@@ -23,11 +23,8 @@ default), at the thetas where issue 14's equal-p99 comparison picks its arms.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
-import subprocess
 import sys
-import sysconfig
 import tempfile
 import time
 import types
@@ -39,44 +36,16 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import nbody_scaling as ns  # noqa: E402
+from old_build import compile_old_extension, git_show  # noqa: E402
 
 import slodpy.nbody as nb_new  # noqa: E402
 from slodpy.log import provenance  # noqa: E402
 
-DIRECTIVES = ["-X", "boundscheck=False", "-X", "wraparound=False", "-X", "cdivision=True",
-              "-X", "initializedcheck=False", "-X", "nonecheck=False"]
-
-
-def _git_show(commit: str, path: str) -> str:
-    return subprocess.run(["git", "-C", str(ROOT), "show", f"{commit}:{path}"], check=True,
-                          capture_output=True, text=True).stdout
-
 
 def build_old(commit: str, workdir: Path):
     """Compile ``commit``'s Barnes-Hut core as ``_nbody_old``; return its ``nbody`` module."""
-    names = subprocess.run(["git", "-C", str(ROOT), "ls-tree", "--name-only", commit,
-                            "slodpy/_core/"], check=True, capture_output=True,
-                           text=True).stdout.split()
-    for name in names:
-        base = Path(name).name
-        if base.startswith("_nbody") and base.endswith((".pyx", ".pxi")):
-            target = "_nbody_old.pyx" if base == "_nbody.pyx" else base
-            (workdir / target).write_text(_git_show(commit, name))
-    so = workdir / ("_nbody_old" + sysconfig.get_config_var("EXT_SUFFIX"))
-    for cmd in ([sys.executable, "-m", "cython", "-3", *DIRECTIVES,
-                 str(workdir / "_nbody_old.pyx"), "-o", str(workdir / "_nbody_old.c")],
-                ["cc", "-shared", "-fPIC", "-O3", "-std=c11", "-DNDEBUG", "-fopenmp",
-                 "-DNPY_NO_DEPRECATED_API=NPY_1_9_API_VERSION", "-DSLODPY_HAVE_OPENMP=1",
-                 f"-I{sysconfig.get_paths()['include']}", f"-I{np.get_include()}",
-                 str(workdir / "_nbody_old.c"), "-o", str(so)]):
-        done = subprocess.run(cmd, capture_output=True, text=True)
-        if done.returncode:
-            raise RuntimeError(f"{cmd[0]} failed:\n{done.stderr}")
-    spec = importlib.util.spec_from_file_location("_nbody_old", so)
-    ext = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ext)
-    sys.modules["_nbody_old"] = ext
-    src = _git_show(commit, "slodpy/nbody.py")
+    sys.modules["_nbody_old"] = compile_old_extension(commit, "_nbody", workdir)
+    src = git_show(commit, "slodpy/nbody.py")
     line = "from slodpy._core import _nbody"
     if line not in src:
         raise RuntimeError(f"{commit}'s slodpy/nbody.py does not import its core as expected")
