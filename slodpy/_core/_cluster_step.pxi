@@ -143,6 +143,9 @@ cdef void _affine_members(Py_ssize_t a, Py_ssize_t b, Py_ssize_t d, double e, do
     cdef double r[3]
     cdef double u[3]
     cdef double g, x
+    if d == 3:
+        _affine_members3(a, b, e, f1, f2, with_jv, lab, sgl, T, w, box, bw, pos, vel)
+        return
     for i in range(a, b):
         if sgl[i]:
             continue
@@ -167,6 +170,61 @@ cdef void _affine_members(Py_ssize_t a, Py_ssize_t b, Py_ssize_t d, double e, do
             v[j] = t[5 * d + j] + (e * u[j] + f1 * g)
             bx[j] = min(bx[j], x)
             bx[d + j] = max(bx[d + j], x)
+
+
+cdef inline void _affine_row3(double e, double f1, double f2, bint with_jv, const double* t,
+                              double* bx, double* p, double* v) noexcept nogil:
+    """One 3-D member of ``_affine_members``, unrolled: the same operations in the same
+    order as the general loop (so the same bits), with the row's scalars in registers."""
+    cdef double r0 = p[0] - t[6], r1 = p[1] - t[7], r2 = p[2] - t[8]
+    cdef double u0 = v[0] - t[9], u1 = v[1] - t[10], u2 = v[2] - t[11]
+    cdef const double* jx = t + 18
+    cdef const double* jv = t + 27
+    cdef double g0 = 0.0 + jx[0] * r0 + jx[1] * r1 + jx[2] * r2
+    cdef double g1 = 0.0 + jx[3] * r0 + jx[4] * r1 + jx[5] * r2
+    cdef double g2 = 0.0 + jx[6] * r0 + jx[7] * r1 + jx[8] * r2
+    cdef double x0, x1, x2
+    if with_jv:
+        g0 = g0 + jv[0] * u0 + jv[1] * u1 + jv[2] * u2
+        g1 = g1 + jv[3] * u0 + jv[4] * u1 + jv[5] * u2
+        g2 = g2 + jv[6] * u0 + jv[7] * u1 + jv[8] * u2
+    x0 = t[12] + (r0 + f1 * u0 + f2 * g0)
+    x1 = t[13] + (r1 + f1 * u1 + f2 * g1)
+    x2 = t[14] + (r2 + f1 * u2 + f2 * g2)
+    p[0] = x0
+    p[1] = x1
+    p[2] = x2
+    v[0] = t[15] + (e * u0 + f1 * g0)
+    v[1] = t[16] + (e * u1 + f1 * g1)
+    v[2] = t[17] + (e * u2 + f1 * g2)
+    bx[0] = min(bx[0], x0)
+    bx[1] = min(bx[1], x1)
+    bx[2] = min(bx[2], x2)
+    bx[3] = max(bx[3], x0)
+    bx[4] = max(bx[4], x1)
+    bx[5] = max(bx[5], x2)
+
+
+cdef void _affine_members3(Py_ssize_t a, Py_ssize_t b, double e, double f1, double f2,
+                           bint with_jv, const i64* lab, const unsigned char* sgl,
+                           const double* T, Py_ssize_t w, double* box, Py_ssize_t bw,
+                           double* pos, double* vel) noexcept nogil:
+    """``_affine_members`` for d = 3 (the general loop keeps ``d`` and ``with_jv`` as
+    run-time bounds inside every member's work): two specialised loops, with and
+    without ``J_v``."""
+    cdef Py_ssize_t i
+    cdef i64 s
+    if with_jv:
+        for i in range(a, b):
+            if not sgl[i]:
+                s = lab[i]
+                _affine_row3(e, f1, f2, True, T + w * s, box + bw * s, pos + 3 * i,
+                             vel + 3 * i)
+        return
+    for i in range(a, b):
+        if not sgl[i]:
+            s = lab[i]
+            _affine_row3(e, f1, f2, False, T + w * s, box + bw * s, pos + 3 * i, vel + 3 * i)
 
 
 cdef inline void _sum_rows(Py_ssize_t a, Py_ssize_t b, Py_ssize_t d, const i64* lab,
