@@ -620,6 +620,48 @@ def test_members_pass_on_threads_is_bit_for_bit_the_serial_pass(rng, mode, d):
     assert not np.array_equal(out[0][0], pos)  # the members did move
 
 
+@pytest.mark.parametrize("with_jv", [False, True])
+@pytest.mark.parametrize("d", [2, 3])
+def test_affine_members_pass_is_the_documented_map(rng, d, with_jv):
+    # brute force in numpy, member by member: r = x - X_old, u = v - V_old,
+    # g = J_x r (+ J_v u), x' = X_new + r + f1 u + f2 g, v' = V_new + e u + f1 g;
+    # singletons take their cluster's new state; every box holds its moved members
+    # (the 3-D pass is an unrolled loop of its own, the 2-D one the general loop)
+    from slodpy.slod import ClusterIndex
+
+    n = 5000
+    pos = rng.normal(size=(n, d)) * 3.0
+    vel = 1.0 + 0.05 * rng.normal(size=(n, d))
+    mass = rng.uniform(0.5, 2.0, n)
+    idx = ClusterIndex.build(SLODParams(64, 1.0, velocity_ratio=0.01, relative_angle=180.0),
+                             pos, vel, mass)
+    order, labels, sizes = idx.order, idx.labels, idx.sizes
+    m = order.size
+    old_pos, old_vel = idx.com_pos.copy(), idx.com_vel.copy()
+    new_pos, new_vel = old_pos + 0.01 * rng.normal(size=(m, d)), old_vel - 0.02
+    jx = rng.normal(size=(m, d, d)) * 0.1
+    jv = rng.normal(size=(m, d, d)) * 0.05
+    e, f1, f2 = 0.99, 0.0099, 4.9e-5
+    p, v = pos.copy(), vel.copy()
+    idx._core.scatter_motion(order, new_pos.copy(), new_vel.copy(), p, v, 2, 0.01, e, f1, f2,
+                             jx, jv if with_jv else np.zeros((1, d, d)), with_jv, 1)
+    r, u = pos - old_pos[labels], vel - old_vel[labels]
+    g = np.einsum("nij,nj->ni", jx[labels], r)
+    if with_jv:
+        g += np.einsum("nij,nj->ni", jv[labels], u)
+    want_p = new_pos[labels] + (r + f1 * u + f2 * g)
+    want_v = new_vel[labels] + (e * u + f1 * g)
+    single = sizes[labels] == 1
+    want_p[single], want_v[single] = new_pos[labels[single]], new_vel[labels[single]]
+    assert (sizes > 1).sum() > 20 and single.any()
+    assert np.allclose(p, want_p, rtol=0, atol=1e-13)
+    assert np.allclose(v, want_v, rtol=0, atol=1e-13)
+    lo, hi = idx.bounds
+    for c in np.flatnonzero(sizes > 1)[:50]:
+        rows = labels == c
+        assert np.array_equal(lo[c], p[rows].min(0)) and np.array_equal(hi[c], p[rows].max(0))
+
+
 @pytest.mark.parametrize("motion", ["drift", "affine"])
 def test_smoke_members_follow_on_two_threads_as_on_one(motion):
     # above the layer's grain for the following passes (200 000 rows): two threads
