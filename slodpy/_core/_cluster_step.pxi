@@ -211,7 +211,8 @@ cdef void _affine_members3(Py_ssize_t a, Py_ssize_t b, double e, double f1, doub
                            double* pos, double* vel) noexcept nogil:
     """``_affine_members`` for d = 3 (the general loop keeps ``d`` and ``with_jv`` as
     run-time bounds inside every member's work): two specialised loops, with and
-    without ``J_v``."""
+    without ``J_v`` (one loop passing ``with_jv`` through was about 4 % slower on the
+    smoke's members' pass, interleaved A/B by hand)."""
     cdef Py_ssize_t i
     cdef i64 s
     if with_jv:
