@@ -586,6 +586,19 @@ def test_turbulence_reuses_the_field_of_its_jacobian_only_at_the_same_centres(rn
         assert np.array_equal(got, want)
 
 
+def _clustered_cloud(rng, n, d):
+    """A cloud of ``n`` bodies in ``d`` dimensions with compatible velocities (so clusters
+    form), clustered at K = 64, B = 1: ``(pos, vel, ClusterIndex)``."""
+    from slodpy.slod import ClusterIndex
+
+    pos = rng.normal(size=(n, d)) * 3.0
+    vel = 1.0 + 0.05 * rng.normal(size=(n, d))
+    mass = rng.uniform(0.5, 2.0, n)
+    idx = ClusterIndex.build(SLODParams(64, 1.0, velocity_ratio=0.01, relative_angle=180.0),
+                             pos, vel, mass)
+    return pos, vel, idx
+
+
 @pytest.mark.parametrize("mode", [1, 2])
 @pytest.mark.parametrize("d", [2, 3])
 def test_members_pass_on_threads_is_bit_for_bit_the_serial_pass(rng, mode, d):
@@ -593,12 +606,7 @@ def test_members_pass_on_threads_is_bit_for_bit_the_serial_pass(rng, mode, d):
     # threads, boxes grown per thread and merged by min/max
     from slodpy.slod import ClusterIndex
 
-    n = 20_000
-    pos = rng.normal(size=(n, d)) * 3.0
-    vel = 1.0 + 0.05 * rng.normal(size=(n, d))  # compatible velocities: clusters form
-    mass = rng.uniform(0.5, 2.0, n)
-    base = ClusterIndex.build(SLODParams(64, 1.0, velocity_ratio=0.01, relative_angle=180.0),
-                              pos, vel, mass)
+    pos, vel, base = _clustered_cloud(rng, 20_000, d)
     order = base.order
     m = order.size
     com_pos = base.com_pos + 0.01
@@ -627,14 +635,7 @@ def test_affine_members_pass_is_the_documented_map(rng, d, with_jv):
     # g = J_x r (+ J_v u), x' = X_new + r + f1 u + f2 g, v' = V_new + e u + f1 g;
     # singletons take their cluster's new state; every box holds its moved members
     # (the 3-D pass is an unrolled loop of its own, the 2-D one the general loop)
-    from slodpy.slod import ClusterIndex
-
-    n = 5000
-    pos = rng.normal(size=(n, d)) * 3.0
-    vel = 1.0 + 0.05 * rng.normal(size=(n, d))
-    mass = rng.uniform(0.5, 2.0, n)
-    idx = ClusterIndex.build(SLODParams(64, 1.0, velocity_ratio=0.01, relative_angle=180.0),
-                             pos, vel, mass)
+    pos, vel, idx = _clustered_cloud(rng, 5000, d)
     order, labels, sizes = idx.order, idx.labels, idx.sizes
     m = order.size
     old_pos, old_vel = idx.com_pos.copy(), idx.com_vel.copy()
