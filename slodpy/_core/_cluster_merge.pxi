@@ -219,7 +219,9 @@ cdef int split_cluster(HybridIndex self, i64 c, const i64* rows=NULL) except -1:
     cdef Py_ssize_t cnt = self.cluster_count[c], k, a, b, t, j, ax, top, mid
     cdef Py_ssize_t lo_st[MAXSTACK]
     cdef Py_ssize_t hi_st[MAXSTACK]
-    cdef double lo, hi, ext, bext, x
+    cdef double ext, bext, x
+    cdef double lo_ax[3]
+    cdef double hi_ax[3]
     cdef bint first = True
     cdef i64 parts = 0
     reserve_work(self, cnt)
@@ -241,16 +243,21 @@ cdef int split_cluster(HybridIndex self, i64 c, const i64* rows=NULL) except -1:
         top -= 1
         a = lo_st[top]
         b = hi_st[top]
+        # the extents on every axis in one pass over the rows (a row's d
+        # coordinates share a cache line; a pass per axis read each row d times)
+        for j in range(self.d):
+            lo_ax[j] = INFINITY
+            hi_ax[j] = -INFINITY
+        for t in range(a, b):
+            i = self.work_ids[t]
+            for j in range(self.d):
+                x = self.bound_pos[i, j]
+                lo_ax[j] = min(lo_ax[j], x)
+                hi_ax[j] = max(hi_ax[j], x)
         bext = -1.0
         ax = 0
         for j in range(self.d):
-            lo = INFINITY
-            hi = -INFINITY
-            for t in range(a, b):
-                x = self.bound_pos[self.work_ids[t], j]
-                lo = min(lo, x)
-                hi = max(hi, x)
-            ext = hi - lo
+            ext = hi_ax[j] - lo_ax[j]
             if ext > bext:
                 bext = ext
                 ax = j
