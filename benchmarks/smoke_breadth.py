@@ -17,10 +17,12 @@ Run (the error and the speed from the same run)::
     python benchmarks/smoke_breadth.py --n 1e6 --steps 120 \\
         --out benchmarks/results/smoke_breadth.json
 
-Writes, per arm: the per-step and end-to-end speed-ups against full detail,
-the bodies (clusters and singletons) at the end, the particles per body, and
-every error metric; per baseline its errors; and the provenance (commit, date,
-load, threads).
+``slodpy figures benchmarks/results/smoke_breadth.json --out docs/img`` draws
+it (:func:`slodpy.figures.breadth_study`). Writes, per arm: the per-step and
+end-to-end speed-ups against full detail, the bodies (clusters and singletons)
+at the end, the particles per body, and every error metric; per baseline its
+errors; the finest wavelength of the scene's turbulence (m); and the
+provenance (commit, date, load, threads).
 """
 
 from __future__ import annotations
@@ -32,6 +34,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import fidelity  # noqa: E402
+
+from slodpy.forces import Turbulence  # noqa: E402
 
 #: (K, B) of the affine arms: K at one breadth, then B at a K that never binds first.
 GRID = [(64, 0.35), (256, 0.35), (1024, 0.35),
@@ -54,7 +58,11 @@ def main(argv=None):
                                  snapshot_every=args.steps)
     speed = fidelity.speedups(timed)
     errors = fidelity._errors(args, timed, arms, n, args.steps)
-    res = {"meta": meta, "n": n, "steps": args.steps,
+    turb = next(f for f in fidelity._build("smoke", 0, args.seed).engine.forces
+                if isinstance(f, Turbulence))
+    res = {"kind": "slod_breadth", "meta": meta, "n": n, "steps": args.steps,
+           "finest_wavelength": turb.scale / turb.lacunarity ** (turb.octaves - 1),
+           "target_speedup": 5.0,  # issue 10's smoke target: 5x at <= 2x the floor
            "settings": {label: {"max_cluster_size": k, "max_breadth": b}
                         for (label, _), (k, b) in zip(arms, GRID, strict=True)},
            "arms": {}, "baselines": {}}

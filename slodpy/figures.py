@@ -25,8 +25,10 @@ import numpy as np
 __all__ = [
     "DPI",
     "PALETTE",
+    "breadth_study",
     "clusters_and_params",
     "draw_all",
+    "fidelity_front",
     "frame_rate",
     "frame_time_vs_particles",
     "maintenance_sequence",
@@ -790,6 +792,7 @@ def _is_fidelity(path):
 _FIDELITY_METRIC = {"galaxy": "pos_rms_final", "smoke": "density_l1", "fountain": "density_l1"}
 
 
+@_styled
 def fidelity_front(results, error=None, *, ax=None, out=None):
     """Speed against error of every SLOD arm of ``benchmarks/fidelity.py``, by motion mode,
     with the frozen, ballistic and floor baselines as reference lines.
@@ -865,6 +868,107 @@ def fidelity_front(results, error=None, *, ax=None, out=None):
     ax.set_ylabel(METRIC_LABELS.get(error, error) + f" (n = {loaded[0]['error_run']['n']:.0e})")
     ax.set_title(f"What a SLOD speed-up is worth: {scene}")
     ax.legend(loc="best", frameon=False, fontsize=7)
+    return _finish(fig, out)
+
+
+def _is_breadth(path):
+    """Is ``path`` a results file of ``benchmarks/smoke_breadth.py`` (error and speed over B)?"""
+    try:
+        with open(os.fspath(path)) as fh:
+            doc = json.load(fh)
+    except (OSError, ValueError):
+        return False
+    return isinstance(doc, dict) and doc.get("kind") == "slod_breadth"
+
+
+@_styled
+def breadth_study(result, error="density_l1", *, out=None, size=(9.6, 3.8)):
+    """Error and speed-up of SLOD arms against their breadth limit B, one series per K.
+
+    Draws a results file of ``benchmarks/smoke_breadth.py``: left, the error
+    against full detail over ``max_breadth`` with the frozen, ballistic and
+    floor baselines and twice the floor as reference lines; right, the
+    per-step speed-up over ``max_breadth`` with full detail (1x). Both have a
+    vertical line at the finest wavelength of the scene's forces when the
+    file gives one.
+
+    Parameters
+    ----------
+    result : str, os.PathLike or dict
+        The results file (or its loaded dict): ``settings`` (label ->
+        ``max_cluster_size``, ``max_breadth`` in m), ``arms`` (label ->
+        ``speedup_step`` and ``errors``), ``baselines`` (``frozen``,
+        ``ballistic``, ``floor`` -> errors), ``n``, and optionally
+        ``finest_wavelength`` (m) and ``meta.scene``.
+    error : str
+        The error column, density L1 by default.
+    out : str or os.PathLike, optional
+    size : tuple of float
+        Figure size in inches.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    if isinstance(result, Mapping):
+        doc = result
+    else:
+        with open(os.fspath(result)) as fh:
+            doc = json.load(fh)
+    if not doc.get("arms"):
+        raise ValueError("the breadth study has no arms to draw")
+    series = {}
+    for label, row in doc["arms"].items():
+        st = doc["settings"][label]
+        series.setdefault(int(st["max_cluster_size"]), []).append(
+            (float(st["max_breadth"]), row["errors"].get(error, np.nan), row["speedup_step"]))
+    fig, axes = _figure(size, 1, 2)
+    ax_e, ax_s = axes[0]
+    for (k, pts), marker in zip(sorted(series.items(), key=lambda kv: -len(kv[1])), "osD^v<>",
+                                strict=False):
+        pts.sort()
+        b = [p[0] for p in pts]
+        style = "-" if len(pts) > 1 else ""
+        ax_e.plot(b, [p[1] for p in pts], marker + style, ms=5, lw=1.0, label=f"K = {k}")
+        ax_s.plot(b, [p[2] for p in pts], marker + style, ms=5, lw=1.0, label=f"K = {k}")
+    base = doc.get("baselines", {})
+    for (name, ls) in (("frozen", "--"), ("ballistic", "-."), ("floor", ":")):
+        val = base.get(name, {}).get(error, np.nan)
+        if np.isfinite(val):
+            ax_e.axhline(val, color="0.45", ls=ls, lw=1.0, label=f"{name} baseline")
+    floor = base.get("floor", {}).get(error, np.nan)
+    if np.isfinite(floor):
+        ax_e.axhline(2 * floor, color=PALETTE["target"], ls=":", lw=1.0, label="twice the floor")
+    ax_s.axhline(1.0, color=PALETTE["full"], ls=":", lw=1.0, label="full detail (1\u00d7)")
+    target = doc.get("target_speedup")
+    if target:
+        ax_s.axhline(target, color=PALETTE["target"], ls="--", lw=1.0,
+                     label=f"target ({target:g}\u00d7)")
+    from matplotlib.ticker import FuncFormatter, NullFormatter
+
+    plain = FuncFormatter(lambda v, _: f"{v:g}")
+    lam = doc.get("finest_wavelength")
+    breadths = sorted({p[0] for pts in series.values() for p in pts})
+    for ax in (ax_e, ax_s):
+        if lam:
+            ax.axvline(lam, color="0.3", ls="-", lw=0.8, alpha=0.6,
+                       label=f"finest eddy wavelength ({lam:.3g} m)")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xticks(breadths)
+        for axis in (ax.xaxis, ax.yaxis):
+            axis.set_major_formatter(plain)
+            axis.set_minor_formatter(NullFormatter())
+        ax.set_xlabel("breadth limit B = max_breadth (m)")
+        ax.legend(loc="best", frameon=False, fontsize=6)
+    ax_s.set_yticks([t for t in (0.25, 0.5, 1, 2, 5, 10, 20) if
+                     min(p[2] for pts in series.values() for p in pts) / 1.5 <= t
+                     <= max([p[2] for pts in series.values() for p in pts] + [target or 0]) * 1.5])
+    scene = doc.get("meta", {}).get("scene", "")
+    ax_e.set_ylabel(METRIC_LABELS.get(error, error) + f" (n = {doc['n']:.0e})")
+    ax_s.set_ylabel(f"speed-up per step over full detail (\u00d7, n = {doc['n']:.0e})")
+    ax_e.set_title(f"{scene}: error against the breadth limit".lstrip(": "))
+    ax_s.set_title(f"{scene}: speed-up against the breadth limit".lstrip(": "))
     return _finish(fig, out)
 
 
@@ -1058,6 +1162,9 @@ def draw_all(paths, out_dir) -> list[str]:
         - ``region_<log>`` (last snapshot) and ``maintenance_<log>``: each log
           with snapshots (the sequence needs two or more);
         - ``pareto_<sweep>``: each sweep table;
+        - ``fidelity_<scene>``: the ``benchmarks/fidelity.py`` results of each scene
+          together; ``<stem>``: each ``benchmarks/smoke_breadth.py`` results file
+          (:func:`breadth_study`);
         - ``nbody_accuracy``: all JSON files together;
         - the culling figures (:func:`slodpy.culling.figures.take`): park logs,
           state distributions and ``benchmarks/culling_*`` results.
@@ -1080,7 +1187,7 @@ def draw_all(paths, out_dir) -> list[str]:
     prairie_files = [p for p in paths if isinstance(p, str | os.PathLike)
                      and prairie_figures.is_prairie_file(p)]
     paths = [p for p in paths if not any(p is q for q in prairie_files)]
-    logs, sweeps, jsons, fidelity = [], [], [], []
+    logs, sweeps, jsons, fidelity, breadth = [], [], [], [], []
     for p in paths:
         if isinstance(p, SweepResult):
             sweeps.append(("sweep", p))
@@ -1095,6 +1202,8 @@ def draw_all(paths, out_dir) -> list[str]:
                 sweeps.append((name, read_sweep(p)))
             elif _is_fidelity(p):
                 fidelity.append(p)
+            elif _is_breadth(p):
+                breadth.append((name, p))
             else:
                 jsons.append(p)
     written = list(culling_written)
@@ -1131,6 +1240,8 @@ def draw_all(paths, out_dir) -> list[str]:
             by_scene_f.setdefault(json.load(fh)["meta"]["scene"], []).append(p)
     for scene, group in by_scene_f.items():
         emit(fidelity_front(group), f"fidelity_{scene}")
+    for name, p in breadth:
+        emit(breadth_study(p), name)
     if jsons:
         emit(nbody_accuracy(jsons), "nbody_accuracy")
     if prairie_files:

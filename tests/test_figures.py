@@ -271,3 +271,35 @@ def test_fidelity_front_from_results(tmp_path):
     assert "rigid motion" in labels and "affine motion" in labels
     assert "ballistic baseline" in labels
     assert any("floor baseline" in lab and "below the axis" in lab for lab in labels)
+
+
+def test_breadth_study_from_results(tmp_path):
+    import json
+
+    def arm(s, e):
+        return {"speedup_step": s, "speedup_e2e": s, "n_bodies": 10,
+                "errors": {"density_l1": e}}
+    doc = {"kind": "slod_breadth", "meta": {"scene": "smoke"}, "n": 1000, "steps": 10,
+           "finest_wavelength": 0.375, "target_speedup": 5.0,
+           "settings": {"affine K=64 B=0.35": {"max_cluster_size": 64, "max_breadth": 0.35},
+                        "affine K=4096 B=0.35": {"max_cluster_size": 4096, "max_breadth": 0.35},
+                        "affine K=4096 B=1.0": {"max_cluster_size": 4096, "max_breadth": 1.0}},
+           "arms": {"affine K=64 B=0.35": arm(0.6, 0.09), "affine K=4096 B=0.35": arm(0.7, 0.1),
+                    "affine K=4096 B=1.0": arm(2.2, 0.55)},
+           "baselines": {"frozen": {"density_l1": 1.47}, "ballistic": {"density_l1": 1.1},
+                         "floor": {"density_l1": 0.061}}}
+    path = tmp_path / "smoke_breadth.json"
+    path.write_text(json.dumps(doc))
+    written = slodpy.figures.draw_all([str(path)], tmp_path / "out")
+    assert any(p.endswith("smoke_breadth.png") for p in written)
+    fig = slodpy.figures.breadth_study(doc)
+    left, right = fig.axes[:2]
+    labels = [ln.get_label() for ln in left.lines]
+    assert "K = 4096" in labels and "K = 64" in labels and "twice the floor" in labels
+    twice = next(ln for ln in left.lines if ln.get_label() == "twice the floor")
+    assert twice.get_ydata()[0] == 2 * 0.061
+    series = next(ln for ln in right.lines if ln.get_label() == "K = 4096")
+    assert list(series.get_xdata()) == [0.35, 1.0] and list(series.get_ydata()) == [0.7, 2.2]
+    assert any(ln.get_label().startswith("target (5") for ln in right.lines)
+    with pytest.raises(ValueError, match="no arms"):
+        slodpy.figures.breadth_study(dict(doc, arms={}))
