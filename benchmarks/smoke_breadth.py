@@ -61,7 +61,7 @@ def main(argv=None):
     turb = next(f for f in fidelity._build("smoke", 0, args.seed).engine.forces
                 if isinstance(f, Turbulence))
     res = {"kind": "slod_breadth", "meta": meta, "n": n, "steps": args.steps,
-           "finest_wavelength": turb.scale / turb.lacunarity ** (turb.octaves - 1),
+           "finest_wavelength": turb.finest_wavelength,
            "target_speedup": 5.0,  # issue 10's smoke target: 5x at <= 2x the floor
            "settings": {label: {"max_cluster_size": k, "max_breadth": b}
                         for (label, _), (k, b) in zip(arms, GRID, strict=True)},

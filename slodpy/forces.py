@@ -420,11 +420,24 @@ class Turbulence(Force):
         self._tables = {}
         self._ball_cache = None  # (t, centres, radii, field) of the last jacobian call
 
+    @property
+    def finest_wavelength(self) -> float:
+        """Nominal wavelength of the last octave, ``scale / lacunarity**(octaves - 1)``, in m.
+
+        The smallest eddies' size (each mode's wavelength is within a factor
+        1.25 of its octave's). Under SLOD with affine motion it is the scale
+        to hold ``max_breadth`` to for an error near the resolution floor: on
+        the smoke scene a breadth at this wavelength keeps the density error
+        within twice the floor, and twice it costs several times that
+        (``docs/slod.md``, *Choosing the breadth*).
+        """
+        return self.scale / self.lacunarity ** (self.octaves - 1)
 
     def _threads(self, pos):
         # ~100 flops and 24 cosines per body: a second thread pays from a few
         # thousand bodies on an idle machine, later on a busy one
         return V.threads_for(len(pos), V.threads(self._nthreads), 8192)
+
     def _modes(self, d: int):
         """(wavevec (m, d), coef (m, d), potential amplitude (m, c), phase (m,), omega (m,))."""
         if d not in (2, 3):

@@ -137,6 +137,19 @@ def test_curl_noise_kernel_matches_direct_sum():
     np.testing.assert_allclose(field(turb, pos, 2.5), ref, atol=1e-9)
 
 
+@pytest.mark.parametrize("d", [2, 3])
+def test_turbulence_finest_wavelength_is_the_last_octaves(d):
+    turb = Turbulence(1.0, scale=1.5, octaves=3, modes=40, seed=5, lacunarity=2.5)
+    assert turb.finest_wavelength == pytest.approx(1.5 / 2.5 ** 2, rel=1e-15)
+    wavelength = 2 * np.pi / np.linalg.norm(turb._modes(d)[2], axis=1)
+    last = wavelength[-40:]  # the modes of the last octave
+    # every mode within the documented factor 1.25 of its octave's wavelength
+    assert last.min() >= turb.finest_wavelength / 1.25 * (1 - 1e-12)
+    assert last.max() <= turb.finest_wavelength * 1.25 * (1 + 1e-12)
+    assert wavelength.min() == last.min()  # no eddy is smaller
+    assert Turbulence(1.0, scale=2.0, octaves=1).finest_wavelength == 2.0
+
+
 def test_curl_noise_deterministic_threads_and_time():
     pos, _ = points(20_000, 3, seed=8)
     assert V.threads_for(len(pos), 2, 8192) == 2  # above the kernel's grain: two threads run
