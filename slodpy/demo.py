@@ -159,11 +159,19 @@ def draw_growth(path, out):
     return figures.save(fig, out)
 
 
+def _state(sim):
+    p = sim.particles
+    return {"pos": p.pos.copy(), "vel": p.vel.copy(), "ids": p.ids.copy(),
+            "mass": p.mass.copy(), "step": sim.step_count, "time": sim.t}
+
+
 def _auto(out, progress):
-    """Scenes under ``slod="auto"`` and at full detail, interleaved; what auto decided."""
+    """Scenes under ``slod="auto"`` and at full detail, interleaved; what auto decided,
+    and the auto run's error against full detail beside the frozen, ballistic and
+    floor baselines (density L1 at the end, the scenes' own metric)."""
     from tqdm.auto import tqdm
 
-    from slodpy import scenes
+    from slodpy import baselines, scenes
 
     rows = []
     for scene, n in tqdm(AUTO_SCENES, desc="auto", disable=not progress):
@@ -176,9 +184,18 @@ def _auto(out, progress):
             for sim, w in pair:
                 w.append(sim.step()["wall_time"])
         half = AUTO_STEPS // 2
+        runs = {"auto": [_state(auto)]}
+        for kind in ("frozen", "ballistic", "floor"):
+            runs[kind] = baselines.run(scene, kind, AUTO_STEPS, [AUTO_STEPS], progress=False,
+                                       n=n, seed=0, prefill=True)
+        err = baselines.table([_state(full)], runs, ("density",), scene=scene,
+                              options=baselines.metric_options(scene, n=n, seed=0,
+                                                               prefill=True),
+                              progress=False)
         rows.append({"scene": scene, "n": n, "full_ms": 1e3 * float(np.median(wf[half:])),
                      "auto_ms": 1e3 * float(np.median(wa[half:])),
-                     "slod_on": bool(auto.auto.slod_on), "decisions": auto.auto.summary()})
+                     "slod_on": bool(auto.auto.slod_on), "decisions": auto.auto.summary(),
+                     "density_l1": {k: float(v["density_l1"]) for k, v in err.items()}})
     return rows
 
 
@@ -194,7 +211,8 @@ def run_demo(out="slodpy-demo", *, steps=None, progress=None) -> int:
        5e3 to 4e4 stars, one budget for all (the paper's plot).
     3. The fountain and the smoke under ``slod="auto"`` against full detail:
        where SLOD's bookkeeping costs more than the engine it saves, auto runs
-       full detail and says why.
+       full detail and says why; and what the auto run's speed costs in
+       density error, beside the frozen, ballistic and floor baselines.
 
     Parameters
     ----------
@@ -281,13 +299,21 @@ def _report(g, autos):
         "(figure `galaxy_growth`).", "",
         "## What `slod=\"auto\"` decided, and why", "",
         "| scene | particles | full detail (ms/step) | auto (ms/step) | auto / full | "
-        "SLOD in use at the end |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "SLOD in use at the end | density L1: auto | frozen | ballistic | floor |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in autos:
+        e = r["density_l1"]
         lines.append(f"| {r['scene']} | {r['n']} | {r['full_ms']:.2f} | {r['auto_ms']:.2f} | "
-                     f"{r['auto_ms'] / r['full_ms']:.2f} | {'yes' if r['slod_on'] else 'no'} |")
-    lines.append("")
+                     f"{r['auto_ms'] / r['full_ms']:.2f} | {'yes' if r['slod_on'] else 'no'} | "
+                     + " | ".join(_fmt(e[k]) for k in ("auto", "frozen", "ballistic", "floor"))
+                     + " |")
+    lines += ["", f"Density L1 (0 to 2) against full detail after {AUTO_STEPS} steps, mean "
+              "over 8/16/32 bins on the scene's robust extent: what auto's speed costs, "
+              "beside nothing moving (frozen), straight lines (ballistic) and full detail "
+              "from another emitter seed (floor: the error no viewer could call wrong). "
+              "Where auto ran full detail its error is that of its probe steps under SLOD.",
+              ""]
     for r in autos:
         lines.append(f"- **{r['scene']}** (measured reasons, per region):")
         lines += [f"  - {d}" for d in r["decisions"]]

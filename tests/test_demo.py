@@ -26,6 +26,14 @@ def test_demo_report_has_every_section_and_no_unexplained_nan(tmp_path, monkeypa
     assert g["speedup"] > 0 and g["errors"]["ballistic"]["pos_rms"] > 0
     assert {r["scene"] for r in data["auto"]} == {"fountain", "smoke"}
     assert all(r["decisions"] for r in data["auto"])
+    # every auto speed beside its error and the three baselines' (density L1 is in [0, 2];
+    # nothing moving is never exact once the scene has run)
+    for r in data["auto"]:
+        e = r["density_l1"]
+        assert set(e) == {"auto", "frozen", "ballistic", "floor"}
+        assert all(0.0 <= v <= 2.0 for v in e.values())
+        assert e["frozen"] > 0.0
+    assert "density L1: auto | frozen | ballistic | floor" in report
     assert os.path.exists(out / "figures" / "galaxy_growth.png")
 
 
