@@ -211,6 +211,53 @@ def test_breadth_raised_when_size_stops_helping():
     assert len([h for h in hist if h["step"] > 1200]) == 0
 
 
+class _Sizes:
+    """What the controller reads of a cluster index: every cluster's size and region."""
+
+    def __init__(self, sizes):
+        self.sizes = np.asarray(sizes)
+        self.region = np.zeros(len(self.sizes), dtype=np.int64)
+        self.n_clusters = len(self.sizes)
+
+
+class IndexedPlantSim(PlantSim):
+    """A plant that also shows its clusters: ceil(n / min(K, cap(B))) of them, each holding
+    min(K, cap(B)) particles (the last one the rest)."""
+
+    @property
+    def clusters(self):
+        n = self.n(self.step_count) if callable(self.n) else self.n
+        p = self.params()["background"]
+        per = min(p.max_cluster_size, max(1, int(self.breadth_cap * p.max_breadth ** 3)))
+        full, rest = divmod(n, per)
+        return _Sizes([per] * full + ([rest] if rest else []))
+
+
+def test_size_that_does_not_bind_is_passed_over_for_the_breadth():
+    # clusters hold at most 2 B^3 particles: from K = 8 on no cluster holds a quarter of
+    # K, so the size cannot be what limits them. With the index in view the controller
+    # widens the breadth there, and the size stays; without it, only after `patience`
+    # size steps that gained nothing (K = 3 + 10: the step to K = 3, the last that helped,
+    # is not counted)
+    def first_breadth(sim):
+        ctrl = FrameRateController(TARGET_FPS, window=5, mode="step", patience=10)
+        sim.run(ctrl, 400)
+        i = next(i for i, h in enumerate(ctrl.history)
+                 if h["settings"]["background"][1] > 1.0)
+        return ctrl.history, i
+
+    hist, i = first_breadth(IndexedPlantSim(SLODParams(max_cluster_size=1, max_breadth=1.0),
+                                            N, A, B, breadth_cap=2.0))
+    assert hist[i - 1]["settings"]["background"][0] == 8
+    assert hist[i]["settings"]["background"][0] == 8
+    assert hist[i]["idle_sizes"] == ["background"]
+    assert all(h["idle_sizes"] == [] for h in hist[:i - 1])
+    hist, i = first_breadth(PlantSim(SLODParams(max_cluster_size=1, max_breadth=1.0),
+                                     N, A, B, breadth_cap=2.0))
+    assert hist[i - 1]["settings"]["background"][0] == 13
+    assert all(h["idle_sizes"] == [] for h in hist)
+
+
 def test_regions_all_leaves_full_detail_regions_alone_and_respects_bounds():
     coarse = SLODParams(max_cluster_size=1, max_breadth=1.0)
     rs = RegionSet(coarse, [
@@ -501,8 +548,8 @@ def test_bad_relaxation_arguments(kwargs):
 def test_real_layer_under_cost_model_clock_relaxes_the_tests_deterministically():
     """The smoke's dynamics and the real SLOD layer with tests so tight (ratio 0.95,
     2 degrees) that size and breadth alone cannot reach the budget: the controller must
-    relax the tests (only once size and breadth are at their bounds), then it holds the
-    budget; two runs make the same decisions."""
+    relax the tests (only once the breadth is at its bound and the size at its bound or
+    not binding), then it holds the budget; two runs make the same decisions."""
     import slodpy
 
     def run():
@@ -523,7 +570,12 @@ def test_real_layer_under_cost_model_clock_relaxes_the_tests_deterministically()
     up = [h for h in ctrl.history if h["direction"] > 0]
     first = next(i for i, h in enumerate(up) if h["stage"] == "tests")
     assert all(h["stage"] in ("size", "breadth") for h in up[:first])
-    assert up[first - 1]["settings"]["background"] == (512, 2.0)  # both at their bounds
+    k, b = up[first - 1]["settings"]["background"]
+    assert b == 2.0  # the breadth at its bound
+    # and the size at its bound, or not binding: no cluster holds a quarter of it, which
+    # the index confirms now (the tests still bind at this size)
+    assert k == 512 or up[first]["idle_sizes"] == ["background"]
+    assert k < 512  # with tests this tight the size never binds: it was not grown to 512
     wall = np.array([s["wall_time"] for s in stats])
     assert wall[0] > 2.0 * target
     late = wall[-50:] / target

@@ -89,6 +89,7 @@ class _Knob:
     ang0: float = 0.0
     detail: bool = False  # a full-detail region (size 1 when first seen), coarsened last
     m0: int = 0  # index in MOTIONS of its motion when first seen (the finest it goes back to)
+    idle: bool = False  # its size does not bind: no cluster of the region holds more than k / 4
     k_new: int | None = None  # proposal of the current decision
     b_new: float | None = None
     u_new: float | None = None
@@ -166,8 +167,11 @@ class FrameRateController:
     Notes
     -----
     Order of relaxation. Too slow: (1) the size grows; (2) the breadth grows
-    once the size is at its bound or stopped helping (``patience``); (3) once
-    every breadth is at its bound and the size is at its bound or stale, the
+    once the size is at its bound, stopped helping (``patience``) or does not
+    bind (no cluster of the region holds more than a quarter of it, so no
+    merge was refused for the size: read from the live cluster index at each
+    decision, and named in ``history`` as ``idle_sizes``); (3) once
+    every breadth is at its bound and the size is at its bound, stale or idle, the
     secondary tests are relaxed one level at a time (``relax``); (4) then the
     full-detail regions are coarsened one doubling at a time down to
     ``detail_floor``; (5) then the motion is made cheaper one mode at a time
@@ -302,6 +306,7 @@ class FrameRateController:
         needed = self.holdoff + self.window * self._backoff
         if len(self._frames) == self.window and self._since_change >= needed:
             mean = float(np.mean(self._frames))
+            self._mark_idle_sizes(sim, settings)
             wanted, saturated = self._decide(mean, d)
             if wanted and self._apply(sim, settings):
                 self._note_change(stats.get("step", None), wanted, mean)
@@ -361,6 +366,28 @@ class FrameRateController:
                      ang0=0.0 if p is None else float(p.relative_angle), detail=detail,
                      m0=0 if p is None else MOTIONS.index(p.motion))
 
+    def _mark_idle_sizes(self, sim, settings):
+        """Flag each knob whose size does not bind now: no cluster of its region holds more
+        than a quarter of it. A merge is refused for its size only when the two clusters
+        together hold more than ``max_cluster_size``, so with every cluster at most half
+        of it none was, and a larger size would change nothing: the breadth (or the
+        tests) bind. A quarter leaves room for clusters still regrouping after the last
+        change (they merge as they are reinserted). Without a cluster index (a plant,
+        a simulation at full detail) nothing is flagged."""
+        for kn in self._knobs.values():
+            kn.idle = False
+        index = getattr(sim, "clusters", None)
+        if index is None or index.n_clusters == 0:
+            return
+        sizes = np.asarray(index.sizes)
+        region = np.asarray(index.region)
+        for name, kn in self._knobs.items():
+            if kn.detail:
+                continue
+            rid = 0 if name == _BACKGROUND else settings.region_id(name)
+            mine = sizes[region == rid]
+            kn.idle = 4 * (int(mine.max()) if mine.size else 0) <= kn.k
+
     # -- decisions --------------------------------------------------------------------
     def _decide(self, mean, d):
         """Set each knob's proposals; return (wanted direction, saturated)."""
@@ -402,7 +429,7 @@ class FrameRateController:
         knobs = [kn for kn in self._knobs.values() if not kn.detail]
         if not knobs or any(kn.b < kn.b_hi for kn in knobs):
             return False
-        return self._stale >= self.patience or all(kn.k >= kn.k_hi for kn in knobs)
+        return self._stale >= self.patience or all(kn.k >= kn.k_hi or kn.idle for kn in knobs)
 
     def _can_relax(self) -> bool:
         if self._relax_to is None or self._relax >= self.relax_levels:
@@ -514,7 +541,7 @@ class FrameRateController:
 
     def _coarsen(self, ratio, d):
         knobs = list(self._knobs.values())
-        size_ok = [kn for kn in knobs if kn.k < kn.k_hi]
+        size_ok = [kn for kn in knobs if kn.k < kn.k_hi and not kn.idle]
         use_breadth = not size_ok or self._stale >= self.patience
         moved = False
         for kn in size_ok:
@@ -677,6 +704,7 @@ class FrameRateController:
             "stage": STAGES[self._stage], "relax_level": self._relax,
             "detail_level": self._detail, "motion_level": self._motion,
             "settings": {n: (kn.k, kn.b) for n, kn in self._knobs.items()},
+            "idle_sizes": sorted(n for n, kn in self._knobs.items() if kn.idle),
         })
 
     # -- reporting --------------------------------------------------------------------
