@@ -426,10 +426,10 @@ class Turbulence(Force):
 
         The smallest eddies' size (each mode's wavelength is within a factor
         1.25 of its octave's). Under SLOD with affine motion it is the scale
-        to hold ``max_breadth`` to for an error near the resolution floor: on
-        the smoke scene a breadth at this wavelength keeps the density error
-        within twice the floor, and twice it costs several times that
-        (``docs/slod.md``, *Choosing the breadth*).
+        to hold ``max_breadth`` below for an error near the resolution floor:
+        on the smoke scene a breadth just under this wavelength keeps the
+        density error within twice the floor's, and twice that breadth gives
+        over five times the floor's (``docs/slod.md``, *Choosing the breadth*).
         """
         return self.scale / self.lacunarity ** (self.octaves - 1)
 

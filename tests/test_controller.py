@@ -258,6 +258,26 @@ def test_size_that_does_not_bind_is_passed_over_for_the_breadth():
     assert all(h["idle_sizes"] == [] for h in hist)
 
 
+def test_breadth_that_does_not_bind_sends_refinements_to_the_size():
+    # the plant's cost follows the size alone (no breadth cap); it starts too fast at a
+    # coarse size and a wide breadth. One breadth narrowing that buys nothing, then the
+    # size is refined; the breadth is not walked down to its bound for nothing
+    fast = 1e-5 * N / 200 + B * N           # K = 200: 2.5 ms
+    target = 1e-5 * N / 100 + B * N         # K = 100: 3.0 ms
+    assert fast < 0.9 * target
+    sim = PlantSim(SLODParams(max_cluster_size=200, max_breadth=4.0), N, 1e-5, B)
+    ctrl = FrameRateController(1.0 / target, window=10, mode="proportional",
+                               bounds={"max_cluster_size": (1, 200),
+                                       "max_breadth": (1.0, 4.0)})
+    stats = sim.run(ctrl, 400)
+    down = [h for h in ctrl.history if h["direction"] < 0]
+    assert [h["stage"] for h in down[:2]] == ["breadth", "size"]
+    assert all(h["stage"] == "size" for h in down[1:])
+    assert sim.slod.max_breadth > 3.0  # one narrowing, not the walk to 1.0
+    late = frame_times(stats)[-100:] / target
+    assert abs(np.median(late) - 1.0) <= 0.10
+
+
 def test_regions_all_leaves_full_detail_regions_alone_and_respects_bounds():
     coarse = SLODParams(max_cluster_size=1, max_breadth=1.0)
     rs = RegionSet(coarse, [

@@ -176,7 +176,9 @@ class FrameRateController:
     full-detail regions are coarsened one doubling at a time down to
     ``detail_floor``; (5) then the motion is made cheaper one mode at a time
     down to ``motion_floor``. Too fast: the reverse, (5) first, then (4),
-    (3), (2), (1). A refinement of stage 3, 4 or 5 is tried only if the
+    (3), (2), (1); a breadth narrowed that did not raise the frame time by
+    half the dead band (the sizes bind, not the breadth) sends the refinements
+    to the sizes until the next coarsening. A refinement of stage 3, 4 or 5 is tried only if the
     finer setting was not
     already measured too slow (the memory above). A level of the tests given
     back that did not raise the frame time by half the dead band is taken as
@@ -210,6 +212,7 @@ class FrameRateController:
     _motion_new = None
     _tests_stale = False
     _breadth_stale = False
+    _breadth_idle = False
     _last_stage = 0
     _ratio_now = 1.0
 
@@ -416,6 +419,14 @@ class FrameRateController:
             # did the last change, a level of the tests given back, cost anything?
             self._tests_stale = (self._last_dir < 0 and self._last_stage == 2
                                  and mean < self._mean_before * (1.0 + 0.5 * h))
+            # and a breadth narrowed? If it did not raise the frame time by half the dead
+            # band, the breadth does not bind (the sizes do): until the next coarsening
+            # the refinements go to the sizes
+            if self._last_dir > 0:
+                self._breadth_idle = False
+            elif (self._last_dir < 0 and self._last_stage == 1
+                  and mean < self._mean_before * (1.0 + 0.5 * h)):
+                self._breadth_idle = True
             # the latest stage first; one whose finer setting was measured too slow is
             # passed over for the stage before it
             if self._refine_further():
@@ -567,10 +578,14 @@ class FrameRateController:
         return max(ratio ** (self.gain / d), 1.0 + 0.25 * (self.breadth_factor - 1.0))
 
     def _refine(self, ratio, mean, d):
-        """Refine the breadth first (it was the last resort), then the size."""
+        """Refine the breadth first (it was the last resort), then the size; the size at
+        once while the breadth is known not to bind in this run of refinements (a breadth
+        narrowed that did not raise the frame time), unless every size is at its bound."""
         upper = self.target_frame_time * (1.0 + self.hysteresis)
         knobs = list(self._knobs.values())
         wide = [kn for kn in knobs if kn.b > kn.b_lo]
+        if self._breadth_idle and any(kn.k > kn.k_lo for kn in knobs):
+            wide = []
         if wide:
             factor = self._breadth_factor(1.0 / ratio, d)
             for f in (factor, math.sqrt(factor)):
