@@ -779,14 +779,19 @@ def pareto(result, error="pos_rms", *, annotate=True, ax=None, out=None):
     return _finish(fig, out)
 
 
-def _is_fidelity(path):
-    """Is ``path`` a results file of ``benchmarks/fidelity.py`` (speed and error of arms)?"""
+def _json_dict(path):
+    """The JSON object in ``path``, or None if it is unreadable or not an object."""
     try:
         with open(os.fspath(path)) as fh:
             doc = json.load(fh)
     except (OSError, ValueError):
-        return False
-    return isinstance(doc, dict) and "errors" in doc and "error_run" in doc
+        return None
+    return doc if isinstance(doc, dict) else None
+
+
+def _is_fidelity(doc):
+    """Is ``doc`` (a loaded JSON object) a results file of ``benchmarks/fidelity.py``?"""
+    return doc is not None and "errors" in doc and "error_run" in doc
 
 
 _FIDELITY_METRIC = {"galaxy": "pos_rms_final", "smoke": "density_l1", "fountain": "density_l1"}
@@ -871,14 +876,9 @@ def fidelity_front(results, error=None, *, ax=None, out=None):
     return _finish(fig, out)
 
 
-def _is_breadth(path):
-    """Is ``path`` a results file of ``benchmarks/smoke_breadth.py`` (error and speed over B)?"""
-    try:
-        with open(os.fspath(path)) as fh:
-            doc = json.load(fh)
-    except (OSError, ValueError):
-        return False
-    return isinstance(doc, dict) and doc.get("kind") == "slod_breadth"
+def _is_breadth(doc):
+    """Is ``doc`` (a loaded JSON object) a results file of ``benchmarks/smoke_breadth.py``?"""
+    return doc is not None and doc.get("kind") == "slod_breadth"
 
 
 @_styled
@@ -1200,12 +1200,14 @@ def draw_all(paths, out_dir) -> list[str]:
                 logs.append(_log(p))
             elif kind == "sweep":
                 sweeps.append((name, read_sweep(p)))
-            elif _is_fidelity(p):
-                fidelity.append(p)
-            elif _is_breadth(p):
-                breadth.append((name, p))
             else:
-                jsons.append(p)
+                doc = _json_dict(p)  # read once: to tell the kinds apart and to draw
+                if _is_fidelity(doc):
+                    fidelity.append(doc)
+                elif _is_breadth(doc):
+                    breadth.append((name, doc))
+                else:
+                    jsons.append(p)
     written = list(culling_written)
 
     def emit(fig, name):
@@ -1235,13 +1237,12 @@ def draw_all(paths, out_dir) -> list[str]:
         if res.rows:
             emit(pareto(res), f"pareto_{name}")
     by_scene_f = {}
-    for p in fidelity:
-        with open(os.fspath(p)) as fh:
-            by_scene_f.setdefault(json.load(fh)["meta"]["scene"], []).append(p)
+    for doc in fidelity:
+        by_scene_f.setdefault(doc["meta"]["scene"], []).append(doc)
     for scene, group in by_scene_f.items():
         emit(fidelity_front(group), f"fidelity_{scene}")
-    for name, p in breadth:
-        emit(breadth_study(p), name)
+    for name, doc in breadth:
+        emit(breadth_study(doc), name)
     if jsons:
         emit(nbody_accuracy(jsons), "nbody_accuracy")
     if prairie_files:
