@@ -278,6 +278,29 @@ def test_breadth_that_does_not_bind_sends_refinements_to_the_size():
     assert abs(np.median(late) - 1.0) <= 0.10
 
 
+def test_size_refinement_leaves_coarsened_full_detail_regions_to_their_stage():
+    # a full-detail source of 30 % costs 30 ms alone, over the 20 ms budget; with the
+    # tests held and the breadth fixed, the source is coarsened to K = 4 (stage 4), which
+    # leaves the frame at 0.91 of the budget, and K = 2 was measured too slow. The
+    # background's size (204, capped at 8 by its breadth) is then refined by the law's
+    # steps; the source keeps a size of its level (the size law would take it to 1)
+    bg = SLODParams(max_cluster_size=1, max_breadth=0.5)
+    rs = RegionSet(bg, [Region(Box([0.0, 0.0, 0.0], 1.0), full_detail(bg), "source")])
+    sim = PlantSim(rs, N, A, B, shares={"background": 0.7, "source": 0.3}, breadth_cap=64.0)
+    ctrl = FrameRateController(TARGET_FPS, window=10, mode="proportional", detail_floor=8,
+                               relax=False, bounds={"max_cluster_size": (1, 256),
+                                                    "max_breadth": (0.5, 0.5)})
+    stats = sim.run(ctrl, 600)
+    assert {s["ctrl_max_cluster_size.source"] for s in stats} <= {1, 2, 4, 8}
+    assert all(h["settings"]["source"][0] in (1, 2, 4, 8) for h in ctrl.history)
+    down = [h for h in ctrl.history if h["direction"] < 0]
+    assert down and all(h["stage"] == "size" for h in down)
+    sizes = [h["settings"]["background"][0] for h in down]
+    assert sizes[0] < 200 and sizes[-1] < 8  # the law's steps, down to where it binds
+    late = frame_times(stats)[-50:] * TARGET_FPS
+    assert 0.95 <= np.median(late) <= 1.05
+
+
 def test_regions_all_leaves_full_detail_regions_alone_and_respects_bounds():
     coarse = SLODParams(max_cluster_size=1, max_breadth=1.0)
     rs = RegionSet(coarse, [

@@ -178,7 +178,9 @@ class FrameRateController:
     down to ``motion_floor``. Too fast: the reverse, (5) first, then (4),
     (3), (2), (1); a breadth narrowed that did not raise the frame time by
     half the dead band (the sizes bind, not the breadth) sends the refinements
-    to the sizes until the next coarsening. A refinement of stage 3, 4 or 5 is tried only if the
+    to the sizes until the next coarsening; the full-detail regions' sizes move only
+    by stage 4's doublings, never by a size refinement (stage 1 steers the other
+    regions' sizes). A refinement of stage 3, 4 or 5 is tried only if the
     finer setting was not
     already measured too slow (the memory above). A level of the tests given
     back that did not raise the frame time by half the dead band is taken as
@@ -584,7 +586,10 @@ class FrameRateController:
         upper = self.target_frame_time * (1.0 + self.hysteresis)
         knobs = list(self._knobs.values())
         wide = [kn for kn in knobs if kn.b > kn.b_lo]
-        if self._breadth_idle and any(kn.k > kn.k_lo for kn in knobs):
+        # the full-detail regions' sizes are stage 4's (their own size bound is 1): a size
+        # refinement leaves them alone, or its prediction would take them to size 1
+        sized = [kn for kn in knobs if kn.k > kn.k_lo and not kn.detail]
+        if self._breadth_idle and sized:
             wide = []
         if wide:
             factor = self._breadth_factor(1.0 / ratio, d)
@@ -600,7 +605,7 @@ class FrameRateController:
                     self._stage = 1
                     return True
             return False
-        fine = [kn for kn in knobs if kn.k > kn.k_lo]
+        fine = sized
         if not fine:
             return False
         proposals = {id(kn): self._size_steps(kn, ratio) for kn in fine}
