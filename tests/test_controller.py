@@ -301,6 +301,56 @@ def test_size_refinement_leaves_coarsened_full_detail_regions_to_their_stage():
     assert 0.95 <= np.median(late) <= 1.05
 
 
+class DriftingPlant(PlantSim):
+    """A plant whose cost per body drifts with the scene (``a_of(step)``), not with the
+    settings: 1x, then 1.15x from step 200, then 0.85x from step 300."""
+
+    def step(self, ctrl):
+        s = self.step_count + 1
+        self.a = A * (1.0 if s < 200 else 1.15 if s < 300 else 0.85)
+        return super().step(ctrl)
+
+
+def test_memory_follows_the_scene_cost_measured_at_an_unchanged_setting():
+    # at 1e5 particles a*n/K meets the budget at K = 50, then 57.5, then 42.5. The sizes
+    # measured too slow while the scene was dearer (50 and 53 from step 200) must not block
+    # the refinement once it is cheaper: the same setting measured twice in a row says by
+    # how much the scene's cost moved, and the memory moves with it
+    n = 100_000
+    sim = DriftingPlant(SLODParams(max_cluster_size=100, max_breadth=1.0), n, A, 0.0)
+    ctrl = FrameRateController(TARGET_FPS, window=10, mode="proportional")
+    stats = sim.run(ctrl, 700)
+    late = frame_times(stats)[-150:] * TARGET_FPS
+    assert abs(np.median(late) - 1.0) <= 0.05
+    assert 40 <= sim.slod.max_cluster_size < 50
+    dearer = [h["settings"]["background"][0] for h in ctrl.history if 200 <= h["step"] < 300]
+    assert dearer and min(dearer) > 50  # the sizes that were too slow in the dear phase
+
+
+class EdgePlant(PlantSim):
+    """0.83 of the budget from K = 850 up, 1.08 below: clusters regroup at K = 850."""
+
+    def step(self, ctrl):
+        self.step_count += 1
+        ft = (0.83 if self.slod.max_cluster_size >= 850 else 1.08) / TARGET_FPS
+        stats = {"step": self.step_count, "wall_time": ft, "n_particles": self.n}
+        ctrl(self, stats)
+        return stats
+
+
+def test_refinement_measured_too_slow_is_retried_with_a_fraction_of_the_step():
+    # 1000 -> 830 is too slow, back to 896; the law's next step (744) and half of it (816)
+    # were measured too slow (830), a quarter of it (855) was not: it is taken, where the
+    # controller would otherwise step by one size (895)
+    sim = EdgePlant(SLODParams(max_cluster_size=1000, max_breadth=1.0), N, 0.0)
+    ctrl = FrameRateController(TARGET_FPS, window=10, mode="proportional",
+                               bounds={"max_cluster_size": (1, 1000),
+                                       "max_breadth": (1.0, 1.0)})
+    sim.run(ctrl, 60)
+    sizes = [h["settings"]["background"][0] for h in ctrl.history]
+    assert sizes[:3] == [830, 896, 855]
+
+
 def test_regions_all_leaves_full_detail_regions_alone_and_respects_bounds():
     coarse = SLODParams(max_cluster_size=1, max_breadth=1.0)
     rs = RegionSet(coarse, [

@@ -28,9 +28,15 @@ Keeping it from oscillating
       time under the finer setting is predicted as ``mean * K_old / K_new``
       (``* (B_old / B_new)**d`` for the breadth), which over-estimates it since
       part of a step's cost does not scale with the body count; if the
-      prediction is above the dead band, a smaller step is tried, then none;
-    * a memory: a refinement to a setting already measured too slow (for
-      about as many particles, scaled by the particle count) is not tried;
+      prediction is above the dead band, a smaller step is tried (outside the
+      step law, a half and a quarter of the law's step, geometric, then one
+      size), then none;
+    * a memory: a refinement to a setting already measured too slow (scaled
+      by the particle count) is not tried, and the next smaller step is; the
+      memory follows the scene's own cost: when a setting is measured twice in
+      a row (nothing changed between), every other setting's memory is scaled
+      by how much that one's time per particle moved, so a setting too slow
+      under a dearer scene is tried again once the scene is cheaper;
     * a back-off: a change that reverses the previous one doubles the number
       of windows the next decision waits for (up to ``max_backoff``).
 
@@ -217,6 +223,9 @@ class FrameRateController:
     _breadth_idle = False
     _last_stage = 0
     _ratio_now = 1.0
+    _last_key = None
+    _n_frames = None  # particles of each frame in the window (a deque, made on first use)
+    _n_window = None  # their mean at the last decision
 
     def __init__(self, target_fps, window=10, mode="step", bounds=None, region_bounds=None,
                  hysteresis=0.05, region="all", holdoff=0, gain=1.0, kp=0.1, ki=0.7,
@@ -302,15 +311,24 @@ class FrameRateController:
         if settings is None:
             raise ValueError("FrameRateController needs a simulation under SLOD (sim.slod is None)")
         d = _dimension(sim)
-        self._n_now = stats.get("n_particles")
+        n = self._n_now = stats.get("n_particles")
+        if self._n_frames is None or self._n_frames.maxlen != self.window:
+            self._n_frames = collections.deque(maxlen=self.window)
         self._sync(settings)
         self._since_change += 1
         if self._since_change > self.holdoff:
             self._frames.append(ft)
+            self._n_frames.append(n)
         changed, saturated = 0, 0
         needed = self.holdoff + self.window * self._backoff
         if len(self._frames) == self.window and self._since_change >= needed:
             mean = float(np.mean(self._frames))
+            # the particles the window's frames stepped, to compare the window's mean
+            # with other settings' per particle (the count now, self._n_now, is what the
+            # next setting will step)
+            ns = list(self._n_frames)
+            self._n_window = (float(np.mean(ns)) if len(ns) == len(self._frames)
+                              and all(isinstance(x, numbers.Real) for x in ns) else None)
             self._mark_idle_sizes(sim, settings)
             wanted, saturated = self._decide(mean, d)
             if wanted and self._apply(sim, settings):
@@ -319,6 +337,7 @@ class FrameRateController:
             elif wanted and self.mode == "pi":
                 # the integrator moved but the rounded size did not: measure afresh
                 self._frames.clear()
+                self._n_frames.clear()
                 self._since_change = 0
             for kn in self._knobs.values():
                 kn.clear()
@@ -398,7 +417,7 @@ class FrameRateController:
         """Set each knob's proposals; return (wanted direction, saturated)."""
         ratio = mean / self.target_frame_time
         h = self.hysteresis
-        self._seen[self._key()] = (mean, self._n_now)
+        self._remember(mean)
         if ratio > 1.0 + h:
             # did the last change, a level of the tests relaxed, buy anything?
             self._tests_stale = (self._last_dir > 0 and self._last_stage == 2
@@ -609,29 +628,36 @@ class FrameRateController:
         if not fine:
             return False
         proposals = {id(kn): self._size_steps(kn, ratio) for kn in fine}
-        for shrink in (False, True):
-            worst = 1.0
+        u_law = {id(kn): kn.u_new for kn in fine}
+        # the law's step; outside the paper's step law, when that is predicted to overshoot
+        # or was measured too slow, a half and a quarter of it (geometric), then one
+        tried = set()
+        for f in (1.0,) if self.mode == "step" else (1.0, 0.5, 0.25, 0.0):
+            steps = {}
             for kn in fine:
-                k_new = kn.k - 1 if shrink else proposals[id(kn)]
-                worst = max(worst, kn.k / k_new)
-            if mean * worst <= upper:
-                for kn in fine:
-                    kn.k_new = kn.k - 1 if shrink else proposals[id(kn)]
-                    if shrink and kn.u_new is not None:
-                        kn.u_new = math.log(kn.k_new)
-                if self._known_too_slow(upper):
-                    for kn in fine:
-                        kn.clear()
-                    if self.mode == "step":
-                        break
-                    continue
-                self._last_change_was_size = True
-                self._stage = 0
+                k_new = proposals[id(kn)]
+                if f < 1.0:
+                    k_new = int(round(kn.k * (k_new / kn.k) ** f))
+                    k_new = min(max(k_new, kn.k_lo), kn.k - 1)
+                steps[id(kn)] = k_new
+            if tuple(steps.values()) in tried:
+                continue
+            tried.add(tuple(steps.values()))
+            if mean * max(kn.k / steps[id(kn)] for kn in fine) > upper:
+                continue
+            for kn in fine:
+                kn.k_new = steps[id(kn)]
                 if self.mode == "pi":
-                    self._err_prev = math.log(ratio)
-                return True
-            if self.mode == "step":
-                break  # the step law has no smaller step to try
+                    kn.u_new = u_law[id(kn)] if f == 1.0 else math.log(kn.k_new)
+            if self._known_too_slow(upper):
+                for kn in fine:
+                    kn.clear()
+                continue
+            self._last_change_was_size = True
+            self._stage = 0
+            if self.mode == "pi":
+                self._err_prev = math.log(ratio)
+            return True
         return False
 
     def _key(self, proposed=False):
@@ -649,6 +675,25 @@ class FrameRateController:
                 k = self._detail_size(detail)
             return (k, kn.b if kn.b_new is None else float(kn.b_new))
         return (relax, detail, motion, *((n, *pick(kn)) for n, kn in self._knobs.items()))
+
+    def _remember(self, mean):
+        """Store this window's mean under the current setting. When the previous decision
+        measured the same setting (nothing changed since), the ratio of the two, per
+        particle, is how far the scene's own cost drifted; every other setting's memory is
+        scaled by it, so that a setting measured too slow under a dearer scene (a smoke
+        whose clusters regroup, a collision in progress) is tried again once the scene
+        is cheaper, and the reverse."""
+        key = self._key()
+        prev = self._seen.get(key)
+        if prev is not None and key == self._last_key and prev[0] > 0.0:
+            drift = mean / prev[0]
+            if prev[1] and self._n_window:
+                drift *= prev[1] / self._n_window
+            for k, (m, n_then) in self._seen.items():
+                if k != key:
+                    self._seen[k] = (m * drift, n_then)
+        self._seen[key] = (mean, self._n_window)
+        self._last_key = key
 
     def _known_too_slow(self, upper) -> bool:
         """Was the proposed setting measured too slow (for about as many particles)?
@@ -717,6 +762,7 @@ class FrameRateController:
         self._mean_before = mean
         self._last_dir = direction
         self._frames.clear()
+        self._n_frames.clear()
         self._since_change = 0
         self.n_changes += 1
         self.history.append({
