@@ -302,8 +302,8 @@ def test_size_refinement_leaves_coarsened_full_detail_regions_to_their_stage():
 
 
 class DriftingPlant(PlantSim):
-    """A plant whose cost per body drifts with the scene (``a_of(step)``), not with the
-    settings: 1x, then 1.15x from step 200, then 0.85x from step 300."""
+    """A plant whose cost per body drifts with the scene, not with the settings: ``A``,
+    then 1.15 ``A`` from step 200, then 0.85 ``A`` from step 300."""
 
     def step(self, ctrl):
         s = self.step_count + 1
