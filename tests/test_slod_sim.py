@@ -156,6 +156,31 @@ def test_com_refresh_changes_only_rounding(rng):
     assert np.abs(a.pos - b.pos).max() <= 1e-9 * max(1.0, float(np.abs(a.pos).max()))
 
 
+@pytest.mark.parametrize("motion", ["rigid", "drift", "affine"])
+def test_stored_centres_stay_exact_without_any_refresh(motion):
+    # why the refresh can be rare: with none at all for 600 steps of births, bounces on
+    # the plane, merges, splits and deaths, every stored centre of mass and velocity is
+    # the members' own to rounding (recomputed here from scratch by bincount)
+    sim = _fountain(SLODParams(8, 0.2, relative_angle=40.0, motion=motion,
+                               com_refresh=10 ** 9), lifetime=2.0, rate=60)
+    worst = 0.0
+    for k in range(600):
+        sim.step()
+        if k % 50 == 49:
+            p, idx = sim.particles, sim.clusters
+            core = idx._core
+            labels, su = core.slot_labels(), core.s_used
+            m = np.bincount(labels, weights=p.mass, minlength=su)[idx.order]
+            for arr, stored in ((p.pos, idx.com_pos), (p.vel, idx.com_vel)):
+                exact = np.stack([np.bincount(labels, weights=p.mass * arr[:, j],
+                                              minlength=su)[idx.order]
+                                  for j in range(arr.shape[1])], axis=1) / m[:, None]
+                scale = max(1.0, float(np.abs(arr).max()))
+                worst = max(worst, float(np.abs(exact - stored).max()) / scale)
+    assert sim.clusters.n_clusters < sim.particles.n  # clustered, not all singletons
+    assert worst < 1e-12
+
+
 def test_refine_and_coarsen_go_through_maintenance(rng):
     p = _static_cloud(rng)
     sim = slodpy.Simulation(p, dt=0.05, slod=SLODParams(4, 0.5, rest_speed=0.01))

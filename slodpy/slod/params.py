@@ -51,13 +51,18 @@ class SLODParams:
     leaf_size : int >= 1, default 8
         A kd leaf holding more clusters than this is split at the median
         centre of mass, so a merge looks at no more than this many neighbours.
-    com_refresh : int >= 1, default 16
+    com_refresh : int >= 1, default 256
         Recompute every cluster's centre of mass from its members (one pass
         over the particles) every this many steps; ``1`` = every step, as in
         the paper. In between the stored centres are exact up to rounding:
         every change of a cluster's members or of their state recomputes or
         updates it, and the scatter moves the members by exactly the change
-        of their centre. The refresh bounds the rounding drift.
+        of their centre. The refresh bounds the rounding drift, which stays
+        near ``1e-15`` of the coordinates over hundreds of steps without it
+        (tested). At 1e6 particles the pass makes its step visibly slower
+        than the others; at the former default of 16 those steps were one
+        frame in sixteen, enough to set a frame-rate budget's 95th
+        percentile.
     motion : {"rigid", "drift", "affine"}, default "affine"
         How members follow their cluster over a step ``dt``, with ``X, V``
         the cluster's centre of mass and velocity before the step, ``X', V'``
@@ -140,7 +145,7 @@ class SLODParams:
     rest_speed: float = 1e-3
     cell_size: float | None = None
     leaf_size: int = 8
-    com_refresh: int = 16
+    com_refresh: int = 256
     motion: str = "affine"
     merge_fraction: float | None = None
     hold_steps: int | None = None
