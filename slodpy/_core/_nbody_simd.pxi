@@ -19,7 +19,12 @@ cdef extern from *:
     #if SLOD_X86
     /* ---------- AVX-512 kernels ----------
        1/sqrt(r2) from the 14-bit estimate and two Newton steps (relative
-       error ~1e-16, at the level of a correctly rounded sqrt and divide). */
+       error ~1e-16, at the level of a correctly rounded sqrt and divide);
+       r2 = +inf gives 0, as 1 / sqrt(inf) does (the Newton step alone would
+       make inf * 0 = NaN there). The products keep the portable kernels'
+       order (m / r^3 as ((m inv) inv) inv, and so on), so that a pair whose
+       1/r^3 alone is outside the double range (r ~ 1e-150 or 1e150 with
+       masses to match) gives what the portable kernels give. */
     __attribute__((target("avx512f")))
     static inline __m512d slod_rsqrt(__m512d r2) {
         const __m512d half = _mm512_set1_pd(0.5), th = _mm512_set1_pd(1.5);
@@ -27,7 +32,8 @@ cdef extern from *:
         __m512d h = _mm512_mul_pd(half, r2);
         y = _mm512_mul_pd(y, _mm512_fnmadd_pd(_mm512_mul_pd(h, y), y, th));
         y = _mm512_mul_pd(y, _mm512_fnmadd_pd(_mm512_mul_pd(h, y), y, th));
-        return y;
+        return _mm512_maskz_mov_pd(
+            _mm512_cmp_pd_mask(r2, _mm512_set1_pd(INFINITY), _CMP_NEQ_OQ), y);
     }
     __attribute__((target("avx512f")))
     static void pp_acc_v(const double *x, const double *y, const double *z,
@@ -47,10 +53,10 @@ cdef extern from *:
             __m512d r2 = _mm512_fmadd_pd(dx, dx, _mm512_fmadd_pd(dy, dy,
                          _mm512_fmadd_pd(dz, dz, s)));
             __mmask8 ok = _mm512_mask_cmp_pd_mask(tail, r2, zero, _CMP_GT_OQ);
-            __m512d inv = slod_rsqrt(r2);
-            __m512d w = _mm512_mul_pd(_mm512_maskz_loadu_pd(tail, m + j),
-                                      _mm512_mul_pd(inv, _mm512_mul_pd(inv, inv)));
-            w = _mm512_maskz_mov_pd(ok, w);
+            /* masked at the root: 1/sqrt(0) = inf must not reach any product */
+            __m512d inv = _mm512_maskz_mov_pd(ok, slod_rsqrt(r2));
+            __m512d w = _mm512_mul_pd(_mm512_mul_pd(_mm512_mul_pd(
+                            _mm512_maskz_loadu_pd(tail, m + j), inv), inv), inv);
             ax = _mm512_fmadd_pd(w, dx, ax);
             ay = _mm512_fmadd_pd(w, dy, ay);
             az = _mm512_fmadd_pd(w, dz, az);
@@ -113,14 +119,13 @@ cdef extern from *:
             __m512d qy = _mm512_fmadd_pd(qxy, dx, _mm512_fmadd_pd(qyy, dy, _mm512_mul_pd(qyz, dz)));
             __m512d qz = _mm512_fmadd_pd(qxz, dx, _mm512_fmadd_pd(qyz, dy, _mm512_mul_pd(qzz, dz)));
             __m512d A = _mm512_fmadd_pd(dx, qx, _mm512_fmadd_pd(dy, qy, _mm512_mul_pd(dz, qz)));
-            __m512d inv = slod_rsqrt(r2);
+            __m512d inv = _mm512_maskz_mov_pd(ok, slod_rsqrt(r2));
             __m512d i2 = _mm512_mul_pd(inv, inv);
             __m512d r5 = _mm512_mul_pd(_mm512_mul_pd(i2, i2), inv);
-            r5 = _mm512_maskz_mov_pd(ok, r5);
-            __m512d f = _mm512_mul_pd(_mm512_mul_pd(c25, A), _mm512_mul_pd(r5, i2));
+            __m512d f = _mm512_mul_pd(_mm512_mul_pd(_mm512_mul_pd(c25, A), r5), i2);
             /* the monopole m / r^3 joins the radial factor */
-            __m512d w = _mm512_mul_pd(_mm512_maskz_loadu_pd(tail, m + j), _mm512_mul_pd(i2, inv));
-            f = _mm512_add_pd(_mm512_maskz_mov_pd(ok, w), f);
+            __m512d w = _mm512_mul_pd(_mm512_mul_pd(_mm512_maskz_loadu_pd(tail, m + j), inv), i2);
+            f = _mm512_add_pd(w, f);
             ax = _mm512_add_pd(ax, _mm512_fmsub_pd(f, dx, _mm512_mul_pd(qx, r5)));
             ay = _mm512_add_pd(ay, _mm512_fmsub_pd(f, dy, _mm512_mul_pd(qy, r5)));
             az = _mm512_add_pd(az, _mm512_fmsub_pd(f, dz, _mm512_mul_pd(qz, r5)));
@@ -157,8 +162,8 @@ cdef extern from *:
             /* masked at the root: 1/sqrt(0) = inf must not reach any product */
             __m512d inv = _mm512_maskz_mov_pd(ok, slod_rsqrt(r2));
             __m512d i2 = _mm512_mul_pd(inv, inv);
-            __m512d i3 = _mm512_mul_pd(_mm512_maskz_loadu_pd(tail, m + j), _mm512_mul_pd(inv, i2));
-            __m512d i5 = _mm512_mul_pd(three, _mm512_mul_pd(i3, i2));
+            __m512d i3 = _mm512_mul_pd(_mm512_mul_pd(_mm512_maskz_loadu_pd(tail, m + j), inv), i2);
+            __m512d i5 = _mm512_mul_pd(_mm512_mul_pd(three, i3), i2);
             __m512d ux = _mm512_mul_pd(i5, dx), uy = _mm512_mul_pd(i5, dy);
             txx = _mm512_add_pd(txx, _mm512_fmsub_pd(ux, dx, i3));
             tyy = _mm512_add_pd(tyy, _mm512_fmsub_pd(uy, dy, i3));
@@ -212,7 +217,7 @@ cdef extern from *:
             __m512d i5 = _mm512_mul_pd(i3, i2);
             __m512d i7 = _mm512_mul_pd(i5, i2);
             __m512d mj = _mm512_maskz_loadu_pd(tail, m + j);
-            __m512d c3 = _mm512_fmadd_pd(_mm512_mul_pd(c175, A), _mm512_mul_pd(i7, i2),
+            __m512d c3 = _mm512_fmadd_pd(_mm512_mul_pd(_mm512_mul_pd(c175, A), i7), i2,
                                          _mm512_mul_pd(_mm512_mul_pd(three, mj), i5));
             __m512d ci = _mm512_fmadd_pd(_mm512_mul_pd(c25, A), i7, _mm512_mul_pd(mj, i3));
             __m512d c5 = _mm512_mul_pd(five, i7);
