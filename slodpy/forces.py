@@ -39,6 +39,59 @@ class Force:
     #: keyword (n,) in metres: the force treats bodies as extended (SLOD
     #: passes each cluster's half breadth; n-body gravity softens by it).
     sized_bodies = False
+    #: True when :meth:`accumulate` at a body depends on that body alone (an
+    #: external field). Under SLOD the default :meth:`carry` then keeps a
+    #: regrouping's unchanged clusters' cached acceleration and evaluates only
+    #: the new clusters; False (the default for a subclass) makes the engine
+    #: evaluate afresh after every regrouping.
+    external_field = False
+
+    def carry(self, old, new, kept_old, kept_new, changed, t):
+        """This force's part of a cached acceleration carried over a regrouping of the bodies.
+
+        Velocity Verlet caches the closing acceleration of the
+        velocity-independent general forces for the next step's opening kick.
+        When SLOD's maintenance regroups some clusters between the two, the
+        engine asks every such force for what changes: the bodies
+        ``new.pos[kept_new]`` are ``old.pos[kept_old]`` (same position and
+        mass), the rest of ``new`` (rows ``changed``) are new clusters.
+
+        Parameters
+        ----------
+        old, new : slodpy.integrate.BodySet
+            The bodies of the cached evaluation and of the next step: ``pos``
+            (n, d) in m, ``vel`` (n, d) in m/s, ``mass`` (n,) in kg, ``size``
+            (n,) in m or None (the ``body_size`` the force was or will be
+            given).
+        kept_old, kept_new : ndarray of int64, shape (k,)
+            Rows of the same bodies in ``old`` and ``new``.
+        changed : ndarray of int64, shape (c,)
+            Rows of ``new`` that are not in ``old``.
+        t : float
+            Time of the cached evaluation (the next step's start), in s.
+
+        Returns
+        -------
+        tuple or None
+            ``(correction, at_changed)``: what to add to the kept bodies' cached
+            acceleration, shape (k, d) in m/s^2 or None for nothing, and this
+            force's acceleration of the changed bodies, shape (c, d); or None
+            when it cannot be carried (the engine then evaluates every force
+            afresh). The default carries an external field
+            (:attr:`external_field`): nothing to add, and :meth:`accumulate`
+            at the changed rows only.
+        """
+        if not self.external_field:
+            return None
+        d = new.pos.shape[1]
+        out = np.zeros((changed.size, d))
+        if changed.size:
+            pos, vel, mass = new.pos[changed], new.vel[changed], new.mass[changed]
+            if self.sized_bodies and new.size is not None:
+                self.accumulate(pos, vel, mass, t, out, body_size=new.size[changed])
+            else:
+                self.accumulate(pos, vel, mass, t, out)
+        return None, out
 
     def affine(self, d: int) -> tuple[np.ndarray, float]:
         """Return ``(c, k)``: this force's acceleration ``c - k v`` part.
@@ -292,6 +345,8 @@ class Wind(Force):
         Seed of the gust pattern: the same seed gives the same gusts.
     """
 
+    external_field = True  # a field of each body's own position and time
+
     velocity_dependent = False
 
     def __init__(self, velocity, k=1.0, *, gust_amplitude=0.0, gust_period=2.0, gust_modes=4,
@@ -395,6 +450,8 @@ class Turbulence(Force):
     log-uniformly within a factor 1.25 of ``2 pi lacunarity**o / scale``. The
     cosine is evaluated by a polynomial accurate to about 1e-11 (absolute).
     """
+
+    external_field = True  # a field of each body's own position and time
 
     has_general = True
     velocity_dependent = False
@@ -628,6 +685,8 @@ class Vortex(Force):
         default). Must be None in 2-D, where the swirl is in the plane.
     """
 
+    external_field = True  # a field of each body's own position and time
+
     has_general = True
     velocity_dependent = False
 
@@ -717,6 +776,8 @@ class Attractor(Force):
     falloff : {"inverse-square", "linear"}
     """
 
+    external_field = True  # a field of each body's own position and time
+
     has_general = True
     velocity_dependent = False
     FALLOFFS = ("inverse-square", "linear")
@@ -792,6 +853,8 @@ class Buoyancy(Force):
     base : float, default 0.0
         Height in m where the decay starts.
     """
+
+    external_field = True  # a field of each body's own position and time
 
     velocity_dependent = False
 

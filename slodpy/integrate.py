@@ -6,12 +6,33 @@ The engine knows nothing of clusters: it steps whatever bodies it is given
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from slodpy import _validate as V
 from slodpy._core import _kernels
 
-__all__ = ["Engine", "INTEGRATORS"]
+__all__ = ["Engine", "INTEGRATORS", "BodySet"]
+
+
+class BodySet(NamedTuple):
+    """A set of bodies as the engine steps them (see :meth:`Engine.carry_cache`).
+
+    Attributes
+    ----------
+    pos, vel : ndarray, shape (n, d)
+        Positions (m) and velocities (m/s).
+    mass : ndarray, shape (n,)
+        Masses (kg).
+    size : ndarray, shape (n,), or None
+        Each body's size (m), the ``body_size`` of :meth:`Engine.step`.
+    """
+
+    pos: np.ndarray
+    vel: np.ndarray
+    mass: np.ndarray
+    size: np.ndarray | None
 
 #: Integrator names accepted by :class:`Engine` and :class:`slodpy.Simulation`.
 INTEGRATORS = ("euler", "verlet", "exact")
@@ -57,6 +78,73 @@ class Engine:
         self.integrator = integrator
         self.nthreads = V.threads(workers)
         self._cached = None  # (key, general acceleration at the end of the last step)
+        #: how many times :meth:`carry_cache` carried the cache over a regrouping
+        self.carries = 0
+
+    def carries_cache(self, key) -> bool:
+        """Whether the cache holds the closing acceleration of body set ``key``, of
+        forces that may carry it (the cheap test before :meth:`carry_cache`)."""
+        cached = self._cached
+        if cached is None or cached[0] != key:
+            return False
+        fixed = [f for f in self.forces if f.has_general and not f.velocity_dependent]
+        return bool(fixed) and cached[1] == tuple(id(f) for f in fixed)
+
+    def carry_cache(self, key, new_key, old, new, kept_old, kept_new, t) -> bool:
+        """Carry the cached closing acceleration of body set ``key`` over to ``new_key``.
+
+        Under SLOD, maintenance regroups a few clusters between one step's
+        closing force evaluation and the next step's opening kick; without
+        this the next step evaluates every body's force again. Here the
+        bodies that did not change keep their cached acceleration plus what
+        each force says the regrouping changed there (nothing for an external
+        field; for n-body gravity the field of the new clusters less that of
+        the ones they replaced), and only the new bodies are evaluated
+        (:meth:`slodpy.forces.Force.carry`).
+
+        Parameters
+        ----------
+        key, new_key : hashable
+            The ``cache_key`` of the cached step and of the next one.
+        old, new : BodySet
+            The bodies of the cached evaluation and of the next step.
+        kept_old, kept_new : ndarray of int64, shape (k,)
+            Rows of the same bodies (same position and mass) in ``old`` and ``new``.
+        t : float
+            Time of the cached evaluation (the next step's start), in s.
+
+        Returns
+        -------
+        bool
+            True when the cache now holds ``new_key``'s acceleration; False
+            when it was left alone (no cache of ``key``, most bodies new, or a
+            force that cannot carry it): the next step then evaluates afresh.
+        """
+        if not self.carries_cache(key):
+            return False
+        n, d = new.pos.shape
+        keep = np.zeros(n, dtype=bool)
+        keep[kept_new] = True
+        changed = np.flatnonzero(~keep)
+        if 2 * changed.size > n:
+            return False  # most bodies new: a fresh evaluation costs no more
+        acc = np.empty((n, d))
+        acc[kept_new] = self._cached[2][kept_old]
+        at_changed = np.zeros((changed.size, d))
+        fixed = [f for f in self.forces if f.has_general and not f.velocity_dependent]
+        with V.thread_cap(self.nthreads):
+            for f in fixed:
+                part = f.carry(old, new, kept_old, kept_new, changed, t)
+                if part is None:
+                    return False
+                correction, value = part
+                if correction is not None:
+                    acc[kept_new] += correction
+                at_changed += value
+        acc[changed] = at_changed
+        self._cached = (new_key, self._cached[1], acc)
+        self.carries += 1
+        return True
 
     def general_acceleration(self, pos, vel, mass, t):
         """The summed general (non-affine) acceleration, shape (n, d), or None."""

@@ -122,6 +122,8 @@ AUTO_DIRECT_MAX = 2500
 
 _LEAF_SIZE = 8      # bodies per tree leaf (unless they share one Morton key)
 _GROUP_SIZE = 32    # targets sharing one tree walk
+#: direct pairs that cost about one tree walk of a body (NBodyGravity.carry's choice)
+_CARRY_WALK_PAIRS = 2000
 #: the opening criterion of :func:`slodpy._core._nbody.opening_radius`; False
 #: restores the plain ``size / theta + delta`` test (for benchmarks only)
 _ROBUST_OPENING = True
@@ -791,6 +793,78 @@ class NBodyGravity(Force):
                                softening=eps, G=self.G, quadrupole=self.quadrupole,
                                workers=self.workers, tidal=True)
         return tid, 0.0
+
+    def carry(self, old, new, kept_old, kept_new, changed, t):
+        """The field's change over a regrouping of the bodies (see :meth:`Force.carry`).
+
+        A kept body's cached acceleration is the field of the old bodies;
+        the regrouping replaced the old bodies not kept (``gone``) by the new
+        ones (``changed``), so the correction there is the field of the new
+        bodies less that of the gone ones, summed directly. The changed bodies
+        get the field of every new body, by this force's method (tree or
+        direct). A kept body keeps the softening (``body_size``) of the
+        cached evaluation in both, so each pair is softened alike from both
+        ends and the pair forces stay equal and opposite, as within one
+        evaluation (one force evaluation serves both kicks, as in plain
+        velocity Verlet; a fresh one would take the size the members' pass
+        has grown since). With ``method="direct"`` and sizes unchanged the
+        result is the fresh evaluation's to rounding; with Barnes-Hut the
+        kept bodies' field of the gone and new bodies is summed exactly where
+        the tree may have grouped them.
+
+        Returns None (evaluate afresh) for fewer than two bodies, or when the
+        direct pairs and the changed bodies' walks would cost more than half
+        of a fresh evaluation (a walk counted as ``_CARRY_WALK_PAIRS`` pairs,
+        the measured ratio on the galaxy's clusters, see ``docs/nbody.md``).
+        """
+        n_old, n = old.pos.shape[0], new.pos.shape[0]
+        if n < 2 or n_old < 2:
+            return None
+        d = new.pos.shape[1]
+        gone = np.ones(n_old, dtype=bool)
+        gone[kept_old] = False
+        gone = np.flatnonzero(gone)
+        walk = min(n, _CARRY_WALK_PAIRS)
+        cost = kept_new.size * (gone.size + changed.size) + changed.size * walk
+        if 2 * cost > n * walk:
+            return None
+        eps_old = np.broadcast_to(self._softening_for(n_old, None, old.size), (n_old,))
+        eps_new = self._softening_for(n, None, new.size)
+        if np.ndim(eps_new):
+            # a kept body keeps the softening it had in the cached evaluation, for the
+            # new bodies too: every pair is softened alike from both ends (momentum)
+            eps_new = eps_new.copy()
+            eps_new[kept_new] = eps_old[kept_old]
+        e2_old = eps_old ** 2
+        e2_new = np.broadcast_to(eps_new, (n,)) ** 2
+        correction = None
+        if kept_new.size and (gone.size or changed.size):
+            src = np.concatenate([new.pos[changed], old.pos[gone]])
+            cols = [np.ascontiguousarray(src[:, k]) for k in range(d)]
+            tgt = new.pos[kept_new]
+            tcols = [np.ascontiguousarray(tgt[:, k]) for k in range(d)]
+            if d == 2:
+                cols.append(np.zeros(src.shape[0]))
+                tcols.append(np.zeros(tgt.shape[0]))
+            m_src = np.concatenate([new.mass[changed], -old.mass[gone]])  # gone: subtracted
+            e2_src = np.ascontiguousarray(np.concatenate([e2_new[changed], e2_old[gone]]))
+            nthreads = V.threads_for(kept_new.size, V.threads(self.workers),
+                                     max(1, 2_000_000 // max(src.shape[0], 1)))
+            out = _nbody.direct(cols[0], cols[1], cols[2], np.ascontiguousarray(m_src), e2_src,
+                                tcols[0], tcols[1], tcols[2],
+                                np.ascontiguousarray(e2_old[kept_old]),
+                                np.full(kept_new.size, -1, dtype=np.int64), False, self.G,
+                                nthreads, False)
+            correction = np.ascontiguousarray(out[:, :d])
+            if not np.isfinite(correction).all():
+                return None  # a fresh evaluation says what is wrong
+        at_changed = np.zeros((changed.size, d))
+        if changed.size:
+            at_changed = accelerations(new.pos, new.mass, method=self.method, theta=self.theta,
+                                       softening=eps_new, G=self.G, quadrupole=self.quadrupole,
+                                       targets=changed, workers=self.workers,
+                                       precision=self.precision)
+        return correction, at_changed
 
     def energy(self, pos, vel, mass) -> float:
         """Total kinetic + potential energy of the bodies (direct summation)."""

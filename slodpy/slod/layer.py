@@ -8,7 +8,7 @@ import time
 import numpy as np
 
 from slodpy.colliders import Plane
-from slodpy.integrate import fold_affine
+from slodpy.integrate import BodySet, fold_affine
 from slodpy.particles import ParticleSet
 from slodpy.slod.index import ClusterIndex
 from slodpy.slod.params import SLODParams
@@ -89,7 +89,9 @@ class SLODLayer:
         motion, the Jacobians at the centres of mass), ``engine``,
         ``scatter``, ``colliders``, ``maintain`` (with the periodic reorder of
         ``SLODParams.reorder_every``; for benchmarks; ``reduce + scatter +
-        maintain`` is the SLOD bookkeeping).
+        maintain`` is the SLOD bookkeeping), ``carry`` (the engine's cached
+        acceleration carried over the regrouping, when it was: see
+        :meth:`slodpy.integrate.Engine.carry_cache`).
     """
 
     def __init__(self, settings, particles, dt=None):
@@ -271,6 +273,30 @@ class SLODLayer:
         lo, hi = core.slot_bounds()
         return 0.5 * (hi[order] - lo[order]).max(axis=1, initial=0.0)
 
+    def _carry(self, engine, core, key, new_key, order, com_pos, com_vel, com_mass, size, t):
+        """Carry the engine's cached closing acceleration over this step's regrouping.
+
+        The clusters of slot ``order`` were evaluated at ``com_pos`` (after the
+        engine step) with sizes ``size``; the next step's bodies are the slots
+        of the index's order now, at their stored centres of mass. A slot in
+        both with the same mass and centre of mass (bit for bit) is kept; the
+        rest are new (see :meth:`slodpy.integrate.Engine.carry_cache`).
+        """
+        p = self.particles
+        new_order = self.index.order
+        m = new_order.size
+        pos, vel, mass = p._state()
+        npos = np.empty((m, p.d))
+        nvel = np.empty((m, p.d))
+        nmass = np.empty(m)
+        core.reduce_into(pos, vel, mass, new_order, npos, nvel, nmass, False, 1)
+        _, io, inew = np.intersect1d(order, new_order, assume_unique=True, return_indices=True)
+        same = (com_mass[io] == nmass[inew]) & (com_pos[io] == npos[inew]).all(axis=1)
+        return engine.carry_cache(key, new_key, BodySet(com_pos, com_vel, com_mass, size),
+                                  BodySet(npos, nvel, nmass,
+                                          self._body_size(engine, core, new_order)),
+                                  io[same], inew[same], t)
+
     @staticmethod
     def _linearise(engine, core, order, com_pos, com_vel, com_mass, size, t, dt):
         """Jacobians at the centres of mass of the clusters with more than one member.
@@ -397,8 +423,15 @@ class SLODLayer:
             p.permute(rows)
             idx.permute(rows)
         t5 = clock()
+        new_key = ("slod", id(core), core.version)
+        if new_key != key and engine.carries_cache(key):
+            # regrouped: the next step's opening kick would evaluate every cluster again
+            self._carry(engine, core, key, new_key, order, com_pos, com_vel, com_mass, size,
+                        t + dt)
+        t6 = clock()
         self.timings = {"reduce": t_reduce - t0, "jacobian": t1 - t_reduce, "engine": t2 - t1,
-                        "scatter": t3 - t2, "colliders": t4 - t3, "maintain": t5 - t4}
+                        "scatter": t3 - t2, "colliders": t4 - t3, "maintain": t5 - t4,
+                        "carry": t6 - t5}
         stats = {"n_entities": int(order.size), "n_collisions": n_coll,
                  "n_clusters": idx.n_clusters}
         stats.update(idx.take_counts())
