@@ -88,7 +88,8 @@ class Engine:
         if cached is None or cached[0] != key:
             return False
         fixed = [f for f in self.forces if f.has_general and not f.velocity_dependent]
-        return bool(fixed) and cached[1] == tuple(id(f) for f in fixed)
+        return (bool(fixed) and cached[1] == tuple(id(f) for f in fixed)
+                and all(_may_carry(f) for f in fixed))
 
     def carry_cache(self, key, new_key, old, new, kept_old, kept_new, t) -> bool:
         """Carry the cached closing acceleration of body set ``key`` over to ``new_key``.
@@ -282,6 +283,15 @@ class Engine:
         if self._cached is not None and hit.any():
             self._cached = None
         return hit
+
+
+def _may_carry(force) -> bool:
+    """Whether ``force`` may carry its cached acceleration (:meth:`Force.carry`): an
+    external field with the default method, or a force with a method of its own."""
+    from slodpy.forces import Force
+
+    return bool(getattr(force, "external_field", False)) or \
+        getattr(type(force), "carry", Force.carry) is not Force.carry
 
 
 def _sum_general(forces, pos, vel, mass, t, body_size=None):

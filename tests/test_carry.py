@@ -186,7 +186,10 @@ def _galaxy_run(carry, steps=12, motion="drift", sized=True):
 
 @pytest.mark.parametrize("sized", [False, True])
 @pytest.mark.parametrize("motion", ["drift", "affine"])
-def test_slod_run_with_the_carry_is_the_run_without_it(motion, sized):
+def test_slod_run_with_the_carry_is_the_run_without_it(motion, sized, monkeypatch):
+    # these ~900 clusters are under the layer's floor for a carry (a performance
+    # choice: its bookkeeping would cost more than it saves): lift it
+    monkeypatch.setattr(slodpy.slod.layer, "_CARRY_MIN_BODIES", 0)
     a, calls_a, regrouped = _galaxy_run(True, motion=motion, sized=sized)
     b, calls_b, _ = _galaxy_run(False, motion=motion, sized=sized)
     assert regrouped >= 6 and a.engine.carries >= 6 and b.engine.carries == 0
@@ -208,3 +211,36 @@ def test_slod_run_with_the_carry_is_the_run_without_it(motion, sized):
     start = slodpy.scenes.build("galaxy", n=1500, seed=4, workers=1).particles
     p0 = start.mass @ start.vel
     assert np.abs(p0 - pa.mass @ pa.vel).max() < 1e-12 * (start.mass @ np.abs(start.vel)).max()
+
+
+def test_few_clusters_are_evaluated_afresh():
+    sim, calls, regrouped = _galaxy_run(True, steps=6)
+    assert regrouped and sim.stats["n_entities"] < slodpy.slod.layer._CARRY_MIN_BODIES
+    assert sim.engine.carries == 0
+
+
+def test_a_field_is_carried_over_regroupings_and_stays_the_same_run(monkeypatch):
+    # an external field under velocity Verlet: the kept clusters' cached field, the new
+    # ones evaluated alone; fields of a point (not sized), so the same run to rounding
+    monkeypatch.setattr(slodpy.slod.layer, "_CARRY_MIN_BODIES", 0)
+    runs = []
+    for carry in (True, False):
+        rng = np.random.default_rng(8)
+        p = slodpy.ParticleSet(rng.normal(size=(3000, 3)), rng.normal(scale=0.5, size=(3000, 3)),
+                               rng.uniform(0.5, 1.5, 3000))
+        forces = [slodpy.Vortex([0.0, 0.0, 0.0], 1.5, axis=[0.0, 0.0, 1.0]),
+                  slodpy.Attractor([0.0, 0.0, 0.0], 2.0, softening=0.3)]
+        if not carry:
+            for f in forces:
+                f.carry = lambda *args: None
+        sim = slodpy.Simulation(p, forces=forces, dt=0.01,
+                                slod=SLODParams(16, 0.5, velocity_ratio=0.05,
+                                                relative_angle=180, motion="drift"))
+        for _ in range(10):
+            sim.step()
+        runs.append(sim)
+    a, b = runs
+    assert a.engine.carries >= 5 and b.engine.carries == 0
+    assert np.array_equal(a.particles.ids, b.particles.ids)
+    assert np.abs(a.particles.pos - b.particles.pos).max() < 1e-12
+    assert np.abs(a.particles.vel - b.particles.vel).max() < 1e-12

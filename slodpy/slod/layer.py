@@ -19,6 +19,10 @@ _PARALLEL_MIN = 500_000
 # the drift and affine members' passes do 2-4x the work per row of the rigid one
 _PARALLEL_MIN_FOLLOW = 200_000
 _NO_JAC = {2: np.zeros((1, 2, 2)), 3: np.zeros((1, 3, 3))}
+# the engine's cache is carried over a regrouping only from this many clusters up: the
+# carry's own bookkeeping (matching the slots, the new sizes: ~0.5 ms at a few thousand
+# clusters, by hand on the galaxy) costs more than a fresh evaluation of fewer bodies
+_CARRY_MIN_BODIES = 1024
 
 
 def _drag_coefficients(k, dt):
@@ -424,7 +428,7 @@ class SLODLayer:
             idx.permute(rows)
         t5 = clock()
         new_key = ("slod", id(core), core.version)
-        if new_key != key and engine.carries_cache(key):
+        if new_key != key and order.size >= _CARRY_MIN_BODIES and engine.carries_cache(key):
             # regrouped: the next step's opening kick would evaluate every cluster again
             self._carry(engine, core, key, new_key, order, com_pos, com_vel, com_mass, size,
                         t + dt)
