@@ -159,6 +159,24 @@ def test_verlet_cache_survives_the_restart(tmp_path):
     assert len(calls) == 1  # the opening kick came from the cache, only the closing one ran
 
 
+def test_carried_cache_survives_the_restart(tmp_path, monkeypatch):
+    # drift clusters regroup every step and the engine carries its cache over to the new
+    # clusters (lifted floor: these are a few hundred); the restart keeps the carried one
+    import slodpy.slod.layer
+
+    monkeypatch.setattr(slodpy.slod.layer, "_CARRY_MIN_BODIES", 0)
+
+    def make():
+        sim = scenes.build("galaxy", n=1200, workers=1)
+        sim.slod = SLODParams(16, 0.3, velocity_ratio=0.01, relative_angle=180.0,
+                              mass_ratio=float("inf"), motion="drift")
+        sim.clock = CostModelClock(a=1e-6, b=2e-7, c=1e-4)
+        return sim
+
+    straight, again = _restart_matches(make, 8, 8, tmp_path)
+    assert straight.engine.carries >= 8 and again.engine.carries >= 4
+
+
 def test_frame_rate_controller_state(tmp_path):
     def check(a, b):
         ca = [h for h in a._hooks if isinstance(h, FrameRateController)][0]
