@@ -122,7 +122,9 @@ AUTO_DIRECT_MAX = 2500
 
 _LEAF_SIZE = 8      # bodies per tree leaf (unless they share one Morton key)
 _GROUP_SIZE = 32    # targets sharing one tree walk
-#: direct pairs that cost about one tree walk of a body (NBodyGravity.carry's choice)
+#: direct pairs that cost about one tree walk of a body (NBodyGravity.carry's choice):
+#: by hand on the galaxy's clusters at 1e6 stars (AVX-512), a walk of 7 000 extended
+#: clusters took about 2.4 us a body and a direct pair about 1 ns
 _CARRY_WALK_PAIRS = 2000
 #: the opening criterion of :func:`slodpy._core._nbody.opening_radius`; False
 #: restores the plain ``size / theta + delta`` test (for benchmarks only)
@@ -814,8 +816,8 @@ class NBodyGravity(Force):
 
         Returns None (evaluate afresh) for fewer than two bodies, or when the
         direct pairs and the changed bodies' walks would cost more than half
-        of a fresh evaluation (a walk counted as ``_CARRY_WALK_PAIRS`` pairs,
-        the measured ratio on the galaxy's clusters, see ``docs/nbody.md``).
+        of a fresh evaluation (a walk counted as ``_CARRY_WALK_PAIRS`` pairs;
+        ``docs/slod.md``, *One SLOD step*, has what the carry costs and saves).
         """
         n_old, n = old.pos.shape[0], new.pos.shape[0]
         if n < 2 or n_old < 2:
