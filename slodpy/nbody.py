@@ -123,9 +123,14 @@ AUTO_DIRECT_MAX = 2500
 _LEAF_SIZE = 8      # bodies per tree leaf (unless they share one Morton key)
 _GROUP_SIZE = 32    # targets sharing one tree walk
 #: direct pairs that cost about one tree walk of a body (NBodyGravity.carry's choice):
-#: by hand on the galaxy's clusters at 1e6 stars (AVX-512), a walk of 7 000 extended
-#: clusters took about 2.4 us a body and a direct pair about 1 ns
-_CARRY_WALK_PAIRS = 2000
+#: by hand on the galaxy's clusters at 1e6 stars (AVX-512, 2 threads), a fresh
+#: evaluation of 18 800 extended clusters took about 2.4-3 us a body and a direct pair
+#: about 0.8 ns
+_CARRY_WALK_PAIRS = 3000
+#: up to this many pairs NBodyGravity.carry sums the changed bodies' field directly: by
+#: hand at 18 800 bodies (AVX-512, 2 threads), 600 scattered targets took 8.7 ms
+#: directly and 20.2 ms by a tree (11 ms of it the build over every body, at 100 targets)
+_CARRY_DIRECT_PAIRS = 25_000_000
 #: the opening criterion of :func:`slodpy._core._nbody.opening_radius`; False
 #: restores the plain ``size / theta + delta`` test (for benchmarks only)
 _ROBUST_OPENING = True
@@ -803,8 +808,10 @@ class NBodyGravity(Force):
         the regrouping replaced the old bodies not kept (``gone``) by the new
         ones (``changed``), so the correction there is the field of the new
         bodies less that of the gone ones, summed directly. The changed bodies
-        get the field of every new body, by this force's method (tree or
-        direct). A kept body keeps the softening (``body_size``) of the
+        get the field of every new body, summed directly while that is at
+        most ``_CARRY_DIRECT_PAIRS`` pairs (they are few and scattered, and a
+        tree would first be built over every body), else by this force's
+        method. A kept body keeps the softening (``body_size``) of the
         cached evaluation in both, so each pair is softened alike from both
         ends and the pair forces stay equal and opposite, as within one
         evaluation (one force evaluation serves both kicks, as in plain
@@ -815,8 +822,8 @@ class NBodyGravity(Force):
         the tree may have grouped them.
 
         Returns None (evaluate afresh) for fewer than two bodies, or when the
-        direct pairs and the changed bodies' walks would cost more than half
-        of a fresh evaluation (a walk counted as ``_CARRY_WALK_PAIRS`` pairs;
+        direct pairs and the changed bodies' walks would cost more than three
+        quarters of a fresh evaluation (a walk counted as ``_CARRY_WALK_PAIRS`` pairs;
         ``docs/slod.md``, *One SLOD step*, has what the carry costs and saves).
         """
         n_old, n = old.pos.shape[0], new.pos.shape[0]
@@ -827,9 +834,13 @@ class NBodyGravity(Force):
         gone[kept_old] = False
         gone = np.flatnonzero(gone)
         walk = min(n, _CARRY_WALK_PAIRS)
-        cost = kept_new.size * (gone.size + changed.size) + changed.size * walk
-        if 2 * cost > n * walk:
-            return None
+        # the changed bodies are few and scattered: summed directly up to a bound (a
+        # tree for them would cost its build over every body first)
+        direct = self.method == "direct" or changed.size * n <= _CARRY_DIRECT_PAIRS
+        cost = kept_new.size * (gone.size + changed.size) + changed.size * (n if direct
+                                                                            else walk)
+        if 4 * cost > 3 * n * walk:
+            return None  # it would save less than a quarter of a fresh evaluation
         eps_old = np.broadcast_to(self._softening_for(n_old, None, old.size), (n_old,))
         eps_new = self._softening_for(n, None, new.size)
         if np.ndim(eps_new):
@@ -862,7 +873,9 @@ class NBodyGravity(Force):
                 return None  # a fresh evaluation says what is wrong
         at_changed = np.zeros((changed.size, d))
         if changed.size:
-            at_changed = accelerations(new.pos, new.mass, method=self.method, theta=self.theta,
+            at_changed = accelerations(new.pos, new.mass,
+                                       method="direct" if direct else self.method,
+                                       theta=self.theta,
                                        softening=eps_new, G=self.G, quadrupole=self.quadrupole,
                                        targets=changed, workers=self.workers,
                                        precision=self.precision)

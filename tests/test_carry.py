@@ -72,7 +72,11 @@ def test_nbody_carry_is_the_fresh_direct_evaluation(rng, d):
     assert np.abs(stale - want[kept_new]).max() > 1e3 * np.abs(got - want).max()
 
 
-def test_nbody_carry_under_barnes_hut_is_as_good_as_a_fresh_walk(rng):
+@pytest.mark.parametrize("tree_for_the_changed", [False, True])
+def test_nbody_carry_under_barnes_hut_is_as_good_as_a_fresh_walk(rng, tree_for_the_changed,
+                                                                monkeypatch):
+    if tree_for_the_changed:  # the changed bodies walked by the tree, not summed directly
+        monkeypatch.setattr(slodpy.nbody, "_CARRY_DIRECT_PAIRS", 0)
     n = 4000
     pos = rng.normal(size=(n, 3))
     mass = rng.uniform(0.5, 2.0, n)

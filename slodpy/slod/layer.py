@@ -294,7 +294,13 @@ class SLODLayer:
         nvel = np.empty((m, p.d))
         nmass = np.empty(m)
         core.reduce_into(pos, vel, mass, new_order, npos, nvel, nmass, False, 1)
-        _, io, inew = np.intersect1d(order, new_order, assume_unique=True, return_indices=True)
+        # each new cluster's row in the old order, by its slot (-1: a slot not stepped)
+        where = np.full(max(int(order.max(initial=-1)), int(new_order.max(initial=-1))) + 1, -1,
+                        dtype=np.int64)
+        where[order] = np.arange(order.size)
+        io = where[new_order]
+        inew = np.flatnonzero(io >= 0)
+        io = io[inew]
         same = (com_mass[io] == nmass[inew]) & (com_pos[io] == npos[inew]).all(axis=1)
         return engine.carry_cache(key, new_key, BodySet(com_pos, com_vel, com_mass, size),
                                   BodySet(npos, nvel, nmass,
