@@ -305,8 +305,7 @@ def _cache_state(sim):
     else:
         core = sim._slod.index._core
         current = key == ("slod", id(core), core.version)
-    fixed = [f for f in sim.engine.forces if f.has_general and not f.velocity_dependent]
-    current = current and signature == tuple(id(f) for f in fixed)
+    current = current and signature == sim.engine._cached_forces()[1]
     return {"acc": acc, "current": bool(current)}
 
 
@@ -319,8 +318,7 @@ def _restore_cache(sim, state):
     else:
         core = sim._slod.index._core
         key = ("slod", id(core), core.version)
-    fixed = [f for f in sim.engine.forces if f.has_general and not f.velocity_dependent]
-    sim.engine._cached = (key, tuple(id(f) for f in fixed), state["acc"])
+    sim.engine._cached = (key, sim.engine._cached_forces()[1], state["acc"])
 
 
 def _layer_state(layer) -> dict:

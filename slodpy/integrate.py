@@ -81,15 +81,20 @@ class Engine:
         #: how many times :meth:`carry_cache` carried the cache over a regrouping
         self.carries = 0
 
+    def _cached_forces(self):
+        """The forces whose closing acceleration velocity Verlet caches (general and
+        velocity-independent), and the cache's signature of them (their identities)."""
+        fixed = [f for f in self.forces if f.has_general and not f.velocity_dependent]
+        return fixed, tuple(id(f) for f in fixed)
+
     def carries_cache(self, key) -> bool:
         """Whether the cache holds the closing acceleration of body set ``key``, of
         forces that may carry it (the cheap test before :meth:`carry_cache`)."""
         cached = self._cached
         if cached is None or cached[0] != key:
             return False
-        fixed = [f for f in self.forces if f.has_general and not f.velocity_dependent]
-        return (bool(fixed) and cached[1] == tuple(id(f) for f in fixed)
-                and all(_may_carry(f) for f in fixed))
+        fixed, signature = self._cached_forces()
+        return bool(fixed) and cached[1] == signature and all(_may_carry(f) for f in fixed)
 
     def carry_cache(self, key, new_key, old, new, kept_old, kept_new, t) -> bool:
         """Carry the cached closing acceleration of body set ``key`` over to ``new_key``.
@@ -132,7 +137,7 @@ class Engine:
         acc = np.empty((n, d))
         acc[kept_new] = self._cached[2][kept_old]
         at_changed = np.zeros((changed.size, d))
-        fixed = [f for f in self.forces if f.has_general and not f.velocity_dependent]
+        fixed, _ = self._cached_forces()
         with V.thread_cap(self.nthreads):
             for f in fixed:
                 part = f.carry(old, new, kept_old, kept_new, changed, t)
@@ -243,10 +248,8 @@ class Engine:
             return hit
         c, k = fold_affine(self.forces, d)
         nt = V.threads_for(n, self.nthreads)
-        general = [f for f in self.forces if f.has_general]
-        fixed = [f for f in general if not f.velocity_dependent]
-        moving = [f for f in general if f.velocity_dependent]
-        signature = tuple(id(f) for f in fixed)
+        fixed, signature = self._cached_forces()
+        moving = [f for f in self.forces if f.has_general and f.velocity_dependent]
         cached, self._cached = self._cached, None
         if cached is not None and cache_key is not None and cached[0] == cache_key \
                 and cached[1] == signature and cached[2].shape == pos.shape:

@@ -207,10 +207,7 @@ def _prepare(pos, mass, method, theta, softening, G, quadrupole, targets, worker
     nthreads = V.threads(workers)
 
     # the bodies, as structure of arrays in 3-D (z = 0 for a 2-D system)
-    cols = [np.ascontiguousarray(pos[:, k]) for k in range(d)]
-    if d == 2:
-        cols.append(np.zeros(n))
-    src = (cols[0], cols[1], cols[2], mass, eps2)
+    src = (*_columns(pos), mass, eps2)
 
     # the targets: bodies (by index) or free points (zero softening of their own)
     if targets is None:
@@ -246,6 +243,14 @@ def _prepare(pos, mass, method, theta, softening, G, quadrupole, targets, worker
                 eps_scalar=eps_scalar)
 
 
+def _columns(pts):
+    """``x, y, z`` of points (m, d) as contiguous columns, z = 0 in 2-D (the kernels' layout)."""
+    cols = [np.ascontiguousarray(pts[:, k]) for k in range(pts.shape[1])]
+    if pts.shape[1] == 2:
+        cols.append(np.zeros(pts.shape[0]))
+    return cols
+
+
 def _softening2(softening, n):
     """Squared softening per body, and whether it was given as one scalar."""
     if np.ndim(softening) == 0:
@@ -267,11 +272,8 @@ def _targets_soa(p):
         i = p["tidx"]
         return x[i], y[i], z[i], e2[i], i.copy()
     if p["tpos"] is not None:
-        t = p["tpos"]
-        m = t.shape[0]
-        tz = np.ascontiguousarray(t[:, 2]) if p["d"] == 3 else np.zeros(m)
-        return (np.ascontiguousarray(t[:, 0]), np.ascontiguousarray(t[:, 1]), tz,
-                np.zeros(m), np.full(m, -1, dtype=np.int64))
+        m = p["tpos"].shape[0]
+        return (*_columns(p["tpos"]), np.zeros(m), np.full(m, -1, dtype=np.int64))
     return x, y, z, e2, np.arange(p["n"], dtype=np.int64)
 
 
@@ -853,12 +855,8 @@ class NBodyGravity(Force):
         correction = None
         if kept_new.size and (gone.size or changed.size):
             src = np.concatenate([new.pos[changed], old.pos[gone]])
-            cols = [np.ascontiguousarray(src[:, k]) for k in range(d)]
-            tgt = new.pos[kept_new]
-            tcols = [np.ascontiguousarray(tgt[:, k]) for k in range(d)]
-            if d == 2:
-                cols.append(np.zeros(src.shape[0]))
-                tcols.append(np.zeros(tgt.shape[0]))
+            cols = _columns(src)
+            tcols = _columns(new.pos[kept_new])
             m_src = np.concatenate([new.mass[changed], -old.mass[gone]])  # gone: subtracted
             e2_src = np.ascontiguousarray(np.concatenate([e2_new[changed], e2_old[gone]]))
             nthreads = V.threads_for(kept_new.size, V.threads(self.workers),
