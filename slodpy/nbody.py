@@ -674,13 +674,29 @@ class NBodyGravity(Force):
         then that of a mass spread over its extent, and two heavy clusters
         passing close do not scatter each other as point masses would. None
         (default): every body is softened by ``softening``.
+    cluster_self_gravity : float or None, default 1.0
+        Under SLOD, add to each cluster's Jacobian (:meth:`jacobian`, used by
+        ``motion="affine"``) the pull of its own mass on its members: the
+        field inside a homogeneous ball of mass ``m`` and radius
+        ``a = sqrt(softening^2 + (cluster_self_gravity * s)^2)``,
+        ``-G m / a^3 I`` (1 / time^2), with ``s`` the cluster's half breadth
+        (``body_size``; a body of size 0 is a point and gets none); > 0.
+        The tidal tensor of the other bodies is trace-free where they are
+        not, so without this term a cluster's members feel no mass between
+        them (Poisson's equation asks for a trace of ``-4 pi G rho``). For
+        two stars closer than the softening it is their exact softened
+        pull. None: the tidal tensor of the other bodies alone, as before
+        this term.
 
     Notes
     -----
-    :meth:`jacobian` leaves out each body's own term: adding the pull of a
-    cluster's own mass spread as a Plummer sphere of its softening,
-    ``-G m / eps^3 I``, made the galaxy's affine SLOD 4x less accurate at
-    K=512, B=1 (the harmonic term is stiff for small clusters).
+    The self-gravity ball's radius is the cluster's half breadth (1.0),
+    not its pair softening: on the galaxy (5e4 stars, one time unit,
+    affine, the four settings of ``benchmarks/fidelity.py``) radii from 0.8
+    to 1.5 half breadths lowered the position error at every setting, and
+    0.5 (the scene's ``cluster_softening``, a mass twice as concentrated)
+    raised it up to 3x: ``benchmarks/self_gravity_scale.py`` measures it
+    (``docs/slod.md`` has the numbers).
     """
 
     has_general = True
@@ -689,15 +705,22 @@ class NBodyGravity(Force):
     velocity_dependent = False
     #: class default, so a force restored from a checkpoint written before it sums in double
     precision = "double"
+    #: class default, so a force restored from a checkpoint written before the self-gravity
+    #: term keeps the Jacobian it was run with
+    cluster_self_gravity = None
 
     def __init__(self, G=1.0, softening=0.0, theta=0.7, method="auto", quadrupole=False,
-                 workers=None, cluster_softening=None, precision="double"):
+                 workers=None, cluster_softening=None, precision="double",
+                 cluster_self_gravity=1.0):
         self.G = V.positive(G, "G", allow_zero=True)
         self.cluster_softening = (None if cluster_softening is None else
                                   V.positive(cluster_softening, "cluster_softening",
                                              allow_zero=True))
-        #: bodies are extended when cluster_softening is set (see Force.sized_bodies)
-        self.sized_bodies = self.cluster_softening is not None
+        self.cluster_self_gravity = (None if cluster_self_gravity is None else
+                                     V.positive(cluster_self_gravity, "cluster_self_gravity"))
+        #: bodies are extended when either cluster term is on (see Force.sized_bodies)
+        self.sized_bodies = (self.cluster_softening is not None
+                             or self.cluster_self_gravity is not None)
 
         if not isinstance(softening, numbers.Real) or isinstance(softening, bool):
             raise TypeError("softening must be a real number (one length for every body)")
@@ -766,11 +789,14 @@ class NBodyGravity(Force):
         """Jacobians of each body's gravitational acceleration: the tidal tensor.
 
         ``J_x[i] = d a_i / d x_i``, the tidal tensor of the field of all the
-        other bodies at body ``i`` (its own term excluded), from the same
-        tree walk as :meth:`accumulate` (see ``tidal`` in
-        :func:`accelerations`: monopole, plus the quadrupole's derivative
-        when ``quadrupole=True``). Under SLOD the bodies are cluster centres,
-        and ``J_x`` linearises the field across a cluster.
+        other bodies at body ``i``, from the same tree walk as
+        :meth:`accumulate` (see ``tidal`` in :func:`accelerations`:
+        monopole, plus the quadrupole's derivative when ``quadrupole=True``).
+        Under SLOD the bodies are cluster centres, and ``J_x`` linearises the
+        field across a cluster; with ``body_size`` given and
+        ``cluster_self_gravity = c`` set, each extended body's own pull on
+        its members, ``-G m_i / (softening^2 + (c s_i)^2)^(3/2) I``, is added
+        (see the class).
 
         Parameters
         ----------
@@ -784,12 +810,15 @@ class NBodyGravity(Force):
             Per-body softening lengths used instead of the scalar
             ``softening``, as in :meth:`accumulate`.
         body_size : array_like of shape (n,), optional
-            Size of each body, with ``cluster_softening``, as in :meth:`accumulate`.
+            Size of each body (length units, >= 0): softens it with
+            ``cluster_softening``, as in :meth:`accumulate`, and gives its
+            self-gravity term with ``cluster_self_gravity``.
 
         Returns
         -------
         J_x : ndarray, shape (n, d, d)
-            Symmetric tidal tensors (1 / time^2); zeros for fewer than two bodies.
+            Symmetric tidal tensors (1 / time^2); for fewer than two bodies
+            the self-gravity terms alone (zeros without them).
         J_v : float
             ``0.0``: gravity does not depend on velocity.
         """
@@ -797,11 +826,30 @@ class NBodyGravity(Force):
         n, d = pos.shape
         eps = self._softening_for(n, body_softening, body_size)
         if n < 2:
-            return np.zeros((n, d, d)), 0.0
-        _, tid = accelerations(pos, mass, method=self.method, theta=self.theta,
-                               softening=eps, G=self.G, quadrupole=self.quadrupole,
-                               workers=self.workers, tidal=True)
+            tid = np.zeros((n, d, d))
+        else:
+            _, tid = accelerations(pos, mass, method=self.method, theta=self.theta,
+                                   softening=eps, G=self.G, quadrupole=self.quadrupole,
+                                   workers=self.workers, tidal=True)
+        if body_size is not None and self.cluster_self_gravity is not None and n:
+            tid -= self._self_tide(n, mass, body_size)[:, None, None] * np.eye(d)
         return tid, 0.0
+
+    def _self_tide(self, n, mass, body_size):
+        """``G m / a^3`` (1 / time^2, shape (n,)) of each body's own homogeneous ball of
+        radius ``a = sqrt(softening^2 + (cluster_self_gravity * s)^2)``; 0 where the size
+        ``s`` is 0 (a point)."""
+        size = np.asarray(body_size, dtype=np.float64)
+        if size.shape != (n,):
+            raise ValueError(f"body_size must have shape ({n},), got shape {size.shape}")
+        if not np.isfinite(size).all() or (n and size.min() < 0):
+            raise ValueError("body_size must be finite and >= 0")
+        m = V.as_masses(mass, "mass", n)
+        k = np.zeros(n)
+        ext = size > 0
+        a2 = self.softening ** 2 + (self.cluster_self_gravity * size[ext]) ** 2
+        k[ext] = self.G * m[ext] / (a2 * np.sqrt(a2))
+        return k
 
     def carry(self, old, new, kept_old, kept_new, changed, t):
         """The field's change over a regrouping of the bodies (see :meth:`Force.carry`).
@@ -886,4 +934,5 @@ class NBodyGravity(Force):
     def __repr__(self):
         return (f"NBodyGravity(G={self.G}, softening={self.softening}, theta={self.theta}, "
                 f"method={self.method!r}, quadrupole={self.quadrupole}, "
-                f"cluster_softening={self.cluster_softening}, precision={self.precision!r})")
+                f"cluster_softening={self.cluster_softening}, precision={self.precision!r}, "
+                f"cluster_self_gravity={self.cluster_self_gravity})")

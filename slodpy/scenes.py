@@ -244,7 +244,7 @@ def smoke(*, n=20_000, seed=0, dt=1 / 30, lifetime=6.0, turbulence=2.0, wind=(0.
 
 
 def galaxy(*, n=20_000, seed=0, dt=0.01, collide=True, theta=0.7, softening=0.05,
-           method="auto", cluster_softening=0.5, workers=None):
+           method="auto", cluster_softening=0.5, cluster_self_gravity=1.0, workers=None):
     """A galaxy: one Plummer sphere in equilibrium, or two colliding ones (N-body units).
 
     Parameters
@@ -264,6 +264,11 @@ def galaxy(*, n=20_000, seed=0, dt=0.01, collide=True, theta=0.7, softening=0.05
         Under SLOD a cluster is softened by this fraction of its half breadth
         (:class:`slodpy.NBodyGravity`), so it pulls as an extended mass; no
         effect at full detail. None: clusters are point masses.
+    cluster_self_gravity : float or None, default 1.0
+        Under affine SLOD each cluster's members feel its own mass, as a
+        homogeneous ball of this many half breadths
+        (:class:`slodpy.NBodyGravity`); no effect at full detail. None:
+        only the other bodies' tidal field.
     workers : int, optional
         Threads of the gravity kernel and the engine (all by default). The
         gravity kernel has no threading grain: on a shared machine whose other
@@ -288,11 +293,13 @@ def galaxy(*, n=20_000, seed=0, dt=0.01, collide=True, theta=0.7, softening=0.05
     sim = Simulation(particles,
                      forces=[NBodyGravity(G=1.0, softening=softening, theta=theta,
                                           method=method, cluster_softening=cluster_softening,
+                                          cluster_self_gravity=cluster_self_gravity,
                                           workers=workers)],
                      integrator="verlet", dt=dt, workers=workers)
     sim.meta = {"scene": "galaxy", "steps": 200, "seed": seed, "n": n, "dt": dt,
                 "collide": bool(collide), "theta": theta, "softening": softening,
-                "method": method, "cluster_softening": cluster_softening}
+                "method": method, "cluster_softening": cluster_softening,
+                "cluster_self_gravity": cluster_self_gravity}
     return sim
 
 

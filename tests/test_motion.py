@@ -334,7 +334,7 @@ def test_cluster_softening_softens_by_body_size(rng):
     mass = rng.uniform(0.5, 1.0, 200)
     size = rng.uniform(0.0, 0.4, 200)
     f = NBodyGravity(softening=0.05, cluster_softening=0.5, method="direct")
-    assert f.sized_bodies and not NBodyGravity().sized_bodies
+    assert f.sized_bodies and not NBodyGravity(cluster_self_gravity=None).sized_bodies
     out = np.zeros((200, 3))
     f.accumulate(pos, pos, mass, 0.0, out, body_size=size)
     ref = accelerations(pos, mass, softening=np.sqrt(0.05 ** 2 + (0.5 * size) ** 2),
@@ -348,6 +348,111 @@ def test_cluster_softening_softens_by_body_size(rng):
         f.accumulate(pos, pos, mass, 0.0, out, body_size=size[:5])
     with pytest.raises(ValueError, match="cluster_softening"):
         NBodyGravity(cluster_softening=-1.0)
+
+
+def test_cluster_self_gravity_is_the_pull_inside_a_homogeneous_ball(rng):
+    """Newton's theorem: inside a homogeneous ball of mass M and radius R the field is
+    -G M r / R^3; the members' own direct sums, fitted by a linear map, say the same."""
+    from slodpy.nbody import NBodyGravity, accelerations
+
+    n, R, M, G = 6000, 0.8, 3.0, 1.5
+    centre = np.array([0.4, -1.0, 2.0])
+    pts = _ball_samples(rng, centre, R, n=n)
+    field = accelerations(pts, np.full(n, M / n), G=G, softening=1e-3, method="direct")
+    inner = np.linalg.norm(pts - centre, axis=1) < 0.8 * R
+    X = np.column_stack([np.ones(inner.sum()), pts[inner] - centre])
+    coef, *_ = np.linalg.lstsq(X, field[inner], rcond=None)
+    J_fit = coef[1:].T
+    # a distant body too: its tidal tensor is the part without the self term
+    bodies = np.array([centre, centre + [9.0, 1.0, -2.0]])
+    mass = np.array([M, 2.0])
+    size = np.array([R, 0.0])
+    f = NBodyGravity(G=G, softening=1e-3, method="direct")
+    jx, jv = f.jacobian(bodies, bodies, mass, 0.0, body_size=size)
+    off, _ = NBodyGravity(G=G, softening=1e-3, method="direct",
+                          cluster_self_gravity=None).jacobian(bodies, bodies, mass, 0.0,
+                                                               body_size=size)
+    k = G * M / (1e-3 ** 2 + R ** 2) ** 1.5
+    np.testing.assert_allclose(jx[0] - off[0], -k * np.eye(3), rtol=1e-12)
+    np.testing.assert_array_equal(jx[1], off[1])         # a body of size 0 is a point
+    assert jv == 0.0
+    np.testing.assert_allclose(J_fit, -k * np.eye(3), atol=0.05 * k)
+    # one body alone: its self term only
+    j1, _ = f.jacobian(bodies[:1], bodies[:1], mass[:1], 0.0, body_size=size[:1])
+    np.testing.assert_allclose(j1[0], -k * np.eye(3), rtol=1e-12)
+
+
+def test_cluster_self_gravity_of_a_close_pair_is_its_softened_pull():
+    from slodpy.nbody import NBodyGravity, accelerations
+
+    eps, delta, m = 0.05, 1e-4, 0.7
+    pair = np.array([[-delta, 0.0, 0.0], [delta, 0.0, 0.0]])
+    a = accelerations(pair, np.full(2, m), softening=eps, method="direct")
+    jx, _ = NBodyGravity(softening=eps).jacobian(np.zeros((1, 3)), np.zeros((1, 3)),
+                                                 np.array([2 * m]), 0.0,
+                                                 body_size=np.array([delta]))
+    # exact up to the pair's own (delta / eps)^2: (4 delta^2 + eps^2) against (delta^2 + eps^2)
+    np.testing.assert_allclose(jx[0] @ pair[1], a[1], rtol=5 * (delta / eps) ** 2)
+
+
+def test_cluster_self_gravity_is_validated():
+    from slodpy.nbody import NBodyGravity
+
+    with pytest.raises(TypeError, match="cluster_self_gravity"):
+        NBodyGravity(cluster_self_gravity=True)
+    for bad in (0.0, -1.0, np.inf):
+        with pytest.raises(ValueError, match="cluster_self_gravity"):
+            NBodyGravity(cluster_self_gravity=bad)
+    # the ball's radius scales with the parameter
+    two = NBodyGravity(softening=0.1, cluster_self_gravity=2.0)
+    j2, _ = two.jacobian(np.zeros((1, 3)), np.zeros((1, 3)), np.ones(1), 0.0,
+                         body_size=np.array([0.3]))
+    np.testing.assert_allclose(j2[0], -np.eye(3) / (0.1 ** 2 + 0.6 ** 2) ** 1.5, rtol=1e-12)
+    f = NBodyGravity(softening=0.1)
+    one = np.zeros((1, 3))
+    for bad in (np.array([-1.0]), np.array([np.nan]), np.array([1.0, 2.0])):
+        with pytest.raises(ValueError, match="body_size"):
+            f.jacobian(one, one, np.ones(1), 0.0, body_size=bad)
+    # a force restored from a checkpoint written before the term keeps its Jacobian
+    old = NBodyGravity.__new__(NBodyGravity)
+    old.__dict__.update({k: v for k, v in f.__dict__.items() if k != "cluster_self_gravity"})
+    assert old.cluster_self_gravity is None
+
+
+def test_affine_cluster_collapses_under_its_own_gravity_as_full_detail_does(rng):
+    """A cold homogeneous ball held as one affine cluster: without its self term its
+    members would not move at all (no other body pulls them); with it the ball
+    contracts as the full-detail stars do (direct sums), momentum conserved."""
+    n, R = 3000, 1.0
+    centre = np.full(3, 2.0)                # inside one cell of the breadth's grid
+    pos = _ball_samples(rng, centre, R, n=n)
+    mass = np.full(n, 1.0 / n)
+    r0 = pos - centre
+
+    def run(slod, **kw):
+        sim = slodpy.Simulation(slodpy.ParticleSet(pos.copy(), np.zeros((n, 3)), mass.copy()),
+                                forces=[slodpy.NBodyGravity(G=1.0, softening=0.02,
+                                                            method="direct", **kw)],
+                                dt=0.01, integrator="verlet", slod=slod)
+        for _ in range(40):                 # t = 0.4; the free-fall time is 1.11
+            sim.step()
+        x = sim.particles.pos[np.argsort(sim.particles.ids)] - centre
+        lam = np.sum(x * r0) / np.sum(r0 * r0)   # the contraction, fitted
+        return sim, lam, np.sqrt(np.mean(np.sum((x - lam * r0) ** 2, axis=1)))
+
+    one = SLODParams(n, 4.0, velocity_ratio=1.0, relative_angle=180.0, mass_ratio=np.inf,
+                     motion="affine")
+    _, lam_full, _ = run(None)
+    sl, lam, resid = run(one)
+    assert sl.stats["n_entities"] == 1
+    _, lam_cold, _ = run(one, cluster_self_gravity=None)
+    assert lam_cold == pytest.approx(1.0, abs=1e-12)
+    # homologous collapse, 1 - G M t^2 / (2 R^3) = 0.92 to second order
+    assert 0.9 < lam_full < 0.93
+    assert abs(lam - lam_full) < 0.1 * (1.0 - lam_full)
+    assert resid < 0.01 * R                 # the affine map keeps the ball a ball
+    mom = (sl.particles.mass[:, None] * sl.particles.vel).sum(axis=0)
+    np.testing.assert_allclose(mom, 0.0, atol=1e-12)
 
 
 def test_layer_passes_half_breadth_to_sized_forces(rng):
