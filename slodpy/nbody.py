@@ -692,10 +692,10 @@ class NBodyGravity(Force):
     -----
     The self-gravity ball's radius is the cluster's half breadth (1.0),
     not its pair softening: on the galaxy (5e4 stars, one time unit,
-    affine, the four settings of ``benchmarks/fidelity.py``) radii from 0.8
+    affine, the four settings of ``benchmarks/fidelity.py``) radii from 1
     to 1.5 half breadths lowered the position error at every setting, and
     0.5 (the scene's ``cluster_softening``, a mass twice as concentrated)
-    raised it up to 3x: ``benchmarks/self_gravity_scale.py`` measures it
+    raised it up to 4x: ``benchmarks/self_gravity_scale.py`` measures it
     (``docs/slod.md`` has the numbers).
     """
 
