@@ -455,6 +455,28 @@ def test_affine_cluster_collapses_under_its_own_gravity_as_full_detail_does(rng)
     np.testing.assert_allclose(mom, 0.0, atol=1e-12)
 
 
+def test_unresolved_self_gravity_stays_finite_and_splits_the_cluster(rng):
+    """A hard case: a cold ball whose own frequency the step cannot resolve
+    (sqrt(G M / R^3) dt = 10; full detail's stars fly out of it too). The explicit
+    affine step overshoots, the members leave the breadth, and maintenance splits
+    the cluster: every state stays finite, momentum is kept."""
+    n, R = 500, 0.01
+    pos = _ball_samples(rng, np.full(3, 2.0), R, n=n)
+    mass = np.full(n, 1.0 / n)
+    sim = slodpy.Simulation(slodpy.ParticleSet(pos, np.zeros((n, 3)), mass),
+                            forces=[slodpy.NBodyGravity(G=1.0, softening=1e-3, method="direct")],
+                            dt=0.01, integrator="verlet",
+                            slod=SLODParams(n, 4.0, velocity_ratio=1.0, relative_angle=180.0,
+                                            mass_ratio=np.inf, motion="affine"))
+    for _ in range(5):
+        st = sim.step()
+        assert np.isfinite(sim.particles.pos).all() and np.isfinite(sim.particles.vel).all()
+    assert st["n_entities"] > 1
+    mom = (sim.particles.mass[:, None] * sim.particles.vel).sum(axis=0)
+    scale = (sim.particles.mass * np.linalg.norm(sim.particles.vel, axis=1)).sum()
+    np.testing.assert_allclose(mom, 0.0, atol=1e-12 * scale)
+
+
 def test_layer_passes_half_breadth_to_sized_forces(rng):
     seen = {}
 
