@@ -502,6 +502,24 @@ def test_layer_passes_half_breadth_to_sized_forces(rng):
     assert seen["size"] is None  # particles at full detail are points
 
 
+def test_half_breadths_are_the_members_own_extent(rng):
+    """The half breadth SLOD passes as ``body_size`` (a compiled pass over the boxes),
+    recomputed by brute force from each cluster's members after drift steps, merges
+    and splits (no deaths, so every box is its members' bounding box)."""
+    sim = slodpy.Simulation(_cloud(rng, n=4000), dt=0.02,
+                            slod=SLODParams(64, 0.8, velocity_ratio=0.5, relative_angle=180,
+                                            motion="drift"))
+    for _ in range(6):
+        sim.step()
+    idx = sim._slod.index
+    got = idx._core.half_breadths(idx.order)
+    lab = idx.labels
+    pos = sim.particles.pos
+    want = np.array([0.5 * np.ptp(pos[lab == c], axis=0).max() for c in range(idx.n_clusters)])
+    np.testing.assert_array_equal(got, want)
+    assert got.max() > 0 and (got >= 0).all()
+
+
 def _ball_samples(rng, centre, radius, n=200_000):
     d = len(centre)
     x = rng.normal(size=(n, d))

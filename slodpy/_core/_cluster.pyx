@@ -373,6 +373,25 @@ cdef class HybridIndex:
         return (np.asarray(self.cluster_lo[: self.s_used]),
                 np.asarray(self.cluster_hi[: self.s_used]))
 
+    def half_breadths(self, const i64[::1] order):
+        """Half the widest side of each slot's box, ``0.5 * max_j (hi - lo)`` (>= 0),
+        for the slots ``order`` (float64, (m,)): SLOD's ``body_size``."""
+        cdef Py_ssize_t k, j, d = self.d, m = order.shape[0]
+        cdef i64 s
+        cdef double w, best
+        out = np.empty(m)
+        cdef double[::1] o = out
+        with nogil:
+            for k in range(m):
+                s = order[k]
+                best = 0.0
+                for j in range(d):
+                    w = self.cluster_hi[s, j] - self.cluster_lo[s, j]
+                    if w > best:
+                        best = w
+                o[k] = 0.5 * best
+        return out
+
     def alive_mask(self):
         """View of the alive flags of the slots (uint8, s_used)."""
         return np.asarray(self.cluster_alive[: self.s_used])

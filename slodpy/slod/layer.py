@@ -274,8 +274,7 @@ class SLODLayer:
         bodies, else None (singletons: 0)."""
         if not any(getattr(f, "sized_bodies", False) for f in engine.forces):
             return None
-        lo, hi = core.slot_bounds()
-        return 0.5 * (hi[order] - lo[order]).max(axis=1, initial=0.0)
+        return core.half_breadths(np.ascontiguousarray(order, dtype=np.int64))
 
     def _carry(self, engine, core, key, new_key, order, com_pos, com_vel, com_mass, size, t):
         """Carry the engine's cached closing acceleration over this step's regrouping.
