@@ -685,7 +685,8 @@ class NBodyGravity(Force):
         not, so without this term a cluster's members feel no mass between
         them (Poisson's equation asks for a trace of ``-4 pi G rho``). For
         two stars closer than the softening it is their exact softened
-        pull. None: the tidal tensor of the other bodies alone, as before
+        pull; in 2-D it is the slope of a uniform disk's own pull at its
+        centre. None: the tidal tensor of the other bodies alone, as before
         this term.
 
     Notes
