@@ -655,6 +655,14 @@ class NBodyGravity(Force):
         body set changes as particles are emitted or clustered).
     theta : float, default 0.7
         Barnes-Hut opening parameter, > 0.
+    jacobian_theta : float or None, default 1.0
+        Opening parameter of the tree walk of :meth:`jacobian` (SLOD's
+        affine motion), > 0; None: ``theta``. The tidal tensor moves a
+        cluster's members relative to its centre, a correction to the
+        cluster's own motion, so it is summed more coarsely than the
+        forces: on the galaxy (2e5 stars, one time unit, affine) 1.0 and
+        1.3 gave the position error of 0.7 to three digits, and at 1e6
+        stars 1.0 took about a quarter off the walk (``docs/slod.md``).
     method : {"auto", "direct", "barnes-hut"}, default "auto"
         See :func:`accelerations`.
     quadrupole : bool, default False
@@ -709,10 +717,13 @@ class NBodyGravity(Force):
     #: class default, so a force restored from a checkpoint written before the self-gravity
     #: term keeps the Jacobian it was run with
     cluster_self_gravity = None
+    #: class default: a force restored from a checkpoint written before ``jacobian_theta``
+    #: walks its tidal tensor at ``theta``
+    jacobian_theta = None
 
     def __init__(self, G=1.0, softening=0.0, theta=0.7, method="auto", quadrupole=False,
                  workers=None, cluster_softening=None, precision="double",
-                 cluster_self_gravity=1.0):
+                 cluster_self_gravity=1.0, jacobian_theta=1.0):
         self.G = V.positive(G, "G", allow_zero=True)
         self.cluster_softening = (None if cluster_softening is None else
                                   V.positive(cluster_softening, "cluster_softening",
@@ -727,6 +738,8 @@ class NBodyGravity(Force):
             raise TypeError("softening must be a real number (one length for every body)")
         self.softening = V.positive(softening, "softening", allow_zero=True)
         self.theta = V.positive(theta, "theta")
+        self.jacobian_theta = (None if jacobian_theta is None else
+                               V.positive(jacobian_theta, "jacobian_theta"))
         if not isinstance(method, str) or method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         self.method = method
@@ -790,9 +803,10 @@ class NBodyGravity(Force):
         """Jacobians of each body's gravitational acceleration: the tidal tensor.
 
         ``J_x[i] = d a_i / d x_i``, the tidal tensor of the field of all the
-        other bodies at body ``i``, from the same tree walk as
-        :meth:`accumulate` (see ``tidal`` in :func:`accelerations`:
-        monopole, plus the quadrupole's derivative when ``quadrupole=True``).
+        other bodies at body ``i``, from a tree walk as :meth:`accumulate`'s
+        at the opening parameter ``jacobian_theta`` (see ``tidal`` in
+        :func:`accelerations`: monopole, plus the quadrupole's derivative
+        when ``quadrupole=True``).
         Under SLOD the bodies are cluster centres, and ``J_x`` linearises the
         field across a cluster; with ``body_size`` given and
         ``cluster_self_gravity = c`` set, each extended body's own pull on
@@ -829,7 +843,8 @@ class NBodyGravity(Force):
         if n < 2:
             tid = np.zeros((n, d, d))
         else:
-            _, tid = accelerations(pos, mass, method=self.method, theta=self.theta,
+            theta = self.theta if self.jacobian_theta is None else self.jacobian_theta
+            _, tid = accelerations(pos, mass, method=self.method, theta=theta,
                                    softening=eps, G=self.G, quadrupole=self.quadrupole,
                                    workers=self.workers, tidal=True)
         if body_size is not None and self.cluster_self_gravity is not None and n:
@@ -934,6 +949,7 @@ class NBodyGravity(Force):
 
     def __repr__(self):
         return (f"NBodyGravity(G={self.G}, softening={self.softening}, theta={self.theta}, "
+                f"jacobian_theta={self.jacobian_theta}, "
                 f"method={self.method!r}, quadrupole={self.quadrupole}, "
                 f"cluster_softening={self.cluster_softening}, precision={self.precision!r}, "
                 f"cluster_self_gravity={self.cluster_self_gravity})")

@@ -244,7 +244,8 @@ def smoke(*, n=20_000, seed=0, dt=1 / 30, lifetime=6.0, turbulence=2.0, wind=(0.
 
 
 def galaxy(*, n=20_000, seed=0, dt=0.01, collide=True, theta=0.7, softening=0.05,
-           method="auto", cluster_softening=0.5, cluster_self_gravity=1.0, workers=None):
+           method="auto", cluster_softening=0.5, cluster_self_gravity=1.0, jacobian_theta=1.0,
+           workers=None):
     """A galaxy: one Plummer sphere in equilibrium, or two colliding ones (N-body units).
 
     Parameters
@@ -269,6 +270,9 @@ def galaxy(*, n=20_000, seed=0, dt=0.01, collide=True, theta=0.7, softening=0.05
         homogeneous ball of this many half breadths
         (:class:`slodpy.NBodyGravity`); no effect at full detail. None:
         only the other bodies' tidal field.
+    jacobian_theta : float or None, default 1.0
+        Opening parameter of the tidal tensor's tree walk under affine SLOD
+        (:class:`slodpy.NBodyGravity`); None: ``theta``.
     workers : int, optional
         Threads of the gravity kernel and the engine (all by default). The
         gravity kernel has no threading grain: on a shared machine whose other
@@ -294,12 +298,12 @@ def galaxy(*, n=20_000, seed=0, dt=0.01, collide=True, theta=0.7, softening=0.05
                      forces=[NBodyGravity(G=1.0, softening=softening, theta=theta,
                                           method=method, cluster_softening=cluster_softening,
                                           cluster_self_gravity=cluster_self_gravity,
-                                          workers=workers)],
+                                          jacobian_theta=jacobian_theta, workers=workers)],
                      integrator="verlet", dt=dt, workers=workers)
     sim.meta = {"scene": "galaxy", "steps": 200, "seed": seed, "n": n, "dt": dt,
                 "collide": bool(collide), "theta": theta, "softening": softening,
                 "method": method, "cluster_softening": cluster_softening,
-                "cluster_self_gravity": cluster_self_gravity}
+                "cluster_self_gravity": cluster_self_gravity, "jacobian_theta": jacobian_theta}
     return sim
 
 

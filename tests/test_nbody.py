@@ -792,10 +792,35 @@ def test_tidal_at_targets_and_edge_cases(method):
         accelerations(pos, mass, tidal="yes")
 
 
+def test_jacobian_theta_is_validated_and_bounds_the_tidal_error():
+    pos, vel, mass = plummer_sphere(20000, seed=3)
+    _, exact = accelerations(pos, mass, method="direct", softening=0.05, tidal=True)
+    norm = np.linalg.norm(exact, axis=(1, 2))
+    err = {}
+    for th in (0.7, 1.0):
+        j, _ = NBodyGravity(softening=0.05, method="barnes-hut",
+                            jacobian_theta=th).jacobian(pos, vel, mass, 0.0)
+        err[th] = np.linalg.norm(j - exact, axis=(1, 2)) / norm
+    # the default 1.0: under a percent at the median, a few percent at the 99th
+    assert np.median(err[1.0]) < 0.01 and np.percentile(err[1.0], 99) < 0.05
+    assert np.median(err[0.7]) < np.median(err[1.0])
+    assert NBodyGravity().jacobian_theta == 1.0 and NBodyGravity().theta == 0.7
+    for bad, exc in ((0.0, ValueError), (-1.0, ValueError), (np.nan, ValueError),
+                     (True, TypeError), ("1", TypeError)):
+        with pytest.raises(exc, match="jacobian_theta"):
+            NBodyGravity(jacobian_theta=bad)
+    old = NBodyGravity.__new__(NBodyGravity)     # restored from before the parameter
+    old.__dict__.update({k: v for k, v in NBodyGravity(theta=0.5).__dict__.items()
+                         if k != "jacobian_theta"})
+    _, at05 = accelerations(pos[:3000], mass[:3000], method="auto", theta=0.5, tidal=True)
+    assert np.array_equal(old.jacobian(pos[:3000], vel[:3000], mass[:3000], 0.0)[0], at05)
+
+
 def test_nbody_gravity_jacobian_and_body_softening():
     pos, vel, mass = plummer_sphere(4000, seed=47)
     eps = np.random.default_rng(47).uniform(0.0, 0.05, 4000)
-    f = NBodyGravity(G=2.0, softening=0.02, theta=0.5, method="barnes-hut", quadrupole=True)
+    f = NBodyGravity(G=2.0, softening=0.02, theta=0.5, method="barnes-hut", quadrupole=True,
+                     jacobian_theta=None)           # the tidal walk at the forces' theta
     jx, jv = f.jacobian(pos, vel, mass, 0.0)
     assert jv == 0.0 and jx.shape == (4000, 3, 3)
     _, ref = accelerations(pos, mass, G=2.0, softening=0.02, theta=0.5, method="barnes-hut",
@@ -805,6 +830,15 @@ def test_nbody_gravity_jacobian_and_body_softening():
     acc2, ref2 = accelerations(pos, mass, G=2.0, softening=eps, theta=0.5,
                                method="barnes-hut", quadrupole=True, tidal=True)
     assert np.array_equal(jx2, ref2)
+    # its own opening parameter: the same walk at jacobian_theta, the forces untouched
+    fj = NBodyGravity(G=2.0, softening=0.02, theta=0.5, method="barnes-hut", quadrupole=True,
+                      jacobian_theta=0.9)
+    _, ref09 = accelerations(pos, mass, G=2.0, softening=0.02, theta=0.9,
+                             method="barnes-hut", quadrupole=True, tidal=True)
+    assert np.array_equal(fj.jacobian(pos, vel, mass, 0.0)[0], ref09)
+    outj = np.zeros_like(pos)
+    fj.accumulate(pos, vel, mass, 0.0, outj, body_softening=eps)
+    assert np.array_equal(outj, acc2)
     out = np.zeros_like(pos)
     f.accumulate(pos, vel, mass, 0.0, out, body_softening=eps)
     assert np.array_equal(out, acc2)
