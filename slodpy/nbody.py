@@ -661,8 +661,9 @@ class NBodyGravity(Force):
         cluster's members relative to its centre, a correction to the
         cluster's own motion, so it is summed more coarsely than the
         forces: on the galaxy (2e5 stars, one time unit, affine) 1.0 and
-        1.3 gave the position error of 0.7 to three digits, and at 1e6
-        stars 1.0 took about a quarter off the walk (``docs/slod.md``).
+        1.3 gave the position error of 0.7 to two digits, and at 1e6 stars
+        1.0 took about a quarter off the walk (``docs/slod.md``;
+        ``benchmarks/jacobian_theta.py``).
     method : {"auto", "direct", "barnes-hut"}, default "auto"
         See :func:`accelerations`.
     quadrupole : bool, default False
