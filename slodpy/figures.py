@@ -851,9 +851,11 @@ def fidelity_front(results, error=None, *, ax=None, out=None):
         line, = ax.plot(xs, ys, marker + "-", ms=5, lw=1.0, label=f"{mode} motion")
         if mode != "drift":  # drift sits between the two: its settings read off theirs
             for x, y, lab in pts:
-                ax.annotate(lab.split(" ", 1)[1], (x, y), textcoords="offset points",
-                            xytext=(4, 4 if mode == "rigid" else -10), fontsize=6,
-                            color=line.get_color())
+                # two short lines under the point: clear of the baselines just above
+                # rigid's points and of the next setting's label
+                ax.annotate(lab.split(" ", 1)[1].replace(" ", "\n"), (x, y),
+                            textcoords="offset points", xytext=(4, -4), va="top",
+                            fontsize=6, color=line.get_color())
     errs = [p[1] for pts in points.values() for p in pts if np.isfinite(p[1]) and p[1] > 0]
     low = min(errs) / 3 if errs else None
     for (name, val), ls in zip(base.items(), ("--", "-.", ":"), strict=False):
@@ -867,6 +869,8 @@ def fidelity_front(results, error=None, *, ax=None, out=None):
     ax.axvline(1.0, color=PALETTE["full"], ls=":", lw=1.0, label="full detail (1\u00d7)")
     ax.set_xscale("log")
     ax.set_yscale("log")
+    lo, hi = ax.get_ylim()
+    ax.set_ylim(lo / 1.5, hi)  # room under the lowest point for its two-line label
     sp = loaded[0].get("speed_run", loaded[0]["error_run"])
     ax.set_xlabel(f"speed-up per step over full detail (\u00d7, n = {sp['n']:.0e}, "
                   f"interleaved)")
