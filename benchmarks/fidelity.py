@@ -183,6 +183,62 @@ def _errors(args, timed, arms, n, steps):
                            progress=False)
 
 
+def galaxy_option_errors(option, values, settings, *, n, steps, seed=0, label, progress=True):
+    """The galaxy's affine error against full detail for each value of one scene option.
+
+    Each ``(value, K, B)`` arm runs ``scenes.galaxy(option=value)`` under affine SLOD
+    for ``steps`` steps; full detail (the option's value does not enter it) and the
+    ballistic baseline run once. Errors by :func:`slodpy.baselines.table` on the
+    galaxy's metrics at the last snapshot.
+
+    Parameters
+    ----------
+    option : str
+        Keyword of :func:`slodpy.scenes.galaxy` (e.g. ``"cluster_self_gravity"``).
+    values : sequence
+        Its values.
+    settings : sequence of (int, float)
+        ``(max_cluster_size, max_breadth)`` of the affine arms.
+    n, steps, seed : int
+        Stars, steps and seed.
+    label : callable
+        ``label(value, K, B) -> str``, each arm's key.
+    progress : bool
+
+    Returns
+    -------
+    arms : dict
+        ``label -> {"pos_rms_final", "lagrangian_rel_all", "bodies"}``.
+    ballistic : dict
+        The ballistic baseline's ``pos_rms_final`` and ``lagrangian_rel_all``.
+    """
+    from tqdm.auto import tqdm
+
+    def run(kw, params):
+        sim = slodpy.scenes.galaxy(n=n, seed=seed, **kw)
+        snaps = [_snap(sim)]
+        if params is not None:
+            sim.slod = params
+        for _ in range(steps):
+            sim.step()
+        snaps.append(_snap(sim))
+        return snaps, int(sim.stats["n_entities"]) if params is not None else n
+
+    ref, _ = run({}, None)
+    runs = {"ballistic": baselines.run("galaxy", "ballistic", steps, [0, steps],
+                                       progress=False, n=n, seed=seed)}
+    bodies = {}
+    arms = [(v, k, b) for v in values for k, b in settings]
+    for v, k, b in tqdm(arms, desc=f"{option} n={n}", unit="run", disable=not progress):
+        runs[label(v, k, b)], bodies[label(v, k, b)] = run({option: v},
+                                                           _galaxy(k, b, "affine"))
+    opts = baselines.metric_options("galaxy", n=n, seed=seed)
+    rows = baselines.table(ref, runs, scene="galaxy", options=opts, progress=False)
+    keep = ("pos_rms_final", "lagrangian_rel_all")
+    out = {lab: dict({c: rows[lab][c] for c in keep}, bodies=bodies[lab]) for lab in bodies}
+    return out, {c: rows["ballistic"][c] for c in keep}
+
+
 #: The headline metric of each scene, and the metric columns the headline table shows.
 HEADLINE = {"galaxy": ("pos_rms_final", "lagrangian_rel_all"), "smoke": ("density_l1",),
             "fountain": ("density_l1", "landing_l1")}

@@ -39,7 +39,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import fidelity  # noqa: E402
 
-from slodpy import baselines, scenes  # noqa: E402
+from slodpy import scenes  # noqa: E402
 from slodpy.log import provenance  # noqa: E402
 
 SETTINGS = [(128, 0.5), (512, 1.0), (2048, 2.0), (8192, 4.0)]
@@ -49,35 +49,6 @@ THETAS = [0.7, 1.0, 1.3]
 
 def _label(th, k, b):
     return f"jtheta={th} K={k} B={b}"
-
-
-def _errors(n, steps, seed, progress):
-    from tqdm.auto import tqdm
-
-    def run(th, params):
-        sim = scenes.galaxy(n=n, seed=seed, jacobian_theta=th)
-        snaps = [fidelity._snap(sim)]
-        if params is not None:
-            sim.slod = params
-        for _ in range(steps):
-            sim.step()
-        snaps.append(fidelity._snap(sim))
-        return snaps, int(sim.stats["n_entities"]) if params is not None else n
-
-    ref, _ = run(None, None)
-    runs = {"ballistic": baselines.run("galaxy", "ballistic", steps, [0, steps],
-                                       progress=False, n=n, seed=seed)}
-    bodies = {}
-    arms = [(th, k, b) for th in THETAS for k, b in SETTINGS]
-    for th, k, b in tqdm(arms, desc=f"errors n={n}", unit="run", disable=not progress):
-        runs[_label(th, k, b)], bodies[_label(th, k, b)] = run(
-            th, fidelity._galaxy(k, b, "affine"))
-    opts = baselines.metric_options("galaxy", n=n, seed=seed)
-    rows = baselines.table(ref, runs, scene="galaxy", options=opts, progress=False)
-    keep = ("pos_rms_final", "lagrangian_rel_all")
-    out = {label: dict({c: rows[label][c] for c in keep}, bodies=bodies[label])
-           for label in bodies}
-    return out, {c: rows["ballistic"][c] for c in keep}
 
 
 def _speed(n, steps, seed, progress):
@@ -117,7 +88,9 @@ def main(argv=None):
     progress = not os.environ.get("SLODPY_NO_PROGRESS")
     meta = provenance()
     meta.update(argv=sys.argv[1:] if argv is None else list(argv))
-    errors, ballistic = _errors(int(args.n), args.steps, args.seed, progress)
+    errors, ballistic = fidelity.galaxy_option_errors(
+        "jacobian_theta", THETAS, SETTINGS, n=int(args.n), steps=args.steps, seed=args.seed,
+        label=_label, progress=progress)
     speed = _speed(int(args.speed_n), args.speed_steps, args.seed, progress)
     meta["load_after"] = list(os.getloadavg())
     result = {"meta": meta, "n": int(args.n), "steps": args.steps,

@@ -16,7 +16,7 @@ Run::
     python benchmarks/self_gravity_scale.py --n 50000 --steps 100 \\
         --out benchmarks/results/self_gravity_scale.json
 
-Writes, per scale and setting, the position RMS at the last snapshot
+Writes, per scale and setting, the bodies at the end, the position RMS at the last snapshot
 (N-body lengths) and the worst relative error of the 10/50/90 % Lagrangian
 radii; the ballistic baseline's; and the provenance (commit, date, load,
 threads).
@@ -33,27 +33,13 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import fidelity  # noqa: E402
 
-from slodpy import baselines, scenes  # noqa: E402
 from slodpy.log import provenance  # noqa: E402
 
 SETTINGS = [(128, 0.5), (512, 1.0), (2048, 2.0), (8192, 4.0)]
 SCALES = [None, 0.5, 0.8, 1.0, 1.25, 1.5]
 
 
-def _run(n, steps, seed, scale, params):
-    sim = scenes.galaxy(n=n, seed=seed, cluster_self_gravity=scale)
-    snaps = [fidelity._snap(sim)]
-    if params is not None:
-        sim.slod = params
-    for _ in range(steps):
-        sim.step()
-    snaps.append(fidelity._snap(sim))
-    return snaps
-
-
 def main(argv=None):
-    from tqdm.auto import tqdm
-
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=float, default=5e4)
     ap.add_argument("--steps", type=int, default=100)
@@ -63,22 +49,12 @@ def main(argv=None):
     n = int(args.n)
     meta = provenance()
     meta.update(argv=sys.argv[1:] if argv is None else list(argv))
-    ref = _run(n, args.steps, args.seed, None, None)
-    runs = {"ballistic": baselines.run("galaxy", "ballistic", args.steps, [0, args.steps],
-                                       progress=False, n=n, seed=args.seed)}
-    arms = [(scale, k, b) for scale in SCALES for k, b in SETTINGS]
-    for scale, k, b in tqdm(arms, desc="self-gravity scales", unit="run",
-                            disable=bool(os.environ.get("SLODPY_NO_PROGRESS"))):
-        runs[f"c={scale} K={k} B={b}"] = _run(n, args.steps, args.seed, scale,
-                                             fidelity._galaxy(k, b, "affine"))
-    opts = baselines.metric_options("galaxy", n=n, seed=args.seed)
-    rows = baselines.table(ref, runs, scene="galaxy", options=opts, progress=False)
-    keep = ("pos_rms_final", "lagrangian_rel_all")
+    arms, ballistic = fidelity.galaxy_option_errors(
+        "cluster_self_gravity", SCALES, SETTINGS, n=n, steps=args.steps, seed=args.seed,
+        label=lambda c, k, b: f"c={c} K={k} B={b}",
+        progress=not os.environ.get("SLODPY_NO_PROGRESS"))
     result = {"meta": meta, "n": n, "steps": args.steps, "settings": SETTINGS,
-              "scales": SCALES,
-              "ballistic": {c: rows["ballistic"][c] for c in keep},
-              "arms": {label: {c: rows[label][c] for c in keep} for label in runs
-                       if label != "ballistic"}}
+              "scales": SCALES, "ballistic": ballistic, "arms": arms}
     meta["load_after"] = list(os.getloadavg())
     print(f"ballistic: pos RMS {result['ballistic']['pos_rms_final']:.4g}")
     print("scale   " + "  ".join(f"K={k} B={b}" for k, b in SETTINGS))
