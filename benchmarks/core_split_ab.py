@@ -27,7 +27,8 @@ and whole steps of the smoke at its coarsest rigid setting after a run at
 fine clusters (the state a frame-rate controller leaves: many slots handed
 out, few clusters alive; ``--only churn`` runs it alone, and it uses the
 threads the run is given), and of the smoke with affine clusters whose
-members spread (``--only spreading``: many clusters split every step).
+members spread (``--only spreading``: many clusters split every step), and
+of the colliding galaxies under drift and affine motion (``--only galaxy``).
 """
 
 from __future__ import annotations
@@ -271,6 +272,20 @@ def spreading_smoke(n):
     return whole_steps(setup)
 
 
+def galaxy_steps(n, k, b, motion):
+    """The colliding galaxies under SLOD (``benchmarks/fidelity.py``'s galaxy settings),
+    after 10 steps: their members spread and a few clusters are split every step."""
+    def setup():
+        sim = slodpy.scenes.build("galaxy", n=n, seed=0)
+        sim.slod = SLODParams(k, b, velocity_ratio=0.01, relative_angle=180.0,
+                              mass_ratio=float("inf"), motion=motion)
+        for _ in range(10):
+            sim.step()
+        return sim
+
+    return whole_steps(setup)
+
+
 def workloads(quick):
     sizes = [100_000] if quick else [100_000, 1_000_000]
     out = {}
@@ -289,6 +304,9 @@ def workloads(quick):
     n = sizes[-1]
     out[f"Simulation.step smoke rigid coarse after churn n={n:.0e}"] = (churned_smoke(n), 64)
     out[f"Simulation.step smoke affine spreading n={n:.0e}"] = (spreading_smoke(n), 16)
+    for k, b, motion in ((8192, 4.0, "drift"), (2048, 2.0, "affine")):
+        out[f"Simulation.step galaxy {motion} K={k} B={b} n={n:.0e}"] = (
+            galaxy_steps(n, k, b, motion), 12)
     return out
 
 

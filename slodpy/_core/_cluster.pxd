@@ -14,6 +14,8 @@ ctypedef unsigned long long u64
 cdef enum:
     KW = 5          # words of a cell key: region, mass bin, ix, iy, iz (iz = 0 in 2-D)
     MAXSTACK = 256  # depth of the median-split stack of split_cluster (halving: <= 64 used)
+    # rows ahead whose cache lines a pass over a cluster's scattered rows asks for early
+    _PREFETCH_AHEAD = 16
 
 # bits of HybridIndex.cluster_flags (each marks a slot as queued once, so no queue holds a
 # slot twice and no scan over all slots is needed to find them)

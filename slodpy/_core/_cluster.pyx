@@ -56,6 +56,11 @@ from cython.parallel cimport prange
 from libc.math cimport fabs, floor, log, sqrt, INFINITY
 from libc.stdlib cimport qsort
 
+cdef extern from *:
+    # a hint to the cache (GCC and Clang); no effect on any result
+    void __builtin_prefetch(const void *addr) noexcept nogil
+    void prefetch_for_write "__builtin_prefetch"(const void *addr, int rw) noexcept nogil
+
 include "_cluster_cells.pxi"
 include "_cluster_kdtree.pxi"
 include "_cluster_pool.pxi"

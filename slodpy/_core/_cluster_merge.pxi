@@ -249,6 +249,15 @@ cdef int split_cluster(HybridIndex self, i64 c, const i64* rows=NULL) except -1:
             lo_ax[j] = INFINITY
             hi_ax[j] = -INFINITY
         for t in range(a, b):
+            if first and t + _PREFETCH_AHEAD < b:
+                # the first pass meets every row: bring in what the later passes read
+                i = self.work_ids[t + _PREFETCH_AHEAD]
+                __builtin_prefetch(&self.bound_pos[i, 0])
+                __builtin_prefetch(&self.bound_mass[i])
+                __builtin_prefetch(&self.bound_vel[i, 0])
+                prefetch_for_write(&self.member_slot[i], 1)
+                prefetch_for_write(&self.member_next[i], 1)
+                prefetch_for_write(&self.member_prev[i], 1)
             i = self.work_ids[t]
             for j in range(self.d):
                 x = self.bound_pos[i, j]

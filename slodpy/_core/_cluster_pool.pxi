@@ -225,10 +225,15 @@ cdef void cluster_recompute_rows(HybridIndex self, i64 c, const i64* rows,
                                  Py_ssize_t cnt) noexcept:
     """:func:`cluster_recompute` of ``c`` whose member list is ``rows[:cnt]`` in this
     order (the same sums in the same order, so the same bits), without the walk."""
-    cdef Py_ssize_t t
+    cdef Py_ssize_t t, q
     cdef double M = 0.0
     _box_reset(self, c)
     for t in range(cnt):
+        if t + _PREFETCH_AHEAD < cnt:
+            q = rows[t + _PREFETCH_AHEAD]
+            __builtin_prefetch(&self.bound_mass[q])
+            __builtin_prefetch(&self.bound_vel[q, 0])
+            __builtin_prefetch(&self.member_single[q])
         M += _box_add(self, c, rows[t])
     _box_end(self, c, M, cnt, rows[0] if cnt > 0 else -1)
 
