@@ -138,6 +138,45 @@ def test_curl_noise_kernel_matches_direct_sum():
 
 
 @pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("n", [1, 7, 8, 9, 64, 65, 1003])
+def test_curl_noise_kernel_levels_agree_bit_for_bit_with_a_body_at_a_time(d, n):
+    # the point kernel takes eight bodies a vector (lanes past the end repeat a row and
+    # are not stored); portable and AVX2 builds, one and two threads: the same bits,
+    # which are those of the scalar sum of one body in mode order (written out here)
+    from slodpy._core import _fields
+
+    turb = Turbulence(1.3, scale=0.7, octaves=3, modes=6, seed=2)
+    wt, ct, *_ = table = turb._modes(d)
+    theta = turb._phase(table, 0.8)
+    pos, _ = points(n, d, seed=11, spread=6.0)
+    base = np.arange(n * d, dtype=float).reshape(n, d) * 0.01  # out is added to
+    ref = base.copy()
+    for i in range(n):
+        acc = [0.0] * d
+        for q in range(theta.size):
+            arg = 0.0
+            for j in range(d):
+                arg = (wt[j, q] * pos[i, j]) if j == 0 else arg + wt[j, q] * pos[i, j]
+            c = float(_fields.cos_poly(np.array([arg + theta[q]]))[0])
+            for j in range(d):
+                acc[j] = acc[j] + ct[j, q] * c
+        ref[i] += acc
+    np.testing.assert_allclose(ref - base, np.cos(pos @ wt + theta) @ ct.T, atol=1e-10)
+    before = _fields.simd_level()
+    try:
+        for level in sorted({0, _fields.simd_best()}):
+            assert _fields.set_simd_level(level) == level
+            for threads in (1, 2):
+                out = base.copy()
+                _fields.add_cos_modes(pos, wt, ct, theta, out, threads)
+                np.testing.assert_array_equal(out, ref)
+    finally:
+        _fields.set_simd_level(before)
+    assert _fields.set_simd_level(-3) == 0 and _fields.set_simd_level(99) == _fields.simd_best()
+    _fields.set_simd_level(before)
+
+
+@pytest.mark.parametrize("d", [2, 3])
 def test_turbulence_finest_wavelength_is_the_last_octaves(d):
     turb = Turbulence(1.0, scale=1.5, octaves=3, modes=40, seed=5, lacunarity=2.5)
     assert turb.finest_wavelength == pytest.approx(1.5 / 2.5 ** 2, rel=1e-15)

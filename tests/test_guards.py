@@ -407,14 +407,15 @@ import sys
 import numpy as np
 from slodpy._core import _fields
 m, n = 4_000_000, 4  # 32 MB of scratch per thread
-pos, out = np.zeros((n, 2)), np.zeros((n, 2))
+pos, out = np.zeros((n, 2)), np.zeros((n, 2, 2))
 wt, ct, ph = np.zeros((2, m)), np.zeros((2, m)), np.zeros(m)
-_fields.add_cos_modes(pos, wt[:, :8].copy(), ct[:, :8].copy(), ph[:8].copy(), out, 2)
+# the Jacobian's kernel takes a body at a time, with scratch for its modes per thread
+_fields.add_cos_modes_jacobian(pos, wt[:, :8].copy(), ct[:, :8].copy(), ph[:8].copy(), out, 2)
 with open("/proc/self/statm") as f:  # the address space in use, plus 16 MB
     lim = int(f.read().split()[0]) * resource.getpagesize() + 16 * 2**20
 resource.setrlimit(resource.RLIMIT_AS, (lim, lim))
 try:
-    _fields.add_cos_modes(pos, wt, ct, ph, out, 2)
+    _fields.add_cos_modes_jacobian(pos, wt, ct, ph, out, 2)
 except MemoryError:
     sys.exit(0)
 sys.exit(3)

@@ -6,40 +6,194 @@ modes ``coef[q] * cos(wavevec[q] . x + phase[q])`` at every body. Each body
 is computed independently of the others, in a fixed order of the modes, so
 the result does not depend on the number of threads.
 
-Each thread of a parallel region allocates its own scratch for the modes.
-Every thread reaches the work-shared loop whether or not its allocation
-succeeded (a worksharing loop skipped by some threads of the team is
-undefined behaviour, in practice a deadlock at its barrier); a thread without
-scratch skips its bodies and counts them (a reduction), and MemoryError is raised after the
-region.
+The point field (:func:`add_cos_modes`, the full-detail step's) takes eight
+bodies at a time, one per vector lane, in C compiled twice (portable and
+AVX2, picked at run time; both give the same bits) and needs no scratch.
+The other kernels take one body at a time: each thread of their parallel
+region allocates its own scratch for the modes. Every thread reaches the
+work-shared loop whether or not its allocation succeeded (a worksharing loop
+skipped by some threads of the team is undefined behaviour, in practice a
+deadlock at its barrier); a thread without scratch skips its bodies and
+counts them (a reduction), and MemoryError is raised after the region.
 """
 from cython.parallel cimport parallel, prange
-from libc.math cimport fabs, sin
+from libc.math cimport sin
+from libc.stdint cimport int64_t
 from libc.stdlib cimport free, malloc
 
 import numpy as np
 
 
-cdef inline double _cos(double x) noexcept nogil:
-    """cos(x) to ~1e-11 absolute, branch-free and without libm (about 3x faster).
-
-    x / 2pi is reduced to y in [-1/2, 1/2]; cos(2 pi y) = sin(2 pi (1/4 - |y|)),
-    whose argument u lies in [-pi/2, pi/2], where the Taylor series of sin up to
-    u^15 is accurate to 6e-12.
+cdef extern from *:
     """
-    cdef double y = x * 0.15915494309189535
-    # round to nearest by the 1.5 * 2^52 trick (exact for |y| < 2^51; vectorises, unlike floor)
-    y = y - ((y + 6755399441055744.0) - 6755399441055744.0)
-    cdef double u = 6.283185307179586 * (0.25 - fabs(y))
-    cdef double u2 = u * u
-    cdef double p = -7.647163731819816e-13
-    p = p * u2 + 1.6059043836821613e-10
-    p = p * u2 - 2.505210838544172e-8
-    p = p * u2 + 2.7557319223985893e-6
-    p = p * u2 - 1.984126984126984e-4
-    p = p * u2 + 8.333333333333333e-3
-    p = p * u2 - 1.6666666666666666e-1
-    return u * (1.0 + u2 * p)
+    #include <math.h>
+    #include <stdint.h>
+    #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+    #define SLODF_X86 1
+    #else
+    #define SLODF_X86 0
+    #endif
+
+    /* cos(x) to ~1e-11 absolute, branch-free and without libm. x / 2pi is
+       reduced to y in [-1/2, 1/2] (round to nearest by the 1.5 * 2^52 trick,
+       exact for |y| < 2^51, and it vectorises, unlike floor); cos(2 pi y) =
+       sin(2 pi (1/4 - |y|)), whose argument u lies in [-pi/2, pi/2], where the
+       Taylor series of sin up to u^15 is accurate to 6e-12. */
+    static inline double slodf_cos(double x) {
+        double y = x * 0.15915494309189535;
+        y = y - ((y + 6755399441055744.0) - 6755399441055744.0);
+        double u = 6.283185307179586 * (0.25 - fabs(y));
+        double u2 = u * u;
+        double p = -7.647163731819816e-13;
+        p = p * u2 + 1.6059043836821613e-10;
+        p = p * u2 - 2.505210838544172e-8;
+        p = p * u2 + 2.7557319223985893e-6;
+        p = p * u2 - 1.984126984126984e-4;
+        p = p * u2 + 8.333333333333333e-3;
+        p = p * u2 - 1.6666666666666666e-1;
+        return u * (1.0 + u2 * p);
+    }
+
+    /* Rows a..b-1 of add_cos_modes, eight bodies at a time: the loops over
+       the eight lanes vectorise, and every lane does one body's arithmetic in
+       the order of a body alone (its phases, then its sums over the modes in
+       mode order), so the result is the same bit for bit at any vector width
+       and on any number of threads. Lanes past b repeat row a0 and are not
+       stored. */
+    #define SLODF_LANES 8
+    #define SLODF_COS_MODES_BODY \
+        for (int64_t a0 = a; a0 < b; a0 += SLODF_LANES) { \
+            const int64_t nb = b - a0 < SLODF_LANES ? b - a0 : SLODF_LANES; \
+            double X[SLODF_LANES], Y[SLODF_LANES], Z[SLODF_LANES]; \
+            double AX[SLODF_LANES], AY[SLODF_LANES], AZ[SLODF_LANES]; \
+            for (int l = 0; l < SLODF_LANES; l++) { \
+                const int64_t i = a0 + (l < nb ? l : 0); \
+                X[l] = pos[d * i]; \
+                Y[l] = pos[d * i + 1]; \
+                Z[l] = d == 3 ? pos[d * i + 2] : 0.0; \
+                AX[l] = 0.0; \
+                AY[l] = 0.0; \
+                AZ[l] = 0.0; \
+            } \
+            if (d == 3) { \
+                for (int64_t q = 0; q < m; q++) { \
+                    const double k0 = kx[q], k1 = ky[q], k2 = kz[q], f = ph[q]; \
+                    const double c0 = cx[q], c1 = cy[q], c2 = cz[q]; \
+                    for (int l = 0; l < SLODF_LANES; l++) { \
+                        const double t = slodf_cos(k0 * X[l] + k1 * Y[l] + k2 * Z[l] + f); \
+                        AX[l] = AX[l] + c0 * t; \
+                        AY[l] = AY[l] + c1 * t; \
+                        AZ[l] = AZ[l] + c2 * t; \
+                    } \
+                } \
+            } else { \
+                for (int64_t q = 0; q < m; q++) { \
+                    const double k0 = kx[q], k1 = ky[q], f = ph[q]; \
+                    const double c0 = cx[q], c1 = cy[q]; \
+                    for (int l = 0; l < SLODF_LANES; l++) { \
+                        const double t = slodf_cos(k0 * X[l] + k1 * Y[l] + f); \
+                        AX[l] = AX[l] + c0 * t; \
+                        AY[l] = AY[l] + c1 * t; \
+                    } \
+                } \
+            } \
+            for (int64_t l = 0; l < nb; l++) { \
+                out[d * (a0 + l)] += AX[l]; \
+                out[d * (a0 + l) + 1] += AY[l]; \
+                if (d == 3) out[d * (a0 + l) + 2] += AZ[l]; \
+            } \
+        }
+    #define SLODF_COS_MODES_ARGS \
+        const double *restrict pos, int64_t a, int64_t b, int64_t d, int64_t m, \
+        const double *restrict kx, const double *restrict ky, const double *restrict kz, \
+        const double *restrict cx, const double *restrict cy, const double *restrict cz, \
+        const double *restrict ph, double *restrict out
+
+    static void slodf_cos_modes_c(SLODF_COS_MODES_ARGS) { SLODF_COS_MODES_BODY }
+    #if SLODF_X86
+    /* the same code for AVX2: four lanes a register instead of two. No FMA
+       (the C standard mode this builds in does not contract a * b + c), so
+       both kernels give the same bits */
+    __attribute__((target("avx2")))
+    static void slodf_cos_modes_a(SLODF_COS_MODES_ARGS) { SLODF_COS_MODES_BODY }
+    #endif
+
+    /* kernel level: 0 portable, 1 AVX2; -1 until first asked */
+    static int slodf_level = -1;
+    static int slodf_best(void) {
+    #if SLODF_X86
+        __builtin_cpu_init();
+        if (__builtin_cpu_supports("avx2")) return 1;
+    #endif
+        return 0;
+    }
+    static int slodf_get_level(void) {
+        if (slodf_level < 0) slodf_level = slodf_best();
+        return slodf_level;
+    }
+    static int slodf_set_level(int level) {
+        int best = slodf_best();
+        slodf_level = level < 0 ? 0 : (level > best ? best : level);
+        return slodf_level;
+    }
+    static void slodf_cos_modes(int level, SLODF_COS_MODES_ARGS) {
+    #if SLODF_X86
+        if (level == 1) {
+            slodf_cos_modes_a(pos, a, b, d, m, kx, ky, kz, cx, cy, cz, ph, out);
+            return;
+        }
+    #endif
+        slodf_cos_modes_c(pos, a, b, d, m, kx, ky, kz, cx, cy, cz, ph, out);
+    }
+    """
+    double slodf_cos(double x) noexcept nogil
+    int slodf_get_level() noexcept nogil
+    int slodf_set_level(int level) noexcept nogil
+    int slodf_best() noexcept nogil
+    void slodf_cos_modes(int level, const double* pos, int64_t a, int64_t b, int64_t d,
+                         int64_t m, const double* kx, const double* ky, const double* kz,
+                         const double* cx, const double* cy, const double* cz,
+                         const double* ph, double* out) noexcept nogil
+
+
+cdef inline double _cos(double x) noexcept nogil:
+    """cos(x) to ~1e-11 absolute, branch-free and without libm (about 3x faster):
+    ``slodf_cos`` above, the one definition of the polynomial."""
+    return slodf_cos(x)
+
+
+#: kernel level names, indexed by level
+SIMD_LEVELS = ("portable", "avx2")
+
+# rows a thread takes at a time in add_cos_modes (the rows are independent)
+cdef enum:
+    ROWS_PER_BLOCK = 64
+
+
+def simd_level():
+    """Return the level of :func:`add_cos_modes`' kernel in use: 0 portable C, 1 AVX2 + FMA."""
+    return slodf_get_level()
+
+
+def simd_best():
+    """Return the best kernel level this CPU runs (the default)."""
+    return slodf_best()
+
+
+def set_simd_level(int level):
+    """Select kernel ``level`` (0 or 1), or the best this CPU has below it; return it."""
+    return slodf_set_level(level)
+
+
+def cos_poly(const double[::1] x):
+    """The kernels' polynomial cosine of each element of ``x`` (float64, (n,)): within
+    about 1e-11 of ``cos``; for tests and inspection."""
+    cdef Py_ssize_t i, n = x.shape[0]
+    out = np.empty(n)
+    cdef double[::1] o = out
+    for i in range(n):
+        o[i] = slodf_cos(x[i])
+    return out
 
 
 def add_cos_modes(const double[:, ::1] pos, const double[:, ::1] wavevec_t,
@@ -48,14 +202,15 @@ def add_cos_modes(const double[:, ::1] pos, const double[:, ::1] wavevec_t,
     """out[i, j] += sum_q coef_t[j, q] * cos(sum_j wavevec_t[j, q] pos[i, j] + phase[q]).
 
     pos, out: (n, d); wavevec_t, coef_t: (d, m) (modes along the rows, so that
-    the per-mode loops run over contiguous memory and vectorise); phase: (m,).
-    d is 2 or 3.
+    the per-mode loops read contiguous memory); phase: (m,). d is 2 or 3.
+    Eight bodies at a time, one per vector lane (``slodf_cos_modes``; AVX2 where
+    the CPU has it, see :func:`simd_level`): every body's arithmetic is that of
+    a body alone, in mode order, so the result is the same bit for bit at either
+    level and on any number of threads.
     """
     cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], m = phase.shape[0]
-    cdef Py_ssize_t i, q
-    cdef double x, y, z, ax, ay, az
-    cdef double *buf
-    cdef Py_ssize_t n_failed = 0
+    cdef Py_ssize_t blk, nblk = (n + ROWS_PER_BLOCK - 1) // ROWS_PER_BLOCK
+    cdef int level = slodf_get_level()
     cdef const double *kx = &wavevec_t[0, 0]
     cdef const double *ky = &wavevec_t[1, 0]
     cdef const double *kz = &wavevec_t[d - 1, 0]
@@ -65,38 +220,10 @@ def add_cos_modes(const double[:, ::1] pos, const double[:, ::1] wavevec_t,
     cdef const double *ph = &phase[0]
     if n == 0 or m == 0:
         return
-    with nogil, parallel(num_threads=nthreads):
-        buf = <double *> malloc(m * sizeof(double))
-        for i in prange(n, schedule='static'):  # reached by every thread
-            if buf == NULL:  # no scratch for this thread: flagged, raised below
-                n_failed += 1  # a reduction: summed over the threads after the loop
-            else:
-                x = pos[i, 0]
-                y = pos[i, 1]
-                z = pos[i, d - 1] if d == 3 else 0.0
-                if d == 3:
-                    for q in range(m):
-                        buf[q] = kx[q] * x + ky[q] * y + kz[q] * z + ph[q]
-                else:
-                    for q in range(m):
-                        buf[q] = kx[q] * x + ky[q] * y + ph[q]
-                for q in range(m):
-                    buf[q] = _cos(buf[q])
-                ax = 0.0
-                ay = 0.0
-                az = 0.0
-                for q in range(m):
-                    ax = ax + cx[q] * buf[q]
-                    ay = ay + cy[q] * buf[q]
-                out[i, 0] += ax
-                out[i, 1] += ay
-                if d == 3:
-                    for q in range(m):
-                        az = az + cz[q] * buf[q]
-                    out[i, 2] += az
-        free(buf)
-    if n_failed:
-        raise MemoryError("turbulence kernel: no memory for a thread's mode buffer")
+    for blk in prange(nblk, nogil=True, num_threads=nthreads, schedule='static'):
+        slodf_cos_modes(level, &pos[0, 0], blk * ROWS_PER_BLOCK,
+                        min(n, (blk + 1) * ROWS_PER_BLOCK), d, m, kx, ky, kz, cx, cy, cz,
+                        ph, &out[0, 0])
 
 
 def sum_sin_modes(const double[:, ::1] pos, const double[:, ::1] wavevec,
