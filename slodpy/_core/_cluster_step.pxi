@@ -60,6 +60,13 @@ cdef void _shift_members(Py_ssize_t a, Py_ssize_t b, Py_ssize_t d, const i64[::1
             vel[i, j] += sc[s, 1 + d + j]
 
 
+cdef inline void _prefetch_row(const double* t, Py_ssize_t w) noexcept nogil:
+    """Ask for the cache lines of a slot's motion row (``w`` doubles, 8 a line)."""
+    cdef Py_ssize_t k
+    for k in range(0, w, 8):
+        __builtin_prefetch(t + k)
+
+
 cdef void _drift_members(Py_ssize_t a, Py_ssize_t b, Py_ssize_t d, double dt,
                          const i64* lab, const unsigned char* sgl, const double* T, Py_ssize_t w,
                          double* box, Py_ssize_t bw, double* pos, double* vel) noexcept nogil:
@@ -77,6 +84,8 @@ cdef void _drift_members(Py_ssize_t a, Py_ssize_t b, Py_ssize_t d, double dt,
     cdef double x, x0, x1, x2, v0, v1, v2
     if d == 3:
         for i in range(a, b):
+            if i + _PREFETCH_AHEAD < b:
+                _prefetch_row(T + w * lab[i + _PREFETCH_AHEAD], w)
             if sgl[i]:
                 continue
             t = T + w * lab[i]
@@ -217,12 +226,16 @@ cdef void _affine_members3(Py_ssize_t a, Py_ssize_t b, double e, double f1, doub
     cdef i64 s
     if with_jv:
         for i in range(a, b):
+            if i + _PREFETCH_AHEAD < b:
+                _prefetch_row(T + w * lab[i + _PREFETCH_AHEAD], w)
             if not sgl[i]:
                 s = lab[i]
                 _affine_row3(e, f1, f2, True, T + w * s, box + bw * s, pos + 3 * i,
                              vel + 3 * i)
         return
     for i in range(a, b):
+        if i + _PREFETCH_AHEAD < b:
+            _prefetch_row(T + w * lab[i + _PREFETCH_AHEAD], w)
         if not sgl[i]:
             s = lab[i]
             _affine_row3(e, f1, f2, False, T + w * s, box + bw * s, pos + 3 * i, vel + 3 * i)
