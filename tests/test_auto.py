@@ -147,8 +147,10 @@ def _growing(clock, regrow, steps=160):
 
     emit = BoxEmitter([-500.0, -500.0, -500.0], [500.0, 500.0, 500.0], rate=2000.0,
                       spread=180.0, seed=3)
+    # confirm=recheck: no early confirmation of the first decision, so the rule under test
+    # (a fresh decision at a doubling) is the only one that can undo it
     auto = AutoSLOD(SLODParams(64, 0.5), probe=4, recheck=1000, max_recheck=1000,
-                    regrow=regrow)
+                    regrow=regrow, confirm=1000)
     sim = Simulation(_blob(400), dt=0.01, clock=clock, slod=auto, emitters=[emit])
     return sim, auto, sim.run(steps, progress=False)
 
@@ -173,6 +175,63 @@ def test_a_growing_scene_is_decided_afresh_when_its_size_has_doubled():
     assert auto2.slod_on
     wall2 = np.array([s["wall_time"] for s in stats2[-20:]])
     assert np.median(wall2 / full_cost) > 1.05
+
+
+class BusyStartClock(SLODCostClock):
+    """:class:`SLODCostClock` whose first ``busy`` steps take ``slow`` times as long (a
+    machine busy with something else while the run starts)."""
+
+    def __init__(self, a, b, busy, slow):
+        super().__init__(a, b)
+        self.busy, self.slow, self.steps = busy, slow, 0
+
+    def account(self, n_entities, n_particles):
+        before = self.now
+        super().account(n_entities, n_particles)
+        self.steps += 1
+        if self.steps <= self.busy:
+            self.now = before + self.slow * (self.now - before)
+
+
+def _busy_start(confirm, steps=160):
+    # full detail 1 us a particle, SLOD a little over 1.25x that (bookkeeping 1.25 us a
+    # particle plus the engine on the clusters); the full-detail probe (the first 5 steps)
+    # ran at 2x, so SLOD looks about 0.63x as dear when it is decided, and the guard
+    # (which compares against that probe) never fires
+    clock = BusyStartClock(1e-6, 1.25e-6, busy=5, slow=2.0)
+    auto = AutoSLOD(SLODParams(64, 0.5), probe=4, recheck=200, confirm=confirm)
+    sim = Simulation(_blob(), dt=0.01, clock=clock, slod=auto)
+    return sim, auto, sim.run(steps, progress=False)
+
+
+def test_a_switch_to_slod_is_confirmed_by_fresh_probes():
+    sim, auto, stats = _busy_start(confirm=None)
+    assert auto.confirm == 16  # 4 probes
+    first, later = auto.decisions[0], auto.decisions[1:]
+    assert first["choice"] == "slod"
+    assert first["full_s_per_particle"] == pytest.approx(2e-6)  # the busy probe
+    # confirmed from new probes one confirm interval later: full detail, at its true cost
+    assert later and later[0]["choice"] == "full" and later[0]["step"] <= first["step"] + 30
+    assert later[0]["full_s_per_particle"] == pytest.approx(1e-6)
+    assert not auto.slod_on
+    n = sim.particles.n
+    tail = np.array([s["wall_time"] for s in stats[-60:]])
+    assert np.all(tail == pytest.approx(1e-6 * n))
+    # without the confirmation the unlucky probe stands until the recheck, over 1.25x slower
+    sim2, auto2, stats2 = _busy_start(confirm=200)
+    assert auto2.slod_on and len(auto2.decisions) == 1
+    tail2 = np.array([s["wall_time"] for s in stats2[-60:]])
+    assert np.median(tail2) > 1.2 * 1e-6 * n
+
+
+def test_confirm_is_validated():
+    with pytest.raises(ValueError, match="confirm"):
+        AutoSLOD(probe=8, confirm=8)
+    with pytest.raises(ValueError, match="confirm"):
+        AutoSLOD(recheck=100, confirm=101)
+    with pytest.raises(TypeError, match="confirm"):
+        AutoSLOD(confirm=2.5)
+    assert AutoSLOD(probe=8, recheck=20).confirm == 20
 
 
 def test_regrow_must_exceed_one():

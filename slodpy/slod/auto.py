@@ -32,7 +32,12 @@ Guarding the promise (never slower than full detail)
     made afresh from a new probe of the mode not in use (so a scene that grows
     into SLOD's favour gets it); each decision that keeps full detail doubles
     the interval (up to ``max_recheck``), so a scene where SLOD never pays
-    spends at most ``probe / recheck`` of its steps probing. At full detail
+    spends at most ``probe / recheck`` of its steps probing. A decision that
+    switches from full detail to SLOD is confirmed ``confirm`` steps later by
+    fresh probes of both modes: the full-detail cost it rests on was measured
+    over a few steps, on a machine that may have been busy then, and the
+    guard above compares against that same number, so an unlucky probe would
+    otherwise stand until the recheck. At full detail
     the cost per particle ``f`` is re-read from the last ``probe`` steps at each
     recheck, so it is always today's. A cost per
     particle measured on a small scene is mostly the step's fixed overhead, so
@@ -104,6 +109,12 @@ class AutoSLOD:
     regrow : float, default 2
         While SLOD is on, a particle count this many times larger (or smaller)
         than at the last decision starts a fresh decision at once, > 1.
+    confirm : int, optional
+        Steps after a switch from full detail to SLOD before the decision is
+        made afresh from new probes of both modes (default ``4 * probe``, at
+        most ``recheck``);
+        at least ``probe + 1``, at most ``recheck``. After a confirmation the
+        interval is ``recheck`` again.
     controller : callable, optional
         A step hook (a :class:`~slodpy.slod.FrameRateController`) called only
         on SLOD steps outside probes, so it never sees full-detail frames.
@@ -128,9 +139,12 @@ class AutoSLOD:
     # neither attribute, and re-decides at once (see slodpy.checkpoint)
     regrow = 2.0
     _n_decided = 0
+    #: likewise: an AutoSLOD restored from before ``confirm`` rechecks as it did then
+    confirm = None
+    _slod_streak = 1
 
     def __init__(self, settings=None, *, probe=8, recheck=200, max_recheck=3200, margin=0.95,
-                 regrow=2.0, controller=None):
+                 regrow=2.0, confirm=None, controller=None):
         if settings is not None:
             from slodpy.slod.layer import _split_settings
 
@@ -143,6 +157,12 @@ class AutoSLOD:
         self.regrow = V.real(regrow, "regrow")
         if not self.regrow > 1.0:
             raise ValueError(f"regrow must be > 1, got {self.regrow!r}")
+        self.confirm = V.integer(min(4 * self.probe, self.recheck) if confirm is None
+                                 else confirm, "confirm", minimum=self.probe + 1)
+        if self.confirm > self.recheck:
+            raise ValueError(f"confirm must be at most recheck ({self.recheck}), "
+                             f"got {self.confirm}")
+        self._slod_streak = 0  # decisions for SLOD in a row (0: the next one is a switch)
         if controller is not None and not callable(controller):
             raise TypeError("controller must be a step hook, callable as hook(sim, stats)")
         self.controller = controller
@@ -303,7 +323,10 @@ class AutoSLOD:
                     rs.set_params(name, dataclasses.replace(p, max_cluster_size=1))
             self._set(sim, rs)
         self._interval = self.recheck
-        self._next_check = step + self._interval
+        # a switch to SLOD is confirmed soon by fresh probes (see the class notes)
+        early = self.confirm is not None and self._slod_streak == 0
+        self._slod_streak += 1
+        self._next_check = step + (self.confirm if early else self._interval)
         self._recent = []
         self._n_decided = max(sim.particles.n, 1)
         self._phase = "run"
@@ -319,6 +342,7 @@ class AutoSLOD:
         self._restore_declined()
         self._set(sim, None)
         self.slod_on = False
+        self._slod_streak = 0
         self._recent = []
         self._phase = "run"
         self._interval = min(2 * self._interval, self.max_recheck)
