@@ -111,9 +111,9 @@ cdef extern from *:
 
     static void slodf_cos_modes_c(SLODF_COS_MODES_ARGS) { SLODF_COS_MODES_BODY }
     #if SLODF_X86
-    /* the same code for AVX2: four lanes a register instead of two. No FMA
-       (the C standard mode this builds in does not contract a * b + c), so
-       both kernels give the same bits */
+    /* the same code for AVX2: four lanes a register instead of two. AVX2
+       alone, not FMA: a * b + c is never fused into one rounding, so both
+       kernels give the same bits */
     __attribute__((target("avx2")))
     static void slodf_cos_modes_a(SLODF_COS_MODES_ARGS) { SLODF_COS_MODES_BODY }
     #endif
@@ -171,7 +171,7 @@ cdef enum:
 
 
 def simd_level():
-    """Return the level of :func:`add_cos_modes`' kernel in use: 0 portable C, 1 AVX2 + FMA."""
+    """Return the level of :func:`add_cos_modes`' kernel in use: 0 portable C, 1 AVX2."""
     return slodf_get_level()
 
 

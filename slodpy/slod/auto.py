@@ -111,10 +111,9 @@ class AutoSLOD:
         than at the last decision starts a fresh decision at once, > 1.
     confirm : int, optional
         Steps after a switch from full detail to SLOD before the decision is
-        made afresh from new probes of both modes (default ``4 * probe``, at
-        most ``recheck``);
-        at least ``probe + 1``, at most ``recheck``. After a confirmation the
-        interval is ``recheck`` again.
+        made afresh from new probes of both modes; at least ``probe + 1``, at
+        most ``recheck`` (default ``4 * probe``, or ``recheck`` if that is
+        less). After a confirmation the interval is ``recheck`` again.
     controller : callable, optional
         A step hook (a :class:`~slodpy.slod.FrameRateController`) called only
         on SLOD steps outside probes, so it never sees full-detail frames.
@@ -323,7 +322,7 @@ class AutoSLOD:
                     rs.set_params(name, dataclasses.replace(p, max_cluster_size=1))
             self._set(sim, rs)
         self._interval = self.recheck
-        # a switch to SLOD is confirmed soon by fresh probes (see the class notes)
+        # a switch to SLOD is confirmed soon by fresh probes (module docstring)
         early = self.confirm is not None and self._slod_streak == 0
         self._slod_streak += 1
         self._next_check = step + (self.confirm if early else self._interval)
