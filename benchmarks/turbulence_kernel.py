@@ -8,9 +8,13 @@ prefilled smoke's particles and its turbulence):
 
 - ``kernel``: ``add_cos_modes`` alone at each size and thread count, old then
   new, and whether both gave the same bits;
-- ``step``: a whole full-detail ``Simulation.step`` of the smoke (two
-  simulations from one seed, one stepping with the old kernel, one with the
-  new), the old kernel swapped in for its arm's step only; the two runs must
+- ``ball``: ``add_cos_modes_ball_both`` (the field and slope on SLOD's
+  clusters) alone, on the same bodies with radii of the smoke's clusters
+  (uniform in 0.05-0.6 m), old then new;
+- ``step``: a whole ``Simulation.step`` of the smoke at full detail and under
+  affine SLOD (K=512, B=1, ``benchmarks/fidelity.py``'s smoke setting): two
+  simulations from one seed, one stepping with the old kernels, one with the
+  new, the old ones swapped in for their arm's step only; the two runs must
   stay the same bit for bit.
 
 Per arm the median over rounds (ms and ns per body) and the median of the
@@ -78,30 +82,79 @@ def kernel_rows(old, sizes, threads, rounds):
     return rows
 
 
-def step_row(old, n, steps):
-    """Whole full-detail smoke steps, one simulation on each kernel, alternated."""
+def ball_rows(old, sizes, threads, rounds):
+    """``add_cos_modes_ball_both`` old against new on bodies with the clusters' radii."""
+    rows = []
+    sim = scenes.smoke(n=max(sizes), prefill=True)
+    turb = _turbulence(sim)
+    wt, ct, *_ = table = turb._modes(3)
+    theta = turb._phase(table, 0.0)
+    km = np.ascontiguousarray(np.sqrt((wt ** 2).sum(axis=0)))
+    rng = np.random.default_rng(0)
+    for n in sizes:
+        pos = np.ascontiguousarray(sim.particles.pos[:n])
+        radius = rng.uniform(0.05, 0.6, n)
+        for nt in threads:
+            times = {"old": [], "new": []}
+            outs = {}
+            for _ in range(rounds):
+                for name, mod in (("old", old), ("new", _fields)):
+                    acc, jac = np.zeros((n, 3)), np.zeros((n, 3, 3))
+                    t0 = time.perf_counter()
+                    mod.add_cos_modes_ball_both(pos, radius, km, wt, ct, theta, acc, jac, nt)
+                    times[name].append(time.perf_counter() - t0)
+                    outs[name] = (acc, jac)
+            ratio = np.asarray(times["new"]) / np.asarray(times["old"])
+            row = {"n": n, "threads": nt,
+                   "old_ns_per_body": 1e9 * float(np.median(times["old"])) / n,
+                   "new_ns_per_body": 1e9 * float(np.median(times["new"])) / n,
+                   "new_over_old": float(np.median(ratio)),
+                   "same_bits": bool(all(np.array_equal(a, b) for a, b in
+                                         zip(outs["old"], outs["new"], strict=True)))}
+            rows.append(row)
+            print(f"ball n={n:.0e} threads={nt}: old {row['old_ns_per_body']:.1f} ns/body, "
+                  f"new {row['new_ns_per_body']:.1f}, new/old {row['new_over_old']:.3f}, "
+                  f"same bits {row['same_bits']}", flush=True)
+    return rows
+
+
+#: the kernels a smoke step calls, swapped together for the old arm
+KERNELS = ("add_cos_modes", "add_cos_modes_ball", "add_cos_modes_ball_both")
+
+
+def step_row(old, n, steps, slod=False):
+    """Whole smoke steps (full detail, or affine SLOD at K=512, B=1), one simulation on
+    each build's kernels, alternated."""
+    from slodpy.slod import SLODParams
+
     sims = {"old": scenes.smoke(n=n, prefill=True), "new": scenes.smoke(n=n, prefill=True)}
-    new_fn = _fields.add_cos_modes
+    if slod:
+        for sim in sims.values():
+            sim.slod = SLODParams(512, 1.0, velocity_ratio=0.3, relative_angle=60.0,
+                                  rest_speed=0.1, motion="affine")
+    new_fns = {k: getattr(_fields, k) for k in KERNELS}
     times = {"old": [], "new": []}
     try:
         for _ in range(steps):
             for name in ("old", "new"):
-                _fields.add_cos_modes = old.add_cos_modes if name == "old" else new_fn
+                for k in KERNELS:
+                    setattr(_fields, k, getattr(old, k) if name == "old" else new_fns[k])
                 t0 = time.perf_counter()
                 sims[name].step()
                 times[name].append(time.perf_counter() - t0)
     finally:
-        _fields.add_cos_modes = new_fn
+        for k in KERNELS:
+            setattr(_fields, k, new_fns[k])
     keep = slice(2, None)  # the first steps fault pages in
     ratio = np.asarray(times["new"][keep]) / np.asarray(times["old"][keep])
     a, b = sims["old"].particles, sims["new"].particles
-    row = {"n": n, "steps": steps,
+    row = {"n": n, "steps": steps, "arm": "affine K=512 B=1" if slod else "full detail",
            "old_ms_per_step": 1e3 * float(np.median(times["old"][keep])),
            "new_ms_per_step": 1e3 * float(np.median(times["new"][keep])),
            "new_over_old": float(np.median(ratio)),
            "same_bits": bool(np.array_equal(a.pos, b.pos) and np.array_equal(a.vel, b.vel)
                              and np.array_equal(a.ids, b.ids))}
-    print(f"full-detail smoke step n={n:.0e}: old {row['old_ms_per_step']:.2f} ms, new "
+    print(f"{row['arm']} smoke step n={n:.0e}: old {row['old_ms_per_step']:.2f} ms, new "
           f"{row['new_ms_per_step']:.2f}, new/old {row['new_over_old']:.3f}, same bits "
           f"{row['same_bits']}", flush=True)
     return row
@@ -124,7 +177,10 @@ def main(argv=None):
         sizes = [int(s) for s in args.sizes]
         res = {"provenance": meta,
                "kernel": kernel_rows(old, sizes, args.threads, args.rounds),
-               "step": [step_row(old, n, args.steps) for n in sizes]}
+               "ball": ball_rows(old, [min(s, 100_000) for s in sizes], args.threads,
+                                 args.rounds),
+               "step": [step_row(old, n, args.steps) for n in sizes],
+               "slod_step": [step_row(old, n, args.steps, slod=True) for n in sizes]}
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(res, indent=1) + "\n")

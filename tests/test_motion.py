@@ -711,6 +711,38 @@ def test_fused_ball_kernel_is_bit_for_bit_the_separate_kernels(rng, d):
     assert np.isfinite(a1).all() and np.isfinite(j1).all()
 
 
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("n", [1, 7, 9, 65, 1003])
+def test_ball_kernel_lanes_levels_and_threads_give_the_same_bits(rng, d, n):
+    # eight bodies a vector (lanes past the end repeat a row, not stored), portable and
+    # AVX2, one and two threads, against each body alone: the same bits, with radii on
+    # both sides of the series/closed-form switch at y = |k| R = 2 and exactly on it
+    from slodpy._core import _fields
+
+    turb = slodpy.Turbulence(2.0, 1.5, octaves=3, seed=4)
+    wt, ct, _, _, phase, _ = turb._modes(d)
+    km = np.sqrt((wt ** 2).sum(axis=0))
+    pos = rng.normal(size=(n, d))
+    r = rng.uniform(0.0, 1.5, n)
+    r[::3] = 2.0 / km[rng.integers(0, km.size, r[::3].size)]  # y = 2 for one mode
+    r[::5] = 0.0
+    alone_a, alone_j = np.zeros((n, d)), np.zeros((n, d, d))
+    for i in range(n):
+        _fields.add_cos_modes_ball_both(pos[i:i + 1], r[i:i + 1], km, wt, ct, phase,
+                                        alone_a[i:i + 1], alone_j[i:i + 1], 1)
+    before = _fields.simd_level()
+    try:
+        for level in sorted({0, _fields.simd_best()}):
+            _fields.set_simd_level(level)
+            for threads in (1, 2):
+                a, j = np.zeros((n, d)), np.zeros((n, d, d))
+                _fields.add_cos_modes_ball_both(pos, r, km, wt, ct, phase, a, j, threads)
+                assert np.array_equal(a, alone_a) and np.array_equal(j, alone_j)
+    finally:
+        _fields.set_simd_level(before)
+    assert np.isfinite(alone_a).all() and np.isfinite(alone_j).all()
+
+
 def test_turbulence_reuses_the_field_of_its_jacobian_only_at_the_same_centres(rng):
     turb = slodpy.Turbulence(2.0, 1.5, seed=2)
     pos = rng.normal(size=(400, 3))

@@ -6,11 +6,12 @@ modes ``coef[q] * cos(wavevec[q] . x + phase[q])`` at every body. Each body
 is computed independently of the others, in a fixed order of the modes, so
 the result does not depend on the number of threads.
 
-The point field (:func:`add_cos_modes`, the full-detail step's) takes eight
-bodies at a time, one per vector lane, in C compiled twice (portable and
-AVX2, picked at run time; both give the same bits) and needs no scratch.
-The other kernels take one body at a time: each thread of their parallel
-region allocates its own scratch for the modes. Every thread reaches the
+The point field (:func:`add_cos_modes`, the full-detail step's) and the
+ball-filtered field and slope (:func:`add_cos_modes_ball_both`, SLOD's
+clusters) take eight bodies at a time, one per vector lane, in C compiled
+twice (portable and AVX2, picked at run time; both give the same bits) and
+need no scratch. The point Jacobian takes one body at a time: each thread of
+its parallel region allocates its own scratch for the modes. Every thread reaches the
 work-shared loop whether or not its allocation succeeded (a worksharing loop
 skipped by some threads of the team is undefined behaviour, in practice a
 deadlock at its barrier); a thread without scratch skips its bodies and
@@ -28,6 +29,7 @@ cdef extern from *:
     """
     #include <math.h>
     #include <stdint.h>
+    #include <string.h>
     #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
     #define SLODF_X86 1
     #else
@@ -118,6 +120,126 @@ cdef extern from *:
     static void slodf_cos_modes_a(SLODF_COS_MODES_ARGS) { SLODF_COS_MODES_BODY }
     #endif
 
+    /* The ball-filtered modes of add_cos_modes_ball_both, eight bodies at a
+       time as in the point kernel. Per body and mode, y = |k| R: below 2 the
+       Taylor series of the mean F and of the fit's slope G, above their closed
+       forms (taken at max(y, 2), so the unused one stays finite); both are
+       computed for every lane and one selected, which is the scalar code's
+       choice and arithmetic, lane by lane: the same bits. The choice is made
+       on the bits (slodf_pick): a select the compiler could turn back into a
+       branch, with the divisions sunk into it, would not vectorise (trapping
+       math forbids computing both sides of a branch). For y >= 0 (a size and
+       a wavenumber) y < 2 is the integer test on its bits; negative y and NaN
+       take the branch the scalar comparison takes, or give NaN as it does. */
+    static inline double slodf_pick(uint64_t mask, double a, double b) {
+        uint64_t ua, ub, r;
+        double out;
+        memcpy(&ua, &a, sizeof ua);
+        memcpy(&ub, &b, sizeof ub);
+        r = (ua & mask) | (ub & ~mask);
+        memcpy(&out, &r, sizeof out);
+        return out;
+    }
+    static inline double slodf_mean_series(double y) {
+        double y2 = y * y;
+        double s = -60.0 / 51090942171709440000.0;
+        s = s * y2 + 54.0 / 121645100408832000.0;
+        s = s * y2 - 48.0 / 355687428096000.0;
+        s = s * y2 + 42.0 / 1307674368000.0;
+        s = s * y2 - 36.0 / 6227020800.0;
+        s = s * y2 + 30.0 / 39916800.0;
+        s = s * y2 - 24.0 / 362880.0;
+        s = s * y2 + 18.0 / 5040.0;
+        s = s * y2 - 12.0 / 120.0;
+        return s * y2 + 1.0;
+    }
+    static inline double slodf_slope_series(double y) {
+        double y2 = y * y;
+        double s = -6600.0 / 25852016738884976640000.0;
+        s = s * y2 + 5400.0 / 51090942171709440000.0;
+        s = s * y2 - 4320.0 / 121645100408832000.0;
+        s = s * y2 + 3360.0 / 355687428096000.0;
+        s = s * y2 - 2520.0 / 1307674368000.0;
+        s = s * y2 + 1800.0 / 6227020800.0;
+        s = s * y2 - 1200.0 / 39916800.0;
+        s = s * y2 + 720.0 / 362880.0;
+        s = s * y2 - 360.0 / 5040.0;
+        return s * y2 + 1.0;
+    }
+    #define SLODF_BALL_BODY \
+        const int64_t dd = d * d; \
+        for (int64_t a0 = a; a0 < b; a0 += SLODF_LANES) { \
+            const int64_t nb = b - a0 < SLODF_LANES ? b - a0 : SLODF_LANES; \
+            double X[SLODF_LANES], Y[SLODF_LANES], Z[SLODF_LANES], R[SLODF_LANES]; \
+            double F[3][SLODF_LANES], J[9][SLODF_LANES]; \
+            for (int l = 0; l < SLODF_LANES; l++) { \
+                const int64_t i = a0 + (l < nb ? l : 0); \
+                X[l] = pos[d * i]; \
+                Y[l] = pos[d * i + 1]; \
+                Z[l] = d == 3 ? pos[d * i + 2] : 0.0; \
+                R[l] = radius[i]; \
+                for (int j = 0; j < 3; j++) F[j][l] = 0.0; \
+                for (int j = 0; j < 9; j++) J[j][l] = 0.0; \
+            } \
+            for (int64_t q = 0; q < m; q++) { \
+                const double k0 = kx[q], k1 = ky[q], k2 = kz[q], f0 = ph[q], kq = km[q]; \
+                double CV[SLODF_LANES], SV[SLODF_LANES]; \
+                if (d == 3) { \
+                    for (int l = 0; l < SLODF_LANES; l++) \
+                        CV[l] = k0 * X[l] + k1 * Y[l] + k2 * Z[l] + f0; \
+                } else { \
+                    for (int l = 0; l < SLODF_LANES; l++) CV[l] = k0 * X[l] + k1 * Y[l] + f0; \
+                } \
+                for (int l = 0; l < SLODF_LANES; l++) { \
+                    const double arg = CV[l]; \
+                    const double y = kq * R[l]; \
+                    int64_t yb; \
+                    memcpy(&yb, &y, sizeof yb); \
+                    const uint64_t small = (uint64_t)0 - (uint64_t)(yb < 0x4000000000000000LL); \
+                    const double yc = slodf_pick(small, 2.0, y); \
+                    const double yc2 = yc * yc; \
+                    const double sy = slodf_cos(yc - 1.5707963267948966); \
+                    const double cy = slodf_cos(yc); \
+                    const double fs = slodf_mean_series(y), gt = slodf_slope_series(y); \
+                    const double fc = 3.0 * (sy - yc * cy) / (yc * yc * yc); \
+                    const double gc = (45.0 * (sy - yc * cy) - 15.0 * yc2 * sy) \
+                                      / (yc2 * yc2 * yc); \
+                    SV[l] = slodf_cos(arg - 1.5707963267948966) * slodf_pick(small, gt, gc); \
+                    CV[l] = slodf_cos(arg) * slodf_pick(small, fs, fc); \
+                } \
+                if (want_acc) { \
+                    for (int64_t j = 0; j < d; j++) { \
+                        const double c = ct[j * m + q]; \
+                        for (int l = 0; l < SLODF_LANES; l++) F[j][l] = F[j][l] + c * CV[l]; \
+                    } \
+                } \
+                if (want_jac) { \
+                    for (int64_t ab = 0; ab < dd; ab++) { \
+                        const double c = ck[ab * m + q]; \
+                        for (int l = 0; l < SLODF_LANES; l++) J[ab][l] = J[ab][l] + c * SV[l]; \
+                    } \
+                } \
+            } \
+            for (int64_t l = 0; l < nb; l++) { \
+                if (want_acc) \
+                    for (int64_t j = 0; j < d; j++) acc_out[d * (a0 + l) + j] += F[j][l]; \
+                if (want_jac) \
+                    for (int64_t ab = 0; ab < dd; ab++) jac_out[dd * (a0 + l) + ab] -= J[ab][l]; \
+            } \
+        }
+    #define SLODF_BALL_ARGS \
+        const double *restrict pos, const double *restrict radius, int64_t a, int64_t b, \
+        int64_t d, int64_t m, const double *restrict km, const double *restrict kx, \
+        const double *restrict ky, const double *restrict kz, const double *restrict ph, \
+        const double *restrict ct, const double *restrict ck, int want_acc, int want_jac, \
+        double *restrict acc_out, double *restrict jac_out
+
+    static void slodf_ball_c(SLODF_BALL_ARGS) { SLODF_BALL_BODY }
+    #if SLODF_X86
+    __attribute__((target("avx2")))
+    static void slodf_ball_a(SLODF_BALL_ARGS) { SLODF_BALL_BODY }
+    #endif
+
     /* kernel level: 0 portable, 1 AVX2; -1 until first asked */
     static int slodf_level = -1;
     static int slodf_best(void) {
@@ -145,6 +267,17 @@ cdef extern from *:
     #endif
         slodf_cos_modes_c(pos, a, b, d, m, kx, ky, kz, cx, cy, cz, ph, out);
     }
+    static void slodf_ball(int level, SLODF_BALL_ARGS) {
+    #if SLODF_X86
+        if (level == 1) {
+            slodf_ball_a(pos, radius, a, b, d, m, km, kx, ky, kz, ph, ct, ck, want_acc,
+                         want_jac, acc_out, jac_out);
+            return;
+        }
+    #endif
+        slodf_ball_c(pos, radius, a, b, d, m, km, kx, ky, kz, ph, ct, ck, want_acc, want_jac,
+                     acc_out, jac_out);
+    }
     """
     double slodf_cos(double x) noexcept nogil
     int slodf_get_level() noexcept nogil
@@ -154,6 +287,10 @@ cdef extern from *:
                          int64_t m, const double* kx, const double* ky, const double* kz,
                          const double* cx, const double* cy, const double* cz,
                          const double* ph, double* out) noexcept nogil
+    void slodf_ball(int level, const double* pos, const double* radius, int64_t a, int64_t b,
+                    int64_t d, int64_t m, const double* km, const double* kx, const double* ky,
+                    const double* kz, const double* ph, const double* ct, const double* ck,
+                    int want_acc, int want_jac, double* acc_out, double* jac_out) noexcept nogil
 
 
 cdef inline double _cos(double x) noexcept nogil:
@@ -288,144 +425,6 @@ def add_cos_modes_jacobian(const double[:, ::1] pos, const double[:, ::1] waveve
         raise MemoryError("turbulence kernel: no memory for a thread's mode buffer")
 
 
-cdef inline double _sin(double x) noexcept nogil:
-    """sin(x) to ~1e-11 absolute, as ``cos(x - pi/2)`` by :func:`_cos`."""
-    return _cos(x - 1.5707963267948966)
-
-
-cdef inline double _mean_series(double y) noexcept nogil:
-    """``F(y) = sum_{n>=1} (-1)^(n+1) 6 n y^(2n - 2) / (2n + 1)!``, n = 1..10 (Horner in
-    y^2): truncation below 4e-13 for ``y < 2``."""
-    cdef double y2 = y * y
-    cdef double s = -60.0 / 51090942171709440000.0
-    s = s * y2 + 54.0 / 121645100408832000.0
-    s = s * y2 - 48.0 / 355687428096000.0
-    s = s * y2 + 42.0 / 1307674368000.0
-    s = s * y2 - 36.0 / 6227020800.0
-    s = s * y2 + 30.0 / 39916800.0
-    s = s * y2 - 24.0 / 362880.0
-    s = s * y2 + 18.0 / 5040.0
-    s = s * y2 - 12.0 / 120.0
-    return s * y2 + 1.0
-
-
-cdef inline double _slope_series(double y) noexcept nogil:
-    """``G(y) = sum_{n>=2} (-1)^n 60 n (n - 1) y^(2n - 4) / (2n + 1)!``, n = 2..11:
-    truncation below 1e-13 for ``y < 2``."""
-    cdef double y2 = y * y
-    cdef double s = -6600.0 / 25852016738884976640000.0
-    s = s * y2 + 5400.0 / 51090942171709440000.0
-    s = s * y2 - 4320.0 / 121645100408832000.0
-    s = s * y2 + 3360.0 / 355687428096000.0
-    s = s * y2 - 2520.0 / 1307674368000.0
-    s = s * y2 + 1800.0 / 6227020800.0
-    s = s * y2 - 1200.0 / 39916800.0
-    s = s * y2 + 720.0 / 362880.0
-    s = s * y2 - 360.0 / 5040.0
-    return s * y2 + 1.0
-
-
-cdef inline double _ball_mean(double y) noexcept nogil:
-    """Mean of ``cos(k . x + phase)`` over a ball of radius R about its centre, relative
-    to its value at the centre: ``F(y) = 3 (sin y - y cos y) / y^3``, ``y = |k| R >= 0``.
-
-    Below ``y = 2`` its Taylor series (:func:`_mean_series`; the closed form cancels
-    there: its numerator is ``y^3 / 3`` and the trigonometric polynomials are accurate
-    to 1e-11 absolute, not relative); above, the closed form with the polynomial
-    sine and cosine (error below 1e-11 (1 + y) / y^3). Both are computed and one
-    selected, so the loops over modes vectorise.
-    """
-    cdef double yc = y if y >= 2.0 else 2.0  # keeps the unused branch finite
-    cdef double c = 3.0 * (_sin(yc) - yc * _cos(yc)) / (yc * yc * yc)
-    return _mean_series(y) if y < 2.0 else c
-
-
-cdef inline double _ball_slope(double y) noexcept nogil:
-    """Gradient of the least-squares linear fit of ``cos(k . x + phase)`` over a ball of
-    radius R, relative to its gradient at the centre:
-    ``G(y) = (45 (sin y - y cos y) - 15 y^2 sin y) / y^5`` (``1`` at ``y = 0``);
-    below ``y = 2`` its series (:func:`_slope_series`), above the closed form.
-    """
-    cdef double yc = y if y >= 2.0 else 2.0
-    cdef double yc2 = yc * yc
-    cdef double sy = _sin(yc)
-    cdef double c = (45.0 * (sy - yc * _cos(yc)) - 15.0 * yc2 * sy) / (yc2 * yc2 * yc)
-    return _slope_series(y) if y < 2.0 else c
-
-
-cdef inline void _mode_args(Py_ssize_t d, Py_ssize_t m, const double* p,
-                            const double* kx, const double* ky, const double* kz,
-                            const double* ph, double* arg) noexcept nogil:
-    """arg[q] = k_q . p + phase[q] for every mode (the sum in the order x, y, z)."""
-    cdef Py_ssize_t q
-    cdef double x = p[0], y = p[1], z = p[d - 1]
-    if d == 3:
-        for q in range(m):
-            arg[q] = kx[q] * x + ky[q] * y + kz[q] * z + ph[q]
-    else:
-        for q in range(m):
-            arg[q] = kx[q] * x + ky[q] * y + ph[q]
-
-
-cdef inline void _ball_modes(Py_ssize_t d, Py_ssize_t m, const double* p, double r,
-                             const double* km, const double* kx, const double* ky,
-                             const double* kz, const double* ph, double* val,
-                             double* slope) noexcept nogil:
-    """Per mode q, the ball-filtered ``cos`` (into ``val``, if not NULL) and ``sin`` (into
-    ``slope``, if not NULL) of ``k_q . p + phase[q]`` for a body of radius r: the two
-    factors of the field and of its Jacobian. Radius 0 gives the point values
-    exactly (F(0) = G(0) = 1)."""
-    cdef Py_ssize_t q
-    cdef double f, g, y, yc2, sy, cy
-    _mode_args(d, m, p, kx, ky, kz, ph, val if val != NULL else slope)
-    if val != NULL and slope != NULL:
-        for q in range(m):
-            # F and G share the sine and cosine of their closed forms (computed as
-            # _ball_mean and _ball_slope do, so the result is bit for bit theirs)
-            y = km[q] * r
-            if y < 2.0:
-                f = _mean_series(y)
-                g = _slope_series(y)
-            else:
-                yc2 = y * y
-                sy = _sin(y)
-                cy = _cos(y)
-                f = 3.0 * (sy - y * cy) / (y * y * y)
-                g = (45.0 * (sy - y * cy) - 15.0 * yc2 * sy) / (yc2 * yc2 * y)
-            slope[q] = _sin(val[q]) * g
-            val[q] = _cos(val[q]) * f
-    elif val != NULL:
-        for q in range(m):
-            val[q] = _cos(val[q]) * _ball_mean(km[q] * r)
-    else:
-        for q in range(m):
-            slope[q] = _sin(slope[q]) * _ball_slope(km[q] * r)
-
-
-cdef inline void _sum_field(Py_ssize_t d, Py_ssize_t m, const double* ct, const double* val,
-                            double* out) noexcept nogil:
-    """out[j] += sum_q ct[j * m + q] * val[q] (coef_t rows)."""
-    cdef Py_ssize_t j, q
-    cdef double acc
-    for j in range(d):
-        acc = 0.0
-        for q in range(m):
-            acc = acc + ct[j * m + q] * val[q]
-        out[j] += acc
-
-
-cdef inline void _sum_jacobian(Py_ssize_t d, Py_ssize_t m, const double* ck,
-                               const double* slope, double* out) noexcept nogil:
-    """out[a, b] -= sum_q ck[(a d + b) m + q] * slope[q], ``ck = coef_t[a] * wavevec_t[b]``."""
-    cdef Py_ssize_t ab, q
-    cdef double acc
-    for ab in range(d * d):
-        acc = 0.0
-        for q in range(m):
-            acc = acc + ck[ab * m + q] * slope[q]
-        out[ab] -= acc
-
-
 def _products(const double[:, ::1] wavevec_t, const double[:, ::1] coef_t):
     """``coef_t[a, q] * wavevec_t[b, q]`` as rows ``a d + b``: (d * d, m)."""
     cdef Py_ssize_t d = wavevec_t.shape[0], m = wavevec_t.shape[1], a, b, q
@@ -444,9 +443,10 @@ def add_cos_modes_ball(const double[:, ::1] pos, const double[::1] radius,
                        double[:, ::1] out, int nthreads):
     """:func:`add_cos_modes` averaged over a ball of ``radius[i]`` about each body.
 
-    Each mode is weighted by ``F(|k_q| R_i)`` (:func:`_ball_mean`): the mean of the
-    field over an extended body (under SLOD a cluster, whose members fill it)
-    instead of its value at the centre. A body of radius 0 gets the point value
+    Each mode is weighted by ``F(|k_q| R_i)``, ``F(y) = 3 (sin y - y cos y) / y^3``
+    (below ``y = 2`` its Taylor series, to 4e-13, where the closed form cancels):
+    the mean of the field over an extended body (under SLOD a cluster, whose
+    members fill it) instead of its value at the centre. A body of radius 0 gets the point value
     (to rounding: the Python layer sends bodies of radius 0 to
     :func:`add_cos_modes`, so they are bit for bit the point run). ``kmag``: (m,)
     wavenumbers ``|k_q|``. Bit for bit the field of :func:`add_cos_modes_ball_both`.
@@ -460,10 +460,11 @@ def add_cos_modes_ball_jacobian(const double[:, ::1] pos, const double[::1] radi
                                 double[:, :, ::1] out, int nthreads):
     """:func:`add_cos_modes_jacobian` of the least-squares linear fit over a ball.
 
-    Each mode's gradient is weighted by ``G(|k_q| R_i)`` (:func:`_ball_slope`): the
-    slope of the best linear model of the field over an extended body, so modes
-    shorter than the body (which no linear model follows) fade instead of
-    swinging its members about. Bit for bit the Jacobian of
+    Each mode's gradient is weighted by ``G(|k_q| R_i)``,
+    ``G(y) = (45 (sin y - y cos y) - 15 y^2 sin y) / y^5`` (1 at 0; below ``y = 2``
+    its Taylor series, to 1e-13): the slope of the best linear model of the field
+    over an extended body, so modes shorter than the body (which no linear model
+    follows) fade instead of swinging its members about. Bit for bit the Jacobian of
     :func:`add_cos_modes_ball_both`.
     """
     add_cos_modes_ball_both(pos, radius, kmag, wavevec_t, coef_t, phase, None, out, nthreads)
@@ -477,16 +478,16 @@ def add_cos_modes_ball_both(const double[:, ::1] pos, const double[::1] radius,
     (added to ``jac`` (n, d, d)) in one pass over the modes; either may be None.
 
     Sharing each mode's argument halves the cost of asking for both (SLOD's affine
-    step asks for both at the same centres and time). Each body is independent and
-    its modes are summed in a fixed order: results do not depend on ``nthreads``, and
-    each output is bit for bit what the one-output kernels give.
+    step asks for both at the same centres and time). Eight bodies at a time, one
+    per vector lane (``slodf_ball``; AVX2 where the CPU has it), each lane doing
+    one body's arithmetic with its modes summed in a fixed order: results do not
+    depend on ``nthreads`` or the level, and each output is bit for bit what the
+    one-output kernels give.
     """
     cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], m = phase.shape[0]
-    cdef Py_ssize_t i
+    cdef Py_ssize_t blk, nblk = (n + ROWS_PER_BLOCK - 1) // ROWS_PER_BLOCK
     cdef bint want_acc = acc is not None, want_jac = jac is not None
-    cdef Py_ssize_t n_failed = 0
-    cdef double *val
-    cdef double *slope
+    cdef int level = slodf_get_level()
     if n == 0 or m == 0 or not (want_acc or want_jac):
         return
     if radius.shape[0] != n:
@@ -501,21 +502,7 @@ def add_cos_modes_ball_both(const double[:, ::1] pos, const double[::1] radius,
     cdef const double *ph = &phase[0]
     cdef double *a_out = &acc[0, 0] if want_acc else NULL
     cdef double *j_out = &jac[0, 0, 0] if want_jac else NULL
-    with nogil, parallel(num_threads=nthreads):
-        # every thread reaches the loop (a thread that skipped it would leave the
-        # work-sharing construct to the others); one without buffers does nothing
-        val = <double *> malloc(m * sizeof(double)) if want_acc else NULL
-        slope = <double *> malloc(m * sizeof(double)) if want_jac else NULL
-        for i in prange(n, schedule='static'):
-            if (want_acc and val == NULL) or (want_jac and slope == NULL):
-                n_failed += 1
-                continue
-            _ball_modes(d, m, &pos[i, 0], radius[i], km, kx, ky, kz, ph, val, slope)
-            if want_acc:
-                _sum_field(d, m, ct, val, a_out + i * d)
-            if want_jac:
-                _sum_jacobian(d, m, &ck[0, 0], slope, j_out + i * d * d)
-        free(val)
-        free(slope)
-    if n_failed:
-        raise MemoryError("add_cos_modes_ball_both: no memory for the mode buffers")
+    for blk in prange(nblk, nogil=True, num_threads=nthreads, schedule='static'):
+        slodf_ball(level, &pos[0, 0], &radius[0], blk * ROWS_PER_BLOCK,
+                   min(n, (blk + 1) * ROWS_PER_BLOCK), d, m, km, kx, ky, kz, ph, ct, &ck[0, 0],
+                   want_acc, want_jac, a_out, j_out)
