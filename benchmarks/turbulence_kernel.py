@@ -177,7 +177,8 @@ def main(argv=None):
         sizes = [int(s) for s in args.sizes]
         res = {"provenance": meta,
                "kernel": kernel_rows(old, sizes, args.threads, args.rounds),
-               "ball": ball_rows(old, [min(s, 100_000) for s in sizes], args.threads,
+               # clusters: a few thousand to 1e5 bodies (a tenth of the particles or fewer)
+               "ball": ball_rows(old, sorted({max(s // 10, 1) for s in sizes}), args.threads,
                                  args.rounds),
                "step": [step_row(old, n, args.steps) for n in sizes],
                "slod_step": [step_row(old, n, args.steps, slod=True) for n in sizes]}
