@@ -850,12 +850,21 @@ def fidelity_front(results, error=None, *, ax=None, out=None):
         ys = [p[1] for p in pts]
         line, = ax.plot(xs, ys, marker + "-", ms=5, lw=1.0, label=f"{mode} motion")
         if mode != "drift":  # drift sits between the two: its settings read off theirs
+            below_x = None  # x of the last label put under its point
             for x, y, lab in pts:
                 # two short lines under the point: clear of the baselines just above
-                # rigid's points and of the next setting's label
+                # rigid's points and of the next setting's label; a point within a
+                # fifth (in speed) of the last one labelled there gets its label
+                # further down and right, tied to it by a thin line, or the two
+                # labels would run together
+                crowded = below_x is not None and x < 1.2 * below_x
                 ax.annotate(lab.split(" ", 1)[1].replace(" ", "\n"), (x, y),
-                            textcoords="offset points", xytext=(4, -4), va="top",
-                            fontsize=6, color=line.get_color())
+                            textcoords="offset points", xytext=(10, -24) if crowded else (4, -4),
+                            va="top", fontsize=6, color=line.get_color(),
+                            arrowprops=dict(arrowstyle="-", lw=0.5, color=line.get_color(),
+                                            shrinkA=0, shrinkB=3) if crowded else None)
+                if not crowded:
+                    below_x = x
     errs = [p[1] for pts in points.values() for p in pts if np.isfinite(p[1]) and p[1] > 0]
     low = min(errs) / 3 if errs else None
     for (name, val), ls in zip(base.items(), ("--", "-.", ":"), strict=False):
