@@ -50,71 +50,69 @@ def _turbulence(sim):
     return next(f for f in sim.engine.forces if isinstance(f, Turbulence))
 
 
-def kernel_rows(old, sizes, threads, rounds):
-    """``add_cos_modes`` old against new on the smoke's particles at each size and count."""
-    rows = []
-    sim = scenes.smoke(n=max(sizes), prefill=True)
+def _smoke_modes(n):
+    """The prefilled smoke of ``n`` particles and its turbulence's tables at t = 0."""
+    sim = scenes.smoke(n=n, prefill=True)
     turb = _turbulence(sim)
     wt, ct, *_ = table = turb._modes(3)
-    theta = turb._phase(table, 0.0)
+    return sim, wt, ct, turb._phase(table, 0.0)
+
+
+def _ab_row(kind, n, nt, rounds, old, alloc, run):
+    """Time ``run(module, *alloc())`` on the old build and the new, in turn, ``rounds``
+    times (the output arrays ``alloc`` makes are not timed). One row: medians per body,
+    the median of the per-round ratios new / old, and whether both gave the same bits."""
+    times = {"old": [], "new": []}
+    outs = {}
+    for _ in range(rounds):
+        for name, mod in (("old", old), ("new", _fields)):
+            outs[name] = alloc()
+            t0 = time.perf_counter()
+            run(mod, *outs[name])
+            times[name].append(time.perf_counter() - t0)
+    ratio = np.asarray(times["new"]) / np.asarray(times["old"])
+    row = {"n": n, "threads": nt,
+           "old_ns_per_body": 1e9 * float(np.median(times["old"])) / n,
+           "new_ns_per_body": 1e9 * float(np.median(times["new"])) / n,
+           "new_over_old": float(np.median(ratio)),
+           "same_bits": bool(all(np.array_equal(a, b) for a, b in
+                                 zip(outs["old"], outs["new"], strict=True)))}
+    print(f"{kind} n={n:.0e} threads={nt}: old {row['old_ns_per_body']:.1f} ns/body, "
+          f"new {row['new_ns_per_body']:.1f}, new/old {row['new_over_old']:.3f}, "
+          f"same bits {row['same_bits']}", flush=True)
+    return row
+
+
+def kernel_rows(old, sizes, threads, rounds):
+    """``add_cos_modes`` old against new on the smoke's particles at each size and count."""
+    sim, wt, ct, theta = _smoke_modes(max(sizes))
+    rows = []
     for n in sizes:
         pos = np.ascontiguousarray(sim.particles.pos[:n])
         for nt in threads:
-            times = {"old": [], "new": []}
-            outs = {}
-            for _ in range(rounds):
-                for name, mod in (("old", old), ("new", _fields)):
-                    out = np.zeros_like(pos)
-                    t0 = time.perf_counter()
-                    mod.add_cos_modes(pos, wt, ct, theta, out, nt)
-                    times[name].append(time.perf_counter() - t0)
-                    outs[name] = out
-            ratio = np.asarray(times["new"]) / np.asarray(times["old"])
-            row = {"n": n, "threads": nt,
-                   "old_ns_per_body": 1e9 * float(np.median(times["old"])) / n,
-                   "new_ns_per_body": 1e9 * float(np.median(times["new"])) / n,
-                   "new_over_old": float(np.median(ratio)),
-                   "same_bits": bool(np.array_equal(outs["old"], outs["new"]))}
-            rows.append(row)
-            print(f"kernel n={n:.0e} threads={nt}: old {row['old_ns_per_body']:.1f} ns/body, "
-                  f"new {row['new_ns_per_body']:.1f}, new/old {row['new_over_old']:.3f}, "
-                  f"same bits {row['same_bits']}", flush=True)
+            def run(mod, out, pos=pos, nt=nt):
+                mod.add_cos_modes(pos, wt, ct, theta, out, nt)
+
+            rows.append(_ab_row("kernel", n, nt, rounds, old,
+                                lambda pos=pos: (np.zeros_like(pos),), run))
     return rows
 
 
 def ball_rows(old, sizes, threads, rounds):
     """``add_cos_modes_ball_both`` old against new on bodies with the clusters' radii."""
-    rows = []
-    sim = scenes.smoke(n=max(sizes), prefill=True)
-    turb = _turbulence(sim)
-    wt, ct, *_ = table = turb._modes(3)
-    theta = turb._phase(table, 0.0)
+    sim, wt, ct, theta = _smoke_modes(max(sizes))
     km = np.ascontiguousarray(np.sqrt((wt ** 2).sum(axis=0)))
     rng = np.random.default_rng(0)
+    rows = []
     for n in sizes:
         pos = np.ascontiguousarray(sim.particles.pos[:n])
         radius = rng.uniform(0.05, 0.6, n)
         for nt in threads:
-            times = {"old": [], "new": []}
-            outs = {}
-            for _ in range(rounds):
-                for name, mod in (("old", old), ("new", _fields)):
-                    acc, jac = np.zeros((n, 3)), np.zeros((n, 3, 3))
-                    t0 = time.perf_counter()
-                    mod.add_cos_modes_ball_both(pos, radius, km, wt, ct, theta, acc, jac, nt)
-                    times[name].append(time.perf_counter() - t0)
-                    outs[name] = (acc, jac)
-            ratio = np.asarray(times["new"]) / np.asarray(times["old"])
-            row = {"n": n, "threads": nt,
-                   "old_ns_per_body": 1e9 * float(np.median(times["old"])) / n,
-                   "new_ns_per_body": 1e9 * float(np.median(times["new"])) / n,
-                   "new_over_old": float(np.median(ratio)),
-                   "same_bits": bool(all(np.array_equal(a, b) for a, b in
-                                         zip(outs["old"], outs["new"], strict=True)))}
-            rows.append(row)
-            print(f"ball n={n:.0e} threads={nt}: old {row['old_ns_per_body']:.1f} ns/body, "
-                  f"new {row['new_ns_per_body']:.1f}, new/old {row['new_over_old']:.3f}, "
-                  f"same bits {row['same_bits']}", flush=True)
+            def run(mod, acc, jac, pos=pos, radius=radius, nt=nt):
+                mod.add_cos_modes_ball_both(pos, radius, km, wt, ct, theta, acc, jac, nt)
+
+            rows.append(_ab_row("ball", n, nt, rounds, old,
+                                lambda n=n: (np.zeros((n, 3)), np.zeros((n, 3, 3))), run))
     return rows
 
 
