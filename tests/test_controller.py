@@ -558,10 +558,11 @@ def test_relaxes_the_tests_after_size_and_breadth_and_leaves_full_detail_alone()
 
 
 @pytest.mark.parametrize("mode", ["proportional", "step"])
-def test_breadth_that_does_not_bind_is_widened_to_its_bound_at_once(mode):
+def test_breadth_that_does_not_bind_is_widened_ever_faster_to_its_bound(mode):
     # on this plant the tests cap the clusters: a widening buys nothing. Far over the
-    # budget (34.5 ms against 20), the widening after one that bought nothing goes to the
-    # bound (16x here); under the paper's step law each widening is one breadth factor
+    # budget (34.5 ms against 20), each widening after one that bought nothing is the
+    # square of the one before, up to the bound (16x here); under the paper's step law
+    # each widening is one breadth factor
     sim, rs = _tests_plant(N)
     ctrl = FrameRateController(TARGET_FPS, window=10, mode=mode,
                                bounds={"max_cluster_size": (1, 256), "max_breadth": (0.5, 8.0)})
@@ -574,8 +575,46 @@ def test_breadth_that_does_not_bind_is_widened_to_its_bound_at_once(mode):
         steps = np.array(widen[1:]) / np.array(widen[:-1])
         assert np.all(steps <= 1.25 + 1e-12)
     else:
-        # a widening or two (the first after the sizes is not judged), then the bound
-        assert len(widen) <= 3 and widen[-1] / widen[-2] > 4.0
+        # the first after the sizes is not judged; from the second on each factor is the
+        # square of the one before (the last one cut at the bound)
+        factors = np.array(widen[1:]) / np.array(widen[:-1])
+        assert len(widen) <= 6
+        assert np.all(factors[2:-1] == pytest.approx(factors[1:-2] ** 2, rel=1e-9))
+        assert factors[-1] <= factors[-2] ** 2 * (1 + 1e-9)
+
+
+class SpreadingPlant(PlantSim):
+    """Clusters that spread, as affine ones do: at a fixed setting the bodies grow by
+    ``growth`` per step (splits), and a change of the limits takes effect gradually, with
+    a lag of ``lag`` steps (clusters regroup only as they are reinserted)."""
+
+    def __init__(self, *args, growth=0.02, lag=20.0, **kw):
+        super().__init__(*args, **kw)
+        self.growth, self.lag, self.cap_now = growth, lag, None
+
+    def entities(self, n):
+        p = self.params()["background"]
+        cap = min(p.max_cluster_size, self.breadth_cap * p.max_breadth ** 3)
+        if self.cap_now is None:
+            self.cap_now = cap
+        self.cap_now += (cap - self.cap_now) / self.lag
+        return n / max(1.0, self.cap_now) * (1.0 + self.growth * self.step_count)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_widening_a_growing_plant_hides_is_not_thrown_to_the_bound(seed):
+    # the size is at its bound, the breadth binds, and the bodies grow between decisions:
+    # a widening that helped can look as if it bought nothing while the frame is far over.
+    # Escalating widenings stay near the budget; a jump to the bound (4x the breadth, a
+    # 64th of the bodies) would drop the frame to a fraction of it (seed 0 did: 0.24x)
+    sim = SpreadingPlant(SLODParams(max_cluster_size=2048, max_breadth=1.0), 30_000, A,
+                         breadth_cap=8.0, noise=0.05, seed=seed)
+    ctrl = FrameRateController(TARGET_FPS, window=10, mode="proportional",
+                               bounds={"max_cluster_size": (1, 2048), "max_breadth": (0.5, 4.0)})
+    ft = frame_times(sim.run(ctrl, 300)) * TARGET_FPS
+    assert ft[0] > 1.25  # it starts far over budget
+    assert ft[50:].min() >= 0.5
+    assert np.percentile(ft[150:], 95) <= 1.3 and abs(np.median(ft[150:]) - 1.0) <= 0.1
 
 
 def test_coarsens_full_detail_regions_last_down_to_the_floor_and_settles():

@@ -195,8 +195,12 @@ class FrameRateController:
     by half the dead band relaxes them all. Outside the step law, a breadth
     widened that did not lower the frame time by half the dead band while the
     frame is still more than five dead bands over the target (the tests or the
-    sizes bind, not the breadth) is followed by a widening to the bounds at
-    once, and stage 4
+    sizes bind, not the breadth) is followed by a wider one: each such widening
+    is the square of the one before (the law's factor ``f``, then ``f**2``,
+    ``f**4``, ...) up to the bound, so a breadth that does not bind reaches its
+    bound in a few decisions, and one that does but whose effect a growing plant
+    hides (affine clusters that split as they spread add bodies at a fixed
+    setting) is not thrown to the bound on one noisy window; and stage 4
     coarsens by as many doublings as the frame time is halvings away from the
     target (``floor(log2(mean / target))``, at least one). The stage of each change
     is in ``history`` and in ``stats["ctrl_stage"]`` (an index of
@@ -220,6 +224,7 @@ class FrameRateController:
     _motion_new = None
     _tests_stale = False
     _breadth_stale = False
+    _breadth_boost = 0  # stale widenings in a row: the next one is factor ** (2 ** boost)
     _breadth_idle = False
     _last_stage = 0
     _ratio_now = 1.0
@@ -424,12 +429,16 @@ class FrameRateController:
                                  and mean > self._mean_before * (1.0 - 0.5 * h))
             # and a breadth widened? If not, and the frame is still far over (a quarter
             # above the target with the default dead band), the breadth does not bind
-            # (the tests or the sizes do): outside the step law the next widening goes
-            # to the bound. Near the target a small widening may show its effect only
-            # after the window (clusters regroup as they are reinserted): no jump there
+            # (the tests or the sizes do): outside the step law the next widening is the
+            # square of the last one, up to the bound (escalating, not a jump to the
+            # bound: a plant that grows at a fixed setting, as affine clusters that
+            # split do, hides a widening that helped). Near the target a small widening
+            # may show its effect only after the window (clusters regroup as they are
+            # reinserted): no escalation there
             self._breadth_stale = (self.mode != "step" and self._last_dir > 0
                                    and self._last_stage == 1 and ratio > 1.0 + 5.0 * h
                                    and mean > self._mean_before * (1.0 - 0.5 * h))
+            self._breadth_boost = self._breadth_boost + 1 if self._breadth_stale else 0
             self._ratio_now = ratio
             if self._sizes_exhausted() and self._coarsen_further():
                 return +1, 0
@@ -437,6 +446,7 @@ class FrameRateController:
                 return (+1, 0) if self._coarsen_further() else (0, 1)
             return +1, 0
         if ratio < 1.0 - h:
+            self._breadth_boost = 0
             # did the last change, a level of the tests given back, cost anything?
             self._tests_stale = (self._last_dir < 0 and self._last_stage == 2
                                  and mean < self._mean_before * (1.0 + 0.5 * h))
@@ -582,8 +592,8 @@ class FrameRateController:
         if use_breadth:
             for kn in knobs:
                 if kn.b < kn.b_hi:
-                    kn.b_new = kn.b_hi if self._breadth_stale else \
-                        min(kn.b * self._breadth_factor(ratio, d), kn.b_hi)
+                    f = self._breadth_factor(ratio, d) ** (2 ** min(self._breadth_boost, 8))
+                    kn.b_new = min(kn.b * f, kn.b_hi)
                     moved = True
             self._stale = 0
         self._last_change_was_size = bool(size_ok) and not use_breadth
