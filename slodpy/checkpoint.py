@@ -324,6 +324,7 @@ def _restore_cache(sim, state):
 def _layer_state(layer) -> dict:
     state = _attributes(layer)
     state.pop("index")
+    state.pop("_declined", None)  # transient within a step (Simulation settles it)
     return {"layer": state, "index": layer.index.get_state()}
 
 

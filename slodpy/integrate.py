@@ -80,6 +80,10 @@ class Engine:
         self._cached = None  # (key, general acceleration at the end of the last step)
         #: how many times :meth:`carry_cache` carried the cache over a regrouping
         self.carries = 0
+        #: how many times :meth:`prime_cache` evaluated a next step's opening force ahead
+        self.primes = 0
+
+    primes = 0  # class default: an engine restored from an older checkpoint
 
     def _cached_forces(self):
         """The forces whose closing acceleration velocity Verlet caches (general and
@@ -150,6 +154,43 @@ class Engine:
         acc[changed] = at_changed
         self._cached = (new_key, self._cached[1], acc)
         self.carries += 1
+        return True
+
+    def prime_cache(self, key, bodies, t) -> bool:
+        """Evaluate the next step's opening acceleration now and cache it as ``key``'s.
+
+        The same evaluation, of the same bodies at the same time, that the
+        opening kick of a step with ``cache_key=key`` would make when it finds
+        no cache (so the same bits): done ahead, at the end of the step that
+        regrouped the bodies, when :meth:`carry_cache` declined. The work is
+        the same; it falls in the step that caused it instead of doubling the
+        next one's force evaluations (under SLOD a declined carry otherwise
+        makes one frame short and the next long).
+
+        Parameters
+        ----------
+        key : hashable
+            The ``cache_key`` the next step will pass.
+        bodies : BodySet
+            The bodies as the next step will pass them (positions in m,
+            velocities in m/s, masses in kg, sizes in m or None).
+        t : float
+            Time of the next step's start, in s.
+
+        Returns
+        -------
+        bool
+            True when the cache now holds ``key``'s acceleration; False when
+            no cached force is general and velocity-independent (nothing to
+            cache: the opening kick evaluates nothing either).
+        """
+        fixed, signature = self._cached_forces()
+        if not fixed or self.integrator != "verlet":
+            return False
+        with V.thread_cap(self.nthreads):
+            acc = _sum_general(fixed, bodies.pos, bodies.vel, bodies.mass, t, bodies.size)
+        self._cached = (key, signature, acc)
+        self.primes += 1
         return True
 
     def general_acceleration(self, pos, vel, mass, t):

@@ -235,6 +235,9 @@ class Simulation:
             if self._slod is not None:
                 self._slod.on_kill(removal)
         if self._slod is not None:
+            # a carry declined this step: its fresh force now, if nothing will change the
+            # bodies before the next step (no emitter; deaths the layer sees by version)
+            self._slod.settle(self.engine, static=not self.emitters)
             self._version += 1  # clusters may have regrouped: a new body set
             extra["n_clusters"] = self._slod.index.n_clusters  # after this step's deaths
         self.t += self.dt

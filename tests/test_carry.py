@@ -248,3 +248,73 @@ def test_a_field_is_carried_over_regroupings_and_stays_the_same_run(monkeypatch)
     assert np.array_equal(a.particles.ids, b.particles.ids)
     assert np.abs(a.particles.pos - b.particles.pos).max() < 1e-12
     assert np.abs(a.particles.vel - b.particles.vel).max() < 1e-12
+
+
+@pytest.mark.parametrize("com_refresh", [256, 3])
+def test_a_declined_carry_is_evaluated_ahead_with_the_same_bits(com_refresh, monkeypatch):
+    # the carry declined at every regrouping: the next opening force is evaluated at the
+    # end of the step that regrouped (Engine.prime_cache) instead of in the next step, and
+    # the run is the run that evaluates it there, bit for bit. Before a step that refreshes
+    # the centres of mass (every 3rd here) it is left to that step, which evaluates at the
+    # refreshed centres
+    monkeypatch.setattr(slodpy.slod.layer, "_CARRY_MIN_BODIES", 0)
+    runs = []
+    for ahead in (True, False):
+        if not ahead:
+            monkeypatch.setattr(slodpy.integrate.Engine, "prime_cache",
+                                lambda self, key, bodies, t: False)
+        sim = slodpy.scenes.build("galaxy", n=1500, seed=4, workers=1)
+        grav = next(f for f in sim.engine.forces if isinstance(f, NBodyGravity))
+        grav.carry = lambda *args: None  # never carried: every regrouping declines
+        sim.slod = SLODParams(32, 0.4, velocity_ratio=0.01, relative_angle=180.0,
+                              mass_ratio=float("inf"), motion="affine", com_refresh=com_refresh)
+        calls = []
+        accumulate = grav.accumulate
+
+        def counted(pos, *args, _calls=calls, _acc=accumulate, **kw):
+            _calls.append(pos.shape[0])
+            return _acc(pos, *args, **kw)
+
+        grav.accumulate = counted
+        ready, regrouped = [], 0
+        for _ in range(12):
+            st = sim.step()
+            core = sim._slod.index._core
+            # does the cache hold what the next step's opening kick needs?
+            ready.append(sim.engine._cached is not None
+                         and sim.engine._cached[0] == ("slod", id(core), core.version))
+            regrouped += bool(st["n_merges"] or st["n_splits"])
+        runs.append((sim, calls, ready, regrouped))
+    (a, calls_a, ready_a, regrouped), (b, calls_b, ready_b, _) = runs
+    assert regrouped >= 6 and b.engine.primes == 0
+    assert sum(ready_b) == 12 - regrouped  # declined: the next step evaluates afresh
+    if com_refresh == 256:
+        # every step ends ready: the next opening kick evaluates nothing, and each
+        # regrouping's evaluation falls in its own step
+        assert a.engine.primes == regrouped and all(ready_a)
+    else:
+        assert 0 < a.engine.primes < regrouped and sum(ready_a) < 12
+    # the same work (plus the last step's evaluation ahead, which no step used) ...
+    assert len(calls_a) - len(calls_b) in (0, 1)
+    # ... and the same run, bit for bit
+    pa, pb = a.particles, b.particles
+    assert np.array_equal(pa.ids, pb.ids)
+    assert np.array_equal(pa.pos, pb.pos) and np.array_equal(pa.vel, pb.vel)
+
+
+def test_no_evaluation_ahead_when_the_bodies_will_change():
+    # an emitter makes the next step's bodies others (and a death changes the version):
+    # the layer leaves the evaluation to the next step
+    sim = slodpy.scenes.build("galaxy", n=1500, seed=4, workers=1)
+    sim.slod = SLODParams(32, 0.4, motion="affine")
+    sim.step()
+    layer = sim._slod
+    core = layer.index._core
+    key = ("slod", id(core), core.version)
+    bodies = BodySet(np.zeros((4, 3)), np.zeros((4, 3)), np.ones(4), None)
+    for static, k, primed in ((False, key, False), (True, ("slod", id(core), -1), False),
+                              (True, key, True)):
+        layer._declined = (k, bodies, 1.0)
+        assert layer.settle(sim.engine, static) is primed
+        assert layer._declined is None
+    assert sim.engine._cached[0] == key and sim.engine.primes == 1

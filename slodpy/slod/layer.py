@@ -98,6 +98,10 @@ class SLODLayer:
         :meth:`slodpy.integrate.Engine.carry_cache`).
     """
 
+    # a declined carry of the last step, for :meth:`settle` (class default: a layer
+    # restored from a checkpoint, which does not store it)
+    _declined = None
+
     def __init__(self, settings, particles, dt=None):
         if not isinstance(particles, ParticleSet):
             raise TypeError("particles must be a ParticleSet")
@@ -293,6 +297,7 @@ class SLODLayer:
         nvel = np.empty((m, p.d))
         nmass = np.empty(m)
         core.reduce_into(pos, vel, mass, new_order, npos, nvel, nmass, False, 1)
+        new = BodySet(npos, nvel, nmass, self._body_size(engine, core, new_order))
         # each new cluster's row in the old order, by its slot (-1: a slot not stepped)
         where = np.full(max(int(order.max(initial=-1)), int(new_order.max(initial=-1))) + 1, -1,
                         dtype=np.int64)
@@ -301,10 +306,52 @@ class SLODLayer:
         inew = np.flatnonzero(io >= 0)
         io = io[inew]
         same = (com_mass[io] == nmass[inew]) & (com_pos[io] == npos[inew]).all(axis=1)
-        return engine.carry_cache(key, new_key, BodySet(com_pos, com_vel, com_mass, size),
-                                  BodySet(npos, nvel, nmass,
-                                          self._body_size(engine, core, new_order)),
-                                  io[same], inew[same], t)
+        if engine.carry_cache(key, new_key, BodySet(com_pos, com_vel, com_mass, size), new,
+                              io[same], inew[same], t):
+            return True
+        # declined: the next step evaluates afresh at these bodies, unless :meth:`settle`
+        # finds nothing changed them and evaluates ahead
+        self._declined = (new_key, new, t)
+        return False
+
+    def settle(self, engine, static) -> bool:
+        """End of a step: evaluate a declined carry's force now rather than in the next step.
+
+        When this step's regrouping was too large to carry the engine's cache
+        over (:meth:`slodpy.integrate.Engine.carry_cache` declined), the next
+        step's opening kick would evaluate every cluster's force, and that
+        step would do two evaluations. If nothing will change the bodies
+        before it (``static``: no emitter; and no death since the regrouping,
+        the index's version says), the same
+        evaluation is made now, of the same bodies at the same time
+        (:meth:`slodpy.integrate.Engine.prime_cache`, the same bits), so the
+        cost falls in the step that regrouped. Not before a step that
+        refreshes the centres of mass (:attr:`SLODParams.com_refresh`): those
+        move by rounding, and that step evaluates at the refreshed ones.
+
+        Parameters
+        ----------
+        engine : Engine
+            The engine the next step will use.
+        static : bool
+            Whether the caller expects no emission before the next step (a
+            write or a change of the settings in between makes the evaluation
+            ahead go unused: the next step evaluates afresh, as it would have).
+
+        Returns
+        -------
+        bool
+            Whether the force was evaluated ahead.
+        """
+        declined, self._declined = self._declined, None
+        if declined is None or not static:
+            return False
+        key, bodies, t = declined
+        core = self.index._core
+        if key != ("slod", id(core), core.version) or \
+                self._since_refresh + 1 >= self.params.com_refresh:
+            return False
+        return engine.prime_cache(key, bodies, t)
 
     @staticmethod
     def _linearise(engine, core, order, com_pos, com_vel, com_mass, size, t, dt):
@@ -362,6 +409,7 @@ class SLODLayer:
         p = self.particles
         idx = self.index
         core = idx._core
+        self._declined = None
         if self._dt != dt:
             self._dt = float(dt)
             self._set_hold()
