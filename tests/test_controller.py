@@ -825,3 +825,32 @@ def test_coarsens_the_full_detail_regions_by_as_many_doublings_as_needed():
             steps.append(h["detail_level"] - before)
         before = h["detail_level"]
     assert steps and all(st == 1 for st in steps)
+
+
+@pytest.mark.parametrize("jump, answered_within", [(1.5, 10), (1.18, None)])
+def test_a_scene_far_over_budget_is_answered_whatever_the_back_off(jump, answered_within):
+    # settled; at step 195 the state a reversal leaves (the window emptied, the back-off
+    # at its longest: 8 windows); at step 200 the scene grows dearer. Far over (1.5x: more
+    # than four dead bands) the first full window decides; near the band (1.18x of a
+    # frame at 0.93x the target: 1.10x) the back-off still holds the decision back
+    # (it damps a limit cycle)
+    def n(step):
+        return N if step <= 200 else int(round(jump * N))
+
+    sim = PlantSim(SLODParams(max_cluster_size=1, max_breadth=1.0), n, A, B)
+    ctrl = FrameRateController(TARGET_FPS, window=10, mode="proportional",
+                               region_bounds={"background": {"max_cluster_size": (1, 256)}})
+    for step in range(1, 321):
+        if step == 195:
+            assert [h for h in ctrl.history if h["step"] > 100] == []  # settled
+            ctrl._frames.clear()
+            ctrl._n_frames.clear()
+            ctrl._since_change = 0
+            ctrl._backoff = ctrl.max_backoff
+        sim.step(ctrl)
+    after = [h["step"] for h in ctrl.history if h["step"] > 195]
+    assert after
+    if answered_within is not None:
+        assert after[0] <= 200 + answered_within
+    else:
+        assert after[0] >= 194 + ctrl.max_backoff * ctrl.window  # 80 frames from step 195

@@ -38,7 +38,11 @@ Keeping it from oscillating
       by how much that one's time per particle moved, so a setting too slow
       under a dearer scene is tried again once the scene is cheaper;
     * a back-off: a change that reverses the previous one doubles the number
-      of windows the next decision waits for (up to ``max_backoff``).
+      of windows the next decision waits for (up to ``max_backoff``), unless
+      a window's mean is more than four dead bands over the target: a scene
+      that grew dearer is answered at once (frames far over budget are what a
+      viewer sees), while a limit cycle between two settings near the band
+      is still damped.
 
 Order of hooks
     The controller is a step hook (``sim.add_hook(controller)``). It writes its
@@ -78,6 +82,8 @@ MOTIONS = ("affine", "drift", "rigid")
 DEFAULT_RELAX = {"velocity_ratio": 0.1, "relative_angle": 90.0}
 
 _BACKGROUND = "background"
+#: Dead bands over the target beyond which a window is decided on whatever the back-off.
+_FAR_OVER = 4.0
 
 
 @dataclasses.dataclass
@@ -326,7 +332,11 @@ class FrameRateController:
             self._n_frames.append(n)
         changed, saturated = 0, 0
         needed = self.holdoff + self.window * self._backoff
-        if len(self._frames) == self.window and self._since_change >= needed:
+        full = len(self._frames) == self.window
+        # a window far over the target is acted on at once, whatever the back-off: the
+        # back-off damps a limit cycle near the band, not a scene that grew dearer
+        if full and (self._since_change >= needed or float(np.mean(self._frames))
+                     > self.target_frame_time * (1.0 + _FAR_OVER * self.hysteresis)):
             mean = float(np.mean(self._frames))
             # the particles the window's frames stepped, to compare the window's mean
             # with other settings' per particle (the count now, self._n_now, is what the
