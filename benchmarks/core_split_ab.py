@@ -67,6 +67,13 @@ def build_old_core(commit: str, workdir: Path):
             return old.reduce_into(self, *args[:8])
 
     extra["reduce_into"] = reduce_into
+    if not hasattr(old, "add_and_maintain"):
+        # a core before the batched insertion: the two calls it stands for
+        def add_and_maintain(self, start, stop, pos, vel, mass, regions=None, batch=512):
+            old.add_particles(self, start, stop, pos, vel, mass, regions)
+            return old.maintain(self, pos, vel, mass)
+
+        extra["add_and_maintain"] = add_and_maintain
     return type("HybridIndexOld", (old,), extra)
 
 

@@ -194,3 +194,48 @@ def test_from_state_checks_its_own_keys(rng):
         ClusterIndex.from_state(dict(state, d=3))
     with pytest.raises(TypeError, match="state"):
         ClusterIndex.from_state([1, 2])
+
+
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("seed", range(6))
+def test_batched_insertion_of_new_rows_is_the_two_calls_field_for_field(seed, d):
+    # add_and_maintain (rows made and inserted in batches from the last, each row in the
+    # slot cluster_new would give it) against add_particles + maintain, through random
+    # operations: same particles, clusters, slots, counters and every field of the state,
+    # also when something is queued (it then makes the two calls) and when the new rows
+    # outrun the free slots (fresh ones, the pool grown)
+    rng = np.random.default_rng(100 + seed)
+    n0 = int(rng.integers(0, 80))
+    p = slodpy.ParticleSet(rng.uniform(-0.5, 0.5, (n0, d)), rng.normal(0.0, 0.3, (n0, d)),
+                           rng.uniform(0.5, 1.5, n0))
+    a = ClusterIndex.build(SLODParams(6, 0.3, relative_angle=45.0, leaf_size=2),
+                           p.pos, p.vel, p.mass)
+    a.set_region_params(1, SLODParams(2, 0.1, leaf_size=2))
+    a.record_merges = bool(seed % 2)
+    b = ClusterIndex.from_state(copy.deepcopy(a.get_state()))
+    q = copy.deepcopy(p)
+    batched = 0
+    for k in range(50):
+        op, s = OPS[int(rng.integers(0, len(OPS)))], int(rng.integers(0, 2**31))
+        if op != "emit":
+            _apply(op, s, a, p, d)
+            _apply(op, s, b, q, d)
+        else:
+            r = np.random.default_rng(s)
+            m = int(r.integers(0, 400 if k % 7 == 3 else 40))
+            x, v, w = (r.uniform(-0.5, 0.5, (m, d)), r.normal(0.0, 0.3, (m, d)),
+                       r.uniform(0.5, 1.5, m))
+            regions = (r.uniform(size=m) < 0.3).astype(np.int64)
+            rows = p.emit(x, v, w)
+            a._core.add_and_maintain(rows.start, rows.stop, p.pos, p.vel, p.mass, regions,
+                                     int(r.integers(1, 9)))
+            rows = q.emit(x, v, w)
+            b._core.add_particles(rows.start, rows.stop, q.pos, q.vel, q.mass, regions)
+            b._core.maintain(q.pos, q.vel, q.mass)
+            batched += m > 8
+        _assert_same(a, p, b, q, f"after {op} (op {k})")
+    assert batched
+    a.maintain(p.pos, p.vel, p.mass)
+    b.maintain(q.pos, q.vel, q.mass)
+    _assert_same(a, p, b, q, "at the end")
+    a.check(p.pos, p.vel, p.mass)

@@ -179,6 +179,18 @@ cdef class HybridIndex:
         """
         return add_singletons(self, start, stop, pos, vel, mass, regions)
 
+    def add_and_maintain(self, Py_ssize_t start, Py_ssize_t stop, const double[:, ::1] pos,
+                         const double[:, ::1] vel, const double[::1] mass,
+                         const i64[::1] regions=None, Py_ssize_t batch=512):
+        """:meth:`add_particles` then :meth:`maintain`, in batches of ``batch`` rows whose
+        slots stay in cache (the same index, field for field).
+
+        See ``add_and_insert`` in ``_cluster_maintain.pxi``.
+        """
+        if batch < 1:
+            raise ValueError(f"batch must be >= 1, got {batch}")
+        return add_and_insert(self, start, stop, pos, vel, mass, regions, batch)
+
     def reduce(self, const double[:, ::1] pos, const double[:, ::1] vel,
                const double[::1] mass):
         """Centre of mass of every cluster: one pass over the particles, in two fixed halves."""

@@ -45,6 +45,85 @@ cdef object add_singletons(HybridIndex self, Py_ssize_t start, Py_ssize_t stop,
         self.version += 1
 
 
+cdef object add_and_insert(HybridIndex self, Py_ssize_t start, Py_ssize_t stop,
+                           const double[:, ::1] pos, const double[:, ::1] vel,
+                           const double[::1] mass, const i64[::1] regions,
+                           Py_ssize_t batch=512):
+    """``add_singletons`` then ``maintain_queued``: the same clusters, slots and order,
+    in batches whose slots stay in cache.
+
+    ``maintain_queued`` inserts the pending singletons last row first (all are pushed
+    on the insert stack, then popped), each merge's result straight after. Done that
+    way for every new row at once, a row's slot is written when it is made and read
+    again when its turn comes, thousands of slots later, out of cache (the smoke's
+    emissions at 1e6: about 5 500 rows a step, half a microsecond each). Here the rows
+    go in batches from the last to the first, each made and inserted before the next:
+    the same insertions in the same order. Each row takes the slot ``cluster_new``
+    would have given it (all are reserved first, in its order), and the counts, the
+    peak ``cluster_high`` and the tail of maintenance are those of the two calls, so
+    the index is the same field for field. Only when nothing else is queued (no
+    mover, pending cluster or split): otherwise the two calls.
+    """
+    cdef Py_ssize_t m = stop - start, i, k, a, b, top, fresh, cap
+    cdef i64 s, r
+    if (m <= batch or self.n_pending or self.n_movers or self.movers_overflowed
+            or self.n_insert_stack or start != self.n):
+        add_singletons(self, start, stop, pos, vel, mass, regions)
+        maintain_queued(self, pos, vel, mass)
+        return
+    bind_particles(self, pos, vel, mass)
+    reserve_particles(self, stop)
+    # the slots cluster_new would hand out, in its order: the free stack from its top,
+    # then fresh ones
+    top = self.cluster_free_top
+    fresh = max(0, m - top)
+    cap = self.cluster_cap
+    while self.s_used + fresh > cap:
+        cap *= 2  # cluster_new doubles the pool each time it is full: the same capacity
+    if cap > self.cluster_cap:
+        alloc_clusters(self, cap)
+    slots = np.empty(m, dtype=np.int64)
+    cdef i64[::1] sl = slots
+    for k in range(min(m, top)):
+        sl[k] = self.cluster_free[top - 1 - k]
+    for k in range(fresh):
+        sl[top + k] = self.s_used + k
+    self.cluster_free_top = top - min(m, top)
+    self.s_used += fresh
+    self.n_clusters += m
+    if self.n_clusters > self.cluster_high:
+        self.cluster_high = self.n_clusters
+    self.n = stop
+    self.version += 1
+    self.n_insert_stack = 0
+    b = stop
+    while b > start:
+        a = max(start, b - batch)
+        for i in range(a, b):
+            s = sl[i - start]
+            r = 0 if regions is None else regions[i - start]
+            self.cluster_alive[s] = 1
+            self.cluster_seen[s] = 0
+            self.cluster_flags[s] = 0
+            self.cluster_leaf[s] = -1
+            self.cluster_leaf_prev[s] = -1
+            self.cluster_leaf_next[s] = -1
+            self.cluster_count[s] = 0
+            self.cluster_region[s] = r
+            self.member_slot[i] = s
+            self.member_next[i] = -1
+            self.member_prev[i] = -1
+            self.cluster_first_member[s] = i
+            self.cluster_last_member[s] = i
+            cluster_recompute(self, s)
+            push_insert(self, s)
+        while self.n_insert_stack > 0:
+            self.n_insert_stack -= 1
+            insert_cluster(self, self.insert_stack[self.n_insert_stack])
+        b = a
+    maintain_tail(self)
+
+
 cdef object split_off_hits(HybridIndex self, const i64[::1] idx, const unsigned char[::1] hit,
                            const double[:, ::1] pos, const double[:, ::1] vel,
                            const double[::1] mass):
@@ -333,6 +412,12 @@ cdef object maintain_queued(HybridIndex self, const double[:, ::1] pos, const do
     while self.n_insert_stack > 0:
         self.n_insert_stack -= 1
         insert_cluster(self, self.insert_stack[self.n_insert_stack])
+    maintain_tail(self)
+
+
+cdef int maintain_tail(HybridIndex self) except -1:
+    """The end of maintenance: contact marks cleared, slots compacted if many are free."""
+    cdef Py_ssize_t k
     for k in range(self.n_in_contact):
         self.cluster_flags[self.contact_queue[k]] &= ~FLAG_CONTACT
     self.n_in_contact = 0
@@ -347,6 +432,7 @@ cdef object maintain_queued(HybridIndex self, const double[:, ::1] pos, const do
             or self.s_used > 4 * self.cluster_high + 4096:
         compact_slots(self)
     self.cluster_high = max(self.n_clusters, self.cluster_high - self.cluster_high // 32)
+    return 0
 
 
 cdef inline bint will_split(HybridIndex self, i64 c) noexcept nogil:

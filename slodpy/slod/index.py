@@ -231,8 +231,7 @@ class ClusterIndex:
             if regions.shape != (stop - start,) or (regions.size and (
                     regions.min() < 0 or regions.max() >= len(self.region_params))):
                 raise ValueError("regions must hold one known region id per new row")
-        self._core.add_particles(start, stop, pos, vel, mass, regions)
-        self._core.maintain(pos, vel, mass)
+        self._core.add_and_maintain(start, stop, pos, vel, mass, regions)
 
     def set_regions(self, regions, pos, vel, mass) -> int:
         """Put cluster k in region ``regions[k]`` (cluster order); regroup those that moved.
