@@ -280,7 +280,7 @@ def frame_rate(logs, target_fps=None, *, smooth=5, ax=None, out=None):
     target = _target_fps(labelled, target_fps)
     if target is not None:
         ax.axhline(target, color=PALETTE["target"], ls="--", lw=1.2,
-                   label=f"target ({target:g} frames/s)")
+                   label=f"target ({target:.3g} frames/s)")
     ax.set_xlabel("simulated time (s)")
     ax.set_ylabel("frame rate (frames/s)")
     ax.set_ylim(bottom=0)
