@@ -93,10 +93,8 @@ def _assert_same(ia, pa, ib, pb, where):
     assert sa["region_params"] == sb["region_params"]
 
 
-@pytest.mark.parametrize("d", [2, 3])
-@pytest.mark.parametrize("seed", range(8))
-def test_a_restored_index_continues_bit_for_bit(seed, d):
-    rng = np.random.default_rng(seed)
+def _start(rng, seed, d):
+    """Up to 80 particles in the unit cube, an index of them with a second region."""
     n0 = int(rng.integers(0, 80))
     p = slodpy.ParticleSet(rng.uniform(-0.5, 0.5, (n0, d)), rng.normal(0.0, 0.3, (n0, d)),
                            rng.uniform(0.5, 1.5, n0))
@@ -104,6 +102,14 @@ def test_a_restored_index_continues_bit_for_bit(seed, d):
                              p.pos, p.vel, p.mass)
     idx.set_region_params(1, SLODParams(2, 0.1, leaf_size=2))
     idx.record_merges = bool(seed % 2)
+    return idx, p
+
+
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("seed", range(8))
+def test_a_restored_index_continues_bit_for_bit(seed, d):
+    rng = np.random.default_rng(seed)
+    idx, p = _start(rng, seed, d)
     ops = [(OPS[int(k)], int(s)) for k, s in zip(rng.integers(0, len(OPS), 60),
                                                  rng.integers(0, 2**31, 60), strict=True)]
     snap = int(rng.integers(5, 40))
@@ -205,13 +211,7 @@ def test_batched_insertion_of_new_rows_is_the_two_calls_field_for_field(seed, d)
     # also when something is queued (it then makes the two calls) and when the new rows
     # outrun the free slots (fresh ones, the pool grown)
     rng = np.random.default_rng(100 + seed)
-    n0 = int(rng.integers(0, 80))
-    p = slodpy.ParticleSet(rng.uniform(-0.5, 0.5, (n0, d)), rng.normal(0.0, 0.3, (n0, d)),
-                           rng.uniform(0.5, 1.5, n0))
-    a = ClusterIndex.build(SLODParams(6, 0.3, relative_angle=45.0, leaf_size=2),
-                           p.pos, p.vel, p.mass)
-    a.set_region_params(1, SLODParams(2, 0.1, leaf_size=2))
-    a.record_merges = bool(seed % 2)
+    a, p = _start(rng, seed, d)
     b = ClusterIndex.from_state(copy.deepcopy(a.get_state()))
     q = copy.deepcopy(p)
     batched = 0
