@@ -322,12 +322,12 @@ class SLODLayer:
         step's opening kick would evaluate every cluster's force, and that
         step would do two evaluations. If nothing will change the bodies
         before it (``static``: no emitter; and no death since the regrouping,
-        the index's version says), the same
-        evaluation is made now, of the same bodies at the same time
-        (:meth:`slodpy.integrate.Engine.prime_cache`, the same bits), so the
-        cost falls in the step that regrouped. Not before a step that
-        refreshes the centres of mass (:attr:`SLODParams.com_refresh`): those
-        move by rounding, and that step evaluates at the refreshed ones.
+        the index's version says), the same evaluation is made now, of the
+        same bodies at the same time (:meth:`slodpy.integrate.Engine.prime_cache`,
+        the same bits), so the cost falls in the step that regrouped. Not
+        before a step that refreshes the centres of mass
+        (:attr:`SLODParams.com_refresh`): those move by rounding, and that
+        step evaluates at the refreshed ones.
 
         Parameters
         ----------
