@@ -77,7 +77,7 @@ cdef object add_and_insert(HybridIndex self, Py_ssize_t start, Py_ssize_t stop,
     # then fresh ones
     top = self.cluster_free_top
     fresh = max(0, m - top)
-    cap = self.cluster_cap
+    cap = max(self.cluster_cap, 1)  # >= 1 always (init, checked states): no endless loop
     while self.s_used + fresh > cap:
         cap *= 2  # cluster_new doubles the pool each time it is full: the same capacity
     if cap > self.cluster_cap:
