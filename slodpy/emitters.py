@@ -46,6 +46,26 @@ def _basis(axis: np.ndarray) -> np.ndarray:
     return np.array([e1, np.cross(axis, e1)])
 
 
+def _span(coeffs, vectors, offset=None) -> np.ndarray:
+    """``offset + coeffs[0][:, None] * vectors[0] + coeffs[1][:, None] * vectors[1] + ...``.
+
+    Shape (n, d) for coefficient arrays of shape (n,) and vectors of shape
+    (d,): the same sums in the same order as that broadcast expression, so the
+    same bits, but one contiguous column at a time (a broadcast whose inner
+    dimension is 2 or 3 runs several times slower than these 1-D passes).
+    """
+    n, d = coeffs[0].shape[0], vectors[0].shape[0]
+    out = np.empty((n, d))
+    for j in range(d):  # over the 2 or 3 axes, not the particles
+        col = coeffs[0] * vectors[0][j]
+        if offset is not None:
+            col = offset[j] + col
+        for c, v in zip(coeffs[1:], vectors[1:], strict=True):
+            col += c * v[j]
+        out[:, j] = col
+    return out
+
+
 def _lifetime(x, name: str) -> float:
     if isinstance(x, bool) or not isinstance(x, int | float | np.integer | np.floating):
         raise TypeError(f"{name} must be a real number, got {type(x).__name__}")
@@ -216,14 +236,12 @@ class Emitter:
         alpha = np.radians(half_angle_deg)
         if self.d == 2:
             theta = alpha * rng.uniform(-1.0, 1.0, n)
-            return np.cos(theta)[:, None] * self._frame[0] + np.sin(theta)[:, None] * self._frame[1]
+            return _span((np.cos(theta), np.sin(theta)), self._frame[:2])
         # uniform over the spherical cap: cos(theta) uniform in [cos(alpha), 1]
         cos_t = 1.0 - rng.uniform(0.0, 1.0, n) * (1.0 - np.cos(alpha))
         sin_t = np.sqrt(np.maximum(1.0 - cos_t * cos_t, 0.0))
         phi = rng.uniform(0.0, 2.0 * np.pi, n)
-        return (cos_t[:, None] * self._frame[0]
-                + (sin_t * np.cos(phi))[:, None] * self._frame[1]
-                + (sin_t * np.sin(phi))[:, None] * self._frame[2])
+        return _span((cos_t, sin_t * np.cos(phi), sin_t * np.sin(phi)), self._frame)
 
     def _directions(self, rng, n, pos):
         if self.spread == 0:
@@ -317,11 +335,10 @@ class DiskEmitter(Emitter):
 
     def _positions(self, rng, n):
         if self.d == 2:
-            return self.center + (self.radius * rng.uniform(-1.0, 1.0, n))[:, None] * self._plane[0]
+            return _span((self.radius * rng.uniform(-1.0, 1.0, n),), self._plane, self.center)
         r = self.radius * np.sqrt(rng.uniform(0.0, 1.0, n))  # uniform by area
         phi = rng.uniform(0.0, 2.0 * np.pi, n)
-        return (self.center + (r * np.cos(phi))[:, None] * self._plane[0]
-                + (r * np.sin(phi))[:, None] * self._plane[1])
+        return _span((r * np.cos(phi), r * np.sin(phi)), self._plane, self.center)
 
     def __repr__(self):
         return (f"DiskEmitter(center={self.center.tolist()}, radius={self.radius}, "

@@ -220,3 +220,54 @@ def test_generate_rejects_bad_dt(dt):
 def test_base_emitter_has_no_shape():
     with pytest.raises(NotImplementedError):
         Emitter(rate=100.0).generate(0.0, 0.1)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("with_offset", [False, True])
+def test_span_gives_the_broadcast_expressions_bits(d, with_offset):
+    # the emitters' positions and directions, column by column: the same sums in the same
+    # order as the broadcast expression they replace, so the same bits
+    from slodpy.emitters import _span
+
+    rng = np.random.default_rng(d + 2 * with_offset)
+    n = 1001
+    k = d if not with_offset else d - 1
+    coeffs = tuple(rng.normal(size=n) * 10.0 ** rng.integers(-3, 4) for _ in range(k))
+    vectors = rng.normal(size=(k, d))
+    offset = rng.normal(size=d) * 100.0 if with_offset else None
+    want = coeffs[0][:, None] * vectors[0]
+    if with_offset:
+        want = offset + want
+    for c, v in zip(coeffs[1:], vectors[1:], strict=True):
+        want = want + c[:, None] * v
+    got = _span(coeffs, vectors, offset)
+    assert got.shape == (n, d) and got.flags.c_contiguous
+    assert np.array_equal(got, want)
+
+
+def test_disk_and_cone_samples_are_the_broadcast_formulas():
+    from slodpy.emitters import ConeEmitter, DiskEmitter
+
+    disk = DiskEmitter((0.0, 0.0, 0.1), 0.6, rate=10.0, speed=0.6, spread=20.0, seed=3)
+    rng = np.random.default_rng(3)  # the emitter's own generator, seeded alike
+    pos, vel, _, _ = disk.sample(500)
+    r = disk.radius * np.sqrt(rng.uniform(0.0, 1.0, 500))
+    phi = rng.uniform(0.0, 2.0 * np.pi, 500)
+    want = (disk.center + (r * np.cos(phi))[:, None] * disk._plane[0]
+            + (r * np.sin(phi))[:, None] * disk._plane[1])
+    assert np.array_equal(pos, want)
+    alpha = np.radians(20.0)
+    cos_t = 1.0 - rng.uniform(0.0, 1.0, 500) * (1.0 - np.cos(alpha))
+    sin_t = np.sqrt(np.maximum(1.0 - cos_t * cos_t, 0.0))
+    phi = rng.uniform(0.0, 2.0 * np.pi, 500)
+    f = disk._frame
+    direction = (cos_t[:, None] * f[0] + (sin_t * np.cos(phi))[:, None] * f[1]
+                 + (sin_t * np.sin(phi))[:, None] * f[2])
+    assert np.array_equal(vel, direction * 0.6)
+    cone = ConeEmitter((0.0, 0.0), rate=10.0, spread=40.0, speed=2.0, seed=5)
+    rng = np.random.default_rng(5)
+    _, vel, _, _ = cone.sample(300)
+    theta = np.radians(40.0) * rng.uniform(-1.0, 1.0, 300)
+    f = cone._frame
+    assert np.array_equal(vel, (np.cos(theta)[:, None] * f[0] + np.sin(theta)[:, None] * f[1])
+                          * 2.0)
