@@ -54,7 +54,8 @@ def main(argv=None):
         if (k + 1) % 50 == 0:
             print(f"controller: step {k + 1}/{args.warm}", file=sys.stderr, flush=True)
     ctrl = sim._hooks[0]
-    final = ctrl.history[-1]
+    final = ctrl.history[-1] if ctrl.history else {"stage": None, "relax_level": 0,
+                                                   "detail_level": 0, "settings": None}
     sim._hooks.clear()
     owners = {"emitter": sim.emitters[0], "particles": sim.particles, "layer": sim._slod}
     spent = defaultdict(float)
