@@ -1,35 +1,13 @@
 """The benchmark scripts behind the affine n-body options run end to end at a small size
 and write what docs/slod.md reads from their results (the real runs are minutes long)."""
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
-import pytest
-
-BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
 
 
-def _load(name):
-    sys.path.insert(0, str(BENCH))
-    try:
-        spec = importlib.util.spec_from_file_location(f"_bench_{name}", BENCH / f"{name}.py")
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-        return mod
-    finally:
-        sys.path.remove(str(BENCH))
-
-
-@pytest.fixture(autouse=True)
-def _quiet(monkeypatch):
-    monkeypatch.setenv("SLODPY_NO_PROGRESS", "1")
-
-
-def test_self_gravity_scale_writes_every_scale_and_setting(tmp_path):
-    mod = _load("self_gravity_scale")
+def test_self_gravity_scale_writes_every_scale_and_setting(tmp_path, bench_script):
+    mod = bench_script("self_gravity_scale")
     out = tmp_path / "sg.json"
     assert mod.main(["--n", "1500", "--steps", "3", "--out", str(out)]) == 0
     res = json.loads(out.read_text())
@@ -42,8 +20,8 @@ def test_self_gravity_scale_writes_every_scale_and_setting(tmp_path):
             assert np.isfinite(row["lagrangian_rel_all"])
 
 
-def test_jacobian_theta_writes_errors_and_interleaved_times(tmp_path):
-    mod = _load("jacobian_theta")
+def test_jacobian_theta_writes_errors_and_interleaved_times(tmp_path, bench_script):
+    mod = bench_script("jacobian_theta")
     out = tmp_path / "jt.json"
     assert mod.main(["--n", "1500", "--steps", "3", "--speed-n", "3000", "--speed-steps", "4",
                      "--out", str(out)]) == 0

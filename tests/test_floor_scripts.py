@@ -1,29 +1,11 @@
 """The smoke-floor and emitter A/B benchmark scripts run end to end at a small size and
 write what docs/benchmarks.md reads from their results (the real runs are at 1e6)."""
 
-import importlib.util
 import json
-from pathlib import Path
-
-import pytest
-
-BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
 
 
-def _load(name):
-    spec = importlib.util.spec_from_file_location(f"_bench_{name}", BENCH / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-@pytest.fixture(autouse=True)
-def _quiet(monkeypatch):
-    monkeypatch.setenv("SLODPY_NO_PROGRESS", "1")
-
-
-def test_smoke_floor_times_every_call_of_the_step(tmp_path):
-    mod = _load("smoke_floor")
+def test_smoke_floor_times_every_call_of_the_step(tmp_path, bench_script):
+    mod = bench_script("smoke_floor")
     out = tmp_path / "floor.json"
     mod.main(["--n", "20000", "--warm", "30", "--steps", "4", "--budget-ms", "0.01",
               "--out", str(out)])
@@ -40,8 +22,8 @@ def test_smoke_floor_times_every_call_of_the_step(tmp_path):
     assert res["final_stage"]["settings"]["background"][0] > 1
 
 
-def test_emitter_span_ab_draws_the_same_bits_in_both_arms(tmp_path, capsys):
-    mod = _load("emitter_span_ab")
+def test_emitter_span_ab_draws_the_same_bits_in_both_arms(tmp_path, capsys, bench_script):
+    mod = bench_script("emitter_span_ab")
     out = tmp_path / "span.json"
     mod.main(["--rows", "300", "--rounds", "4", "--out", str(out)])
     res = json.loads(out.read_text())
