@@ -332,12 +332,11 @@ class FrameRateController:
             self._n_frames.append(n)
         changed, saturated = 0, 0
         needed = self.holdoff + self.window * self._backoff
-        full = len(self._frames) == self.window
+        mean = float(np.mean(self._frames)) if len(self._frames) == self.window else None
         # a window far over the target is acted on at once, whatever the back-off: the
         # back-off damps a limit cycle near the band, not a scene that grew dearer
-        if full and (self._since_change >= needed or float(np.mean(self._frames))
-                     > self.target_frame_time * (1.0 + _FAR_OVER * self.hysteresis)):
-            mean = float(np.mean(self._frames))
+        if mean is not None and (self._since_change >= needed or mean > self.target_frame_time
+                                 * (1.0 + _FAR_OVER * self.hysteresis)):
             # the particles the window's frames stepped, to compare the window's mean
             # with other settings' per particle (the count now, self._n_now, is what the
             # next setting will step)
