@@ -33,16 +33,21 @@ cdef object add_singletons(HybridIndex self, Py_ssize_t start, Py_ssize_t stop,
     reserve_particles(self, stop)
     for i in range(start, stop):
         s = cluster_new(self, 0 if regions is None else regions[i - start])
-        self.member_slot[i] = s
-        self.member_next[i] = -1
-        self.member_prev[i] = -1
-        self.cluster_first_member[s] = i
-        self.cluster_last_member[s] = i
-        cluster_recompute(self, s)
+        make_singleton(self, i, s)
         queue_pending(self, s)
     self.n = stop
     if stop > start:
         self.version += 1
+
+
+cdef inline void make_singleton(HybridIndex self, Py_ssize_t i, i64 s) noexcept:
+    """Row ``i`` becomes the only member of the empty cluster ``s`` (its sums and box)."""
+    self.member_slot[i] = s
+    self.member_next[i] = -1
+    self.member_prev[i] = -1
+    self.cluster_first_member[s] = i
+    self.cluster_last_member[s] = i
+    cluster_recompute(self, s)
 
 
 cdef object add_and_insert(HybridIndex self, Py_ssize_t start, Py_ssize_t stop,
@@ -65,7 +70,7 @@ cdef object add_and_insert(HybridIndex self, Py_ssize_t start, Py_ssize_t stop,
     mover, pending cluster or split): otherwise the two calls.
     """
     cdef Py_ssize_t m = stop - start, i, k, a, b, top, fresh, cap
-    cdef i64 s, r
+    cdef i64 s
     if (m <= batch or self.n_pending or self.n_movers or self.movers_overflowed
             or self.n_insert_stack or start != self.n):
         add_singletons(self, start, stop, pos, vel, mass, regions)
@@ -101,21 +106,8 @@ cdef object add_and_insert(HybridIndex self, Py_ssize_t start, Py_ssize_t stop,
         a = max(start, b - batch)
         for i in range(a, b):
             s = sl[i - start]
-            r = 0 if regions is None else regions[i - start]
-            self.cluster_alive[s] = 1
-            self.cluster_seen[s] = 0
-            self.cluster_flags[s] = 0
-            self.cluster_leaf[s] = -1
-            self.cluster_leaf_prev[s] = -1
-            self.cluster_leaf_next[s] = -1
-            self.cluster_count[s] = 0
-            self.cluster_region[s] = r
-            self.member_slot[i] = s
-            self.member_next[i] = -1
-            self.member_prev[i] = -1
-            self.cluster_first_member[s] = i
-            self.cluster_last_member[s] = i
-            cluster_recompute(self, s)
+            cluster_init(self, s, 0 if regions is None else regions[i - start])
+            make_singleton(self, i, s)
             push_insert(self, s)
         while self.n_insert_stack > 0:
             self.n_insert_stack -= 1

@@ -131,16 +131,8 @@ cdef void bind_particles(HybridIndex self, const double[:, ::1] pos, const doubl
     self.bound_mass = mass
 
 
-cdef i64 cluster_new(HybridIndex self, i64 region) except -1:
-    cdef i64 s
-    if self.cluster_free_top > 0:
-        self.cluster_free_top -= 1
-        s = self.cluster_free[self.cluster_free_top]
-    else:
-        if self.s_used == self.cluster_cap:
-            alloc_clusters(self, 2 * self.cluster_cap)
-        s = self.s_used
-        self.s_used += 1
+cdef inline void cluster_init(HybridIndex self, i64 s, i64 region) noexcept:
+    """Slot ``s`` becomes a live cluster of ``region`` with no members, in no leaf."""
     self.cluster_alive[s] = 1
     self.cluster_seen[s] = 0
     self.cluster_flags[s] = 0
@@ -151,6 +143,19 @@ cdef i64 cluster_new(HybridIndex self, i64 region) except -1:
     self.cluster_last_member[s] = -1
     self.cluster_count[s] = 0
     self.cluster_region[s] = region
+
+
+cdef i64 cluster_new(HybridIndex self, i64 region) except -1:
+    cdef i64 s
+    if self.cluster_free_top > 0:
+        self.cluster_free_top -= 1
+        s = self.cluster_free[self.cluster_free_top]
+    else:
+        if self.s_used == self.cluster_cap:
+            alloc_clusters(self, 2 * self.cluster_cap)
+        s = self.s_used
+        self.s_used += 1
+    cluster_init(self, s, region)
     self.n_clusters += 1
     if self.n_clusters > self.cluster_high:
         self.cluster_high = self.n_clusters
