@@ -8,6 +8,7 @@ import numpy as np
 
 from slodpy import _validate as V
 from slodpy._core import _kernels
+from slodpy._core._queue import BucketQueue as _DeathQueue
 
 __all__ = ["morton_order", "ParticleSet", "Removal"]
 
@@ -109,91 +110,6 @@ def _death_keys(birth, life):
     return key
 
 
-class _DeathQueue:
-    """Rows keyed by when they may die, as sorted chunks (one per push).
-
-    Popping what is due costs O(chunks due + entries due), never O(n). An
-    entry is not updated when its row later holds another particle (or
-    none): the owner validates what it pops against the row's current key.
-    A chunk is dropped once read to its end; past ``max_chunks`` the half
-    that is furthest in the future is merged into one.
-    """
-
-    max_chunks = 2048
-
-    def __init__(self):
-        self._keys = []    # sorted float64 arrays
-        self._rows = []    # int64 arrays, entry for entry
-        self._start = []   # first entry not yet popped, per chunk
-        self._heads = np.empty(0)  # keys[c][start[c]]
-
-    def copy(self) -> _DeathQueue:
-        q = _DeathQueue()
-        q._keys, q._rows, q._start = list(self._keys), list(self._rows), list(self._start)
-        q._heads = self._heads.copy()  # the chunk arrays are never written after a push
-        return q
-
-    def __len__(self) -> int:
-        return sum(k.size - s for k, s in zip(self._keys, self._start, strict=True))
-
-    def next_key(self) -> float:
-        """The smallest key queued (inf if none)."""
-        return float(self._heads.min()) if self._heads.size else np.inf
-
-    def push(self, keys, rows) -> None:
-        """Queue ``rows`` (int64) under ``keys``; infinite keys are never due and are not kept."""
-        fin = np.isfinite(keys)
-        if not fin.all():
-            keys, rows = keys[fin], rows[fin]
-        if not keys.size:
-            return
-        o = np.argsort(keys)
-        keys, rows = keys[o], rows[o]
-        self._keys.append(keys)
-        self._rows.append(rows)
-        self._start.append(0)
-        self._heads = np.append(self._heads, keys[0])
-        if len(self._keys) > self.max_chunks:
-            self._merge_far()
-
-    def pop(self, t) -> tuple[np.ndarray, np.ndarray]:
-        """Remove and return ``(keys, rows)`` of every entry with key <= t."""
-        due = np.flatnonzero(self._heads <= t)
-        if not due.size:
-            return np.empty(0), _NO_ROWS
-        ks, rs = [], []
-        for c in due.tolist():
-            keys, a = self._keys[c], self._start[c]
-            b = int(np.searchsorted(keys, t, side="right"))
-            ks.append(keys[a:b])
-            rs.append(self._rows[c][a:b])
-            self._start[c] = b
-            self._heads[c] = keys[b] if b < keys.size else np.inf
-        gone = np.isinf(self._heads)
-        if gone.any():
-            keep = np.flatnonzero(~gone).tolist()
-            self._keys = [self._keys[c] for c in keep]
-            self._rows = [self._rows[c] for c in keep]
-            self._start = [self._start[c] for c in keep]
-            self._heads = self._heads[keep]
-        return np.concatenate(ks), np.concatenate(rs)
-
-    def _merge_far(self) -> None:
-        order = np.argsort(self._heads)
-        near, far = order[: order.size // 2].tolist(), order[order.size // 2:].tolist()
-        keys = np.concatenate([self._keys[c][self._start[c]:] for c in far])
-        rows = np.concatenate([self._rows[c][self._start[c]:] for c in far])
-        self._keys = [self._keys[c] for c in near]
-        self._rows = [self._rows[c] for c in near]
-        self._start = [self._start[c] for c in near]
-        self._heads = self._heads[near]
-        o = np.argsort(keys)
-        self._keys.append(keys[o])
-        self._rows.append(rows[o])
-        self._start.append(0)
-        self._heads = np.append(self._heads, keys[o[0]])
-
-
 class ParticleSet:
     """Alive particles as a structure of arrays.
 
@@ -244,9 +160,10 @@ class ParticleSet:
     every particle on every step; the counter costs nothing when nobody writes.
 
     Ages are not stored: each particle keeps its birth time and lifetime,
-    and its row is queued by (a lower bound of) its death time, so finding
-    who died costs O(deaths), never a pass over the particles, and a step
-    in which nobody dies costs nothing here.
+    and its row is queued by (a lower bound of) its death time, in buckets of
+    time (``slodpy._core._queue.BucketQueue``), so finding who died costs
+    O(deaths), never a pass over the particles, and a step in which nobody
+    dies costs nothing here.
 
     Killing is a swap-remove: the survivors in the last rows move into the
     holes the dead leave below the new count, so a kill costs O(dead), not
@@ -671,23 +588,10 @@ class ParticleSet:
         scan = self._scan
         if scan is not None and scan[:2] == (self._stamp, self._time):
             return scan[2]
-        n, t = self._n, self._time
-        keys, rows = self._queue.pop(t)
-        if self._due[1].size:
-            keys = np.concatenate((self._due[0], keys))
-            rows = np.concatenate((self._due[1], rows))
-        ok = rows < n
-        keys, rows = keys[ok], rows[ok]
-        ok = _death_keys(self._birth[rows], self._life[rows]) == keys
-        keys, rows = keys[ok], rows[ok]
-        rows = _sorted_unique(rows)  # a row's valid entries all carry its current key
-        keys = _death_keys(self._birth[rows], self._life[rows])
-        dead = t - self._birth[rows] >= self._life[rows]
-        if not dead.all():
-            self._queue.push(keys[~dead], rows[~dead])
-            keys, rows = keys[dead], rows[dead]
+        keys, rows = self._queue.expire(self._time, self._n, self._birth, self._life,
+                                        *self._due)
         self._due = (keys, rows)
-        self._scan = (self._stamp, t, rows)
+        self._scan = (self._stamp, self._time, rows)
         return rows
 
     def any_expired(self) -> bool:
@@ -735,7 +639,7 @@ class ParticleSet:
         """Reorder the rows in place: row ``r`` then holds the particle of row ``order[r]``.
 
         Ids, ages and lifetimes travel with their particles (match particles by
-        id, as always). The death queue is rebuilt for the new rows, O(n log n).
+        id, as always). The death queue is rebuilt for the new rows, O(n).
         SLOD uses this to store each cluster's members together in memory
         (``SLODParams.reorder_every``); the index must be told the same
         permutation (:meth:`slodpy.slod.ClusterIndex.permute`).

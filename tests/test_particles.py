@@ -6,6 +6,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from slodpy import ParticleSet
+from slodpy._core import _queue
+from slodpy.particles import _death_keys
 
 
 def test_from_arrays_converts_and_copies(rng):
@@ -171,14 +173,16 @@ _OPS = st.sampled_from(["emit", "advance", "kill_some", "kill_expired", "relife"
 
 @settings(max_examples=80, deadline=None)
 @given(st.lists(st.tuples(_OPS, st.integers(0, 2**31)), min_size=1, max_size=40),
-       st.sampled_from([2048, 2]))
-def test_death_queue_finds_exactly_the_expired(ops, max_chunks):
+       st.sampled_from([4096, 2, 1]))
+def test_death_queue_finds_exactly_the_expired(ops, nb):
     """Property: after any sequence of emits (finite and immortal lifetimes), advances, kills
     of any rows, lifetime changes and copies, the expired rows are exactly
-    ``age >= lifetime`` by brute force. ``max_chunks=2`` forces the queue's merges."""
+    ``age >= lifetime`` by brute force. A ring of one or two buckets drives the queue's
+    overflow and its choosing the width again."""
     r0 = np.random.default_rng(0)
     p = ParticleSet(r0.normal(size=(20, 3)), lifetime=r0.uniform(0.05, 1.0, 20))
-    p._queue.max_chunks = max_chunks
+    p._queue = _queue.BucketQueue(nb)
+    p._queue.push(_death_keys(p._birth[:20], p._life[:20]), np.arange(20, dtype=np.int64))
     for op, seed in ops:
         r = np.random.default_rng(seed)
         if op == "emit":
@@ -199,7 +203,6 @@ def test_death_queue_finds_exactly_the_expired(ops, max_chunks):
         elif op == "copy":
             q = p.copy()
             q.kill(q.expired_rows())  # the copy's queue is its own
-            p._queue.max_chunks = max_chunks
         truth = np.flatnonzero(p.age >= p.lifetime)
         assert p.any_expired() == (truth.size > 0)
         np.testing.assert_array_equal(p.expired_rows(), truth)

@@ -4,7 +4,7 @@ py.install_sources(['__init__.py'], subdir: 'slodpy/_core')
 # _nbody_*.pxi rooms: Cython's depfile tells ninja, so an edit to any of them rebuilds
 # the module (no list to keep here)
 foreach ext : ['_info', '_kernels', '_fields', '_cluster', '_nbody', '_rides',
-               '_bumper', '_grass']
+               '_bumper', '_grass', '_queue']
   py.extension_module(
     ext,
     ext + '.pyx',
