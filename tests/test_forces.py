@@ -164,7 +164,7 @@ def test_curl_noise_kernel_levels_agree_bit_for_bit_with_a_body_at_a_time(d, n):
     np.testing.assert_allclose(ref - base, np.cos(pos @ wt + theta) @ ct.T, atol=1e-10)
     before = _fields.simd_level()
     try:
-        for level in sorted({0, _fields.simd_best()}):
+        for level in range(_fields.simd_best() + 1):
             assert _fields.set_simd_level(level) == level
             for threads in (1, 2):
                 out = base.copy()

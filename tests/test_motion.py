@@ -732,7 +732,7 @@ def test_ball_kernel_lanes_levels_and_threads_give_the_same_bits(rng, d, n):
                                         alone_a[i:i + 1], alone_j[i:i + 1], 1)
     before = _fields.simd_level()
     try:
-        for level in sorted({0, _fields.simd_best()}):
+        for level in range(_fields.simd_best() + 1):
             _fields.set_simd_level(level)
             for threads in (1, 2):
                 a, j = np.zeros((n, d)), np.zeros((n, d, d))

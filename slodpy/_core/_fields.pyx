@@ -9,7 +9,8 @@ the result does not depend on the number of threads.
 The point field (:func:`add_cos_modes`, the full-detail step's) and the
 ball-filtered field and slope (:func:`add_cos_modes_ball_both`, SLOD's
 clusters) take eight bodies at a time, one per vector lane, in C compiled
-twice (portable and AVX2, picked at run time; both give the same bits) and
+three times (portable, AVX2 and AVX-512, picked at run time; all give the same
+bits: the module is compiled with ``-ffp-contract=off``, nothing is fused) and
 need no scratch. The point Jacobian takes one body at a time: each thread of
 its parallel region allocates its own scratch for the modes. Every thread reaches the
 work-shared loop whether or not its allocation succeeded (a worksharing loop
@@ -118,6 +119,11 @@ cdef extern from *:
        kernels give the same bits */
     __attribute__((target("avx2")))
     static void slodf_cos_modes_a(SLODF_COS_MODES_ARGS) { SLODF_COS_MODES_BODY }
+    /* and for AVX-512: the eight lanes in one register. AVX-512F has fused
+       multiply-adds of its own, so this module is compiled with
+       -ffp-contract=off (meson.build): nothing is fused, the same bits again */
+    __attribute__((target("avx512f")))
+    static void slodf_cos_modes_x(SLODF_COS_MODES_ARGS) { SLODF_COS_MODES_BODY }
     #endif
 
     /* The ball-filtered modes of add_cos_modes_ball_both, eight bodies at a
@@ -238,13 +244,16 @@ cdef extern from *:
     #if SLODF_X86
     __attribute__((target("avx2")))
     static void slodf_ball_a(SLODF_BALL_ARGS) { SLODF_BALL_BODY }
+    __attribute__((target("avx512f")))
+    static void slodf_ball_x(SLODF_BALL_ARGS) { SLODF_BALL_BODY }
     #endif
 
-    /* kernel level: 0 portable, 1 AVX2; -1 until first asked */
+    /* kernel level: 0 portable, 1 AVX2, 2 AVX-512; -1 until first asked */
     static int slodf_level = -1;
     static int slodf_best(void) {
     #if SLODF_X86
         __builtin_cpu_init();
+        if (__builtin_cpu_supports("avx512f")) return 2;
         if (__builtin_cpu_supports("avx2")) return 1;
     #endif
         return 0;
@@ -260,6 +269,10 @@ cdef extern from *:
     }
     static void slodf_cos_modes(int level, SLODF_COS_MODES_ARGS) {
     #if SLODF_X86
+        if (level == 2) {
+            slodf_cos_modes_x(pos, a, b, d, m, kx, ky, kz, cx, cy, cz, ph, out);
+            return;
+        }
         if (level == 1) {
             slodf_cos_modes_a(pos, a, b, d, m, kx, ky, kz, cx, cy, cz, ph, out);
             return;
@@ -269,6 +282,11 @@ cdef extern from *:
     }
     static void slodf_ball(int level, SLODF_BALL_ARGS) {
     #if SLODF_X86
+        if (level == 2) {
+            slodf_ball_x(pos, radius, a, b, d, m, km, kx, ky, kz, ph, ct, ck, want_acc,
+                         want_jac, acc_out, jac_out);
+            return;
+        }
         if (level == 1) {
             slodf_ball_a(pos, radius, a, b, d, m, km, kx, ky, kz, ph, ct, ck, want_acc,
                          want_jac, acc_out, jac_out);
@@ -300,7 +318,7 @@ cdef inline double _cos(double x) noexcept nogil:
 
 
 #: kernel level names, indexed by level
-SIMD_LEVELS = ("portable", "avx2")
+SIMD_LEVELS = ("portable", "avx2", "avx512")
 
 # rows a thread takes at a time in add_cos_modes (the rows are independent)
 cdef enum:
@@ -308,7 +326,8 @@ cdef enum:
 
 
 def simd_level():
-    """Return the level of :func:`add_cos_modes`' kernel in use: 0 portable C, 1 AVX2."""
+    """Return the level of :func:`add_cos_modes`' kernel in use: 0 portable C, 1 AVX2,
+    2 AVX-512."""
     return slodf_get_level()
 
 
@@ -318,7 +337,7 @@ def simd_best():
 
 
 def set_simd_level(int level):
-    """Select kernel ``level`` (0 or 1), or the best this CPU has below it; return it."""
+    """Select kernel ``level`` (0, 1 or 2), or the best this CPU has below it; return it."""
     return slodf_set_level(level)
 
 
@@ -340,10 +359,10 @@ def add_cos_modes(const double[:, ::1] pos, const double[:, ::1] wavevec_t,
 
     pos, out: (n, d); wavevec_t, coef_t: (d, m) (modes along the rows, so that
     the per-mode loops read contiguous memory); phase: (m,). d is 2 or 3.
-    Eight bodies at a time, one per vector lane (``slodf_cos_modes``; AVX2 where
-    the CPU has it, see :func:`simd_level`): every body's arithmetic is that of
-    a body alone, in mode order, so the result is the same bit for bit at either
-    level and on any number of threads.
+    Eight bodies at a time, one per vector lane (``slodf_cos_modes``; AVX2 or
+    AVX-512 where the CPU has it, see :func:`simd_level`): every body's arithmetic
+    is that of a body alone, in mode order, so the result is the same bit for bit
+    at every level and on any number of threads.
     """
     cdef Py_ssize_t n = pos.shape[0], d = pos.shape[1], m = phase.shape[0]
     cdef Py_ssize_t blk, nblk = (n + ROWS_PER_BLOCK - 1) // ROWS_PER_BLOCK
@@ -479,7 +498,7 @@ def add_cos_modes_ball_both(const double[:, ::1] pos, const double[::1] radius,
 
     Sharing each mode's argument halves the cost of asking for both (SLOD's affine
     step asks for both at the same centres and time). Eight bodies at a time, one
-    per vector lane (``slodf_ball``; AVX2 where the CPU has it), each lane doing
+    per vector lane (``slodf_ball``; AVX2 or AVX-512 where the CPU has it), each lane doing
     one body's arithmetic with its modes summed in a fixed order: results do not
     depend on ``nthreads`` or the level, and each output is bit for bit what the
     one-output kernels give.

@@ -9,7 +9,9 @@ foreach ext : ['_info', '_kernels', '_fields', '_cluster', '_nbody', '_rides',
     ext,
     ext + '.pyx',
     cython_args: cython_args,
-    c_args: c_args,
+    # _fields: its AVX-512 kernels must not fuse a * b + c (AVX-512F has FMA), so that
+    # every level gives the portable code's bits
+    c_args: ext == '_fields' ? c_args + ['-ffp-contract=off'] : c_args,
     dependencies: [omp],
     install: true,
     subdir: 'slodpy/_core',
