@@ -286,10 +286,26 @@ def _summary(name, sim, stats, log):
     print(f"{name} ({mode}): {sim.step_count} steps, t = {sim.t:.3f} s simulated, "
           f"{sim.particles.n} particles, {ent} bodies stepped, "
           f"median {1e3 * np.median(wall):.2f} ms/step ({fps:.0f} fps)")
+    last = stats[-1] if stats else {}
+    if "target_frame_time" in last:
+        print(_target_line(wall, last))
     if log:
         print(f"log written to {log}")
 
 
+def _target_line(wall, last):
+    """What became of ``--target-fps``: the second half's median frame against it, and
+    whether the controller ended with nothing left to coarsen."""
+    import numpy as np
+
+    target = float(last["target_frame_time"])
+    half = np.median(wall[len(wall) // 2:])
+    line = (f"frame-rate target {1.0 / target:.0f} fps ({1e3 * target:.2f} ms): second half "
+            f"median {1e3 * half:.2f} ms ({half / target:.2f}x the budget)")
+    if last.get("ctrl_at_floor"):
+        return (line + "; the controller has nothing left to coarsen: SLOD cannot go "
+                "faster on this scene and machine (a lower --target-fps, or fewer particles)")
+    return line
 def _figures(args) -> int:
     from slodpy import figures
 

@@ -71,6 +71,20 @@ def test_run_writes_a_log_and_figures_read_it(tmp_path, capsys):
     assert (tmp_path / "figs" / "frame_rate.png").stat().st_size > 0
 
 
+def test_run_says_what_became_of_the_frame_rate_target(capsys):
+    """A target no setting can reach (a million frames a second) ends with the controller
+    out of coarsenings, and the summary says so beside the second half's frames."""
+    code, out, _ = _run(["run", "smoke", "--n", "2000", "--steps", "400", "--slod",
+                         "--target-fps", "1e6", "--no-progress"], capsys)
+    assert code == 0
+    line = out.strip().splitlines()[-1]
+    assert line.startswith("frame-rate target 1000000 fps (0.00 ms): second half median")
+    assert "x the budget" in line and "nothing left to coarsen" in line
+    code, out, _ = _run(["run", "smoke", "--n", "600", "--steps", "12", "--no-progress"],
+                        capsys)
+    assert code == 0 and "frame-rate target" not in out  # no target, no line
+
+
 def test_python_dash_m_entry_point_exit_code(tmp_path):
     # from an empty folder: "-m" puts the working directory first on sys.path, and in
     # the repository root that would be the uncompiled source tree

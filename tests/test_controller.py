@@ -190,6 +190,12 @@ def test_breadth_moves_only_when_size_is_at_its_bound():
     # here breadth does not change the plant's cost (no breadth cap): it saturates, honestly
     assert sim.slod.max_breadth == 4.0
     assert sim.step(ctrl)["ctrl_saturated"] == 1
+    # and says so on every step until a decision finds otherwise
+    assert ctrl.at_floor and all(sim.step(ctrl)["ctrl_at_floor"] == 1 for _ in range(7))
+    sim.a, sim.b = A / 100, B / 100  # the scene got cheap: under the band, it refines
+    stats = sim.run(ctrl, 200)
+    assert not ctrl.at_floor and stats[-1]["ctrl_at_floor"] == 0
+    assert sim.slod.max_cluster_size < 3 or sim.slod.max_breadth < 4.0
 
 
 def test_breadth_raised_when_size_stops_helping():

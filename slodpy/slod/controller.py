@@ -221,6 +221,11 @@ class FrameRateController:
     history : list of dict
         One entry per change: step, direction (+1 coarser, -1 finer), the
         mean frame time that caused it and the new (size, breadth) per region.
+    at_floor : bool
+        The last decision found the frames over the band with nothing left to
+        coarsen (every stage at its bound): the target is below what SLOD can
+        reach on this scene and machine. Cleared by any other decision. Also
+        ``stats["ctrl_at_floor"]`` (0 or 1) on every step.
     """
 
     # class defaults: a controller restored from a checkpoint of an older slodpy has no
@@ -232,6 +237,7 @@ class FrameRateController:
     _breadth_stale = False
     _breadth_boost = 0  # stale widenings in a row: the next one is factor ** (2 ** boost)
     _breadth_idle = False
+    _at_floor = False
     _last_stage = 0
     _ratio_now = 1.0
     _last_key = None
@@ -345,6 +351,7 @@ class FrameRateController:
                               and all(isinstance(x, numbers.Real) for x in ns) else None)
             self._mark_idle_sizes(sim, settings)
             wanted, saturated = self._decide(mean, d)
+            self._at_floor = bool(saturated)
             if wanted and self._apply(sim, settings):
                 self._note_change(stats.get("step", None), wanted, mean)
                 changed = 1
@@ -801,6 +808,7 @@ class FrameRateController:
         stats["ctrl_max_breadth"] = first.b
         stats["ctrl_changed"] = changed
         stats["ctrl_saturated"] = saturated
+        stats["ctrl_at_floor"] = int(self._at_floor)
         stats["ctrl_stage"] = self._stage
         stats["ctrl_relax_level"] = self._relax
         stats["ctrl_detail_level"] = self._detail
@@ -812,6 +820,11 @@ class FrameRateController:
             for name, kn in self._knobs.items():
                 stats[f"ctrl_max_cluster_size.{name}"] = kn.k
                 stats[f"ctrl_max_breadth.{name}"] = kn.b
+
+    @property
+    def at_floor(self) -> bool:
+        """Whether the last decision was over the band with nothing left to coarsen."""
+        return self._at_floor
 
     @property
     def settings(self) -> dict[str, tuple[int, float]]:
