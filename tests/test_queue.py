@@ -7,6 +7,7 @@ entries with ``key <= t`` (as a multiset, in any order) and leave the others.
 import pickle
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -83,6 +84,24 @@ def test_pops_exactly_what_is_due(ops, nb):
         assert q.next_key() == (ref.k.min() if ref.k.size else np.inf)
     _same_entries(q.pop(np.inf), ref.pop(np.inf))
     assert len(q) == 0
+
+
+def test_extreme_keys_and_times():
+    """Keys and times far beyond the bucket range (clamped buckets at both ends): still
+    exactly the entries due, whatever the ring size and width."""
+    for nb in (1, 2, 4096):
+        q, ref = _queue.BucketQueue(nb), _Reference()
+        k0 = np.linspace(0.0, 1000.0, 50)
+        for k in (k0, np.array([-1e300, 1e300, -1e308, 1e308, 3.0, np.inf])):
+            q.push(k, np.arange(k.size))
+            ref.push(k, np.arange(k.size))
+        for t in (-1e305, -1e300, 0.5, 2.0, 999.0, 1e299, 1e300, 1e308, np.inf):
+            _same_entries(q.pop(t), ref.pop(t))
+            assert len(q) == ref.k.size
+            assert q.next_key() == (ref.k.min() if ref.k.size else np.inf)
+            k = np.array([t + 1.0, -t, 5.0]) if np.isfinite(t) else np.array([1.0])
+            q.push(k, np.arange(k.size))
+            ref.push(k, np.arange(k.size))
 
 
 def test_a_copy_is_independent():
@@ -183,3 +202,18 @@ def test_expire_finds_the_rounding_edge():
     keys, rows = q.expire(0.3, 3, birth, life, *none)
     np.testing.assert_array_equal(np.sort(np.concatenate((rows, truth))),
                                   np.flatnonzero(0.3 - birth >= life))
+
+
+def test_bad_arguments_are_refused():
+    q = _queue.BucketQueue()
+    with pytest.raises(ValueError, match="nb must be a power of two"):
+        _queue.BucketQueue(3)
+    with pytest.raises(ValueError, match="same length"):
+        q.push(np.zeros(3), np.zeros(2, dtype=np.int64))
+    none = (np.empty(0), np.zeros(0, dtype=np.int64))
+    with pytest.raises(ValueError, match="n must be within the rows"):
+        q.expire(1.0, 5, np.zeros(4), np.zeros(5), *none)
+    with pytest.raises(ValueError, match="due_keys and due_rows"):
+        q.expire(1.0, 4, np.zeros(4), np.zeros(4), np.zeros(1), none[1])
+    with pytest.raises(ValueError, match=r"state\['nb'\]"):
+        q.load_state_dict({**q.state_dict(), "nb": 6})

@@ -28,8 +28,10 @@ import numpy as np
 
 ctypedef long long i64
 
-cdef i64 _BMAX = (<i64>1) << 62
-cdef double _YMAX = 4.0e18  # below 2**62: floor(y) fits an int64 with room for cur + nb
+# buckets are clamped to [-2**60, 2**60], so that a difference of two (b - cur) and
+# cur + nb always fit an int64
+cdef i64 _BMAX = (<i64>1) << 60
+cdef double _YMAX = 1.0e18  # below 2**60
 cdef double _FOUR_EPS = 4.0 * DBL_EPSILON  # 4 * np.finfo(np.float64).eps
 
 
@@ -221,7 +223,7 @@ cdef class BucketQueue:
         if not span > 0.0:
             span = max(abs(lo), 1.0) * 1e-9
         w = span * 4.0 / self.nb
-        if not (w > 0.0 and 1.0 / w < np.inf):
+        if not (0.0 < w < np.inf and 1.0 / w < np.inf):
             w = max(abs(lo), 1.0) * 1e-9
         self.w = w
         self.inv_w = 1.0 / w
@@ -425,6 +427,12 @@ cdef class BucketQueue:
         cdef Py_ssize_t i, m = 0, o = 0, k
         cdef i64 r
         cdef double x
+        if n < 0 or n > birth.shape[0] or n > life.shape[0]:
+            raise ValueError(f"n must be within the rows of birth and life, got {n} for "
+                             f"{birth.shape[0]} and {life.shape[0]}")
+        if due_keys.shape[0] != due_rows.shape[0]:
+            raise ValueError(f"due_keys and due_rows must have the same length, got "
+                             f"{due_keys.shape[0]} and {due_rows.shape[0]}")
         self._pop_out(t)
         k = self.out.n + due_rows.shape[0]
         cand = np.empty(k, dtype=np.int64)
