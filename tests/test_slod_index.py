@@ -146,6 +146,28 @@ def test_static_clusters_never_move_and_coincident_points(rng):
     assert idx.sizes.max() <= 7
 
 
+def test_per_cluster_arrays_are_the_slot_arrays_in_cluster_order(rng):
+    """``sizes``, ``mass``, ``com_pos``, ``com_vel``, ``region`` and ``bounds`` (one slot
+    field each) against the full copy of the slot arrays gathered by ``order``, and
+    against the members themselves (brute force)."""
+    n = 3000
+    pos = rng.uniform(-1.0, 1.0, (n, 3))
+    vel = rng.normal(0.0, 0.02, (n, 3))
+    mass = rng.uniform(0.5, 1.5, n)
+    idx = ClusterIndex.build(SLODParams(16, 0.3, rest_speed=0.05), pos, vel, mass)
+    a, o = idx._core.arrays(), idx.order
+    pairs = {"count": idx.sizes, "mass": idx.mass, "pos": idx.com_pos, "vel": idx.com_vel,
+             "region": idx.region, "lo": idx.bounds[0], "hi": idx.bounds[1]}
+    for name, got in pairs.items():
+        np.testing.assert_array_equal(got, a[name][o], err_msg=name)
+    lab = idx.labels
+    np.testing.assert_array_equal(idx.sizes, np.bincount(lab, minlength=idx.n_clusters))
+    np.testing.assert_allclose(idx.mass, np.bincount(lab, mass, minlength=idx.n_clusters),
+                               rtol=1e-12)
+    with pytest.raises(ValueError, match="name must be a slot field"):
+        idx._core.slot_field("labels")
+
+
 # -- deaths ------------------------------------------------------------------------
 def _clusters_by_id(idx, ids):
     """Each cluster as (frozenset of particle ids, its stored state)."""

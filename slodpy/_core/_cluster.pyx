@@ -373,6 +373,32 @@ cdef class HybridIndex:
             labels=np.asarray(self.member_slot[: self.n]).copy(),
         )
 
+    def slot_field(self, name):
+        """A view of one slot array of :meth:`arrays` (first ``s_used`` slots; not
+        ``labels``): what :meth:`arrays` copies, one field at a time, without copying
+        the others (the particles' labels among them)."""
+        su = self.s_used
+        if name == "count":
+            return np.asarray(self.cluster_count[:su])
+        if name == "mass":
+            return np.asarray(self.cluster_mass[:su])
+        if name == "pos":
+            return np.asarray(self.cluster_pos[:su])
+        if name == "vel":
+            return np.asarray(self.cluster_vel[:su])
+        if name == "lo":
+            return np.asarray(self.cluster_lo[:su])
+        if name == "hi":
+            return np.asarray(self.cluster_hi[:su])
+        if name == "region":
+            return np.asarray(self.cluster_region[:su])
+        if name == "leaf":
+            return np.asarray(self.cluster_leaf[:su])
+        if name == "head":
+            return np.asarray(self.cluster_first_member[:su])
+        raise ValueError(f"name must be a slot field of arrays() other than 'alive' and "
+                         f"'labels', got {name!r}")
+
     def slot_mass(self):
         return np.asarray(self.cluster_mass[: self.s_used])
 

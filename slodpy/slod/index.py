@@ -574,7 +574,9 @@ class ClusterIndex:
         return np.sort(self._core.members(int(self.order[k])))
 
     def _slot(self, name):
-        return self._core.arrays()[name][self.order]
+        # one field, gathered in cluster order (a copy): not arrays(), which copies every
+        # field and the particles' labels (at 1e6 particles, most of a millisecond)
+        return self._core.slot_field(name)[self.order]
 
     @property
     def sizes(self) -> np.ndarray:
@@ -606,9 +608,7 @@ class ClusterIndex:
         recompute when it lost half its mass). The limits are checked on
         these boxes, so a cluster is never broader than ``max_breadth``.
         """
-        a = self._core.arrays()
-        o = self.order
-        return a["lo"][o], a["hi"][o]
+        return self._slot("lo"), self._slot("hi")
 
     @property
     def extent(self) -> np.ndarray:
