@@ -1,5 +1,6 @@
-"""The smoke-floor and emitter A/B benchmark scripts run end to end at a small size and
-write what docs/benchmarks.md reads from their results (the real runs are at 1e6)."""
+"""The smoke-floor and A/B benchmark scripts (emitter, death queue, index fields) run end to
+end at a small size and write what docs/benchmarks.md reads from their results (the real
+runs are at 1e6)."""
 
 import json
 
@@ -30,3 +31,25 @@ def test_emitter_span_ab_draws_the_same_bits_in_both_arms(tmp_path, capsys, benc
     assert res["same_bits"] is True
     assert res["old_ms"] > 0 and res["new_ms"] > 0 and res["new_over_old"] > 0
     assert "same bits True" in capsys.readouterr().out
+
+
+def test_death_queue_ab_ends_both_arms_with_the_same_bits(tmp_path, bench_script):
+    """The former chunked queue (kept in the script) and the compiled one find the same
+    dead, so both smokes end bit for bit the same, at full detail and under SLOD."""
+    mod = bench_script("death_queue_ab")
+    for extra in ([], ["--slod"]):
+        out = tmp_path / "dq.json"
+        mod.main(["--n", "3000", "--warm", "190", "--rounds", "4", "--out", str(out), *extra])
+        res = json.loads(out.read_text())
+        assert res["same_bits"] is True and res["slod"] == bool(extra)
+        assert res["expiry"]["old_ms"] > 0 and res["step"]["new_over_old"] > 0
+        assert res["queue_entries"]["new"] > 0
+
+
+def test_index_fields_ab_reads_the_same_arrays_both_ways(tmp_path, bench_script):
+    mod = bench_script("index_fields_ab")
+    out = tmp_path / "fields.json"
+    mod.main(["--n", "5000", "--steps", "3", "--rounds", "4", "--out", str(out)])
+    res = json.loads(out.read_text())
+    assert res["same_arrays"] is True and res["clusters"] > 0
+    assert res["old_ms"] > 0 and res["new_ms"] > 0
