@@ -379,7 +379,10 @@ class Wind(Force):
 
     def accumulate(self, pos, vel, mass, t, out):
         _check_dim("Wind velocity", self.velocity, out.shape[1])
-        out += self.k * self.gust(t)
+        # one column at a time: the same additions as ``out += g`` with g of shape (d,),
+        # whose broadcast over an inner dimension of 2 or 3 was about 3x slower
+        for j, g in enumerate((self.k * self.gust(t)).tolist()):
+            out[:, j] += g
 
     def jacobian(self, pos, vel, mass, t):
         """The gusts are uniform in space and do not depend on velocity: zero."""
@@ -872,8 +875,15 @@ class Buoyancy(Force):
         return c, 0.0
 
     def accumulate(self, pos, vel, mass, t, out):
-        height = np.maximum(pos[:, -1] - self.base, 0.0)
-        out[:, -1] += self.strength * np.exp(-height / self.scale_height)
+        # strength * exp(-max(z - base, 0) / H), the same operations in the same order,
+        # in place in one temporary (each fresh (n,) temporary cost a pass of page faults)
+        a = pos[:, -1] - self.base
+        np.maximum(a, 0.0, out=a)
+        np.negative(a, out=a)
+        np.divide(a, self.scale_height, out=a)
+        np.exp(a, out=a)
+        np.multiply(self.strength, a, out=a)
+        out[:, -1] += a
 
     def jacobian(self, pos, vel, mass, t):
         """Analytic: only ``d a_up / d z = -strength / H exp(-(z - base) / H)`` above

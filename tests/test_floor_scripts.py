@@ -1,6 +1,6 @@
-"""The smoke-floor and A/B benchmark scripts (emitter, death queue, index fields) run end to
-end at a small size and write what docs/benchmarks.md reads from their results (the real
-runs are at 1e6)."""
+"""The smoke-floor and A/B benchmark scripts (emitter, death queue, index fields, field
+forces) run end to end at a small size and write what docs/benchmarks.md reads from their
+results (the real runs are at 1e6)."""
 
 import json
 
@@ -53,3 +53,13 @@ def test_index_fields_ab_reads_the_same_arrays_both_ways(tmp_path, bench_script)
     res = json.loads(out.read_text())
     assert res["same_arrays"] is True and res["clusters"] > 0
     assert res["old_ms"] > 0 and res["new_ms"] > 0
+
+
+def test_field_forces_ab_ends_both_smokes_with_the_same_bits(tmp_path, bench_script):
+    mod = bench_script("field_forces_ab")
+    out = tmp_path / "ff.json"
+    mod.main(["--n", "3000", "--warm", "2", "--rounds", "4", "--out", str(out)])
+    res = json.loads(out.read_text())
+    assert res["same_bits"] is True
+    for part in ("step", "Wind", "Buoyancy"):
+        assert res[part]["old_ms"] > 0 and res[part]["new_ms"] > 0

@@ -300,6 +300,26 @@ def test_buoyancy_profile():
     np.testing.assert_array_equal(field(uniform, pos[:, 1:]), np.tile([0.0, 2.0], (4, 1)))
 
 
+@pytest.mark.parametrize("d", [2, 3])
+def test_gusts_and_buoyancy_add_the_same_bits_as_the_broadcast_expressions(d, rng):
+    """The in-place forms (columns for the gusts, one temporary for the buoyancy) against
+    the plain NumPy expressions they replaced, bit for bit, onto a nonzero ``out``."""
+    n = 1001
+    pos = rng.normal(0.0, 3.0, (n, d))
+    w = Wind(np.arange(1.0, d + 1.0), k=0.4, gust_amplitude=0.5, gust_period=3.0, seed=4)
+    b = Buoyancy(1.7, scale_height=4.0, base=0.3)
+    for t in (0.0, 1.234, 77.0):
+        base = rng.normal(size=(n, d))
+        got, want = base.copy(), base.copy()
+        w.accumulate(pos, None, None, t, got)
+        want += w.k * w.gust(t)
+        np.testing.assert_array_equal(got, want)
+        b.accumulate(pos, None, None, t, got)
+        want[:, -1] += b.strength * np.exp(-np.maximum(pos[:, -1] - b.base, 0.0)
+                                           / b.scale_height)
+        np.testing.assert_array_equal(got, want)
+
+
 # -- cluster centres of mass -----------------------------------------------------
 
 FORCES = [
