@@ -13,7 +13,13 @@ already behind ``cur`` goes in bucket ``cur``.
   buckets come within reach: O(entries due + buckets passed);
 - ``w`` is chosen from the keys queued (about the median's distance from the
   smallest, times 4 / nb, so the ring spans about twice the spread of the keys) and
-  chosen again when a quarter of the entries have gathered in the overflow.
+  chosen again when a quarter of the entries have gathered in the overflow (the
+  keys spread wider since), or when a pop finds its bucket holding far more than
+  is due (they spread narrower).
+
+A bucket's storage grows by doubling and is kept when the bucket empties (the
+ring comes round to it again), so the memory held follows the most entries each
+bucket held at once, about that of the entries themselves.
 
 The particle set it serves keeps stale entries (a row that moved or got a new
 lifetime is queued again; the old entry is told by its key when popped), so only
