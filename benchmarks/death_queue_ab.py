@@ -27,6 +27,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from ab_steps import same_particles, step_rounds, summarize
 
 from slodpy import scenes
 from slodpy.log import provenance
@@ -137,7 +138,7 @@ def _build(n, slod, former):
         p.__class__ = FormerParticles
         p._queue = FormerDeathQueue()
         p._queue.push(keys, rows)
-    spent = [0.0]
+    spent = {"expiry": [0.0]}
     f = p.expired_rows
 
     def timed():
@@ -145,7 +146,7 @@ def _build(n, slod, former):
         try:
             return f()
         finally:
-            spent[0] += time.perf_counter() - t0
+            spent["expiry"][0] += time.perf_counter() - t0
 
     p.expired_rows = timed
     return sim, spent
@@ -170,27 +171,12 @@ def main(argv=None):
             sim.step()
         if (k + 1) % 50 == 0:
             print(f"warm: step {k + 1}/{args.warm}", file=sys.stderr, flush=True)
-    times = {a: {"step": [], "expiry": []} for a in arms}
-    for k in range(args.rounds):
-        for a in ("old", "new") if k % 2 == 0 else ("new", "old"):
-            sim, spent = arms[a]
-            spent[0] = 0.0
-            t0 = time.perf_counter()
-            sim.step()
-            times[a]["step"].append(time.perf_counter() - t0)
-            times[a]["expiry"].append(spent[0])
+    times = step_rounds(arms, args.rounds, ("expiry",))
     po, pn = arms["old"][0].particles, arms["new"][0].particles
-    same = bool(po.n == pn.n and np.array_equal(po.pos, pn.pos) and np.array_equal(po.vel, pn.vel)
-                and np.array_equal(po.ids, pn.ids))
+    same = same_particles(po, pn)
     result = {"meta": meta, "n": n, "slod": args.slod, "warm": args.warm, "rounds": args.rounds,
               "same_bits": same, "queue_entries": {"old": len(po._queue), "new": len(pn._queue)}}
-    for part in ("step", "expiry"):
-        old, new = np.array(times["old"][part]), np.array(times["new"][part])
-        result[part] = {"old_ms": 1e3 * float(np.median(old)),
-                        "new_ms": 1e3 * float(np.median(new)),
-                        "new_over_old": float(np.median(new / old))}
-        print(f"{part}: old {result[part]['old_ms']:.3f} ms, new {result[part]['new_ms']:.3f} ms, "
-              f"new/old {result[part]['new_over_old']:.3f}")
+    summarize(times, ("expiry",), result)
     print(f"same bits: {same}")
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=1))

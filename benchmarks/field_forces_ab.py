@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from ab_steps import same_particles, step_rounds, summarize
 
 from slodpy import scenes
 from slodpy.forces import Buoyancy, Wind
@@ -77,28 +78,10 @@ def main(argv=None):
     for _ in range(args.warm):
         for sim, _ in arms.values():
             sim.step()
-    times = {a: {"step": [], "Wind": [], "Buoyancy": []} for a in arms}
-    for k in range(args.rounds):
-        for a in ("old", "new") if k % 2 == 0 else ("new", "old"):
-            sim, spent = arms[a]
-            for box in spent.values():
-                box[0] = 0.0
-            t0 = time.perf_counter()
-            sim.step()
-            times[a]["step"].append(time.perf_counter() - t0)
-            for name, box in spent.items():
-                times[a][name].append(box[0])
-    po, pn = arms["old"][0].particles, arms["new"][0].particles
-    same = bool(po.n == pn.n and np.array_equal(po.pos, pn.pos) and np.array_equal(po.vel, pn.vel)
-                and np.array_equal(po.ids, pn.ids))
+    times = step_rounds(arms, args.rounds, ("Wind", "Buoyancy"))
+    same = same_particles(arms["old"][0].particles, arms["new"][0].particles)
     result = {"meta": meta, "n": n, "warm": args.warm, "rounds": args.rounds, "same_bits": same}
-    for part in ("step", "Wind", "Buoyancy"):
-        old, new = np.array(times["old"][part]), np.array(times["new"][part])
-        result[part] = {"old_ms": 1e3 * float(np.median(old)),
-                        "new_ms": 1e3 * float(np.median(new)),
-                        "new_over_old": float(np.median(new / old))}
-        print(f"{part}: old {result[part]['old_ms']:.3f} ms, new {result[part]['new_ms']:.3f} ms, "
-              f"new/old {result[part]['new_over_old']:.3f}")
+    summarize(times, ("Wind", "Buoyancy"), result)
     print(f"same bits: {same}")
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=1))

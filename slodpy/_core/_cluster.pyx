@@ -356,48 +356,31 @@ cdef class HybridIndex:
         """Alive slots in increasing order (the order clusters are stepped in)."""
         return np.flatnonzero(np.asarray(self.cluster_alive[: self.s_used]))
 
+    def _slot_views(self):
+        """The per-slot arrays by name, as views of their first ``s_used`` slots."""
+        su = self.s_used
+        return dict(count=self.cluster_count[:su], mass=self.cluster_mass[:su],
+                    pos=self.cluster_pos[:su], vel=self.cluster_vel[:su],
+                    lo=self.cluster_lo[:su], hi=self.cluster_hi[:su],
+                    region=self.cluster_region[:su], leaf=self.cluster_leaf[:su],
+                    head=self.cluster_first_member[:su])
+
     def arrays(self):
         """Copies of the slot arrays (first ``s_used`` slots) and the particle labels."""
-        su = self.s_used
-        return dict(
-            alive=np.asarray(self.cluster_alive[:su]).astype(bool),
-            count=np.asarray(self.cluster_count[:su]).copy(),
-            mass=np.asarray(self.cluster_mass[:su]).copy(),
-            pos=np.asarray(self.cluster_pos[:su]).copy(),
-            vel=np.asarray(self.cluster_vel[:su]).copy(),
-            lo=np.asarray(self.cluster_lo[:su]).copy(),
-            hi=np.asarray(self.cluster_hi[:su]).copy(),
-            region=np.asarray(self.cluster_region[:su]).copy(),
-            leaf=np.asarray(self.cluster_leaf[:su]).copy(),
-            head=np.asarray(self.cluster_first_member[:su]).copy(),
-            labels=np.asarray(self.member_slot[: self.n]).copy(),
-        )
+        out = dict(alive=np.asarray(self.cluster_alive[: self.s_used]).astype(bool))
+        out.update({k: np.asarray(v).copy() for k, v in self._slot_views().items()})
+        out["labels"] = np.asarray(self.member_slot[: self.n]).copy()
+        return out
 
     def slot_field(self, name):
         """A view of one slot array of :meth:`arrays` (first ``s_used`` slots; not
-        ``labels``): what :meth:`arrays` copies, one field at a time, without copying
-        the others (the particles' labels among them)."""
-        su = self.s_used
-        if name == "count":
-            return np.asarray(self.cluster_count[:su])
-        if name == "mass":
-            return np.asarray(self.cluster_mass[:su])
-        if name == "pos":
-            return np.asarray(self.cluster_pos[:su])
-        if name == "vel":
-            return np.asarray(self.cluster_vel[:su])
-        if name == "lo":
-            return np.asarray(self.cluster_lo[:su])
-        if name == "hi":
-            return np.asarray(self.cluster_hi[:su])
-        if name == "region":
-            return np.asarray(self.cluster_region[:su])
-        if name == "leaf":
-            return np.asarray(self.cluster_leaf[:su])
-        if name == "head":
-            return np.asarray(self.cluster_first_member[:su])
-        raise ValueError(f"name must be a slot field of arrays() other than 'alive' and "
-                         f"'labels', got {name!r}")
+        ``alive`` or ``labels``): what :meth:`arrays` copies, one field at a time,
+        without copying the others (the particles' labels among them)."""
+        views = self._slot_views()
+        if name not in views:
+            raise ValueError(f"name must be a slot field of arrays() other than 'alive' and "
+                             f"'labels', got {name!r}")
+        return np.asarray(views[name])
 
     def slot_mass(self):
         return np.asarray(self.cluster_mass[: self.s_used])
