@@ -305,6 +305,8 @@ def _target_line(wall, last):
     if last.get("ctrl_at_floor"):
         return (line + "; the controller has nothing left to coarsen: SLOD cannot go "
                 "faster on this scene and machine (a lower --target-fps, or fewer particles)")
+    if half > 1.1 * target:
+        return line + "; the controller had coarsenings left when the run ended (more --steps)"
     return line
 def _figures(args) -> int:
     from slodpy import figures

@@ -80,6 +80,9 @@ def test_run_says_what_became_of_the_frame_rate_target(capsys):
     line = out.strip().splitlines()[-1]
     assert line.startswith("frame-rate target 1000000 fps (0.00 ms): second half median")
     assert "x the budget" in line and "nothing left to coarsen" in line
+    code, out, _ = _run(["run", "smoke", "--n", "2000", "--steps", "12", "--slod",
+                         "--target-fps", "1e6", "--no-progress"], capsys)
+    assert code == 0 and "coarsenings left when the run ended" in out  # too short to get there
     code, out, _ = _run(["run", "smoke", "--n", "600", "--steps", "12", "--no-progress"],
                         capsys)
     assert code == 0 and "frame-rate target" not in out  # no target, no line
