@@ -7,9 +7,19 @@ lists that the arm's timed wrappers add to. Rounds alternate which arm steps fir
 
 from __future__ import annotations
 
+import sys
 import time
 
 import numpy as np
+
+
+def warm(arms, steps, every=50):
+    """Step both arms ``steps`` times (old then new), saying so on stderr every ``every``."""
+    for k in range(steps):
+        for sim, _ in arms.values():
+            sim.step()
+        if (k + 1) % every == 0:
+            print(f"warm: step {k + 1}/{steps}", file=sys.stderr, flush=True)
 
 
 def step_rounds(arms, rounds, parts):

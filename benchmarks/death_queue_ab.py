@@ -27,11 +27,19 @@ import time
 from pathlib import Path
 
 import numpy as np
-from ab_steps import same_particles, step_rounds, summarize
+from ab_steps import same_particles, step_rounds, summarize, warm
 
 from slodpy import scenes
 from slodpy.log import provenance
-from slodpy.particles import _NO_ROWS, ParticleSet, _death_keys, _sorted_unique
+from slodpy.particles import _NO_ROWS, ParticleSet, _sorted_unique
+
+
+def _death_keys(birth, life):
+    """The former death keys, in NumPy (now ``death_key`` in ``slodpy/_core/_queue.pyx``)."""
+    key = birth + life
+    margin = 4.0 * np.finfo(np.float64).eps * (np.abs(birth) + np.abs(life))
+    np.subtract(key, margin, out=key, where=np.isfinite(margin))
+    return key
 
 
 class FormerDeathQueue:
@@ -48,6 +56,9 @@ class FormerDeathQueue:
 
     def next_key(self):
         return float(self._heads.min()) if self._heads.size else np.inf
+
+    def queue_rows(self, rows, birth, life):
+        self.push(_death_keys(birth[rows], life[rows]), rows)
 
     def push(self, keys, rows):
         fin = np.isfinite(keys)
@@ -166,11 +177,7 @@ def main(argv=None):
     meta.update(argv=sys.argv[1:])
     n = int(args.n)
     arms = {"old": _build(n, args.slod, True), "new": _build(n, args.slod, False)}
-    for k in range(args.warm):
-        for sim, _ in arms.values():
-            sim.step()
-        if (k + 1) % 50 == 0:
-            print(f"warm: step {k + 1}/{args.warm}", file=sys.stderr, flush=True)
+    warm(arms, args.warm)
     times = step_rounds(arms, args.rounds, ("expiry",))
     po, pn = arms["old"][0].particles, arms["new"][0].particles
     same = same_particles(po, pn)

@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from ab_steps import same_particles, step_rounds, summarize
+from ab_steps import same_particles, step_rounds, summarize, warm
 
 from slodpy import scenes
 from slodpy.forces import Buoyancy, Wind
@@ -75,9 +75,7 @@ def main(argv=None):
     meta.update(argv=sys.argv[1:])
     n = int(args.n)
     arms = {"old": _build(n, True), "new": _build(n, False)}
-    for _ in range(args.warm):
-        for sim, _ in arms.values():
-            sim.step()
+    warm(arms, args.warm)
     times = step_rounds(arms, args.rounds, ("Wind", "Buoyancy"))
     same = same_particles(arms["old"][0].particles, arms["new"][0].particles)
     result = {"meta": meta, "n": n, "warm": args.warm, "rounds": args.rounds, "same_bits": same}

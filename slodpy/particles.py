@@ -96,20 +96,6 @@ def _sorted_unique(rows):
     return rows
 
 
-def _death_keys(birth, life):
-    """Queue keys: a lower bound of each death time that the exact test can never beat.
-
-    A particle is expired when ``time - birth >= life`` (in floats); that can
-    hold a few rounding errors before ``time >= birth + life`` does, so the
-    key is ``birth + life`` lowered by ``4 eps (|birth| + |life|)``. The same
-    inputs always give the same key, which is how stale entries are told.
-    """
-    key = birth + life
-    margin = 4.0 * np.finfo(np.float64).eps * (np.abs(birth) + np.abs(life))
-    np.subtract(key, margin, out=key, where=np.isfinite(margin))  # immortal: inf stays inf
-    return key
-
-
 class ParticleSet:
     """Alive particles as a structure of arrays.
 
@@ -199,7 +185,7 @@ class ParticleSet:
         self._ids[:n] = np.arange(n, dtype=np.int64)
         self._next_id = n
         self._queue = _DeathQueue()
-        self._queue.push(_death_keys(self._birth[:n], self._life[:n]), np.arange(n, dtype=np.int64))
+        self._queue.queue_rows(np.arange(n, dtype=np.int64), self._birth, self._life)
         self._due = (np.empty(0), _NO_ROWS)  # popped entries found expired, kept until killed
         self._stamp = 0  # bumped by every emit and kill (keys the expiry cache)
         self._scan = None
@@ -471,8 +457,8 @@ class ParticleSet:
         self._birth[n : n + m] = self._time
         self._life[n : n + m] = life
         if m:
-            self._queue.push(_death_keys(self._birth[n : n + m], life),
-                             np.arange(n, n + m, dtype=np.int64))
+            self._queue.queue_rows(np.arange(n, n + m, dtype=np.int64), self._birth,
+                                   self._life)
         self._ids[n : n + m] = np.arange(self._next_id, self._next_id + m, dtype=np.int64)
         self._next_id += m
         self._n = n + m
@@ -527,7 +513,7 @@ class ParticleSet:
         _kernels.move_rows(holes, sources, self._pos, self._vel, self._mass, self._birth,
                            self._life, self._ids)
         if holes.size:  # the moved are queued again under their new rows (old entries go stale)
-            self._queue.push(_death_keys(self._birth[holes], self._life[holes]), holes)
+            self._queue.queue_rows(holes, self._birth, self._life)
         self._n = m
         self._stamp += 1
         self._scan = None
@@ -562,7 +548,7 @@ class ParticleSet:
                     raise ValueError(f"rows out of range [0, {n})")
         self._life[idx] = self._lifetimes(lifetime, idx.size)
         # the old entries no longer match these rows' keys: they go stale
-        self._queue.push(_death_keys(self._birth[idx], self._life[idx]), idx)
+        self._queue.queue_rows(idx, self._birth, self._life)
         self._stamp += 1
         self._scan = None
 
@@ -660,8 +646,7 @@ class ParticleSet:
         for arr in self._arrays():
             arr[:n] = arr[:n][order]
         self._queue = _DeathQueue()
-        self._queue.push(_death_keys(self._birth[:n], self._life[:n]),
-                         np.arange(n, dtype=np.int64))
+        self._queue.queue_rows(np.arange(n, dtype=np.int64), self._birth, self._life)
         self._due = (np.empty(0), _NO_ROWS)
         self._stamp += 1
         self._scan = None

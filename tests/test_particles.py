@@ -7,7 +7,6 @@ from hypothesis import strategies as st
 
 from slodpy import ParticleSet
 from slodpy._core import _queue
-from slodpy.particles import _death_keys
 
 
 def test_from_arrays_converts_and_copies(rng):
@@ -182,7 +181,7 @@ def test_death_queue_finds_exactly_the_expired(ops, nb):
     r0 = np.random.default_rng(0)
     p = ParticleSet(r0.normal(size=(20, 3)), lifetime=r0.uniform(0.05, 1.0, 20))
     p._queue = _queue.BucketQueue(nb)
-    p._queue.push(_death_keys(p._birth[:20], p._life[:20]), np.arange(20, dtype=np.int64))
+    p._queue.queue_rows(np.arange(20, dtype=np.int64), p._birth, p._life)
     for op, seed in ops:
         r = np.random.default_rng(seed)
         if op == "emit":

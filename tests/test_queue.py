@@ -12,7 +12,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from slodpy._core import _queue
-from slodpy.particles import _death_keys
+
+
+def _death_keys(birth, life):
+    """The death keys in NumPy (the particle set's former form): ``birth + life`` lowered
+    by ``4 eps (|birth| + |life|)``, infinite for the immortal."""
+    key = birth + life
+    margin = 4.0 * np.finfo(np.float64).eps * (np.abs(birth) + np.abs(life))
+    np.subtract(key, margin, out=key, where=np.isfinite(margin))
+    return key
 
 
 class _Reference:
@@ -217,3 +225,22 @@ def test_bad_arguments_are_refused():
         q.expire(1.0, 4, np.zeros(4), np.zeros(4), np.zeros(1), none[1])
     with pytest.raises(ValueError, match=r"state\['nb'\]"):
         q.load_state_dict({**q.state_dict(), "nb": 6})
+
+
+def test_queue_rows_keys_each_row_as_the_numpy_form():
+    """``queue_rows`` computes each row's key in C: the NumPy form's bits (edge values,
+    the immortal dropped), rows in any order and repeated, a strided rows array."""
+    r = np.random.default_rng(7)
+    n = 5000
+    birth = np.concatenate((r.uniform(-10.0, 10.0, n - 4), [0.0, -0.0, 1e300, 5e-324]))
+    life = np.where(r.random(n) < 0.1, np.inf, r.uniform(0.0, 100.0, n))
+    rows = np.concatenate((r.permutation(n), r.integers(0, n, 300)))[::2]
+    q = _queue.BucketQueue(8)
+    q.queue_rows(rows, birth, life)
+    want = _death_keys(birth[rows], life[rows])
+    keep = np.isfinite(want)
+    _same_entries(q.entries(), (want[keep], rows[keep]))
+    with pytest.raises(ValueError, match="rows must be within the rows of birth and life"):
+        q.queue_rows(np.array([n], dtype=np.int64), birth, life)
+    with pytest.raises(ValueError, match="rows must be within"):
+        q.queue_rows(np.array([-1], dtype=np.int64), birth, life)

@@ -42,9 +42,11 @@ cdef double _FOUR_EPS = 4.0 * DBL_EPSILON  # 4 * np.finfo(np.float64).eps
 
 
 cdef inline double death_key(double birth, double life) noexcept nogil:
-    """``slodpy.particles._death_keys`` for one particle, the same operations in the same
-    order (so the same bits): ``birth + life`` lowered by ``4 eps (|birth| + |life|)``,
-    infinite when the lifetime is."""
+    """A particle's death key: a lower bound of its death time that the exact test
+    ``time - birth >= life`` can never beat (that can hold a few rounding errors before
+    ``time >= birth + life`` does), ``birth + life`` lowered by ``4 eps (|birth| +
+    |life|)``; infinite when the lifetime is. The same inputs always give the same key,
+    which is how a stale entry (of a row that moved or got a new lifetime) is told."""
     cdef double key = birth + life
     cdef double margin = _FOUR_EPS * (fabs(birth) + fabs(life))
     if margin - margin == 0.0:
@@ -99,6 +101,34 @@ cdef void _release(Bucket* b) noexcept:
     b.cap = 0
 
 
+cdef Bucket* _new_ring(Py_ssize_t nb) except NULL:
+    """``nb`` empty buckets (none holds storage yet)."""
+    cdef Py_ssize_t i
+    cdef Bucket* ring = <Bucket*>malloc(nb * sizeof(Bucket))
+    if ring == NULL:
+        raise MemoryError("death queue: no memory for the ring")
+    for i in range(nb):
+        ring[i].k = NULL
+        ring[i].r = NULL
+        ring[i].n = 0
+        ring[i].cap = 0
+    return ring
+
+
+cdef void _free_ring(Bucket* ring, Py_ssize_t nb) noexcept:
+    cdef Py_ssize_t i
+    if ring != NULL:
+        for i in range(nb):
+            _release(&ring[i])
+        free(ring)
+
+
+cdef int _check_nb(Py_ssize_t nb, str name) except -1:
+    if nb < 1 or (nb & (nb - 1)) != 0:
+        raise ValueError(f"{name} must be a power of two >= 1, got {nb}")
+    return 0
+
+
 cdef class BucketQueue:
     """Entries ``(key, row)`` by time bucket; pop every entry with ``key <= t``.
 
@@ -129,17 +159,8 @@ cdef class BucketQueue:
     cdef bint nxt_known
 
     def __cinit__(self, Py_ssize_t nb=4096):
-        if nb < 1 or (nb & (nb - 1)) != 0:
-            raise ValueError(f"nb must be a power of two >= 1, got {nb}")
-        self.ring = <Bucket*>malloc(nb * sizeof(Bucket))
-        if self.ring == NULL:
-            raise MemoryError("death queue: no memory for the ring")
-        cdef Py_ssize_t i
-        for i in range(nb):
-            self.ring[i].k = NULL
-            self.ring[i].r = NULL
-            self.ring[i].n = 0
-            self.ring[i].cap = 0
+        _check_nb(nb, "nb")
+        self.ring = _new_ring(nb)
         self.nb = nb
         self.w = 0.0
         self.inv_w = 0.0
@@ -152,12 +173,8 @@ cdef class BucketQueue:
         self.nxt_known = True
 
     def __dealloc__(self):
-        cdef Py_ssize_t i
-        if self.ring != NULL:
-            for i in range(self.nb):
-                _release(&self.ring[i])
-            free(self.ring)
-            self.ring = NULL
+        _free_ring(self.ring, self.nb)
+        self.ring = NULL
         _release(&self.far)
         _release(&self.out)
 
@@ -189,6 +206,22 @@ cdef class BucketQueue:
             _append(&self.ring[b & (self.nb - 1)], key, row)
         return 0
 
+    cdef int _push_one(self, double key, i64 row) except -1:
+        """Queue one entry with a finite key: placed, counted, the smallest key kept."""
+        self._place(key, row)
+        self.count += 1
+        if self.nxt_known and key < self.nxt:
+            self.nxt = key
+        return 0
+
+    cdef int _place_all(self, const double[::1] kv, const i64[::1] rv) except -1:
+        """Place every entry of ``kv``, ``rv`` (finite keys) into an emptied queue."""
+        cdef Py_ssize_t i
+        for i in range(kv.shape[0]):
+            self._place(kv[i], rv[i])
+        self.count = kv.shape[0]
+        return 0
+
     def push(self, const double[:] keys, const i64[:] rows):
         """Queue ``rows`` under ``keys`` (infinite and NaN keys are dropped).
 
@@ -210,12 +243,34 @@ cdef class BucketQueue:
             x = keys[i]
             if x - x != 0.0:  # inf or nan: never due
                 continue
-            self._place(x, rows[i])
-            self.count += 1
-            if self.nxt_known and x < self.nxt:
-                self.nxt = x
+            self._push_one(x, rows[i])
         if self.far.n > self.far_limit and 4 * self.far.n > self.count:
-            self._rebucket()
+            self._rebucket()  # a quarter of the entries beyond the ring: choose w again
+
+    def queue_rows(self, const i64[:] rows, const double[::1] birth,
+                   const double[::1] life):
+        """Queue ``rows`` under their death keys ``death_key(birth[row], life[row])``
+        (immortal rows are not kept): what the particle set queues at every emission,
+        move and new lifetime, with the key computed here, as :meth:`expire` checks it.
+
+        Parameters
+        ----------
+        rows : ndarray of int64, shape (k,)
+            Rows, each below the length of ``birth`` and ``life``.
+        birth, life : ndarray of float64, shape (>= rows,)
+            Birth times and lifetimes by row, s.
+        """
+        cdef Py_ssize_t i, m = rows.shape[0], n = min(birth.shape[0], life.shape[0])
+        cdef i64 r
+        keys = np.empty(m, dtype=np.float64)
+        cdef double[::1] kv = keys
+        for i in range(m):
+            r = rows[i]
+            if not 0 <= r < n:
+                raise ValueError(f"rows must be within the rows of birth and life "
+                                 f"(< {n}), got {r}")
+            kv[i] = death_key(birth[r], life[r])
+        self.push(keys, rows)
 
     cdef int _size_from(self, object keys) except -1:
         """Choose ``w`` and ``cur`` from ``keys`` (finite ones; none: leave unsized)."""
@@ -246,11 +301,7 @@ cdef class BucketQueue:
         self.far_min = _BMAX
         self.count = 0
         self._size_from(keys)
-        cdef const double[::1] kv = keys
-        cdef const i64[::1] rv = rows
-        for i in range(kv.shape[0]):
-            self._place(kv[i], rv[i])
-        self.count = kv.shape[0]
+        self._place_all(keys, rows)
         # what stays in the overflow now is not a sign of a bad width: do not redo
         # this until the overflow doubles
         self.far_limit = max(1024, 2 * self.far.n)
@@ -469,10 +520,7 @@ cdef class BucketQueue:
                 rv[o] = r
                 o += 1
             else:
-                self._place(x, r)
-                self.count += 1
-                if self.nxt_known and x < self.nxt:
-                    self.nxt = x
+                self._push_one(x, r)
         return keys[:o], rows[:o]
 
     def next_key(self):
@@ -550,35 +598,22 @@ cdef class BucketQueue:
         ----------
         state : dict
         """
-        cdef Py_ssize_t i, nb = int(state["nb"])
-        cdef Bucket* ring
-        if nb < 1 or (nb & (nb - 1)) != 0:
-            raise ValueError(f"state['nb'] must be a power of two >= 1, got {nb}")
+        cdef Py_ssize_t nb = int(state["nb"])
+        _check_nb(nb, "state['nb']")
         cdef const double[::1] kv = np.ascontiguousarray(state["keys"], dtype=np.float64)
         cdef const i64[::1] rv = np.ascontiguousarray(state["rows"], dtype=np.int64)
         if kv.shape[0] != rv.shape[0]:
             raise ValueError("state['keys'] and state['rows'] must have the same length")
-        ring = <Bucket*>malloc(nb * sizeof(Bucket))
-        if ring == NULL:
-            raise MemoryError("death queue: no memory for the ring")
-        for i in range(self.nb):
-            _release(&self.ring[i])
-        free(self.ring)
+        cdef Bucket* ring = _new_ring(nb)
+        _free_ring(self.ring, self.nb)
         _release(&self.far)
         self.ring = ring
-        for i in range(nb):
-            ring[i].k = NULL
-            ring[i].r = NULL
-            ring[i].n = 0
-            ring[i].cap = 0
         self.nb = nb
         self.w = float(state["width"])
         self.inv_w = 1.0 / self.w if self.w > 0.0 else 0.0
         self.cur = int(state["cur"])
         self.far_min = _BMAX
-        for i in range(kv.shape[0]):
-            self._place(kv[i], rv[i])
-        self.count = kv.shape[0]
+        self._place_all(kv, rv)
         self.far_limit = int(state["far_limit"])
         self.coarse_limit = int(state["coarse_limit"])
         self.nxt_known = False
